@@ -1,0 +1,45 @@
+"""`benchd` command line: one dispatcher, each subcommand in the module that owns it.
+
+Subcommand modules are imported lazily so that, e.g., `benchd solve` never imports the web
+stack.  A module registers itself with ``add_arguments(parser)`` and ``run(args) -> int``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "simulate": ("solver.cli_simulate", "simulate a calibration campaign directory"),
+    "solve": ("solver.cli_solve", "solve a campaign directory, write a result file"),
+    "decode": ("drivers.cli_decode", "decode a raw capture to JSON lines"),
+    "capture": ("drivers.cli_capture", "record raw bytes or CAN frames from a device"),
+    "serve": ("benchd.serve", "run the bench daemon (simulated IMU by default)"),
+    "run-demo": ("benchd.demo", "what `make run` starts"),
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = argparse.ArgumentParser(prog="benchd", description="IMU calibration bench")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    if argv and argv[0] in COMMANDS:
+        # Only the chosen subcommand's module is imported.
+        name = argv[0]
+        modname, help_ = COMMANDS[name]
+        mod = importlib.import_module(modname)
+        p = sub.add_parser(name, help=help_, description=help_)
+        mod.add_arguments(p)
+        args = parser.parse_args(argv)
+        return int(mod.run(args) or 0)
+    for name, (_, help_) in COMMANDS.items():
+        sub.add_parser(name, help=help_)
+    parser.parse_args(argv)
+    return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,128 @@
+"""In-memory campaign: site, plates, noise model, initial calibration and datasets.
+
+These are the solver's inputs.  Reading and writing the campaign *directory* (the
+``benchd-campaign/1`` contract) lives in :mod:`solver.campaign_io`; this module has no I/O.
+
+Sample timing (both kinds uniformly spaced by h = 1/rate_hz, t = 0 at the dataset start):
+``rate``: row j (0-based) is the sample at t = j*h, so N rows span (N-1)*h seconds.
+``increment``: row j integrates over (j*h, (j+1)*h] and carries t = (j+1)*h; N rows span N*h.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from solver.earth import Site
+from solver.model import Calibration
+from solver.rotation import plate_dcm
+from solver.units import ARCSEC, DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H
+
+SAMPLE_KINDS = ("rate", "increment")
+
+
+@dataclass(frozen=True)
+class Plate:
+    """A pose of the alignment plate; ``C_nb = Rz(yaw) Ry(pitch) Rx(roll)``."""
+
+    name: str
+    roll_deg: float
+    pitch_deg: float
+    yaw_deg: float
+
+    @property
+    def C_nb(self) -> np.ndarray:
+        return plate_dcm(self.roll_deg, self.pitch_deg, self.yaw_deg)
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """White-noise model of the campaign, SI: ARW [rad/sqrt(s)], VRW [m/s/sqrt(s)],
+    plate repeatability [rad, 1 sigma per axis, constant over one dataset]."""
+
+    arw: float
+    vrw: float
+    plate_sigma: float
+
+    @classmethod
+    def from_human(
+        cls, arw_deg_per_sqrt_h: float, vrw_m_per_s_per_sqrt_h: float, plate_arcsec: float
+    ) -> NoiseModel:
+        return cls(
+            arw_deg_per_sqrt_h * DEG_PER_SQRT_H,
+            vrw_m_per_s_per_sqrt_h * M_PER_S_PER_SQRT_H,
+            plate_arcsec * ARCSEC,
+        )
+
+    def to_human(self) -> dict[str, float]:
+        return {
+            "arw_deg_per_sqrt_h": self.arw / DEG_PER_SQRT_H,
+            "vrw_m_per_s_per_sqrt_h": self.vrw / M_PER_S_PER_SQRT_H,
+            "plate_repeatability_arcsec": self.plate_sigma / ARCSEC,
+        }
+
+
+# Paper Table 1 noise with a 1 arcsec plate.
+TABLE1_NOISE = NoiseModel.from_human(0.01, 0.05, 1.0)
+
+
+@dataclass(frozen=True)
+class Dataset:
+    """One plate-to-plate dataset: raw samples of one kind, starting and ending on ``plate``."""
+
+    name: str
+    plate: str
+    kind: str
+    rate_hz: float
+    gyro: np.ndarray  # (N, 3) rad/s or rad
+    accel: np.ndarray  # (N, 3) m/s^2 or m/s
+
+    def __post_init__(self) -> None:
+        if self.kind not in SAMPLE_KINDS:
+            raise ValueError(f"{self.name}: sample kind must be one of {SAMPLE_KINDS}")
+        g = np.ascontiguousarray(self.gyro, dtype=float)
+        a = np.ascontiguousarray(self.accel, dtype=float)
+        if g.ndim != 2 or g.shape[1] != 3 or a.shape != g.shape:
+            raise ValueError(f"{self.name}: gyro and accel must both have shape (N, 3)")
+        object.__setattr__(self, "gyro", g)
+        object.__setattr__(self, "accel", a)
+
+    @property
+    def dt(self) -> float:
+        return 1.0 / self.rate_hz
+
+    @property
+    def n(self) -> int:
+        return self.gyro.shape[0]
+
+    @property
+    def duration(self) -> float:
+        return (self.n if self.kind == "increment" else self.n - 1) * self.dt
+
+    def times(self) -> np.ndarray:
+        """The ``t`` column of the dataset file."""
+        j = np.arange(self.n, dtype=float)
+        return (j + 1.0) * self.dt if self.kind == "increment" else j * self.dt
+
+
+@dataclass(frozen=True)
+class Campaign:
+    imu_serial: str
+    imu_model: str
+    site: Site
+    sample_kind: str
+    sample_rate_hz: float
+    plates: Mapping[str, Plate]
+    noise: NoiseModel
+    initial_calibration: Calibration
+    datasets: tuple[Dataset, ...] = field(default_factory=tuple)
+
+    def plate_of(self, ds: Dataset) -> Plate:
+        try:
+            return self.plates[ds.plate]
+        except KeyError:
+            raise ValueError(
+                f"{ds.name}: unknown plate {ds.plate!r}; campaign plates are {sorted(self.plates)}"
+            ) from None

@@ -1,0 +1,75 @@
+"""Six-point Lagrange interpolation of uniformly sampled series inside sample intervals.
+
+The attitude and velocity updates need rates and forces *between* samples (at Gauss points).
+For ``rate`` samples the series is interpolated directly; for ``increment`` samples the
+cumulative integral is interpolated and differentiated, which keeps every interval's
+increment exact.  With uniform spacing the weights depend only on the fractional position,
+so evaluation is one gather and one weighted sum per position (no Python loop over samples).
+Stencils are centred (nodes j-2..j+3 for interval j) and shifted inward at the ends.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+STENCIL = 6
+
+
+def _lagrange(p: np.ndarray, derivative: bool) -> np.ndarray:
+    """Weights (len(p), 6) of the polynomial through nodes 0..5 (or its derivative) at p."""
+    p = np.asarray(p, dtype=float)[:, None]
+    nodes = np.arange(STENCIL, dtype=float)
+    w = np.zeros((p.shape[0], STENCIL))
+    for i in range(STENCIL):
+        others = [k for k in range(STENCIL) if k != i]
+        denom = np.prod([i - k for k in others])
+        if not derivative:
+            w[:, i] = np.prod(p - nodes[others], axis=1) / denom
+        else:
+            acc = np.zeros(p.shape[0])
+            for m in others:
+                rest = [k for k in others if k != m]
+                acc += np.prod(p - nodes[rest], axis=1)
+            w[:, i] = acc / denom
+    return w
+
+
+class IntervalInterpolator:
+    """Evaluates per-sample series at fractional positions inside each sample interval.
+
+    ``kind == "rate"``: N samples at t_j = j h, N - 1 intervals (t_j, t_j+1).
+    ``kind == "increment"``: N mean rates x_j over (t_j, t_j+1], N intervals; the value at a
+    position is the derivative of the interpolated cumulative integral.
+    """
+
+    def __init__(self, n_samples: int, kind: str, fractions: np.ndarray):
+        if n_samples < STENCIL:
+            raise ValueError(f"need at least {STENCIL} samples, got {n_samples}")
+        self.kind = kind
+        self.fractions = np.asarray(fractions, dtype=float)
+        n_nodes = n_samples if kind == "rate" else n_samples + 1
+        self.n_intervals = n_nodes - 1
+        j = np.arange(self.n_intervals)
+        self.start = np.clip(j - 2, 0, n_nodes - STENCIL)
+        self.weights = []  # per fraction: (n_intervals, width)
+        # Only a few distinct stencil offsets exist (interior plus the two ends).
+        offsets = j - self.start
+        uniq, inv = np.unique(offsets, return_inverse=True)
+        for c in self.fractions:
+            if kind == "rate":
+                w_u = _lagrange(uniq + c, derivative=False)
+            else:
+                wd = _lagrange(uniq + c, derivative=True)
+                # Cumulative-integral nodes -> weights on the mean rates x_{s..s+4}.
+                w_u = np.cumsum(wd[:, ::-1], axis=1)[:, ::-1][:, 1:]
+            self.weights.append(w_u[inv])
+        self.width = STENCIL if kind == "rate" else STENCIL - 1
+        self._gather = self.start[:, None] + np.arange(self.width)[None, :]
+
+    def __call__(self, x: np.ndarray) -> np.ndarray:
+        """Values at every fraction: shape (n_fractions, n_intervals) + x.shape[1:]."""
+        g = x[self._gather]  # (n_int, width, ...)
+        out = np.empty((len(self.fractions), self.n_intervals) + x.shape[1:])
+        for k, w in enumerate(self.weights):
+            out[k] = np.einsum("nw,nw...->n...", w, g)
+        return out

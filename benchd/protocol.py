@@ -1,0 +1,517 @@
+"""The plate-start / plate-stop protocol of one dataset: a pure state machine, no I/O, no clock.
+
+The daemon feeds a :class:`DatasetProtocol` events; the object answers with the list of
+:class:`Transition` records it made (possibly empty) and never touches files, sockets or
+clocks.  Device time (seconds, the IMU's own clock) comes inside the events; host time
+(unix seconds) is passed to :meth:`DatasetProtocol.handle` by the caller.
+
+States (contract)
+-----------------
+``armed``       declared for plate P, waiting for the technician's "locked".
+``plate_start`` recording; waiting for ``min_rest_s`` of device-time stillness.
+``ready``       start rest satisfied: "unlock and move".
+``motion``      recording the move (from "unlocked" to "locked").
+``plate_stop``  technician declared re-locked; waiting for ``min_rest_s`` of stillness again.
+``complete``    sealed (terminal).
+``aborted``     technician abort (terminal).
+``rejected``    a rule broke; ``reason`` says which (terminal).
+``interrupted`` device lost or daemon stopped (terminal).
+
+Recording (samples go to the dataset's file) is on in ``plate_start``, ``ready``, ``motion``
+and ``plate_stop``: it starts at the "locked" that leaves ``armed`` and stops at the
+transition into any terminal state.
+
+Events (:data:`EVENT_KINDS`)
+---------------------------
+``locked`` / ``unlocked`` / ``abort``  technician actions (:class:`Action`, with actor);
+``still`` / ``moving``                 stillness verdicts (:class:`Stillness`, device time,
+                                       duration of the current still run);
+``faults``                             device fault counts since the last report (:class:`Faults`);
+``device_lost``                        the device disappeared (:class:`DeviceLost`);
+``daemon_stop``                        the daemon is shutting down (:class:`DaemonStop`);
+``tick``                               device time advanced (:class:`Tick`).
+
+:data:`TRANSITIONS` is the one explicit table: ``(state, event kind) -> handler``.  A pair
+not in the table is forbidden: :meth:`DatasetProtocol.handle` raises :class:`NotAllowed`
+(carrying the current state and the allowed technician actions) and changes nothing.
+
+Rules (each rejection carries a reason in words)
+------------------------------------------------
+* moved after the start rest was satisfied but before "unlocked" (``moving`` in ``ready``);
+* no motion seen within ``no_motion_timeout_s`` of "unlocked", or "locked" with no motion seen;
+* motion ("unlocked" to "locked") longer than ``max_motion_s`` (default 60 s, the paper's
+  small-error assumption);
+* "locked" declared while the stillness detector still says moving;
+* never came to rest within ``rest_timeout_s`` of entering ``plate_start`` / ``plate_stop``;
+* sample gaps, CRC errors or status-invalid samples while recording beyond the limits
+  (default: none allowed).
+
+The rest is counted from the later of the state's entry and the start of the current still
+run, so a rest that began before "locked" does not count.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+ARMED = "armed"
+PLATE_START = "plate_start"
+READY = "ready"
+MOTION = "motion"
+PLATE_STOP = "plate_stop"
+COMPLETE = "complete"
+ABORTED = "aborted"
+REJECTED = "rejected"
+INTERRUPTED = "interrupted"
+
+STATES = (ARMED, PLATE_START, READY, MOTION, PLATE_STOP, COMPLETE, ABORTED, REJECTED, INTERRUPTED)
+TERMINAL_STATES = frozenset({COMPLETE, ABORTED, REJECTED, INTERRUPTED})
+RECORDING_STATES = frozenset({PLATE_START, READY, MOTION, PLATE_STOP})
+ACTIVE_STATES = frozenset({ARMED}) | RECORDING_STATES
+
+ACTIONS = ("locked", "unlocked", "abort")
+EVENT_KINDS = ACTIONS + ("still", "moving", "faults", "device_lost", "daemon_stop", "tick")
+
+
+class NotAllowed(Exception):
+    """An event not allowed in the current state; nothing was changed (the API answers 409)."""
+
+    def __init__(self, state: str, event: str, allowed: tuple[str, ...]) -> None:
+        self.state = state
+        self.event = event
+        self.allowed = allowed
+        allowed_txt = ", ".join(allowed) if allowed else "none"
+        super().__init__(
+            f"{event!r} is not allowed in state {state!r}; allowed actions: {allowed_txt}"
+        )
+
+
+@dataclass(frozen=True)
+class ProtocolConfig:
+    """Protocol limits, device-time seconds and sample counts."""
+
+    min_rest_s: float = 5.0
+    rest_timeout_s: float = 60.0
+    no_motion_timeout_s: float = 15.0
+    max_motion_s: float = 60.0
+    max_gaps: int = 0
+    max_crc_errors: int = 0
+    max_invalid: int = 0
+
+    def __post_init__(self) -> None:
+        for name in ("min_rest_s", "rest_timeout_s", "no_motion_timeout_s", "max_motion_s"):
+            v = getattr(self, name)
+            if not v > 0:
+                raise ValueError(f"protocol.{name} must be > 0 seconds, got {v!r}")
+        for name in ("max_gaps", "max_crc_errors", "max_invalid"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 0):
+                raise ValueError(f"protocol.{name} must be an integer >= 0, got {v!r}")
+        if self.rest_timeout_s < self.min_rest_s:
+            raise ValueError(
+                f"protocol.rest_timeout_s ({self.rest_timeout_s}) must be >= "
+                f"protocol.min_rest_s ({self.min_rest_s})"
+            )
+
+
+# ---- events -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Action:
+    """A technician action: ``locked``, ``unlocked`` or ``abort``."""
+
+    action: str
+    actor: str = "technician"
+    t: float | None = None  # device time if known; else the last device time seen
+
+    @property
+    def kind(self) -> str:
+        if self.action not in ACTIONS:
+            raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
+        return self.action
+
+
+@dataclass(frozen=True)
+class Stillness:
+    """A stillness verdict at device time ``t``; ``still_for`` is the length of the current
+    still run (0 when moving)."""
+
+    t: float
+    still: bool
+    still_for: float = 0.0
+
+    @property
+    def kind(self) -> str:
+        return "still" if self.still else "moving"
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Device faults counted since the previous report."""
+
+    t: float
+    gaps: int = 0
+    crc_errors: int = 0
+    invalid: int = 0
+    kind: str = field(default="faults", init=False)
+
+    def __post_init__(self) -> None:
+        for key in ("gaps", "crc_errors", "invalid"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"faults.{key} must be an integer >= 0, got {v!r}")
+
+
+@dataclass(frozen=True)
+class DeviceLost:
+    t: float | None = None
+    detail: str = "device lost"
+    kind: str = field(default="device_lost", init=False)
+
+
+@dataclass(frozen=True)
+class DaemonStop:
+    t: float | None = None
+    detail: str = "daemon stopped"
+    kind: str = field(default="daemon_stop", init=False)
+
+
+@dataclass(frozen=True)
+class Tick:
+    t: float
+    kind: str = field(default="tick", init=False)
+
+
+Event = Action | Stillness | Faults | DeviceLost | DaemonStop | Tick
+
+
+@dataclass(frozen=True)
+class Transition:
+    """One state change, as stored and streamed."""
+
+    device_t: float | None
+    host_t: float
+    from_state: str
+    to_state: str
+    reason: str
+    actor: str
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+# ---- the machine --------------------------------------------------------------------------
+
+Outcome = tuple[str, str] | None  # (next state, reason) or None to stay
+Handler = Callable[["DatasetProtocol", Any], Outcome]
+
+
+class DatasetProtocol:
+    """The protocol of one dataset on ``plate``.  Not thread-safe: the daemon serializes."""
+
+    def __init__(self, plate: str, config: ProtocolConfig | None = None) -> None:
+        self.plate = plate
+        self.config = config or ProtocolConfig()
+        self.state = ARMED
+        self.reason = ""
+        self.transitions: list[Transition] = []
+        self.device_t: float | None = None  # last device time seen
+        self.entered_t: float | None = None  # device time of entering the current state
+        self.still = False
+        self.still_since: float | None = None
+        self.motion_seen = False
+        self.t_record_start: float | None = None
+        self.t_unlocked: float | None = None
+        self.t_locked_end: float | None = None
+        self.t_end: float | None = None
+        self.counts = {"gaps": 0, "crc_errors": 0, "invalid": 0}
+
+    # -- public API -----------------------------------------------------------------------
+
+    def allowed_actions(self) -> tuple[str, ...]:
+        return tuple(a for a in ACTIONS if (self.state, a) in TRANSITIONS)
+
+    def allows(self, kind: str) -> bool:
+        return (self.state, kind) in TRANSITIONS
+
+    @property
+    def recording(self) -> bool:
+        return self.state in RECORDING_STATES
+
+    @property
+    def terminal(self) -> bool:
+        return self.state in TERMINAL_STATES
+
+    def handle(self, event: Event, host_t: float) -> list[Transition]:
+        """Apply one event; returns the transitions made (empty if the state did not change).
+
+        Raises :class:`NotAllowed` (nothing changed) for a pair not in :data:`TRANSITIONS`,
+        ``ValueError`` (nothing changed) for malformed events or device time going back.
+        """
+        kind = event.kind
+        if kind not in EVENT_KINDS:
+            raise ValueError(f"unknown event kind {kind!r}; expected one of {EVENT_KINDS}")
+        handler = TRANSITIONS.get((self.state, kind))
+        if handler is None:
+            raise NotAllowed(self.state, kind, self.allowed_actions())
+        t = getattr(event, "t", None)
+        if t is not None and self.device_t is not None and t < self.device_t:
+            raise ValueError(
+                f"device time went back from {self.device_t} to {t} on event {kind!r}"
+            )
+        if t is not None:
+            self.device_t = float(t)
+            # An action before any device time was seen: its state starts at the first one.
+            if self.entered_t is None and self.state != ARMED:
+                self.entered_t = self.device_t
+            if self.t_record_start is None and self.recording:
+                self.t_record_start = self.device_t
+        outcome = handler(self, event)
+        if outcome is None:
+            return []
+        to_state, reason = outcome
+        actor = event.actor if isinstance(event, Action) else "daemon"
+        return [self._move(to_state, reason, actor, host_t)]
+
+    def action(self, action: str, host_t: float, actor: str = "technician") -> list[Transition]:
+        """Convenience for the API: a technician action at the last device time seen."""
+        if action not in ACTIONS:
+            raise ValueError(f"action must be one of {list(ACTIONS)}, got {action!r}")
+        return self.handle(Action(action, actor), host_t)
+
+    def rest_elapsed(self) -> float:
+        """Device seconds of qualifying rest in ``plate_start`` / ``plate_stop`` (else 0)."""
+        if self.state not in (PLATE_START, PLATE_STOP) or not self.still:
+            return 0.0
+        if self.still_since is None or self.entered_t is None or self.device_t is None:
+            return 0.0
+        return max(0.0, self.device_t - max(self.still_since, self.entered_t))
+
+    def rest_remaining(self) -> float:
+        return max(0.0, self.config.min_rest_s - self.rest_elapsed())
+
+    def next_action(self) -> str:
+        """What the technician should do now, in words, for the page."""
+        p = self.plate
+        s = self.state
+        if s == ARMED:
+            return f"Lock the IMU on plate {p}"
+        if s in (PLATE_START, PLATE_STOP):
+            if not self.still:
+                return "Hold still - waiting for rest"
+            return f"Hold still - {int(-(-self.rest_remaining() // 1))} s"
+        if s == READY:
+            return "Unlock and move"
+        if s == MOTION:
+            return f"Re-lock on plate {p}" if self.motion_seen else "Move the IMU"
+        if s == COMPLETE:
+            return "Dataset complete"
+        return f"Dataset {s}: {self.reason} - start a new dataset"
+
+    def snapshot(self) -> dict[str, Any]:
+        """The state as plain data (for the API, the event stream and storage)."""
+        return {
+            "plate": self.plate,
+            "state": self.state,
+            "reason": self.reason,
+            "next_action": self.next_action(),
+            "allowed_actions": list(self.allowed_actions()),
+            "recording": self.recording,
+            "device_t": self.device_t,
+            "still": self.still,
+            "rest_elapsed_s": self.rest_elapsed(),
+            "rest_remaining_s": self.rest_remaining()
+            if self.state in (PLATE_START, PLATE_STOP)
+            else None,
+            "motion_seen": self.motion_seen,
+            "t_record_start": self.t_record_start,
+            "t_unlocked": self.t_unlocked,
+            "t_locked_end": self.t_locked_end,
+            "t_end": self.t_end,
+            "counts": dict(self.counts),
+            "transitions": [tr.to_dict() for tr in self.transitions],
+        }
+
+    # -- internals ------------------------------------------------------------------------
+
+    def _move(self, to_state: str, reason: str, actor: str, host_t: float) -> Transition:
+        tr = Transition(self.device_t, float(host_t), self.state, to_state, reason, actor)
+        self.transitions.append(tr)
+        self.state = to_state
+        self.entered_t = self.device_t
+        if to_state in TERMINAL_STATES:
+            self.reason = reason
+            self.t_end = self.device_t
+        return tr
+
+    def _verdict(self, ev: Stillness) -> None:
+        if ev.still:
+            since = ev.t - max(0.0, float(ev.still_for))
+            # Keep the earliest start of an unbroken still run.
+            self.still_since = since if not self.still or self.still_since is None else min(
+                self.still_since, since
+            )
+            self.still = True
+        else:
+            self.still = False
+            self.still_since = None
+
+    def _rest_timeout(self) -> Outcome:
+        if self.entered_t is not None and self.device_t is not None:
+            waited = self.device_t - self.entered_t
+            if waited > self.config.rest_timeout_s and self.rest_elapsed() < self.config.min_rest_s:
+                where = "after locking" if self.state == PLATE_START else "after re-locking"
+                return REJECTED, (
+                    f"never came to rest: no {self.config.min_rest_s:g} s of stillness within "
+                    f"{self.config.rest_timeout_s:g} s {where} on plate {self.plate}"
+                )
+        return None
+
+    def _motion_limits(self) -> Outcome:
+        if self.t_unlocked is None or self.device_t is None:
+            return None
+        dt = self.device_t - self.t_unlocked
+        if not self.motion_seen and dt > self.config.no_motion_timeout_s:
+            return REJECTED, (
+                f"no motion seen within {self.config.no_motion_timeout_s:g} s after 'unlocked'"
+            )
+        if dt > self.config.max_motion_s:
+            return REJECTED, (
+                f"motion longer than the maximum {self.config.max_motion_s:g} s "
+                "(paper's small-error assumption); re-lock sooner"
+            )
+        return None
+
+    # Handlers: each returns (next state, reason) or None to stay.
+
+    def _h_lock_armed(self, ev: Action) -> Outcome:
+        self.t_record_start = self.device_t
+        return PLATE_START, f"locked on plate {self.plate} by {ev.actor}"
+
+    def _h_abort(self, ev: Action) -> Outcome:
+        return ABORTED, f"aborted by {ev.actor}"
+
+    def _h_verdict_armed(self, ev: Stillness) -> Outcome:
+        self._verdict(ev)
+        return None
+
+    def _h_verdict_rest(self, ev: Stillness) -> Outcome:
+        self._verdict(ev)
+        if self.rest_elapsed() >= self.config.min_rest_s:
+            if self.state == PLATE_START:
+                return READY, f"start rest of {self.config.min_rest_s:g} s satisfied"
+            return COMPLETE, f"end rest of {self.config.min_rest_s:g} s satisfied"
+        return self._rest_timeout()
+
+    def _h_tick_rest(self, ev: Tick) -> Outcome:
+        return self._rest_timeout()
+
+    def _h_still_ready(self, ev: Stillness) -> Outcome:
+        self._verdict(ev)
+        return None
+
+    def _h_moving_ready(self, ev: Stillness) -> Outcome:
+        self._verdict(ev)
+        return REJECTED, "moved after the start rest was satisfied but before 'unlocked'"
+
+    def _h_unlock(self, ev: Action) -> Outcome:
+        self.t_unlocked = self.device_t
+        self.motion_seen = False
+        return MOTION, f"unlocked by {ev.actor}"
+
+    def _h_verdict_motion(self, ev: Stillness) -> Outcome:
+        self._verdict(ev)
+        if not ev.still:
+            self.motion_seen = True
+        return self._motion_limits()
+
+    def _h_tick_motion(self, ev: Tick) -> Outcome:
+        return self._motion_limits()
+
+    def _h_lock_motion(self, ev: Action) -> Outcome:
+        limits = self._motion_limits()
+        if limits is not None:
+            return limits
+        if not self.motion_seen:
+            return REJECTED, "no motion seen after 'unlocked' before 'locked'"
+        if not self.still:
+            return REJECTED, "'locked' declared while still moving"
+        self.t_locked_end = self.device_t
+        return PLATE_STOP, f"re-locked on plate {self.plate} by {ev.actor}"
+
+    def _h_tick_idle(self, ev: Tick) -> Outcome:
+        return None
+
+    def _h_faults_armed(self, ev: Faults) -> Outcome:
+        return None  # not recording yet: faults before "locked" do not count
+
+    def _h_faults(self, ev: Faults) -> Outcome:
+        self.counts["gaps"] += ev.gaps
+        self.counts["crc_errors"] += ev.crc_errors
+        self.counts["invalid"] += ev.invalid
+        limits = (
+            ("gaps", "sample gaps", self.config.max_gaps),
+            ("crc_errors", "CRC errors", self.config.max_crc_errors),
+            ("invalid", "status-invalid samples", self.config.max_invalid),
+        )
+        for key, words, limit in limits:
+            if self.counts[key] > limit:
+                return REJECTED, (
+                    f"{self.counts[key]} {words} inside the dataset exceed the limit of {limit}"
+                )
+        return None
+
+    def _h_lost(self, ev: DeviceLost) -> Outcome:
+        return INTERRUPTED, ev.detail or "device lost"
+
+    def _h_stop(self, ev: DaemonStop) -> Outcome:
+        return INTERRUPTED, ev.detail or "daemon stopped"
+
+
+P = DatasetProtocol
+# The one explicit transition table.  A missing pair is forbidden (NotAllowed, nothing changes).
+TRANSITIONS: dict[tuple[str, str], Handler] = {
+    (ARMED, "locked"): P._h_lock_armed,
+    (ARMED, "abort"): P._h_abort,
+    (ARMED, "still"): P._h_verdict_armed,
+    (ARMED, "moving"): P._h_verdict_armed,
+    (ARMED, "faults"): P._h_faults_armed,
+    (ARMED, "device_lost"): P._h_lost,
+    (ARMED, "daemon_stop"): P._h_stop,
+    (ARMED, "tick"): P._h_tick_idle,
+    (PLATE_START, "abort"): P._h_abort,
+    (PLATE_START, "still"): P._h_verdict_rest,
+    (PLATE_START, "moving"): P._h_verdict_rest,
+    (PLATE_START, "faults"): P._h_faults,
+    (PLATE_START, "device_lost"): P._h_lost,
+    (PLATE_START, "daemon_stop"): P._h_stop,
+    (PLATE_START, "tick"): P._h_tick_rest,
+    (READY, "unlocked"): P._h_unlock,
+    (READY, "abort"): P._h_abort,
+    (READY, "still"): P._h_still_ready,
+    (READY, "moving"): P._h_moving_ready,
+    (READY, "faults"): P._h_faults,
+    (READY, "device_lost"): P._h_lost,
+    (READY, "daemon_stop"): P._h_stop,
+    (READY, "tick"): P._h_tick_idle,
+    (MOTION, "locked"): P._h_lock_motion,
+    (MOTION, "abort"): P._h_abort,
+    (MOTION, "still"): P._h_verdict_motion,
+    (MOTION, "moving"): P._h_verdict_motion,
+    (MOTION, "faults"): P._h_faults,
+    (MOTION, "device_lost"): P._h_lost,
+    (MOTION, "daemon_stop"): P._h_stop,
+    (MOTION, "tick"): P._h_tick_motion,
+    (PLATE_STOP, "abort"): P._h_abort,
+    (PLATE_STOP, "still"): P._h_verdict_rest,
+    (PLATE_STOP, "moving"): P._h_verdict_rest,
+    (PLATE_STOP, "faults"): P._h_faults,
+    (PLATE_STOP, "device_lost"): P._h_lost,
+    (PLATE_STOP, "daemon_stop"): P._h_stop,
+    (PLATE_STOP, "tick"): P._h_tick_rest,
+    # Terminal states accept nothing.
+}
+del P

@@ -1,0 +1,138 @@
+"""Daemon settings: one pydantic-settings class.
+
+Precedence (highest first): explicit overrides (command-line options) > environment
+(``BENCHD_*``, e.g. ``BENCHD_DATABASE_URL``) > TOML file (``--config FILE``) > defaults.
+Defaults give a fresh clone a simulated bench with SQLite under ``./var``.
+"""
+
+from __future__ import annotations
+
+import contextvars
+import secrets
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import Field, field_validator
+from pydantic_settings import (
+    BaseSettings,
+    PydanticBaseSettingsSource,
+    SettingsConfigDict,
+    TomlConfigSettingsSource,
+)
+
+# The TOML file of the current load_settings() call (a class-level source needs it).
+_TOML_FILE: contextvars.ContextVar[Path | None] = contextvars.ContextVar(
+    "benchd_toml", default=None
+)
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="BENCHD_", extra="forbid", frozen=True)
+
+    # --- device --------------------------------------------------------------------------
+    device_url: str | None = Field(
+        None, description="driver URL (serial://, can://, replay://, sim://); None = simulated"
+    )
+    sim_format: Literal["kvh1750", "fogq"] = "kvh1750"
+    sim_rate_hz: float = Field(200.0, gt=0, le=4000)
+    sim_speed: float = Field(1.0, gt=0, le=1000, description="simulated clock acceleration")
+    sim_seed: int = 0
+    sim_plan: str = "standard"
+    # --- storage -------------------------------------------------------------------------
+    data_dir: Path = Path("var")
+    database_url: str | None = Field(None, description="None = sqlite file under data_dir")
+    # --- server --------------------------------------------------------------------------
+    host: str = "127.0.0.1"
+    port: int = Field(8765, ge=0, le=65535)
+    token: str | None = Field(None, description="bearer token for POSTs; None = random")
+    cors_origins: list[str] = Field(default_factory=list)
+    # --- protocol limits (device time, seconds; counts) -----------------------------------
+    min_rest_s: float = Field(5.0, gt=0)
+    max_motion_s: float = Field(60.0, gt=0)
+    no_motion_timeout_s: float = Field(15.0, gt=0)
+    rest_timeout_s: float = Field(60.0, gt=0)
+    max_gaps: int = Field(0, ge=0)
+    max_crc_errors: int = Field(0, ge=0)
+    max_invalid: int = Field(0, ge=0)
+    # --- live stream ---------------------------------------------------------------------
+    live_rate_hz: float = Field(20.0, gt=0, le=200)
+    sse_queue: int = Field(256, ge=8, description="events buffered per client before dropping")
+    ring_seconds: float = Field(600.0, gt=1)
+    # --- solve jobs ----------------------------------------------------------------------
+    solve_workers: int = Field(1, ge=1, le=16)
+    # --- certificate (ISO/IEC 17025 section 7.8) -----------------------------------------
+    lab_name: str = "IMU calibration laboratory"
+    lab_address: str = ""
+    customer: str = ""
+    authorised_by: str = ""
+
+    @field_validator("token")
+    @classmethod
+    def _token_length(cls, v: str | None) -> str | None:
+        if v is not None and len(v) < 8:
+            raise ValueError("token must have at least 8 characters")
+        return v
+
+    @classmethod
+    def settings_customise_sources(
+        cls,
+        settings_cls: type[BaseSettings],
+        init_settings: PydanticBaseSettingsSource,
+        env_settings: PydanticBaseSettingsSource,
+        dotenv_settings: PydanticBaseSettingsSource,
+        file_secret_settings: PydanticBaseSettingsSource,
+    ) -> tuple[PydanticBaseSettingsSource, ...]:
+        sources: list[PydanticBaseSettingsSource] = [init_settings, env_settings]
+        toml = _TOML_FILE.get()
+        if toml is not None:
+            sources.append(TomlConfigSettingsSource(settings_cls, toml_file=toml))
+        return tuple(sources)
+
+    # --- derived -------------------------------------------------------------------------
+    @property
+    def resolved_database_url(self) -> str:
+        if self.database_url:
+            return self.database_url
+        return f"sqlite:///{(self.data_dir / 'benchd.sqlite').resolve()}"
+
+    @property
+    def resolved_device_url(self) -> str:
+        if self.device_url:
+            return self.device_url
+        return (
+            f"sim://?format={self.sim_format}&rate={self.sim_rate_hz:g}&plan={self.sim_plan}"
+            f"&speed={self.sim_speed:g}&seed={self.sim_seed}"
+        )
+
+    @property
+    def simulated(self) -> bool:
+        return self.resolved_device_url.startswith("sim://")
+
+    def protocol_limits(self) -> dict[str, float]:
+        return {
+            "min_rest_s": self.min_rest_s,
+            "max_motion_s": self.max_motion_s,
+            "no_motion_timeout_s": self.no_motion_timeout_s,
+            "rest_timeout_s": self.rest_timeout_s,
+            "max_gaps": self.max_gaps,
+            "max_crc_errors": self.max_crc_errors,
+            "max_invalid": self.max_invalid,
+        }
+
+
+def load_settings(config: Path | str | None = None, **overrides: Any) -> Settings:
+    """Settings from ``config`` (TOML), the environment and ``overrides`` (None values are
+    ignored, so unset command-line options fall through).  A random token if none is set."""
+    if config is not None:
+        config = Path(config)
+        if not config.is_file():
+            raise ValueError(f"--config {config}: no such file")
+    given = {k: v for k, v in overrides.items() if v is not None}
+    reset = _TOML_FILE.set(config)
+    try:
+        s = Settings(**given)
+    finally:
+        _TOML_FILE.reset(reset)
+    if s.token is None:
+        s = s.model_copy(update={"token": secrets.token_urlsafe(24)})
+    return s

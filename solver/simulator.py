@@ -1,0 +1,331 @@
+"""Simulated plate-to-plate datasets and campaigns: exact truth, inverted calibration, noise.
+
+Truth (stationary site, rotation about the measurement point, no transport rate):
+    omega_ib_b = omega_nb_b + C_nb^T omega_ie_n,      f_b = C_nb^T (-g_n)   (f^n = [0, 0, -g]).
+Increments are the exact integrals of these over each sample interval (Gauss-Legendre on
+every interval, split where the motion is only piecewise smooth).
+
+Raw outputs: white noise is added to the *true* samples, then the truth calibration is
+inverted (``Calibration.invert``), so ``truth.apply(raw)`` gives true + noise to rounding and
+the noise model holds exactly in the frame the navigation works in.  Optional Gauss-Markov
+bias instability is added the same way; optional quantization acts on the raw increments
+with the residual carried, so it never accumulates.
+
+The streaming device model :class:`SimulatedImu` (below) drives the simulated serial/CAN
+devices with the same truth and error chain.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.signal import lfilter
+
+from solver.campaign import SAMPLE_KINDS, TABLE1_NOISE, Campaign, Dataset, NoiseModel, Plate
+from solver.earth import Site
+from solver.model import Calibration
+from solver.motion import Rest, Segment, Trajectory
+from solver.plans import REST_S, get_plan, plan_plates
+from solver.rotation import exp_so3
+from solver.units import ARCSEC, DEG_PER_H, MM, PPM, UG
+
+DEFAULT_SITE = Site(latitude_deg=35.7, longitude_deg=51.4, height_m=1200.0)
+GL_NODES = 4  # per sample interval: relative quadrature error < 1e-15 up to ~3 rad/s at 100 Hz
+RATE_RANGE_HZ = (1.0, 10000.0)
+
+
+# --- truth ----------------------------------------------------------------------------------
+def true_imu(traj: Trajectory, site: Site, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact (omega_ib_b (N,3), f_b (N,3)) at times t (s from the trajectory start)."""
+    C, w = traj.state(t)
+    # C^T v for constant nav vectors: (C^T v)_i = sum_j C_ji v_j.
+    omega = w + np.einsum("nji,j->ni", C, site.omega_ie_n)
+    f = np.einsum("nji,j->ni", C, -site.g_n)
+    return omega, f
+
+
+def true_increments(
+    traj: Trajectory, site: Site, rate_hz: float, n: int, first: int = 0, nodes: int = GL_NODES
+) -> tuple[np.ndarray, np.ndarray]:
+    """Exact (dtheta (n,3), dv (n,3)) over ((first+j) h, (first+j+1) h], j = 0..n-1.
+
+    Interval edges are computed from integer indices, so a stream cut into chunks gets the
+    same numbers bit for bit.
+    """
+    h = 1.0 / rate_hz
+    x, wts = np.polynomial.legendre.leggauss(nodes)
+    j = np.arange(first, first + n, dtype=float)
+    a = j * h
+    b = (j + 1.0) * h
+    out = _gl(traj, site, a, b, x, wts)
+    # Intervals that straddle a breakpoint (integrand only C^1 there): integrate both parts.
+    for bp in traj.breakpoints:
+        k = int(np.floor(bp * rate_hz)) - first
+        for kk in (k - 1, k, k + 1):
+            if 0 <= kk < n and a[kk] < bp < b[kk] and min(bp - a[kk], b[kk] - bp) > 1e-12 * h:
+                left = _gl(traj, site, a[kk : kk + 1], np.array([bp]), x, wts)
+                right = _gl(traj, site, np.array([bp]), b[kk : kk + 1], x, wts)
+                out[kk] = left[0] + right[0]
+    return out[:, :3].copy(), out[:, 3:].copy()
+
+
+def _gl(traj: Trajectory, site: Site, a: np.ndarray, b: np.ndarray, x, wts) -> np.ndarray:
+    """Gauss-Legendre integral of [omega_ib_b, f_b] over each [a_i, b_i] -> (N, 6)."""
+    mid = 0.5 * (a + b)
+    half = 0.5 * (b - a)
+    t = (mid[:, None] + half[:, None] * x[None, :]).ravel()
+    om, f = true_imu(traj, site, t)
+    vals = np.concatenate([om, f], axis=1).reshape(a.shape[0], x.shape[0], 6)
+    return half[:, None] * np.einsum("k,nkc->nc", wts, vals)
+
+
+def true_samples(
+    traj: Trajectory, site: Site, kind: str, rate_hz: float, n: int, first: int = 0
+) -> tuple[np.ndarray, np.ndarray]:
+    """True samples of either kind (timing as in :mod:`solver.campaign`)."""
+    if kind == "rate":
+        t = np.arange(first, first + n, dtype=float) / rate_hz
+        return true_imu(traj, site, t)
+    return true_increments(traj, site, rate_hz, n, first)
+
+
+# --- sensor error options -------------------------------------------------------------------
+@dataclass(frozen=True)
+class BiasInstability:
+    """First-order Gauss-Markov bias (stationary sigma, correlation time), per axis."""
+
+    gyro_sigma: float  # rad/s
+    accel_sigma: float  # m/s^2
+    tau_s: float
+
+    def __post_init__(self) -> None:
+        if not (self.gyro_sigma >= 0 and self.accel_sigma >= 0 and self.tau_s > 0):
+            raise ValueError("BiasInstability: sigmas must be >= 0 and tau_s > 0")
+
+
+@dataclass(frozen=True)
+class Quantization:
+    """Quantum of the raw increment outputs (increment kind only)."""
+
+    gyro_rad: float
+    accel_m_s: float
+
+    def __post_init__(self) -> None:
+        if not (self.gyro_rad > 0 and self.accel_m_s > 0):
+            raise ValueError("Quantization: quanta must be positive (rad, m/s)")
+
+
+class SensorErrors:
+    """Stateful noise/bias/quantization chain; draws in sample order so any chunking of the
+    same stream gives identical output."""
+
+    def __init__(
+        self,
+        truth: Calibration,
+        kind: str,
+        rate_hz: float,
+        noise: NoiseModel | None,
+        rng: np.random.Generator,
+        bias_instability: BiasInstability | None = None,
+        quantization: Quantization | None = None,
+    ) -> None:
+        check_kind_rate(kind, rate_hz)
+        if quantization is not None and kind != "increment":
+            raise ValueError("quantization applies to the 'increment' sample kind only")
+        self.truth, self.kind, self.rate_hz = truth, kind, float(rate_hz)
+        self.h = 1.0 / self.rate_hz
+        self.noise, self.bias_instability, self.quantization = noise, bias_instability, quantization
+        # Separate streams: adding an option never changes the white noise of a seed.
+        self._rng_white, self._rng_gm = rng.spawn(2)
+        per = np.sqrt(self.h) if kind == "increment" else np.sqrt(self.rate_hz)
+        self._sigma = (
+            np.zeros(6) if noise is None else np.repeat([noise.arw * per, noise.vrw * per], 3)
+        )
+        self._gm_state: np.ndarray | None = None
+        self._q_residual = np.zeros(6)
+
+    def apply(self, gyro_true: np.ndarray, accel_true: np.ndarray):
+        n = gyro_true.shape[0]
+        x = np.concatenate([gyro_true, accel_true], axis=1)
+        if self.noise is not None:
+            x = x + self._rng_white.standard_normal((n, 6)) * self._sigma
+        if self.bias_instability is not None:
+            x = x + self._gauss_markov(n) * (self.h if self.kind == "increment" else 1.0)
+        g, a = self.truth.invert(x[:, :3], x[:, 3:], self.kind, self.h)
+        if self.quantization is not None:
+            g, a = self._quantize(np.concatenate([g, a], axis=1))
+        return g, a
+
+    def _gauss_markov(self, n: int) -> np.ndarray:
+        bi = self.bias_instability
+        assert bi is not None
+        sig = np.repeat([bi.gyro_sigma, bi.accel_sigma], 3)
+        phi = np.exp(-self.h / bi.tau_s)
+        if self._gm_state is None:  # start in the stationary distribution
+            self._gm_state = self._rng_gm.standard_normal(6) * sig
+        drive = self._rng_gm.standard_normal((n, 6)) * (np.sqrt(1.0 - phi * phi) * sig)
+        # b_k = phi b_{k-1} + drive_k, with b_{-1} the carried state.
+        out, _ = lfilter([1.0], [1.0, -phi], drive, axis=0, zi=(phi * self._gm_state)[None, :])
+        self._gm_state = out[-1].copy()
+        return out
+
+    def _quantize(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        q = self.quantization
+        assert q is not None
+        quantum = np.repeat([q.gyro_rad, q.accel_m_s], 3)
+        c = self._q_residual + np.cumsum(raw, axis=0)
+        counts = np.round(c / quantum)
+        out = np.diff(np.vstack([np.zeros((1, 6)), counts]), axis=0) * quantum
+        self._q_residual = c[-1] - counts[-1] * quantum  # carried, |residual| <= quantum/2
+        return out[:, :3], out[:, 3:]
+
+
+def check_kind_rate(kind: str, rate_hz: float) -> None:
+    if kind not in SAMPLE_KINDS:
+        raise ValueError(f"sample kind {kind!r}: allowed {list(SAMPLE_KINDS)}")
+    lo, hi = RATE_RANGE_HZ
+    if not (np.isfinite(rate_hz) and lo <= rate_hz <= hi):
+        raise ValueError(f"sample rate {rate_hz!r} Hz: allowed {lo:g} to {hi:g} Hz")
+
+
+# --- datasets -------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class DatasetInfo:
+    """Truth behind one simulated dataset."""
+
+    name: str
+    plate: str
+    plate_error: np.ndarray  # rad, the IMU sits at exp([eps x]) C_plate at start and end
+    C_start: np.ndarray  # true C_nb at t = 0
+    C_end: np.ndarray  # true C_nb at the end (== C_start for a closed motion)
+    trajectory: Trajectory
+    motion: str = ""
+
+
+def n_samples(duration: float, kind: str, rate_hz: float) -> int:
+    """Rows covering ``duration``: rate kind t = 0..(N-1)h, increment kind (0, N h]."""
+    m = int(np.ceil(duration * rate_hz - 1e-6))
+    return m + 1 if kind == "rate" else m
+
+
+def simulate_dataset(
+    name: str,
+    plate: Plate,
+    motion: Sequence[Segment],
+    site: Site,
+    truth: Calibration,
+    kind: str,
+    rate_hz: float,
+    noise: NoiseModel | None,
+    rng: np.random.Generator,
+    rest_s: float = REST_S,
+    bias_instability: BiasInstability | None = None,
+    quantization: Quantization | None = None,
+    motion_name: str = "",
+) -> tuple[Dataset, DatasetInfo]:
+    """One dataset: rest ``rest_s``, ``motion``, rest ``rest_s``, starting on ``plate`` with a
+    plate repeatability error eps ~ N(0, plate_sigma^2 I) shared by start and end."""
+    check_kind_rate(kind, rate_hz)
+    rng_plate, rng_sensor = rng.spawn(2)
+    sigma_p = 0.0 if noise is None else noise.plate_sigma
+    eps = rng_plate.standard_normal(3) * sigma_p
+    C0 = exp_so3(eps) @ plate.C_nb
+    traj = Trajectory(C0, (Rest(rest_s), *motion, Rest(rest_s)))
+    n = n_samples(traj.duration, kind, rate_hz)
+    g_true, a_true = true_samples(traj, site, kind, rate_hz, n)
+    errs = SensorErrors(truth, kind, rate_hz, noise, rng_sensor, bias_instability, quantization)
+    g_raw, a_raw = errs.apply(g_true, a_true)
+    ds = Dataset(name=name, plate=plate.name, kind=kind, rate_hz=float(rate_hz),
+                 gyro=g_raw, accel=a_raw)
+    info = DatasetInfo(name, plate.name, eps, C0, traj.C_end, traj, motion_name)
+    return ds, info
+
+
+# --- truth calibration ----------------------------------------------------------------------
+def default_truth(rng: np.random.Generator) -> Calibration:
+    """Nominal plus injected errors of random sign: scale 100-400 ppm, misalignment 20-40",
+    gyro bias 0.05 deg/h, gyro quadratic 1e-6 s/rad, accel bias 500 ug, lever arm 3 cm."""
+
+    def sign(k: int) -> np.ndarray:
+        return rng.choice([-1.0, 1.0], size=k)
+
+    def mis() -> np.ndarray:
+        M = np.zeros((3, 3))
+        off = ~np.eye(3, dtype=bool)
+        M[off] = sign(6) * rng.uniform(20.0, 40.0, 6) * ARCSEC
+        return M
+
+    Mg = np.eye(3) + np.diag(sign(3) * rng.uniform(100.0, 400.0, 3) * PPM) + mis()
+    Ma = np.eye(3) + np.diag(sign(3) * rng.uniform(100.0, 400.0, 3) * PPM) + mis()
+    return Calibration.from_parts(
+        Mg,
+        sign(3) * 0.05 * DEG_PER_H,
+        sign(3) * 1e-6,
+        Ma,
+        sign(3) * 500.0 * UG,
+        sign(3) * 30.0 * MM,
+    )
+
+
+# --- campaigns ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SimulatedCampaign:
+    campaign: Campaign
+    truth: Calibration
+    infos: tuple[DatasetInfo, ...]
+    plan: str
+
+
+def simulate_campaign(
+    plan: str = "standard",
+    seed: int = 0,
+    rate_hz: float = 100.0,
+    kind: str = "rate",
+    noise: NoiseModel | None = TABLE1_NOISE,
+    truth: Calibration | None = None,
+    initial: Calibration | None = None,
+    site: Site | None = None,
+    imu_serial: str = "SIM-0001",
+    imu_model: str = "benchd-sim FOG/Q-Flex",
+    rest_s: float = REST_S,
+    bias_instability: BiasInstability | None = None,
+    quantization: Quantization | None = None,
+    declared_noise: NoiseModel | None = None,
+) -> SimulatedCampaign:
+    """A whole simulated campaign, deterministic for ``seed``.
+
+    ``noise=None`` gives noise-free data (and no plate error).  The campaign's declared noise
+    model (what the estimator weights with) is ``declared_noise``, else ``noise``, else Table 1
+    so that default weights stay finite on noise-free data.
+    """
+    check_kind_rate(kind, rate_hz)
+    datasets_plan = get_plan(plan)
+    site = DEFAULT_SITE if site is None else site
+    ss = np.random.SeedSequence(int(seed))
+    ss_truth, *ss_ds = ss.spawn(1 + len(datasets_plan))
+    if truth is None:
+        truth = default_truth(np.random.default_rng(ss_truth))
+    datasets, infos = [], []
+    for i, (dp, s) in enumerate(zip(datasets_plan, ss_ds, strict=True)):
+        ds, info = simulate_dataset(
+            f"ds{i + 1:02d}.csv", dp.plate, dp.motion, site, truth, kind, rate_hz, noise,
+            np.random.default_rng(s), rest_s, bias_instability, quantization, dp.name,
+        )
+        datasets.append(ds)
+        infos.append(info)
+    if declared_noise is None:
+        declared_noise = noise if noise is not None else TABLE1_NOISE
+    camp = Campaign(
+        imu_serial=imu_serial,
+        imu_model=imu_model,
+        site=site,
+        sample_kind=kind,
+        sample_rate_hz=float(rate_hz),
+        plates=plan_plates(datasets_plan),
+        noise=declared_noise,
+        initial_calibration=Calibration.nominal() if initial is None else initial,
+        datasets=tuple(datasets),
+    )
+    return SimulatedCampaign(camp, truth, tuple(infos), plan)

@@ -1,0 +1,119 @@
+// Charts, all drawn by uPlot (loaded as the global `uPlot` from web/node_modules).
+//
+// LiveTraces keeps the last `windowS` seconds of three traces and redraws at most once per
+// animation frame, however fast events arrive, so the page never falls behind the stream.
+
+const COLORS = ["#d62728", "#2a9d3a", "#1f5fbf", "#9467bd", "#ff7f0e", "#17becf"];
+
+function widthOf(el) {
+  return Math.max(240, Math.floor(el.clientWidth || el.parentElement?.clientWidth || 320));
+}
+
+// Keeps a chart as wide as its box (laptop and tablet, portrait and landscape).
+function autoSize(plot, el, height) {
+  const ro = new ResizeObserver(() => plot.setSize({ width: widthOf(el), height }));
+  ro.observe(el);
+  return ro;
+}
+
+export class LiveTraces {
+  constructor(el, names, { windowS = 20, height = 170 } = {}) {
+    this.windowS = windowS;
+    this.t = [];
+    this.y = names.map(() => []);
+    this.pending = false;
+    this.updates = 0; // redraws done
+    this.lastPlottedT = null;
+    this.lastReceivedT = null;
+    const opts = {
+      width: widthOf(el),
+      height,
+      scales: { x: { time: false } },
+      legend: { live: false },
+      cursor: { show: false },
+      series: [{ label: "t [s]" }, ...names.map((n, i) => ({ label: n, stroke: COLORS[i], width: 1.5 }))],
+      axes: [{ label: "device time [s]", size: 40 }, { size: 60 }],
+    };
+    this.plot = new window.uPlot(opts, [this.t, ...this.y], el);
+    autoSize(this.plot, el, height);
+  }
+
+  // t: device times [s]; rows: [[a, b, c], ...] in display units.
+  push(t, rows) {
+    for (let k = 0; k < t.length; k++) {
+      if (this.lastReceivedT != null && t[k] < this.lastReceivedT) this.clear(); // device restarted
+      this.t.push(t[k]);
+      for (let i = 0; i < this.y.length; i++) this.y[i].push(rows[k][i]);
+      this.lastReceivedT = t[k];
+    }
+    if (!this.pending) {
+      this.pending = true;
+      requestAnimationFrame(() => this.draw());
+    }
+  }
+
+  clear() {
+    this.t.length = 0;
+    this.y.forEach((s) => (s.length = 0));
+    this.lastReceivedT = null;
+  }
+
+  draw() {
+    this.pending = false;
+    const n = this.t.length;
+    if (!n) return;
+    const cut = this.t[n - 1] - this.windowS;
+    let k = 0;
+    while (k < n && this.t[k] < cut) k++;
+    if (k) {
+      this.t.splice(0, k);
+      this.y.forEach((s) => s.splice(0, k));
+    }
+    this.plot.setData([this.t, ...this.y]);
+    this.updates++;
+    this.lastPlottedT = this.t[this.t.length - 1];
+  }
+}
+
+// A static line chart: x values and several named series.
+export function lineChart(el, x, series, { xLabel = "", yLabel = "", height = 200, title = "" } = {}) {
+  el.replaceChildren();
+  const plot = new window.uPlot(
+    {
+      title,
+      width: widthOf(el),
+      height,
+      scales: { x: { time: false } },
+      series: [{ label: xLabel }, ...series.map((s, i) => ({ label: s.label, stroke: COLORS[i % COLORS.length], width: 1.5 }))],
+      axes: [{ label: xLabel, size: 40 }, { label: yLabel, size: 70 }],
+    },
+    [x, ...series.map((s) => s.values)],
+    el,
+  );
+  autoSize(plot, el, height);
+  return plot;
+}
+
+// Paired bars (before / after) per dataset index.
+export function pairedBars(el, labels, before, after, { yLabel = "", height = 220 } = {}) {
+  el.replaceChildren();
+  const x = labels.map((_, i) => i + 1);
+  const bars = window.uPlot.paths.bars;
+  const plot = new window.uPlot(
+    {
+      width: widthOf(el),
+      height,
+      scales: { x: { time: false, range: [0.5, labels.length + 0.5] } },
+      series: [
+        { label: "dataset", value: (u, v) => (v == null ? "—" : labels[v - 1] ?? v) },
+        { label: "before", stroke: "#b5651d", fill: "#e8a86a", paths: bars({ size: [0.4, 40], align: -1 }), points: { show: false } },
+        { label: "after", stroke: "#1f5fbf", fill: "#7fa8e8", paths: bars({ size: [0.4, 40], align: 1 }), points: { show: false } },
+      ],
+      axes: [{ label: "dataset", size: 40, incrs: [1, 2, 5, 10] }, { label: yLabel, size: 70 }],
+    },
+    [x, before, after],
+    el,
+  );
+  autoSize(plot, el, height);
+  return plot;
+}

@@ -26,8 +26,8 @@ from scipy.signal import lfilter
 from solver.campaign import SAMPLE_KINDS, TABLE1_NOISE, Campaign, Dataset, NoiseModel, Plate
 from solver.earth import Site
 from solver.model import Calibration
-from solver.motion import Rest, Segment, Trajectory
-from solver.plans import REST_S, get_plan, plan_plates
+from solver.motion import Rest, Rotate, Segment, Trajectory
+from solver.plans import PLATES, REST_S, DatasetPlan, get_plan, plan_plates
 from solver.rotation import exp_so3
 from solver.units import ARCSEC, DEG_PER_H, MM, PPM, UG
 
@@ -148,6 +148,8 @@ class SensorErrors:
 
     def apply(self, gyro_true: np.ndarray, accel_true: np.ndarray):
         n = gyro_true.shape[0]
+        if n == 0:
+            return np.zeros((0, 3)), np.zeros((0, 3))
         x = np.concatenate([gyro_true, accel_true], axis=1)
         if self.noise is not None:
             x = x + self._rng_white.standard_normal((n, 6)) * self._sigma
@@ -329,3 +331,145 @@ def simulate_campaign(
         datasets=tuple(datasets),
     )
     return SimulatedCampaign(camp, truth, tuple(infos), plan)
+
+
+# --- streaming device -----------------------------------------------------------------------
+class SimulatedImu:
+    """The IMU behind the simulated serial/CAN devices: pure, driven by the caller (no clock).
+
+    It starts at rest on the plate of the plan's first dataset.  ``sit(plate)`` puts it at
+    rest on a plate (new plate error), ``start_motion()`` runs the next motion the plan has
+    for the current plate (ending back on the plate, then resting), ``move_now()`` is an
+    unrequested 1-degree there-and-back bump.  ``generate(n)`` returns n raw SI samples of its
+    kind and advances ``device_time`` by n/rate_hz; the output does not depend on how a stream
+    is cut into chunks (truth from integer sample indices, noise drawn in sample order).
+    """
+
+    BUMP_ANGLE = np.radians(1.0)
+    BUMP_S = 0.5  # each way
+
+    def __init__(
+        self,
+        site: Site | None = None,
+        truth: Calibration | None = None,
+        kind: str = "rate",
+        rate_hz: float = 1000.0,
+        noise: NoiseModel | None = TABLE1_NOISE,
+        seed: int = 0,
+        plan: str = "standard",
+        bias_instability: BiasInstability | None = None,
+        quantization: Quantization | None = None,
+    ) -> None:
+        check_kind_rate(kind, rate_hz)
+        self.site = DEFAULT_SITE if site is None else site
+        self.kind, self.rate_hz, self.noise = kind, float(rate_hz), noise
+        self.plan: tuple[DatasetPlan, ...] = get_plan(plan)
+        self.plates: dict[str, Plate] = {**PLATES, **plan_plates(self.plan)}
+        s_truth, s_plate, s_sensor = np.random.SeedSequence(int(seed)).spawn(3)
+        self.truth = default_truth(np.random.default_rng(s_truth)) if truth is None else truth
+        self._rng_plate = np.random.default_rng(s_plate)
+        self._errors = SensorErrors(
+            self.truth, kind, rate_hz, noise, np.random.default_rng(s_sensor),
+            bias_instability, quantization,
+        )
+        self._k = 0  # samples generated so far
+        self._done = [False] * len(self.plan)
+        self._bumps = 0
+        self.round = 0  # completed passes through the plan
+        self._start(Trajectory(np.eye(3), ()), None)
+        self.sit(self.plan[0].plate.name)
+
+    # --- state ------------------------------------------------------------------------------
+    @property
+    def device_time(self) -> float:
+        return self._k / self.rate_hz
+
+    @property
+    def plate(self) -> str:
+        return self._plate
+
+    @property
+    def plate_error(self) -> np.ndarray:
+        return self._eps.copy()
+
+    @property
+    def moving(self) -> bool:
+        return (self._k - self._k0) / self.rate_hz < self._traj.duration - 1e-12
+
+    @property
+    def motion(self) -> str | None:
+        """Name of the current (or last, until the next sit) motion; None at plain rest."""
+        return self._motion
+
+    def expected_next(self) -> tuple[str, str]:
+        """(plate, motion name) of the next dataset the plan wants."""
+        i = self._next_index()
+        return self.plan[i].plate.name, self.plan[i].name
+
+    def _next_index(self, plate: str | None = None) -> int:
+        if all(self._done):
+            return 0 if plate is None or self.plan[0].plate.name == plate else -1
+        for i, (dp, done) in enumerate(zip(self.plan, self._done, strict=True)):
+            if not done and (plate is None or dp.plate.name == plate):
+                return i
+        return -1
+
+    def _require_still(self, action: str) -> None:
+        if self.moving:
+            end = self._k0 / self.rate_hz + self._traj.duration
+            raise RuntimeError(
+                f"cannot {action} while moving (motion {self._motion!r} runs until device "
+                f"time {end:.3f} s)"
+            )
+
+    # --- actions ----------------------------------------------------------------------------
+    def sit(self, plate: str) -> None:
+        """At rest on ``plate``, with a new plate-repeatability error."""
+        if plate not in self.plates:
+            raise ValueError(f"unknown plate {plate!r}; allowed plates: {sorted(self.plates)}")
+        self._require_still(f"sit on plate {plate!r}")
+        sigma = 0.0 if self.noise is None else self.noise.plate_sigma
+        self._eps = self._rng_plate.standard_normal(3) * sigma
+        self._plate = plate
+        self._C = exp_so3(self._eps) @ self.plates[plate].C_nb
+        self._start(Trajectory(self._C, ()), None)
+
+    def start_motion(self) -> str:
+        """Run the plan's next motion for the current plate; returns its name."""
+        self._require_still("start a motion")
+        if all(self._done):
+            self._done = [False] * len(self.plan)
+            self.round += 1
+        i = self._next_index(self._plate)
+        if i < 0:
+            plate, name = self.expected_next()
+            raise RuntimeError(
+                f"the plan has no pending motion for plate {self._plate!r}; it wants "
+                f"{name!r} on plate {plate!r} next"
+            )
+        self._done[i] = True
+        dp = self.plan[i]
+        self._start(Trajectory(self._C, dp.motion), dp.name)
+        return dp.name
+
+    def move_now(self) -> str:
+        """An unrequested bump: 1 degree about a body axis and back in 1 s."""
+        self._require_still("bump")
+        axis = "xyz"[self._bumps % 3]
+        self._bumps += 1
+        a, T = self.BUMP_ANGLE, self.BUMP_S
+        segs = (Rotate(axis, a, T), Rotate(axis, -a, T))
+        self._start(Trajectory(self._C, segs), f"bump-{axis}")
+        return f"bump-{axis}"
+
+    def _start(self, traj: Trajectory, name: str | None) -> None:
+        self._traj, self._k0, self._motion = traj, self._k, name
+
+    def generate(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Next n raw samples (gyro (n,3), accel (n,3)) of the IMU's kind, SI units."""
+        if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
+            raise ValueError(f"generate: n must be a non-negative integer, got {n!r}")
+        n = int(n)
+        g, a = true_samples(self._traj, self.site, self.kind, self.rate_hz, n, self._k - self._k0)
+        self._k += n
+        return self._errors.apply(g, a)

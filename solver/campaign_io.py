@@ -525,3 +525,17 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
             pass
         raise
     return path
+
+
+# Result files live in solver.report (they need the estimator's types); re-exported here
+# lazily so ``from solver.campaign_io import write_result`` works without an import cycle.
+_RESULT_API = ("write_result", "read_result", "result_to_dict", "result_from_dict",
+               "RESULT_FORMAT", "StoredResult")
+
+
+def __getattr__(name: str) -> Any:
+    if name in _RESULT_API:
+        from solver import report
+
+        return getattr(report, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

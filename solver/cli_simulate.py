@@ -1,0 +1,79 @@
+"""`benchd simulate`: write a simulated campaign directory plus ``truth.json``.
+
+    benchd simulate --out DIR [--seed N] [--rate HZ] [--kind rate|increment]
+                    [--plan standard] [--noise table1|none] [--truth FILE] [--overwrite]
+
+``truth.json`` is the simulator's true calibration as a bare CAL object, so it can be fed
+back with ``--truth``.  ``--truth`` also accepts a result file (its ``calibration``).
+Exit 0 on success, 2 with a one-line error on bad input (nothing is written then).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from collections.abc import Mapping
+from pathlib import Path
+
+from solver.campaign import TABLE1_NOISE
+from solver.campaign_io import CampaignError, load_json, parse_calibration, write_campaign
+from solver.model import Calibration
+
+TRUTH_FILE = "truth.json"
+NOISE_CHOICES = {"table1": TABLE1_NOISE, "none": None}
+
+
+def read_truth(path: str | Path) -> Calibration:
+    """A CAL JSON file, or any JSON object carrying one under ``calibration``."""
+    path = Path(path)
+    doc = load_json(path)
+    if isinstance(doc, Mapping) and "calibration" in doc and "gyro" not in doc:
+        return parse_calibration(doc["calibration"], f"{path}: calibration")
+    return parse_calibration(doc, str(path))
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--out", required=True, metavar="DIR", help="campaign directory to write")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--rate", type=float, default=100.0, metavar="HZ",
+                   help="sample rate in Hz (default 100)")
+    p.add_argument("--kind", choices=("rate", "increment"), default="rate",
+                   help="sample kind (default rate)")
+    p.add_argument("--plan", default="standard", help="dataset plan (default standard)")
+    p.add_argument("--noise", choices=tuple(NOISE_CHOICES), default="table1",
+                   help="sensor noise: paper Table 1 with a 1 arcsec plate, or none")
+    p.add_argument("--truth", metavar="FILE", help="true calibration (CAL JSON) to simulate")
+    p.add_argument("--overwrite", action="store_true", help="replace a non-empty DIR")
+
+
+def _fail(msg: str) -> int:
+    print(f"benchd simulate: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def run(args: argparse.Namespace) -> int:
+    from solver.simulator import simulate_campaign  # heavy import only when running
+
+    out = Path(args.out)
+    try:
+        truth = read_truth(args.truth) if args.truth else None
+        if out.exists() and (not out.is_dir() or any(out.iterdir())) and not args.overwrite:
+            raise CampaignError(f"{out}: exists and is not an empty directory "
+                                "(use --overwrite to replace it)")
+        t0 = time.perf_counter()
+        sim = simulate_campaign(plan=args.plan, seed=args.seed, rate_hz=args.rate,
+                                kind=args.kind, noise=NOISE_CHOICES[args.noise], truth=truth)
+        t1 = time.perf_counter()
+        write_campaign(out, sim.campaign, extra_files={TRUTH_FILE: sim.truth.to_dict()},
+                       overwrite=args.overwrite)
+    except (ValueError, OSError) as err:  # CampaignError is a ValueError
+        return _fail(str(err).splitlines()[0] if str(err) else type(err).__name__)
+    camp = sim.campaign
+    seconds = sum(ds.duration for ds in camp.datasets)
+    print(f"wrote {out}: {len(camp.datasets)} datasets ({seconds:.0f} s of {camp.sample_kind} "
+          f"samples at {camp.sample_rate_hz:g} Hz) over plates {sorted(camp.plates)}, "
+          f"plan {args.plan}, seed {args.seed}, noise {args.noise}; truth in {TRUTH_FILE} "
+          f"[simulated {t1 - t0:.1f} s, written {time.perf_counter() - t1:.1f} s]",
+          file=sys.stderr)
+    return 0

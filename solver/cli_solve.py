@@ -1,0 +1,101 @@
+"""`benchd solve`: solve a campaign directory, print the table, write the result file.
+
+    benchd solve DIR --out FILE [--mode gauss-newton|paper] [--velocity-only] [--quiet]
+
+Progress goes to stderr (one updating line on a terminal, throttled lines otherwise), the
+table to stdout.  Exit 0 when the solve completed (convergence is reported in the table and
+the result file), 2 with a one-line error naming the file/field on bad input; the result
+file is written atomically, so it never exists half-written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import TextIO
+
+from solver.campaign_io import CampaignError, campaign_digests, read_campaign
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("directory", metavar="DIR", help="campaign directory (campaign.json)")
+    p.add_argument("--out", required=True, metavar="FILE", help="result file to write (JSON)")
+    p.add_argument("--mode", choices=("gauss-newton", "paper"), default="gauss-newton",
+                   help="Gauss-Newton relinearization (default) or the paper's 1%% x 600 runs")
+    p.add_argument("--velocity-only", action="store_true",
+                   help="use end velocities only (DCM weight 0: plate attitude not trusted)")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+class ProgressLine:
+    """Progress on stderr: a single updating line on a terminal, else a line at most every
+    ``interval`` seconds (and whenever the iteration changes)."""
+
+    def __init__(self, stream: TextIO = sys.stderr, interval: float = 1.0) -> None:
+        self.stream = stream
+        self.tty = stream.isatty()
+        self.interval = interval
+        self.last_t = -float("inf")
+        self.last_head = ""
+        self.width = 0
+
+    def __call__(self, fraction: float, message: str) -> None:
+        text = f"[{100.0 * fraction:5.1f}%] {message}"
+        if self.tty:
+            pad = max(self.width - len(text), 0)
+            self.stream.write("\r" + text + " " * pad)
+            self.width = len(text)
+            self.stream.flush()
+            return
+        head = message.split(":", 1)[0]
+        now = time.monotonic()
+        if head != self.last_head or now - self.last_t >= self.interval or fraction >= 1.0:
+            self.stream.write(text + "\n")
+            self.stream.flush()
+            self.last_t, self.last_head = now, head
+
+    def done(self) -> None:
+        if self.tty and self.width:
+            self.stream.write("\n")
+            self.stream.flush()
+
+
+def _fail(msg: str) -> int:
+    print(f"benchd solve: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def run(args: argparse.Namespace) -> int:
+    from solver.estimator import SolveOptions, solve
+    from solver.report import format_table, write_result
+
+    out = Path(args.out)
+    if not out.parent.is_dir():
+        return _fail(f"--out {out}: directory {out.parent} does not exist")
+    if out.is_dir():
+        return _fail(f"--out {out}: is a directory, expected a result file name")
+    progress = None if args.quiet else ProgressLine()
+    try:
+        campaign = read_campaign(args.directory)
+        inputs = campaign_digests(args.directory)
+        options = SolveOptions(mode=args.mode, velocity_only=args.velocity_only)
+        t0 = time.perf_counter()
+        try:
+            result = solve(campaign, options, progress=progress)
+        finally:
+            if progress is not None:
+                progress.done()
+        elapsed = time.perf_counter() - t0
+        write_result(out, result, campaign, inputs=inputs)
+    except (CampaignError, ValueError, OSError) as err:
+        text = str(err).splitlines()[0] if str(err) else type(err).__name__
+        return _fail(text)
+    sys.stdout.write(format_table(result))
+    sys.stdout.flush()
+    print(f"solved {len(campaign.datasets)} datasets in {elapsed:.2f} s; result written to {out}",
+          file=sys.stderr)
+    if not result.converged:
+        print(f"benchd solve: warning: {result.message}", file=sys.stderr)
+    return 0

@@ -1,0 +1,379 @@
+"""Result files (``benchd-result/1``) and readable reports of a solve.
+
+Result file (contract, extend only)::
+
+    {"format": "benchd-result/1", "calibration": CAL, "sigma": CAL (1 sigma, SI, the sigma of
+     a scale factor in its scale slot), "chi2_dof": float, "iterations": int,
+     "converged": bool, "unobservable": [str, ...],
+     "residuals": {"before": [R, ...], "after": [R, ...]},
+     "history": {"names": [30 names], "values": [[30 SI values] per iteration]}}
+    R = {"file": str, "attitude_arcsec": [x, y, z], "velocity_m_s": [x, y, z]}
+
+Extensions written here: ``initial_calibration``, ``parameters`` (per parameter name, unit,
+initial, estimate, correction, sigma in human units), ``covariance`` ({names, values}, SI),
+``dof``, ``mode``, ``velocity_only``, ``message``, ``software`` {name, version},
+``campaign`` (IMU, sample kind and rate, dataset count) and ``inputs`` (files with sha256).
+Non-finite numbers are written as ``null`` (JSON has no NaN) and read back as NaN.
+
+The report functions accept a :class:`solver.estimator.SolveResult` or a :class:`StoredResult`
+read back from a file: both have the same attribute names.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from solver.campaign import Campaign
+from solver.campaign_io import CampaignError, json_bytes, load_json, write_bytes_atomic
+from solver.estimator import Residual
+from solver.model import (
+    AXES,
+    HUMAN_LABEL,
+    HUMAN_UNIT,
+    MIS_KEYS,
+    N_PARAMS,
+    PARAM_NAMES,
+    SCALE_INDEX,
+    Calibration,
+)
+from solver.units import MM
+
+RESULT_FORMAT = "benchd-result/1"
+
+
+# --- CAL <-> vector without value checks (a sigma CAL has scale slots near 0) -------------
+def vector_to_cal_dict(v: np.ndarray) -> dict[str, Any]:
+    """CAL layout of any 30-vector (same as ``Calibration.to_dict``)."""
+    v = np.asarray(v, dtype=float)
+    out: dict[str, Any] = {}
+    for off, triad, last in ((0, "gyro", "quadratic"), (15, "accel", "lever_arm")):
+        out[triad] = {
+            "scale": [float(v[off + 6 * i]) for i in range(3)],
+            "misalignment": {k: float(v[off + 5 * AXES.index(k[0]) + AXES.index(k[1])])
+                             for k in MIS_KEYS},
+            "bias": [float(v[off + 5 * i + 3]) for i in range(3)],
+            last: [float(v[off + 5 * i + 4]) for i in range(3)],
+        }
+    return out
+
+
+def _num(x: Any, where: str) -> float:
+    if x is None:
+        return math.nan  # written for a non-finite value
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        raise CampaignError(f"{where}: expected a number, got {x!r}")
+    return float(x)
+
+
+def cal_dict_to_vector(d: Any, where: str) -> np.ndarray:
+    """Inverse of :func:`vector_to_cal_dict`, naming the bad field."""
+    v = np.zeros(N_PARAMS)
+    for off, triad, last in ((0, "gyro", "quadratic"), (15, "accel", "lever_arm")):
+        t = d.get(triad) if isinstance(d, Mapping) else None
+        if not isinstance(t, Mapping):
+            raise CampaignError(f"{where}.{triad}: missing or not an object")
+        for key in ("scale", "bias", last):
+            arr = t.get(key)
+            if not isinstance(arr, list) or len(arr) != 3:
+                raise CampaignError(f"{where}.{triad}.{key}: expected a list of 3 numbers")
+            for i in range(3):
+                slot = {"scale": 6 * i, "bias": 5 * i + 3}.get(key, 5 * i + 4)
+                v[off + slot] = _num(arr[i], f"{where}.{triad}.{key}[{i}]")
+        mis = t.get("misalignment")
+        if not isinstance(mis, Mapping) or set(mis) != set(MIS_KEYS):
+            raise CampaignError(f"{where}.{triad}.misalignment: expected the keys "
+                                f"{list(MIS_KEYS)}")
+        for k in MIS_KEYS:
+            v[off + 5 * AXES.index(k[0]) + AXES.index(k[1])] = _num(
+                mis[k], f"{where}.{triad}.misalignment.{k}")
+    return v
+
+
+def human(v: np.ndarray) -> np.ndarray:
+    """Calibration vector in human units, scale factors as (S - 1) in ppm."""
+    h = np.array(v, dtype=float)
+    h[list(SCALE_INDEX)] -= 1.0
+    return h / HUMAN_UNIT
+
+
+def _finite_or_none(x: Any) -> Any:
+    """JSON has no NaN/inf: replace them by null, recursively."""
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, Mapping):
+        return {k: _finite_or_none(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_finite_or_none(v) for v in x]
+    return x
+
+
+def software() -> dict[str, str]:
+    try:
+        version = metadata.version("benchd")
+    except metadata.PackageNotFoundError:
+        version = "unknown"
+    return {"name": "benchd", "version": version}
+
+
+def _residuals(rs: Sequence[Residual]) -> list[dict[str, Any]]:
+    return [{"file": r.file, "attitude_arcsec": [float(x) for x in r.attitude_arcsec],
+             "velocity_m_s": [float(x) for x in r.velocity_m_s]} for r in rs]
+
+
+def result_to_dict(result: Any, campaign: Campaign,
+                   inputs: Sequence[Mapping[str, str]] | None = None) -> dict[str, Any]:
+    """The ``benchd-result/1`` document of a solve (see the module docstring)."""
+    k0 = np.asarray(result.initial.vector)
+    k1 = np.asarray(result.calibration.vector)
+    sigma = np.asarray(result.sigma, dtype=float)
+    h0, h1, hs = human(k0), human(k1), sigma / HUMAN_UNIT
+    doc: dict[str, Any] = {
+        "format": RESULT_FORMAT,
+        "calibration": result.calibration.to_dict(),
+        "sigma": vector_to_cal_dict(sigma),
+        "chi2_dof": float(result.chi2_dof),
+        "iterations": int(result.iterations),
+        "converged": bool(result.converged),
+        "unobservable": [str(s) for s in result.unobservable],
+        "residuals": {"before": _residuals(result.residuals_before),
+                      "after": _residuals(result.residuals_after)},
+        "history": {"names": list(PARAM_NAMES),
+                    "values": np.asarray(result.history, dtype=float).tolist()},
+        "initial_calibration": result.initial.to_dict(),
+        "parameters": [
+            {"name": PARAM_NAMES[i], "unit": HUMAN_LABEL[i], "initial": float(h0[i]),
+             "estimate": float(h1[i]), "correction": float(h1[i] - h0[i]),
+             "sigma": float(hs[i])}
+            for i in range(N_PARAMS)
+        ],
+        "covariance": {"names": list(PARAM_NAMES),
+                       "values": np.asarray(result.covariance, dtype=float).tolist()},
+        "dof": int(getattr(result, "dof", 0)),
+        "mode": str(result.mode),
+        "velocity_only": bool(result.velocity_only),
+        "message": str(result.message),
+        "software": software(),
+        "campaign": {"imu": {"serial": campaign.imu_serial, "model": campaign.imu_model},
+                     "sample_kind": campaign.sample_kind,
+                     "sample_rate_hz": float(campaign.sample_rate_hz),
+                     "datasets": len(campaign.datasets)},
+    }
+    if inputs is not None:
+        doc["inputs"] = [dict(x) for x in inputs]
+    return _finite_or_none(doc)
+
+
+def write_result(path: str | os.PathLike[str], result: Any, campaign: Campaign,
+                 inputs: Sequence[Mapping[str, str]] | None = None) -> Path:
+    """Write the result file atomically (temp file beside it, fsync, rename)."""
+    path = Path(path)
+    if not path.parent.is_dir():
+        raise CampaignError(f"{path}: directory {path.parent} does not exist")
+    if path.is_dir():
+        raise CampaignError(f"{path}: is a directory, expected a result file name")
+    return write_bytes_atomic(path, json_bytes(result_to_dict(result, campaign, inputs)))
+
+
+# --- reading back ---------------------------------------------------------------------------
+@dataclass(frozen=True)
+class StoredResult:
+    """A result file read back; attribute names as :class:`solver.estimator.SolveResult`."""
+
+    calibration: Calibration
+    initial: Calibration | None
+    sigma: np.ndarray
+    covariance: np.ndarray | None
+    chi2_dof: float
+    iterations: int
+    converged: bool
+    unobservable: tuple[str, ...]
+    history: np.ndarray
+    residuals_before: tuple[Residual, ...]
+    residuals_after: tuple[Residual, ...]
+    mode: str = "gauss-newton"
+    velocity_only: bool = False
+    message: str = ""
+    dof: int = 0
+    document: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
+
+    @property
+    def sigma_human(self) -> np.ndarray:
+        return self.sigma / HUMAN_UNIT
+
+
+def _read_residuals(x: Any, where: str) -> tuple[Residual, ...]:
+    if not isinstance(x, list):
+        raise CampaignError(f"{where}: expected a list of residuals")
+    out = []
+    for i, r in enumerate(x):
+        w = f"{where}[{i}]"
+        if not isinstance(r, Mapping) or not isinstance(r.get("file"), str):
+            raise CampaignError(f"{w}: expected an object with 'file', 'attitude_arcsec', "
+                                "'velocity_m_s'")
+        vecs = []
+        for key in ("attitude_arcsec", "velocity_m_s"):
+            arr = r.get(key)
+            if not isinstance(arr, list) or len(arr) != 3:
+                raise CampaignError(f"{w}.{key}: expected a list of 3 numbers")
+            vecs.append(np.array([_num(a, f"{w}.{key}") for a in arr]))
+        out.append(Residual(r["file"], vecs[0], vecs[1]))
+    return tuple(out)
+
+
+def _matrix(x: Any, where: str, shape1: int) -> np.ndarray:
+    vals = x.get("values") if isinstance(x, Mapping) else None
+    if not isinstance(vals, list):
+        raise CampaignError(f"{where}.values: expected a list of lists of {shape1} numbers")
+    try:
+        arr = np.array([[math.nan if a is None else a for a in row] for row in vals], dtype=float)
+    except (TypeError, ValueError):
+        raise CampaignError(f"{where}.values: expected numbers") from None
+    if arr.ndim != 2 or arr.shape[1] != shape1:
+        raise CampaignError(f"{where}.values: expected rows of {shape1} numbers")
+    return arr
+
+
+def result_from_dict(doc: Any, where: str = "result") -> StoredResult:
+    if not isinstance(doc, Mapping):
+        raise CampaignError(f"{where}: expected a JSON object")
+    if doc.get("format") != RESULT_FORMAT:
+        raise CampaignError(f"{where}.format: expected {RESULT_FORMAT!r}, got "
+                            f"{doc.get('format')!r}")
+    for key in ("calibration", "sigma", "chi2_dof", "iterations", "converged", "unobservable",
+                "residuals", "history"):
+        if key not in doc:
+            raise CampaignError(f"{where}.{key}: missing")
+    cal = Calibration(cal_dict_to_vector(doc["calibration"], f"{where}.calibration"))
+    init = (Calibration(cal_dict_to_vector(doc["initial_calibration"],
+                                           f"{where}.initial_calibration"))
+            if "initial_calibration" in doc else None)
+    iterations = doc["iterations"]
+    if isinstance(iterations, bool) or not isinstance(iterations, int) or iterations < 0:
+        raise CampaignError(f"{where}.iterations: expected a non-negative integer")
+    if not isinstance(doc["converged"], bool):
+        raise CampaignError(f"{where}.converged: expected true or false")
+    unobs = doc["unobservable"]
+    if not isinstance(unobs, list) or not all(isinstance(s, str) for s in unobs):
+        raise CampaignError(f"{where}.unobservable: expected a list of strings")
+    res = doc["residuals"]
+    if not isinstance(res, Mapping):
+        raise CampaignError(f"{where}.residuals: expected an object with 'before' and 'after'")
+    cov = (_matrix(doc["covariance"], f"{where}.covariance", N_PARAMS)
+           if "covariance" in doc else None)
+    return StoredResult(
+        calibration=cal,
+        initial=init,
+        sigma=cal_dict_to_vector(doc["sigma"], f"{where}.sigma"),
+        covariance=cov,
+        chi2_dof=_num(doc["chi2_dof"], f"{where}.chi2_dof"),
+        iterations=iterations,
+        converged=doc["converged"],
+        unobservable=tuple(unobs),
+        history=_matrix(doc["history"], f"{where}.history", N_PARAMS),
+        residuals_before=_read_residuals(res.get("before"), f"{where}.residuals.before"),
+        residuals_after=_read_residuals(res.get("after"), f"{where}.residuals.after"),
+        mode=str(doc.get("mode", "gauss-newton")),
+        velocity_only=bool(doc.get("velocity_only", False)),
+        message=str(doc.get("message", "")),
+        dof=int(doc.get("dof", 0) or 0),
+        document=doc,
+    )
+
+
+def read_result(path: str | os.PathLike[str]) -> StoredResult:
+    path = Path(path)
+    return result_from_dict(load_json(path), where=str(path))
+
+
+# --- readable reports -----------------------------------------------------------------------
+def _decimals(sigma: float) -> int:
+    """Enough decimals to show two significant digits of the 1 sigma."""
+    if not math.isfinite(sigma) or sigma <= 0.0:
+        return 4
+    return int(min(max(1 - math.floor(math.log10(sigma)), 1), 6))
+
+
+def _fmt(x: float, d: int, width: int) -> str:
+    return f"{x:>{width}.{d}f}" if math.isfinite(x) else f"{'n/a':>{width}}"
+
+
+def format_table(result: Any) -> str:
+    """Parameter table in human units, then warnings, residuals, chi2/dof and convergence."""
+    k1 = human(result.calibration.vector)
+    initial = getattr(result, "initial", None)
+    k0 = human(initial.vector) if initial is not None else np.full(N_PARAMS, math.nan)
+    hs = np.asarray(result.sigma, dtype=float) / HUMAN_UNIT
+    head = (f"{'parameter':<24} {'unit':<14} {'initial':>12} {'estimate':>12} "
+            f"{'correction':>12} {'1 sigma':>10}")
+    lines = [head, "-" * len(head)]
+    for i in range(N_PARAMS):
+        d = _decimals(hs[i])
+        lines.append(f"{PARAM_NAMES[i]:<24} {HUMAN_LABEL[i]:<14} {_fmt(k0[i], d, 12)} "
+                     f"{_fmt(k1[i], d, 12)} {_fmt(k1[i] - k0[i], d, 12)} {_fmt(hs[i], d, 10)}")
+    lines.append("")
+    if result.unobservable:
+        lines.append("observability warnings:")
+        lines += [f"  - {s}" for s in result.unobservable]
+    else:
+        lines.append("observability: every parameter observable")
+    lines += format_residuals(result)
+    dof = getattr(result, "dof", 0)
+    lines.append(f"chi2/dof: {result.chi2_dof:.3f}" + (f" (dof {dof})" if dof else ""))
+    mode = f"{result.mode}{', velocity only' if result.velocity_only else ''}"
+    lines.append(f"iterations: {result.iterations} ({mode})")
+    lines.append(f"converged: {'yes' if result.converged else 'NO'}"
+                 + (f" - {result.message}" if getattr(result, "message", "") else ""))
+    return "\n".join(lines) + "\n"
+
+
+def _rms(rs: Sequence[Residual]) -> tuple[float, float]:
+    if not rs:
+        return math.nan, math.nan
+    att = np.array([r.attitude_arcsec for r in rs], dtype=float)
+    vel = np.array([r.velocity_m_s for r in rs], dtype=float)
+    return float(np.sqrt(np.mean(att**2))), float(np.sqrt(np.mean(vel**2)) / MM)
+
+
+def format_residuals(result: Any) -> list[str]:
+    """End residual RMS (per axis over all datasets) before and after calibration."""
+    a0, v0 = _rms(result.residuals_before)
+    a1, v1 = _rms(result.residuals_after)
+    return [f"end residuals rms: attitude {a0:.4g} -> {a1:.4g} arcsec, "
+            f"velocity {v0:.4g} -> {v1:.4g} mm/s ({len(result.residuals_after)} datasets)"]
+
+
+def truth_z(result: Any, truth: Calibration) -> np.ndarray:
+    """(estimate - truth) / sigma per parameter."""
+    sigma = np.asarray(result.sigma, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return (result.calibration.vector - truth.vector) / sigma
+
+
+def format_truth_comparison(result: Any, truth: Calibration) -> str:
+    """Estimate against a known truth (simulations): error in human units and in sigma."""
+    t, e = human(truth.vector), human(result.calibration.vector)
+    hs = np.asarray(result.sigma, dtype=float) / HUMAN_UNIT
+    z = truth_z(result, truth)
+    head = (f"{'parameter':<24} {'unit':<14} {'truth':>12} {'estimate':>12} {'error':>12} "
+            f"{'1 sigma':>10} {'z':>7}")
+    lines = [head, "-" * len(head)]
+    for i in range(N_PARAMS):
+        d = _decimals(hs[i])
+        lines.append(f"{PARAM_NAMES[i]:<24} {HUMAN_LABEL[i]:<14} {_fmt(t[i], d, 12)} "
+                     f"{_fmt(e[i], d, 12)} {_fmt(e[i] - t[i], d, 12)} {_fmt(hs[i], d, 10)} "
+                     f"{z[i]:>7.2f}")
+    fin = z[np.isfinite(z)]
+    lines.append("")
+    if fin.size:
+        lines.append(f"z = (estimate - truth) / sigma: mean z^2 {np.mean(fin**2):.3f}, "
+                     f"max |z| {np.max(np.abs(fin)):.2f}, |z| > 3: {int(np.sum(np.abs(fin) > 3))}"
+                     f" of {fin.size}")
+    return "\n".join(lines) + "\n"

@@ -267,13 +267,17 @@ class Trajectory:
         C[:] = self.C_end
         if not self.segments:
             return C, w
-        k = np.searchsorted(self.bounds, t, side="right") - 1
-        k = np.clip(k, 0, len(self.segments))  # index len(segments): after the end, hold
+        m = len(self.segments)
+        k = np.clip(np.searchsorted(self.bounds, t, side="right") - 1, 0, m)
+        # t == duration (to rounding) belongs to the last segment, whose end rate may be
+        # nonzero (un-windowed sea); index m means strictly after the end: hold still.
+        k[(k == m) & (t <= self.duration * (1.0 + 1e-14) + 1e-14)] = m - 1
         for i, seg in enumerate(self.segments):
             sel = np.nonzero(k == i)[0]
             if sel.size == 0:
                 continue
-            R, wi = seg.evaluate(np.maximum(t[sel] - self.bounds[i], 0.0))
+            tau = np.clip(t[sel] - self.bounds[i], 0.0, seg.duration)
+            R, wi = seg.evaluate(tau)
             C[sel] = self._C0[i] @ R
             w[sel] = wi
         return C, w

@@ -38,7 +38,7 @@ not in the table is forbidden: :meth:`DatasetProtocol.handle` raises :class:`Not
 Rules (each rejection carries a reason in words)
 ------------------------------------------------
 * moved after the start rest was satisfied but before "unlocked" (``moving`` in ``ready``);
-* no motion seen within ``no_motion_timeout_s`` of "unlocked", or "locked" with no motion seen;
+* no motion seen within ``motion_start_timeout_s`` of "unlocked", or "locked" with no motion seen;
 * motion ("unlocked" to "locked") longer than ``max_motion_s`` (default 60 s, the paper's
   small-error assumption);
 * "locked" declared while the stillness detector still says moving;
@@ -94,14 +94,14 @@ class ProtocolConfig:
 
     min_rest_s: float = 5.0
     rest_timeout_s: float = 60.0
-    no_motion_timeout_s: float = 15.0
+    motion_start_timeout_s: float = 30.0
     max_motion_s: float = 60.0
     max_gaps: int = 0
     max_crc_errors: int = 0
     max_invalid: int = 0
 
     def __post_init__(self) -> None:
-        for name in ("min_rest_s", "rest_timeout_s", "no_motion_timeout_s", "max_motion_s"):
+        for name in ("min_rest_s", "rest_timeout_s", "motion_start_timeout_s", "max_motion_s"):
             v = getattr(self, name)
             if not v > 0:
                 raise ValueError(f"protocol.{name} must be > 0 seconds, got {v!r}")
@@ -374,9 +374,9 @@ class DatasetProtocol:
         if self.t_unlocked is None or self.device_t is None:
             return None
         dt = self.device_t - self.t_unlocked
-        if not self.motion_seen and dt > self.config.no_motion_timeout_s:
+        if not self.motion_seen and dt > self.config.motion_start_timeout_s:
             return REJECTED, (
-                f"no motion seen within {self.config.no_motion_timeout_s:g} s after 'unlocked'"
+                f"no motion seen within {self.config.motion_start_timeout_s:g} s after 'unlocked'"
             )
         if dt > self.config.max_motion_s:
             return REJECTED, (

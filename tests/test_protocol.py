@@ -214,7 +214,7 @@ def test_rule_moved_before_unlocked():
 
 
 def test_rule_no_motion_after_unlocked_timeout():
-    p = drive("ready", ProtocolConfig(no_motion_timeout_s=10.0))
+    p = drive("ready", ProtocolConfig(motion_start_timeout_s=10.0))
     p.handle(Action("unlocked"), 0)
     p.handle(Stillness(14.0, True, 9.0), 0)
     assert p.state == "motion"
@@ -231,7 +231,7 @@ def test_rule_locked_without_motion():
 
 
 def test_rule_motion_too_long():
-    p = drive("ready", ProtocolConfig(max_motion_s=20.0, no_motion_timeout_s=5.0))
+    p = drive("ready", ProtocolConfig(max_motion_s=20.0, motion_start_timeout_s=5.0))
     p.handle(Action("unlocked"), 0)
     p.handle(Stillness(6.0, False), 0)
     p.handle(Tick(24.9), 0)

@@ -1,0 +1,135 @@
+"""Database schema of the bench daemon: SQLAlchemy Core tables, portable SQLite/PostgreSQL.
+
+Times are unix seconds (float, host clock) in ``*_at`` columns and device seconds in
+``*_device_t`` columns.  Structured values (site, plates, noise model, calibration, counts,
+quality figures, options, results) are JSON columns: the campaign.json field names of
+:mod:`solver.campaign_io` are kept as they are, so export is a straight copy.
+
+Tables
+------
+``imus``         one row per IMU serial number.
+``campaigns``    IMU, site, plates, initial calibration, noise model, sample kind and rate,
+                 ``spec`` = the campaign.json document without ``datasets`` (extra keys kept).
+``datasets``     plate, protocol state and reason, fault counts, quality figures, sample file
+                 path, sample count, sha256 checksum of the sealed sample file.
+``transitions``  every protocol transition of a dataset (device time, host time, from, to,
+                 reason, actor), ordered by ``seq`` within the dataset.
+``solves``       status, progress, options, inputs (dataset ids + checksums), software
+                 version, result JSON, error.
+``audit``        every mutating action: time, actor, action, target, detail.
+"""
+
+from __future__ import annotations
+
+from sqlalchemy import (
+    JSON,
+    Column,
+    Float,
+    ForeignKey,
+    Index,
+    Integer,
+    MetaData,
+    String,
+    Table,
+    Text,
+    UniqueConstraint,
+)
+
+metadata = MetaData()
+
+imus = Table(
+    "imus",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    Column("serial", String(200), nullable=False, unique=True),
+    Column("model", String(200), nullable=False),
+    Column("created_at", Float, nullable=False),
+)
+
+campaigns = Table(
+    "campaigns",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    Column("imu_id", Integer, ForeignKey("imus.id"), nullable=False),
+    Column("name", String(200), nullable=False, default=""),
+    Column("site", JSON, nullable=False),
+    Column("plates", JSON, nullable=False),
+    Column("initial_calibration", JSON, nullable=False),
+    Column("noise", JSON, nullable=False),
+    Column("sample_kind", String(20), nullable=False),
+    Column("sample_rate_hz", Float, nullable=False),
+    Column("spec", JSON, nullable=False),
+    Column("created_at", Float, nullable=False),
+    Column("created_by", String(200), nullable=False),
+)
+
+datasets = Table(
+    "datasets",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    Column("campaign_id", Integer, ForeignKey("campaigns.id"), nullable=False),
+    Column("plate", String(200), nullable=False),
+    Column("state", String(20), nullable=False),
+    Column("reason", Text, nullable=False, default=""),
+    Column("counts", JSON, nullable=False),
+    Column("quality", JSON, nullable=False),
+    Column("sample_path", Text, nullable=True),
+    Column("n_samples", Integer, nullable=False, default=0),
+    Column("checksum", String(64), nullable=True),
+    Column("start_device_t", Float, nullable=True),
+    Column("end_device_t", Float, nullable=True),
+    Column("created_at", Float, nullable=False),
+    Column("updated_at", Float, nullable=False),
+    Column("sealed_at", Float, nullable=True),
+    Column("created_by", String(200), nullable=False),
+    Index("ix_datasets_campaign", "campaign_id"),
+    Index("ix_datasets_state", "state"),
+)
+
+transitions = Table(
+    "transitions",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    Column("dataset_id", Integer, ForeignKey("datasets.id"), nullable=False),
+    Column("seq", Integer, nullable=False),
+    Column("device_t", Float, nullable=True),
+    Column("host_t", Float, nullable=False),
+    Column("from_state", String(20), nullable=False),
+    Column("to_state", String(20), nullable=False),
+    Column("reason", Text, nullable=False),
+    Column("actor", String(200), nullable=False),
+    UniqueConstraint("dataset_id", "seq", name="uq_transitions_dataset_seq"),
+)
+
+solves = Table(
+    "solves",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    Column("campaign_id", Integer, ForeignKey("campaigns.id"), nullable=False),
+    Column("status", String(20), nullable=False),
+    Column("progress", Float, nullable=False, default=0.0),
+    Column("message", Text, nullable=False, default=""),
+    Column("options", JSON, nullable=False),
+    Column("inputs", JSON, nullable=False),
+    Column("software_version", String(100), nullable=False),
+    Column("result", JSON, nullable=True),
+    Column("error", Text, nullable=True),
+    Column("created_at", Float, nullable=False),
+    Column("started_at", Float, nullable=True),
+    Column("finished_at", Float, nullable=True),
+    Column("created_by", String(200), nullable=False),
+    Index("ix_solves_campaign", "campaign_id"),
+)
+
+audit = Table(
+    "audit",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    Column("at", Float, nullable=False),
+    Column("actor", String(200), nullable=False),
+    Column("action", String(100), nullable=False),
+    Column("target", String(200), nullable=False, default=""),
+    Column("detail", JSON, nullable=False),
+)
+
+SOLVE_STATUSES = ("queued", "running", "done", "failed", "cancelled")

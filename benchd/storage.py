@@ -1,0 +1,541 @@
+"""Storage of the bench daemon: one SQLAlchemy Core layer over SQLite (default) or PostgreSQL.
+
+URL: ``BENCHD_DATABASE_URL`` (or the ``url`` argument).  ``postgresql://`` and ``postgres://``
+are normalized to the psycopg 3 driver (``postgresql+psycopg://``).  Without a URL the
+database is ``<data_dir>/benchd.sqlite3`` (WAL journal, synchronous=FULL, foreign keys on).
+
+Every public method is one transaction and returns plain dicts (JSON-ready), so the API and
+the daemon's threads can call them concurrently: the engine pools connections, and SQLite
+writers in this process are serialized by a lock (SQLite allows one writer at a time).
+
+Errors: :class:`NotFound` (unknown id; the API answers 404), :class:`InvalidInput` (a bad
+field, named; 422), :class:`StateConflict` (a change that does not fit the stored state, e.g.
+a transition whose ``from`` is not the dataset's state; 409).
+
+Public API (ids are integers)::
+
+    Storage(url=None, data_dir="var")          .url  .dialect  .close()
+    create_campaign(spec, actor) -> campaign    spec = campaign.json fields (no datasets)
+    list_campaigns() / get_campaign(id)
+    create_dataset(campaign_id, plate, actor, sample_path=None) -> dataset (state armed)
+    set_sample_path(id, path)
+    get_dataset(id) -> dataset with "transitions"   list_datasets(campaign_id=None, states=None)
+    update_dataset_state(id, state, reason="", counts=None, quality=None, actor="daemon")
+    record_transition(id, transition, counts=None, quality=None) -> dataset
+    seal_dataset(id, checksum, n_samples, transition=None, counts=None, quality=None)
+    create_solve(campaign_id, options, inputs, software_version, actor) -> solve (queued)
+    update_solve(id, status=..., progress=..., message=..., result=..., error=...)
+    get_solve(id) / list_solves(campaign_id=None)
+    audit(actor, action, target="", detail=None) / list_audit(limit=100)
+    recover_after_crash() -> {"datasets": [...], "solves": [...]}
+    verify_sealed(campaign_id=None) -> [{"id", "ok", "problem"}]
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from collections.abc import Iterable, Mapping
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from sqlalchemy import Connection, create_engine, event, func, insert, select, update
+from sqlalchemy.engine import Engine, make_url
+
+from benchd import schema as S
+from benchd.protocol import ACTIVE_STATES, INTERRUPTED, STATES, TERMINAL_STATES, Transition
+
+SQLITE_NAME = "benchd.sqlite3"
+
+
+class StorageError(Exception):
+    """Base of storage errors."""
+
+
+class NotFound(StorageError, LookupError):
+    def __init__(self, what: str, ident: Any) -> None:
+        self.what, self.ident = what, ident
+        super().__init__(f"{what} {ident} not found")
+
+
+class InvalidInput(StorageError, ValueError):
+    """A bad input field; the message names it and what is allowed."""
+
+
+class StateConflict(StorageError):
+    """The change does not fit the stored state."""
+
+
+def normalize_url(url: str) -> str:
+    """Map ``postgres://`` / ``postgresql://`` to the psycopg 3 driver; leave others as they are."""
+    for prefix in ("postgres://", "postgresql://"):
+        if url.startswith(prefix):
+            return "postgresql+psycopg://" + url[len(prefix) :]
+    return url
+
+
+def resolve_url(url: str | None = None, data_dir: str | os.PathLike[str] = "var") -> str:
+    url = url or os.environ.get("BENCHD_DATABASE_URL") or None
+    if url is None:
+        path = Path(data_dir) / SQLITE_NAME
+        path.parent.mkdir(parents=True, exist_ok=True)
+        return f"sqlite:///{path}"
+    return normalize_url(url)
+
+
+def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
+    cur = dbapi_conn.cursor()
+    cur.execute("PRAGMA journal_mode=WAL")
+    cur.execute("PRAGMA synchronous=FULL")
+    cur.execute("PRAGMA foreign_keys=ON")
+    cur.execute("PRAGMA busy_timeout=30000")
+    cur.close()
+
+
+def _now(now: float | None) -> float:
+    return time.time() if now is None else float(now)
+
+
+def _row(r: Any) -> dict[str, Any]:
+    return dict(r._mapping)
+
+
+class Storage:
+    def __init__(
+        self, url: str | None = None, data_dir: str | os.PathLike[str] = "var", echo: bool = False
+    ) -> None:
+        self.url = resolve_url(url, data_dir)
+        u = make_url(self.url)
+        self.dialect = u.get_backend_name()
+        kwargs: dict[str, Any] = {"echo": echo, "future": True}
+        if self.dialect == "sqlite":
+            kwargs["connect_args"] = {"check_same_thread": False, "timeout": 30}
+        else:
+            kwargs["pool_pre_ping"] = True
+        self.engine: Engine = create_engine(self.url, **kwargs)
+        if self.dialect == "sqlite":
+            event.listen(self.engine, "connect", _sqlite_pragmas)
+        # SQLite has one writer at a time; serializing in-process avoids "database is locked".
+        self._wlock: threading.RLock | None = (
+            threading.RLock() if self.dialect == "sqlite" else None
+        )
+        S.metadata.create_all(self.engine)
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+    @contextmanager
+    def _tx(self) -> Any:
+        if self._wlock is None:
+            with self.engine.begin() as conn:
+                yield conn
+        else:
+            with self._wlock, self.engine.begin() as conn:
+                yield conn
+
+    # -- audit ----------------------------------------------------------------------------
+
+    def _audit(
+        self, conn: Connection, actor: str, action: str, target: str, detail: Any, now: float
+    ) -> None:
+        conn.execute(
+            insert(S.audit).values(
+                at=now, actor=actor, action=action, target=target, detail=detail or {}
+            )
+        )
+
+    def audit(
+        self, actor: str, action: str, target: str = "", detail: Any = None,
+        now: float | None = None,
+    ) -> None:
+        with self._tx() as conn:
+            self._audit(conn, actor, action, target, detail, _now(now))
+
+    def list_audit(self, limit: int = 100, target: str | None = None) -> list[dict[str, Any]]:
+        q = select(S.audit).order_by(S.audit.c.id.desc()).limit(limit)
+        if target is not None:
+            q = q.where(S.audit.c.target == target)
+        with self.engine.connect() as conn:
+            return [_row(r) for r in conn.execute(q)]
+
+    # -- IMUs and campaigns ---------------------------------------------------------------
+
+    def _imu_id(self, conn: Connection, serial: str, model: str, now: float) -> int:
+        r = conn.execute(select(S.imus.c.id).where(S.imus.c.serial == serial)).first()
+        if r is not None:
+            return int(r[0])
+        res = conn.execute(insert(S.imus).values(serial=serial, model=model, created_at=now))
+        return int(res.inserted_primary_key[0])
+
+    def list_imus(self) -> list[dict[str, Any]]:
+        with self.engine.connect() as conn:
+            return [_row(r) for r in conn.execute(select(S.imus).order_by(S.imus.c.id))]
+
+    def create_campaign(
+        self, spec: Mapping[str, Any], actor: str = "api", now: float | None = None
+    ) -> dict[str, Any]:
+        """Validate ``spec`` (the campaign.json fields without ``datasets``) with the solver's
+        own parser and store it.  Unknown extra keys are kept in ``spec``."""
+        from solver.campaign_io import FORMAT, CampaignError, parse_campaign_json
+
+        if not isinstance(spec, Mapping):
+            raise InvalidInput("campaign: expected a JSON object")
+        doc = {k: v for k, v in spec.items() if k != "datasets"}
+        doc.setdefault("format", FORMAT)
+        plates = doc.get("plates")
+        first = next(iter(plates), None) if isinstance(plates, Mapping) else None
+        try:
+            # The solver's parser needs one dataset entry; a placeholder is validated too.
+            header, _ = parse_campaign_json(
+                {**doc, "datasets": [{"file": "placeholder.csv", "plate": first}]},
+                where="campaign",
+            )
+        except CampaignError as err:
+            raise InvalidInput(str(err)) from None
+        name = doc.get("name", "")
+        if not isinstance(name, str):
+            raise InvalidInput(f"campaign.name: expected a string, got {name!r}")
+        t = _now(now)
+        with self._tx() as conn:
+            imu_id = self._imu_id(conn, header["imu_serial"], header["imu_model"], t)
+            res = conn.execute(
+                insert(S.campaigns).values(
+                    imu_id=imu_id, name=name, site=doc["site"], plates=doc["plates"],
+                    initial_calibration=doc["initial_calibration"], noise=doc["noise"],
+                    sample_kind=header["sample_kind"],
+                    sample_rate_hz=header["sample_rate_hz"], spec=doc, created_at=t,
+                    created_by=actor,
+                )
+            )
+            cid = int(res.inserted_primary_key[0])
+            self._audit(conn, actor, "create_campaign", f"campaign:{cid}",
+                        {"imu_serial": header["imu_serial"]}, t)
+        return self.get_campaign(cid)
+
+    def _campaign_query(self) -> Any:
+        return select(S.campaigns, S.imus.c.serial.label("imu_serial"),
+                      S.imus.c.model.label("imu_model")).join(S.imus)
+
+    def get_campaign(self, campaign_id: int) -> dict[str, Any]:
+        with self.engine.connect() as conn:
+            r = conn.execute(self._campaign_query().where(S.campaigns.c.id == campaign_id)).first()
+            if r is None:
+                raise NotFound("campaign", campaign_id)
+            out = _row(r)
+            counts = conn.execute(
+                select(S.datasets.c.state, func.count())
+                .where(S.datasets.c.campaign_id == campaign_id)
+                .group_by(S.datasets.c.state)
+            )
+            out["dataset_states"] = {s: int(n) for s, n in counts}
+        return out
+
+    def list_campaigns(self) -> list[dict[str, Any]]:
+        with self.engine.connect() as conn:
+            q = self._campaign_query().order_by(S.campaigns.c.id)
+            return [_row(r) for r in conn.execute(q)]
+
+    # -- datasets -------------------------------------------------------------------------
+
+    def create_dataset(
+        self, campaign_id: int, plate: str, actor: str = "api",
+        sample_path: str | None = None, now: float | None = None,
+    ) -> dict[str, Any]:
+        camp = self.get_campaign(campaign_id)
+        if not isinstance(plate, str) or plate not in camp["plates"]:
+            raise InvalidInput(
+                f"plate: unknown plate {plate!r}; campaign {campaign_id} plates are "
+                f"{sorted(camp['plates'])}"
+            )
+        t = _now(now)
+        with self._tx() as conn:
+            res = conn.execute(
+                insert(S.datasets).values(
+                    campaign_id=campaign_id, plate=plate, state="armed", reason="",
+                    counts={}, quality={}, sample_path=sample_path, n_samples=0,
+                    created_at=t, updated_at=t, created_by=actor,
+                )
+            )
+            did = int(res.inserted_primary_key[0])
+            self._audit(conn, actor, "create_dataset", f"dataset:{did}",
+                        {"campaign_id": campaign_id, "plate": plate}, t)
+        return self.get_dataset(did)
+
+    def _dataset(self, conn: Connection, dataset_id: int) -> dict[str, Any]:
+        r = conn.execute(select(S.datasets).where(S.datasets.c.id == dataset_id)).first()
+        if r is None:
+            raise NotFound("dataset", dataset_id)
+        return _row(r)
+
+    def get_dataset(self, dataset_id: int, with_transitions: bool = True) -> dict[str, Any]:
+        with self.engine.connect() as conn:
+            out = self._dataset(conn, dataset_id)
+            if with_transitions:
+                q = (select(S.transitions).where(S.transitions.c.dataset_id == dataset_id)
+                     .order_by(S.transitions.c.seq))
+                out["transitions"] = [
+                    {k: v for k, v in _row(r).items() if k not in ("id", "dataset_id")}
+                    for r in conn.execute(q)
+                ]
+        return out
+
+    def list_datasets(
+        self, campaign_id: int | None = None, states: Iterable[str] | None = None
+    ) -> list[dict[str, Any]]:
+        q = select(S.datasets).order_by(S.datasets.c.id)
+        if campaign_id is not None:
+            q = q.where(S.datasets.c.campaign_id == campaign_id)
+        if states is not None:
+            q = q.where(S.datasets.c.state.in_(list(states)))
+        with self.engine.connect() as conn:
+            return [_row(r) for r in conn.execute(q)]
+
+    def set_sample_path(self, dataset_id: int, path: str, now: float | None = None) -> None:
+        with self._tx() as conn:
+            self._dataset(conn, dataset_id)
+            conn.execute(update(S.datasets).where(S.datasets.c.id == dataset_id)
+                         .values(sample_path=str(path), updated_at=_now(now)))
+
+    @staticmethod
+    def _check_state(state: str) -> None:
+        if state not in STATES:
+            raise InvalidInput(f"state: {state!r} is not one of {list(STATES)}")
+
+    def update_dataset_state(
+        self, dataset_id: int, state: str, reason: str = "", counts: Mapping | None = None,
+        quality: Mapping | None = None, actor: str = "daemon", now: float | None = None,
+    ) -> dict[str, Any]:
+        """Set state/reason (and counts, quality) without a protocol transition record."""
+        self._check_state(state)
+        t = _now(now)
+        with self._tx() as conn:
+            cur = self._dataset(conn, dataset_id)
+            if cur["state"] in TERMINAL_STATES and state != cur["state"]:
+                raise StateConflict(
+                    f"dataset {dataset_id} is {cur['state']} (final); cannot become {state}"
+                )
+            values: dict[str, Any] = dict(state=state, reason=reason, updated_at=t)
+            if counts is not None:
+                values["counts"] = dict(counts)
+            if quality is not None:
+                values["quality"] = dict(quality)
+            conn.execute(update(S.datasets).where(S.datasets.c.id == dataset_id).values(**values))
+            self._audit(conn, actor, "update_dataset_state", f"dataset:{dataset_id}",
+                        {"state": state, "reason": reason}, t)
+        return self.get_dataset(dataset_id)
+
+    def _insert_transition(
+        self, conn: Connection, dataset_id: int, cur: dict[str, Any], tr: Transition,
+        extra: dict[str, Any], now: float,
+    ) -> None:
+        if tr.from_state != cur["state"]:
+            raise StateConflict(
+                f"dataset {dataset_id}: transition from {tr.from_state!r} but the stored state "
+                f"is {cur['state']!r}"
+            )
+        self._check_state(tr.to_state)
+        seq = conn.execute(
+            select(func.coalesce(func.max(S.transitions.c.seq), 0))
+            .where(S.transitions.c.dataset_id == dataset_id)
+        ).scalar_one()
+        conn.execute(insert(S.transitions).values(
+            dataset_id=dataset_id, seq=int(seq) + 1, device_t=tr.device_t, host_t=tr.host_t,
+            from_state=tr.from_state, to_state=tr.to_state, reason=tr.reason, actor=tr.actor,
+        ))
+        values: dict[str, Any] = dict(state=tr.to_state, updated_at=now, **extra)
+        if tr.from_state == "armed":
+            values["start_device_t"] = tr.device_t
+        if tr.to_state in TERMINAL_STATES:
+            values["reason"] = tr.reason
+            values["end_device_t"] = tr.device_t
+        conn.execute(update(S.datasets).where(S.datasets.c.id == dataset_id).values(**values))
+        self._audit(conn, tr.actor, "transition", f"dataset:{dataset_id}",
+                    {"from": tr.from_state, "to": tr.to_state, "reason": tr.reason,
+                     "device_t": tr.device_t}, now)
+
+    @staticmethod
+    def _as_transition(tr: Transition | Mapping[str, Any]) -> Transition:
+        if isinstance(tr, Transition):
+            return tr
+        try:
+            return Transition(**{k: tr[k] for k in (
+                "device_t", "host_t", "from_state", "to_state", "reason", "actor")})
+        except KeyError as err:
+            raise InvalidInput(f"transition: missing field {err}") from None
+
+    def record_transition(
+        self, dataset_id: int, transition: Transition | Mapping[str, Any],
+        counts: Mapping | None = None, quality: Mapping | None = None, now: float | None = None,
+    ) -> dict[str, Any]:
+        """Store one protocol transition and move the dataset to its ``to_state``."""
+        tr = self._as_transition(transition)
+        extra: dict[str, Any] = {}
+        if counts is not None:
+            extra["counts"] = dict(counts)
+        if quality is not None:
+            extra["quality"] = dict(quality)
+        t = _now(now)
+        with self._tx() as conn:
+            cur = self._dataset(conn, dataset_id)
+            self._insert_transition(conn, dataset_id, cur, tr, extra, t)
+        return self.get_dataset(dataset_id)
+
+    def seal_dataset(
+        self, dataset_id: int, checksum: str, n_samples: int,
+        transition: Transition | Mapping[str, Any] | None = None,
+        counts: Mapping | None = None, quality: Mapping | None = None,
+        actor: str = "daemon", now: float | None = None,
+    ) -> dict[str, Any]:
+        """Store the sealed file's checksum and sample count, with the final transition (if
+        given) in the same transaction, so a crash never leaves ``complete`` unchecksummed."""
+        if not (isinstance(checksum, str) and len(checksum) == 64):
+            raise InvalidInput(f"checksum: expected a sha256 hex digest, got {checksum!r}")
+        t = _now(now)
+        extra: dict[str, Any] = {"checksum": checksum, "n_samples": int(n_samples),
+                                 "sealed_at": t}
+        if counts is not None:
+            extra["counts"] = dict(counts)
+        if quality is not None:
+            extra["quality"] = dict(quality)
+        with self._tx() as conn:
+            cur = self._dataset(conn, dataset_id)
+            if cur["checksum"] is not None:
+                raise StateConflict(f"dataset {dataset_id} is already sealed")
+            if transition is not None:
+                tr = self._as_transition(transition)
+                if tr.to_state not in TERMINAL_STATES:
+                    raise StateConflict(
+                        f"dataset {dataset_id}: sealing needs a final state, got {tr.to_state!r}"
+                    )
+                self._insert_transition(conn, dataset_id, cur, tr, extra, t)
+            else:
+                if cur["state"] not in TERMINAL_STATES:
+                    raise StateConflict(
+                        f"dataset {dataset_id} is {cur['state']!r}; only a dataset in a final "
+                        f"state {sorted(TERMINAL_STATES)} can be sealed"
+                    )
+                conn.execute(update(S.datasets).where(S.datasets.c.id == dataset_id)
+                             .values(updated_at=t, **extra))
+            self._audit(conn, actor, "seal_dataset", f"dataset:{dataset_id}",
+                        {"checksum": checksum, "n_samples": int(n_samples)}, t)
+        return self.get_dataset(dataset_id)
+
+    # -- solves ---------------------------------------------------------------------------
+
+    def create_solve(
+        self, campaign_id: int, options: Mapping[str, Any], inputs: Any,
+        software_version: str, actor: str = "api", now: float | None = None,
+    ) -> dict[str, Any]:
+        self.get_campaign(campaign_id)
+        t = _now(now)
+        with self._tx() as conn:
+            res = conn.execute(insert(S.solves).values(
+                campaign_id=campaign_id, status="queued", progress=0.0, message="",
+                options=dict(options), inputs=inputs, software_version=software_version,
+                created_at=t, created_by=actor,
+            ))
+            sid = int(res.inserted_primary_key[0])
+            self._audit(conn, actor, "create_solve", f"solve:{sid}",
+                        {"campaign_id": campaign_id, "options": dict(options)}, t)
+        return self.get_solve(sid)
+
+    _SOLVE_FIELDS = ("status", "progress", "message", "result", "error", "started_at",
+                     "finished_at")
+
+    def update_solve(
+        self, solve_id: int, actor: str = "daemon", now: float | None = None, **fields: Any
+    ) -> dict[str, Any]:
+        """Update any of status, progress, message, result, error, started_at, finished_at.
+        Status changes are audited; progress updates are not (too many)."""
+        bad = sorted(set(fields) - set(self._SOLVE_FIELDS))
+        if bad:
+            raise InvalidInput(f"solve: unknown fields {bad}; allowed {list(self._SOLVE_FIELDS)}")
+        status = fields.get("status")
+        if status is not None and status not in S.SOLVE_STATUSES:
+            raise InvalidInput(f"solve.status: {status!r} is not one of {list(S.SOLVE_STATUSES)}")
+        t = _now(now)
+        with self._tx() as conn:
+            cur = conn.execute(select(S.solves.c.status).where(S.solves.c.id == solve_id)).first()
+            if cur is None:
+                raise NotFound("solve", solve_id)
+            if fields:
+                conn.execute(update(S.solves).where(S.solves.c.id == solve_id).values(**fields))
+            if status is not None and status != cur[0]:
+                self._audit(conn, actor, "solve_status", f"solve:{solve_id}",
+                            {"from": cur[0], "to": status, "error": fields.get("error")}, t)
+        return self.get_solve(solve_id)
+
+    def get_solve(self, solve_id: int) -> dict[str, Any]:
+        with self.engine.connect() as conn:
+            r = conn.execute(select(S.solves).where(S.solves.c.id == solve_id)).first()
+        if r is None:
+            raise NotFound("solve", solve_id)
+        return _row(r)
+
+    def list_solves(self, campaign_id: int | None = None) -> list[dict[str, Any]]:
+        q = select(S.solves).order_by(S.solves.c.id)
+        if campaign_id is not None:
+            q = q.where(S.solves.c.campaign_id == campaign_id)
+        with self.engine.connect() as conn:
+            return [_row(r) for r in conn.execute(q)]
+
+    # -- recovery -------------------------------------------------------------------------
+
+    def recover_after_crash(self, now: float | None = None) -> dict[str, list[dict[str, Any]]]:
+        """At startup: every dataset left armed or recording becomes ``interrupted`` (its
+        samples kept; a torn last record is cut off and reported), every queued or running
+        solve becomes ``failed``.  Returns what was changed."""
+        from benchd.samplefile import SampleFileError, recover
+
+        t = _now(now)
+        changed: list[dict[str, Any]] = []
+        for ds in self.list_datasets(states=sorted(ACTIVE_STATES)):
+            extra: dict[str, Any] = {}
+            note = "no samples were recorded"
+            path = ds["sample_path"]
+            if path and Path(path).exists():
+                try:
+                    info = recover(path)
+                except SampleFileError as err:
+                    note = f"sample file unreadable: {err}"
+                else:
+                    extra = {"n_samples": info.n_samples, "checksum": info.sha256,
+                             "sealed_at": t}
+                    note = f"{info.n_samples} samples kept"
+                    if info.torn_bytes:
+                        note += f" (a torn last record of {info.torn_bytes} bytes was dropped)"
+            reason = f"daemon stopped unexpectedly while {ds['state']}; {note}"
+            tr = Transition(ds["end_device_t"], t, ds["state"], INTERRUPTED, reason, "recovery")
+            with self._tx() as conn:
+                cur = self._dataset(conn, ds["id"])
+                if cur["state"] != ds["state"]:
+                    continue  # changed meanwhile
+                self._insert_transition(conn, ds["id"], cur, tr, extra, t)
+            changed.append(self.get_dataset(ds["id"], with_transitions=False))
+        solves = []
+        for sv in self.list_solves():
+            if sv["status"] in ("queued", "running"):
+                solves.append(self.update_solve(
+                    sv["id"], actor="recovery", now=t, status="failed", finished_at=t,
+                    error=f"daemon restarted while the solve was {sv['status']}",
+                ))
+        return {"datasets": changed, "solves": solves}
+
+    def verify_sealed(self, campaign_id: int | None = None) -> list[dict[str, Any]]:
+        """Recompute the sha256 of every checksummed dataset's sample file."""
+        from benchd.samplefile import file_sha256
+
+        out = []
+        for ds in self.list_datasets(campaign_id):
+            if ds["checksum"] is None:
+                continue
+            path = ds["sample_path"]
+            problem = ""
+            if not path or not Path(path).exists():
+                problem = f"sample file {path!r} is missing"
+            elif file_sha256(path) != ds["checksum"]:
+                problem = f"sample file {path} does not match its sha256 {ds['checksum']}"
+            out.append({"id": ds["id"], "ok": not problem, "problem": problem})
+        return out

@@ -172,9 +172,13 @@ export class Bench {
     el.textContent = STATE_WORDS[state] ?? state;
     $("ds-id").textContent = ds ? String(ds.number ?? ds.id) : "—";
     $("ds-plate").textContent = ds?.plate ?? "—";
-    const words = ["plate_start", "plate_stop"].includes(state) || !ds?.next_action
-      ? nextAction(ds, this.still, this.minRest)
-      : ds.next_action;
+    // The daemon's words win; during a rest a fresher countdown from the stillness stream
+    // (when it carries the protocol's remaining time) replaces them between dataset polls.
+    const resting = ["plate_start", "plate_stop"].includes(state);
+    const liveLeft = this.still && Number.isFinite(this.still.rest_remaining_s);
+    const words = ds?.next_action && !(resting && liveLeft)
+      ? ds.next_action
+      : nextAction(ds, this.still, this.minRest);
     $("next-action").textContent = words;
     const reason = $("ds-reason");
     const showReason = ds && ds.reason && ["rejected", "interrupted", "aborted"].includes(state);

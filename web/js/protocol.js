@@ -36,7 +36,9 @@ export function allowedActions(ds) {
 
 function restLeft(still, minRest) {
   if (!still) return null;
-  if (Number.isFinite(still.remaining_s)) return Math.max(0, still.remaining_s);
+  for (const k of ["rest_remaining_s", "remaining_s"]) {
+    if (Number.isFinite(still[k])) return Math.max(0, still[k]);
+  }
   if (Number.isFinite(still.still_for_s) && Number.isFinite(minRest)) {
     return Math.max(0, minRest - still.still_for_s);
   }

@@ -1,0 +1,350 @@
+"""The technician's page in real headless Chromium against a real `benchd serve`.
+
+The daemon runs as a subprocess on a free port with a temp data dir and the simulated bench
+(simulated serial IMU behind a pty) at an accelerated clock.  Playwright drives Debian's
+/usr/bin/chromium (never a downloaded browser).  Screenshots go to test-artifacts/.
+
+Needs: `pip install playwright` (Python package only), `apt-get install chromium`,
+`npm ci` in web/ (uPlot).  Without them the tests are skipped with the reason.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import urllib.request
+import zipfile
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+ARTIFACTS = ROOT / "test-artifacts"
+CHROMIUM = Path("/usr/bin/chromium")
+UPLOT = ROOT / "web" / "node_modules" / "uplot" / "dist" / "uPlot.iife.min.js"
+CHROME_ARGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+SIM_SPEED = "8"  # simulated clock acceleration: a 5 s rest takes ~0.6 s
+URL_RE = re.compile(r"(http://127\.0\.0\.1:\d+/\?token=[\w\-]+)")
+
+sync_api = pytest.importorskip("playwright.sync_api", reason="pip install playwright")
+if not CHROMIUM.exists():
+    pytest.skip("Debian chromium missing: apt-get install -y chromium", allow_module_level=True)
+if not UPLOT.exists():
+    pytest.skip("uPlot missing: run `npm ci` in web/", allow_module_level=True)
+if not (ROOT / "benchd" / "serve.py").exists():
+    pytest.skip("benchd serve not available yet (benchd/serve.py)", allow_module_level=True)
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class Daemon:
+    """`benchd serve` as a subprocess; its output is kept for failure messages."""
+
+    def __init__(self, data_dir: Path) -> None:
+        self.port = _free_port()
+        benchd = Path(sys.executable).with_name("benchd")
+        env = {**os.environ, "BENCHD_DATA_DIR": str(data_dir), "PYTHONUNBUFFERED": "1"}
+        env.pop("BENCHD_DATABASE_URL", None)  # this test uses the embedded SQLite default
+        self.proc = subprocess.Popen(
+            [str(benchd), "serve", "--port", str(self.port), "--sim-speed", SIM_SPEED],
+            cwd=data_dir,
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
+        self.lines: list[str] = []
+        self.url: str | None = None
+        threading.Thread(target=self._read, daemon=True).start()
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and (self.url is None or not self._healthy()):
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"benchd serve exited {self.proc.returncode}:\n{self.log()}")
+            time.sleep(0.2)
+        if self.url is None or not self._healthy():
+            self.stop()
+            raise RuntimeError(f"benchd serve did not come up in 60 s:\n{self.log()}")
+        self.base = f"http://127.0.0.1:{self.port}"
+        self.token = self.url.split("token=", 1)[1]
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.append(line)
+            m = URL_RE.search(line)
+            if m and self.url is None:
+                self.url = m.group(1)
+
+    def _healthy(self) -> bool:
+        try:
+            with urllib.request.urlopen(f"http://127.0.0.1:{self.port}/api/health", timeout=2):
+                return True
+        except OSError:
+            return False
+
+    def log(self) -> str:
+        return "".join(self.lines[-60:])
+
+    def get(self, path: str) -> object:
+        with urllib.request.urlopen(self.base + path, timeout=10) as r:
+            return json.loads(r.read())
+
+    def stop(self) -> None:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, signal.SIGTERM)
+            try:
+                self.proc.wait(10)
+            except subprocess.TimeoutExpired:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+                self.proc.wait(5)
+
+
+@pytest.fixture(scope="module")
+def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
+    d = Daemon(tmp_path_factory.mktemp("benchd-web"))
+    yield d
+    d.stop()
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[object]:
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROME_ARGS)
+        yield b
+        b.close()
+
+
+class Page:
+    """A fresh browser context with the page loaded; collects console errors."""
+
+    def __init__(self, browser: object, daemon: Daemon, **ctx: object) -> None:
+        self.ctx = browser.new_context(**ctx)
+        self.page = self.ctx.new_page()
+        self.errors: list[str] = []
+        self.page.on(
+            "console", lambda m: self.errors.append(m.text) if m.type == "error" else None
+        )
+        self.page.on("pageerror", lambda e: self.errors.append(f"pageerror: {e}"))
+        self.page.goto(daemon.url)
+        self.page.wait_for_function("window.benchdLive !== undefined")
+
+    def shot(self, name: str) -> Path:
+        ARTIFACTS.mkdir(exist_ok=True)
+        path = ARTIFACTS / f"{name}.png"
+        self.page.screenshot(path=str(path), full_page=True)
+        return path
+
+    def close(self) -> None:
+        self.ctx.close()
+
+
+@pytest.fixture()
+def page(browser: object, daemon: Daemon) -> Iterator[Page]:
+    pg = Page(browser, daemon, viewport={"width": 1366, "height": 900})
+    yield pg
+    errors = list(pg.errors)
+    pg.close()
+    assert errors == [], f"console errors on the page: {errors}"
+
+
+def _state(pg: Page) -> str:
+    return pg.page.get_attribute("#state", "data-state") or ""
+
+
+def _wait_state(pg: Page, states: set[str], timeout_s: float, daemon: Daemon) -> str:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        s = _state(pg)
+        if s in states:
+            return s
+        pg.page.wait_for_timeout(100)
+    pg.shot("timeout-state")
+    raise AssertionError(f"state {_state(pg)!r}, wanted {states}; daemon log:\n{daemon.log()}")
+
+
+def _create_campaign_from_form(pg: Page, serial: str) -> None:
+    p = pg.page
+    p.click("#new-campaign summary")
+    p.fill('input[name="imu.serial"]', serial)
+    p.fill('input[name="imu.model"]', "benchd-sim FOG/Q-Flex")
+    p.click("#create-campaign")
+    p.wait_for_function(
+        "s => [...document.querySelectorAll('#campaign-select option')]"
+        ".some(o => o.selected && o.textContent.includes(s))",
+        arg=serial,
+        timeout=10000,
+    )
+
+
+# --- tests ----------------------------------------------------------------------------------
+
+
+def test_first_load_is_small_and_token_is_kept(browser: object, daemon: Daemon) -> None:
+    pg = Page(browser, daemon, viewport={"width": 1366, "height": 900})
+    try:
+        pg.page.wait_for_timeout(1500)
+        # Bytes on the wire for the document and every finished sub-resource (fresh context,
+        # no cache).  The SSE stream is still open and not counted: it is live data.
+        total = pg.page.evaluate(
+            """() => {
+              const nav = performance.getEntriesByType('navigation')[0];
+              const res = performance.getEntriesByType('resource');
+              return nav.transferSize + res.reduce((s, r) => s + r.transferSize, 0);
+            }"""
+        )
+        print(f"\nfirst load: {total / 1024:.1f} KB transferred")
+        assert 10_000 < total <= 300 * 1024
+        # The token left the address bar but is kept for the session.
+        assert "token=" not in pg.page.url
+        kept = pg.page.evaluate("sessionStorage.getItem('benchd.token')")
+        assert kept == daemon.token
+        assert pg.page.get_attribute("#pill-daemon", "data-ok") == "true"
+        assert pg.errors == []
+    finally:
+        pg.close()
+
+
+def test_full_dataset_from_the_page(page: Page, daemon: Daemon) -> None:
+    p = page.page
+    _create_campaign_from_form(page, "WEB-DS-1")
+    p.select_option("#arm-plate", "A")
+    p.click("#arm-btn")
+    _wait_state(page, {"armed"}, 10, daemon)
+    # Forbidden now: "unlocked" before any rest; its button is disabled, Locked is enabled.
+    assert p.is_disabled("#act-unlocked")
+    assert p.is_enabled("#act-locked")
+    assert "Lock the IMU on plate A" in p.inner_text("#next-action")
+    assert p.is_disabled("#arm-btn")  # one dataset at a time
+    # By keyboard: focus the button and press Enter.
+    p.focus("#act-locked")
+    p.keyboard.press("Enter")
+    _wait_state(page, {"plate_start", "ready"}, 10, daemon)
+    assert p.is_disabled("#act-locked")
+    _wait_state(page, {"ready"}, 30, daemon)
+    assert "Unlock and move" in p.inner_text("#next-action")
+    p.click("#act-unlocked")
+    _wait_state(page, {"motion"}, 10, daemon)
+    # The simulated IMU runs its motion and comes to rest: wait for the stillness verdict.
+    p.wait_for_selector("#still[data-still='false']", timeout=30000)
+    p.wait_for_selector("#still[data-still='true']", timeout=60000)
+    page.shot("bench-motion-done")
+    assert "Re-lock on plate A" in p.inner_text("#next-action")
+    p.click("#act-locked")
+    _wait_state(page, {"plate_stop", "complete"}, 10, daemon)
+    final = _wait_state(page, {"complete", "rejected"}, 40, daemon)
+    assert final == "complete", p.inner_text("#ds-reason")
+    # The datasets table shows it, with a download link that serves its samples.
+    p.wait_for_selector("#datasets-table tbody tr[data-state='complete']", timeout=5000)
+    href = p.get_attribute("#datasets-table tbody tr[data-state='complete'] a", "href")
+    with urllib.request.urlopen(daemon.base + href, timeout=10) as r:
+        head = r.read(200).decode()
+    assert head.startswith("t,gx,gy,gz,ax,ay,az")
+    assert p.is_enabled("#arm-btn")
+    page.shot("bench-complete")
+
+
+def test_live_plot_keeps_up(page: Page) -> None:
+    p = page.page
+    p.wait_for_function("window.benchdLive.samples > 20", timeout=15000)
+    before = p.evaluate(
+        "({u: benchdLive.gyro.updates, s: benchdLive.samples, t: performance.now()})"
+    )
+    p.wait_for_timeout(3000)
+    after = p.evaluate(
+        """() => ({u: benchdLive.gyro.updates, s: benchdLive.samples, t: performance.now(),
+                   lag: benchdLive.gyro.lastReceivedT - benchdLive.gyro.lastPlottedT,
+                   traces: benchdLive.gyro.y.length})"""
+    )
+    secs = (after["t"] - before["t"]) / 1000
+    rate = (after["u"] - before["u"]) / secs
+    samples = (after["s"] - before["s"]) / secs
+    print(f"\nlive plot: {rate:.1f} redraws/s, {samples:.1f} samples/s, lag {after['lag']:.3f} s")
+    assert after["traces"] == 3
+    assert rate >= 10
+    # Not falling behind: the last plotted point is within one frame of the last received.
+    p.wait_for_timeout(100)
+    lag = p.evaluate("benchdLive.gyro.lastReceivedT - benchdLive.gyro.lastPlottedT")
+    assert lag < 0.5
+
+
+def _campaign_zip(tmp: Path) -> bytes:
+    from solver.campaign_io import write_campaign
+    from solver.simulator import simulate_campaign
+
+    sim = simulate_campaign(plan="standard", seed=7, rate_hz=50.0)
+    d = write_campaign(tmp / "camp", sim.campaign)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        for f in sorted(d.iterdir()):
+            z.write(f, f.name)
+    shutil.rmtree(d)
+    return buf.getvalue()
+
+
+def test_solve_imported_campaign(page: Page, tmp_path: Path) -> None:
+    p = page.page
+    zpath = tmp_path / "campaign.zip"
+    zpath.write_bytes(_campaign_zip(tmp_path))
+    p.set_input_files("#import-file", str(zpath))
+    p.click("#import-form button[type=submit]")
+    p.wait_for_function(
+        "document.querySelectorAll('#datasets-table tbody tr').length >= 20", timeout=30000
+    )
+    assert p.is_enabled("#solve-start")
+    p.click("#solve-start")
+    p.wait_for_selector("#results:not([hidden])", timeout=120000)
+    rows = p.locator("#params-table tbody tr")
+    assert rows.count() == 30
+    # Every row has an estimate and a finite 1 sigma in human units.
+    sig = p.eval_on_selector_all(
+        "#params-table tbody tr td:nth-child(6)", "els => els.map(e => e.textContent)"
+    )
+    assert all(s not in ("", "—", "NaN") for s in sig), sig
+    assert p.locator("#params-table tbody tr td:nth-child(2)", has_text="ppm").count() >= 6
+    # Plots rendered by uPlot: one convergence chart per parameter group and both residuals.
+    assert p.locator("#conv-plots canvas").count() == 8
+    assert p.locator("#plot-res-att canvas").count() == 1
+    assert p.locator("#plot-res-vel canvas").count() == 1
+    assert "Converged" in p.inner_text("#res-summary")
+    assert p.is_disabled("#solve-cancel")  # nothing to cancel any more
+    page.shot("results")
+
+
+def test_tablet_layout_fits(browser: object, daemon: Daemon) -> None:
+    pg = Page(browser, daemon, viewport={"width": 768, "height": 1024}, has_touch=True)
+    try:
+        pg.page.wait_for_timeout(1000)
+        overflow = pg.page.evaluate(
+            "document.documentElement.scrollWidth - document.documentElement.clientWidth"
+        )
+        assert overflow <= 0, f"page wider than the tablet by {overflow} px"
+        box = pg.page.locator("#state").bounding_box()
+        assert box is not None and box["width"] < 768
+        pg.shot("tablet")
+        assert pg.errors == []
+    finally:
+        pg.close()

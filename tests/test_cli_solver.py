@@ -1,0 +1,204 @@
+"""`benchd simulate` / `benchd solve` end to end through the installed console script,
+plus the result-file round trip and the report table."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from solver.campaign_io import read_campaign
+from solver.cli_simulate import read_truth
+from solver.model import HUMAN_UNIT, PARAM_NAMES, Calibration
+from solver.report import (
+    RESULT_FORMAT,
+    format_table,
+    read_result,
+    result_to_dict,
+    truth_z,
+    write_result,
+)
+
+BENCHD = Path(sys.executable).with_name("benchd")
+if not BENCHD.exists():  # pragma: no cover - a venv without the console script
+    BENCHD = Path(shutil.which("benchd") or "benchd")
+
+CONTRACT_KEYS = {"format", "calibration", "sigma", "chi2_dof", "iterations", "converged",
+                 "unobservable", "residuals", "history"}
+
+
+def benchd(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([str(BENCHD), *args], capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="module")
+def simulated(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    root = tmp_path_factory.mktemp("sim") / "camp"
+    p = benchd("simulate", "--out", str(root), "--seed", "7")
+    assert p.returncode == 0, p.stderr
+    return root
+
+
+@pytest.fixture(scope="module")
+def solved(simulated: Path) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    out = simulated.parent / "result.json"
+    p = benchd("solve", str(simulated), "--out", str(out))
+    assert p.returncode == 0, p.stderr
+    return out, p
+
+
+def test_simulate_writes_campaign_and_truth(simulated: Path) -> None:
+    camp = read_campaign(simulated)
+    assert len(camp.datasets) >= 20 and len(camp.plates) == 3
+    assert camp.sample_kind == "rate" and camp.sample_rate_hz == 100.0
+    truth = read_truth(simulated / "truth.json")
+    assert not np.array_equal(truth.vector, camp.initial_calibration.vector)
+
+
+def test_solve_result_contract_and_truth(simulated: Path, solved) -> None:
+    out, proc = solved
+    doc = json.loads(out.read_text())
+    assert CONTRACT_KEYS <= set(doc)
+    assert doc["format"] == RESULT_FORMAT
+    assert doc["converged"] is True and doc["iterations"] >= 1
+    assert doc["unobservable"] == []
+    assert 0.5 < doc["chi2_dof"] < 2.0
+    n = len(read_campaign(simulated).datasets)
+    for key in ("before", "after"):
+        rs = doc["residuals"][key]
+        assert len(rs) == n
+        assert set(rs[0]) == {"file", "attitude_arcsec", "velocity_m_s"}
+        assert len(rs[0]["attitude_arcsec"]) == 3 and len(rs[0]["velocity_m_s"]) == 3
+    assert doc["history"]["names"] == list(PARAM_NAMES)
+    assert len(doc["history"]["values"]) == doc["iterations"] + 1
+    assert [e["file"] for e in doc["inputs"]][0] == "campaign.json"
+    assert all(len(e["sha256"]) == 64 for e in doc["inputs"])
+    # The truth lies within a few sigma of the estimate for every parameter.
+    res = read_result(out)
+    truth = read_truth(simulated / "truth.json")
+    z = truth_z(res, truth)
+    assert np.all(np.isfinite(z))
+    assert np.max(np.abs(z)) < 4.5, dict(zip(PARAM_NAMES, np.round(z, 2), strict=True))
+    # Calibration improved the end residuals by a large factor.
+    v0 = np.array([r["velocity_m_s"] for r in doc["residuals"]["before"]])
+    v1 = np.array([r["velocity_m_s"] for r in doc["residuals"]["after"]])
+    assert np.sqrt(np.mean(v1**2)) < 0.2 * np.sqrt(np.mean(v0**2))
+    # The table went to stdout, progress to stderr.
+    assert "gyro.scale.x" in proc.stdout and "chi2/dof" in proc.stdout
+    assert "iteration" in proc.stderr
+
+
+def test_result_file_round_trip(simulated: Path, solved, tmp_path: Path) -> None:
+    out, _ = solved
+    res = read_result(out)
+    doc = json.loads(out.read_text())
+    again = tmp_path / "again.json"
+    write_result(again, res, read_campaign(simulated))
+    doc2 = json.loads(again.read_text())
+    for key in ("calibration", "sigma", "chi2_dof", "iterations", "converged", "residuals",
+                "history", "initial_calibration", "parameters", "covariance"):
+        assert doc2[key] == doc[key], key
+    # Human-unit parameter rows agree with the SI sigma.
+    sig = np.array([p["sigma"] for p in doc["parameters"]])
+    assert np.allclose(sig * HUMAN_UNIT, res.sigma, rtol=1e-12)
+    assert format_table(res) == format_table(read_result(again))
+
+
+def test_truth_as_initial_closes_before(tmp_path: Path) -> None:
+    """A campaign whose initial calibration is the truth: residuals before are at the
+    integrator's closure level (noise-free data)."""
+    from solver.campaign_io import write_campaign
+    from solver.simulator import simulate_campaign
+
+    sim = simulate_campaign(seed=2, noise=None)
+    truth = sim.truth
+    sim2 = simulate_campaign(seed=2, noise=None, truth=truth, initial=truth)
+    root = write_campaign(tmp_path / "c", sim2.campaign)
+    out = tmp_path / "r.json"
+    p = benchd("solve", str(root), "--out", str(out), "--quiet")
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(out.read_text())
+    att = np.array([r["attitude_arcsec"] for r in doc["residuals"]["before"]])
+    vel = np.array([r["velocity_m_s"] for r in doc["residuals"]["before"]])
+    assert np.max(np.abs(att)) <= 1e-3 and np.max(np.abs(vel)) <= 1e-6
+
+
+def test_simulate_truth_option_round_trips(tmp_path: Path) -> None:
+    truth = Calibration.nominal() + np.linspace(-1, 1, 30) * HUMAN_UNIT * 50
+    tfile = tmp_path / "t.json"
+    tfile.write_text(json.dumps(truth.to_dict()))
+    root = tmp_path / "c"
+    p = benchd("simulate", "--out", str(root), "--truth", str(tfile), "--kind", "increment",
+               "--noise", "none")
+    assert p.returncode == 0, p.stderr
+    assert np.array_equal(read_truth(root / "truth.json").vector, truth.vector)
+    assert read_campaign(root).sample_kind == "increment"
+
+
+# --- bad input: exit 2, one line naming the file/field, nothing written -------------------
+def test_solve_bad_campaign_exit_2_no_output(simulated: Path, tmp_path: Path) -> None:
+    bad = tmp_path / "bad"
+    shutil.copytree(simulated, bad)
+    lines = (bad / "ds03.csv").read_text().splitlines()
+    cells = lines[42].split(",")
+    cells[2] = "nan"
+    lines[42] = ",".join(cells)
+    (bad / "ds03.csv").write_text("\n".join(lines) + "\n")
+    out = tmp_path / "r.json"
+    p = benchd("solve", str(bad), "--out", str(out))
+    assert p.returncode == 2
+    err = p.stderr.strip().splitlines()
+    assert len(err) == 1 and "ds03.csv line 43 column gy" in err[0], p.stderr
+    assert not out.exists() and list(tmp_path.glob(".r.json*")) == []
+
+
+def test_solve_bad_format_tag_and_missing_dir(simulated: Path, tmp_path: Path) -> None:
+    bad = tmp_path / "bad"
+    shutil.copytree(simulated, bad)
+    doc = json.loads((bad / "campaign.json").read_text())
+    doc["format"] = "something-else/1"
+    (bad / "campaign.json").write_text(json.dumps(doc))
+    out = tmp_path / "r.json"
+    p = benchd("solve", str(bad), "--out", str(out))
+    assert p.returncode == 2 and "campaign.json.format" in p.stderr
+    p = benchd("solve", str(tmp_path / "none"), "--out", str(out))
+    assert p.returncode == 2 and "no such directory" in p.stderr
+    p = benchd("solve", str(simulated), "--out", str(tmp_path / "no" / "r.json"))
+    assert p.returncode == 2 and "does not exist" in p.stderr
+    assert list(tmp_path.iterdir()) == [bad]
+
+
+def test_simulate_bad_input_exit_2(tmp_path: Path) -> None:
+    p = benchd("simulate", "--out", str(tmp_path / "c"), "--plan", "nonsense")
+    assert p.returncode == 2 and "nonsense" in p.stderr
+    tfile = tmp_path / "t.json"
+    tfile.write_text('{"gyro": {}}')
+    p = benchd("simulate", "--out", str(tmp_path / "c"), "--truth", str(tfile))
+    assert p.returncode == 2 and "t.json" in p.stderr and "gyro" in p.stderr
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "x").write_text("keep")
+    p = benchd("simulate", "--out", str(tmp_path / "full"))
+    assert p.returncode == 2 and "not an empty directory" in p.stderr
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["full", "t.json"]
+
+
+def test_result_to_dict_writes_null_for_non_finite(simulated: Path, solved) -> None:
+    from dataclasses import replace
+
+    out, _ = solved
+    res = read_result(out)
+    doc = result_to_dict(replace(res, chi2_dof=float("nan")), read_campaign(simulated))
+    assert doc["chi2_dof"] is None
+    json.dumps(doc, allow_nan=False)
+    assert np.isnan(read_result_doc(doc).chi2_dof)
+
+
+def read_result_doc(doc: dict):
+    from solver.report import result_from_dict
+
+    return result_from_dict(doc)

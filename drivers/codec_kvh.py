@@ -86,14 +86,14 @@ class KvhFormatA(FrameCodec):
         q = np.atleast_1d(np.asarray(seq, np.int64))
         if q.ndim != 1 or (q.size != n and q.size != 1):
             raise ValueError(f"seq must be a scalar or have {n} values, got shape {q.shape}")
-        if np.any(np.abs(g) > np.finfo(np.float32).max) or np.any(
-            np.abs(a / G) > np.finfo(np.float32).max
-        ):
+        with np.errstate(over="ignore"):
+            g32, a32 = g.astype(np.float32), (a / G).astype(np.float32)
+        if not (np.all(np.isfinite(g32)) and np.all(np.isfinite(a32))):
             raise ValueError("gyro/accel values overflow float32")
         raw = np.zeros(n, RAW_DTYPE)
         raw["sync"] = 0xFE81FF55
-        raw["gyro"] = g
-        raw["accel"] = a / G
+        raw["gyro"] = g32
+        raw["accel"] = a32
         raw["status"] = s
         raw["seq"] = q % 256
         raw["temperature"] = t

@@ -223,7 +223,9 @@ def read_samples(path: str | os.PathLike[str]) -> SampleFile:
     meta, dtype, hsize = _parse_header(p, data[: 12 + MAX_HEADER])
     body = len(data) - hsize
     n = body // dtype.itemsize
-    records = np.frombuffer(data, dtype=dtype, count=n, offset=hsize).copy()
+    # bytearray: a writable copy that keeps every byte (a structured .copy() may not copy
+    # the padding between fields).
+    records = np.frombuffer(bytearray(data[hsize : hsize + n * dtype.itemsize]), dtype=dtype)
     return SampleFile(str(p), meta, records, hsize, body - n * dtype.itemsize)
 
 

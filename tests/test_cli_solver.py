@@ -202,3 +202,39 @@ def read_result_doc(doc: dict):
     from solver.report import result_from_dict
 
     return result_from_dict(doc)
+
+
+def test_table_rows_match_result_parameters(solved) -> None:
+    out, proc = solved
+    doc = json.loads(out.read_text())
+    rows = {line.split()[0]: line for line in proc.stdout.splitlines()
+            if line.split() and line.split()[0] in PARAM_NAMES}
+    assert len(rows) == 30
+    for p in doc["parameters"]:
+        cells = rows[p["name"]].rsplit(None, 4)[1:]  # initial, estimate, correction, sigma
+        shown = [float(c) for c in cells]
+        decimals = len(cells[3].split(".")[1]) if "." in cells[3] else 0
+        for value, key in zip(shown, ("initial", "estimate", "correction", "sigma"), strict=True):
+            assert abs(value - p[key]) <= 0.51 * 10.0**-decimals + 1e-12, (p["name"], key)
+        assert p["sigma"] > 0.0
+
+
+def test_velocity_only_flag_reaches_the_result(simulated: Path, tmp_path: Path) -> None:
+    out = tmp_path / "vo.json"
+    p = benchd("solve", str(simulated), "--out", str(out), "--velocity-only", "--quiet")
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(out.read_text())
+    assert doc["velocity_only"] is True and doc["mode"] == "gauss-newton"
+    assert "velocity only" in p.stdout
+    truth = read_truth(simulated / "truth.json")
+    assert np.max(np.abs(truth_z(read_result(out), truth))) < 4.5
+
+
+def test_run_demo_prints_table_and_truth_comparison() -> None:
+    p = benchd("run-demo", "--seed", "1")
+    assert p.returncode == 0, p.stderr
+    assert "gyro.quadratic.z" in p.stdout and "chi2/dof" in p.stdout
+    line = next(x for x in p.stdout.splitlines() if x.startswith("z = (estimate - truth)"))
+    mean_z2 = float(line.split("mean z^2 ")[1].split(",")[0])
+    max_z = float(line.split("max |z| ")[1].split(",")[0])
+    assert 0.2 < mean_z2 < 3.0 and max_z < 4.5

@@ -269,3 +269,51 @@ class JobManager:
                 self._finish(job, "done", result=msg[1], message="done")
             elif kind == "failed":
                 self._finish(job, "failed", error=msg[1], message="failed")
+
+
+# --- the solve job ------------------------------------------------------------------------
+def solve_campaign_job(spec: dict[str, Any], progress: Callable[[float, str], None]) -> dict:
+    """Worker side of a solve: verify every input file against its recorded sha256, build the
+    solver campaign from the sealed sample files, solve, return the result document.
+
+    ``spec``: {"campaign": campaign.json fields (no datasets), "datasets": [{"id", "file",
+    "plate", "path", "sha256"}], "options": {"mode", "velocity_only"}, "software": {...}}.
+    """
+    from benchd.samplefile import file_sha256, read_samples, to_dataset
+    from solver.campaign import Campaign
+    from solver.campaign_io import FORMAT, parse_campaign_json
+    from solver.estimator import SolveOptions, solve
+    from solver.report import result_to_dict
+
+    entries = spec["datasets"]
+    if not entries:
+        raise ValueError("the campaign has no complete datasets to solve")
+    progress(0.0, f"checking {len(entries)} dataset files")
+    datasets = []
+    for d in entries:
+        digest = file_sha256(d["path"])
+        if digest != d["sha256"]:
+            raise ValueError(
+                f"dataset {d['id']} ({d['path']}): sha256 {digest} differs from the sealed "
+                f"checksum {d['sha256']}; the file changed after it was sealed"
+            )
+        datasets.append(to_dataset(read_samples(d["path"]), d["file"], d["plate"]))
+    doc = {
+        **spec["campaign"],
+        "format": FORMAT,
+        "datasets": [{"file": d["file"], "plate": d["plate"]} for d in entries],
+    }
+    header, _ = parse_campaign_json(doc, "campaign")
+    campaign = Campaign(**header, datasets=tuple(datasets))
+    opts = spec["options"]
+    result = solve(
+        campaign, SolveOptions(mode=opts["mode"], velocity_only=opts["velocity_only"]), progress
+    )
+    inputs = [
+        {"dataset_id": d["id"], "file": d["file"], "plate": d["plate"], "sha256": d["sha256"]}
+        for d in entries
+    ]
+    out = result_to_dict(result, campaign, inputs)
+    out["options"] = dict(opts)
+    out["software"] = spec["software"]
+    return out

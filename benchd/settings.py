@@ -49,7 +49,7 @@ class Settings(BaseSettings):
     # --- protocol limits (device time, seconds; counts) -----------------------------------
     min_rest_s: float = Field(5.0, gt=0)
     max_motion_s: float = Field(60.0, gt=0)
-    no_motion_timeout_s: float = Field(15.0, gt=0)
+    motion_start_timeout_s: float = Field(30.0, gt=0)
     rest_timeout_s: float = Field(60.0, gt=0)
     max_gaps: int = Field(0, ge=0)
     max_crc_errors: int = Field(0, ge=0)
@@ -112,7 +112,7 @@ class Settings(BaseSettings):
         return {
             "min_rest_s": self.min_rest_s,
             "max_motion_s": self.max_motion_s,
-            "no_motion_timeout_s": self.no_motion_timeout_s,
+            "motion_start_timeout_s": self.motion_start_timeout_s,
             "rest_timeout_s": self.rest_timeout_s,
             "max_gaps": self.max_gaps,
             "max_crc_errors": self.max_crc_errors,

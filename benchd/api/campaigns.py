@@ -1,0 +1,127 @@
+"""Campaigns: create (campaign.json fields without ``datasets``), list, get, zip import/export.
+
+The body is validated twice: its shape by the pydantic models below (422 with field errors),
+then its meaning by the solver's own campaign.json parser inside ``Storage.create_campaign``
+(422 naming the field), so the daemon accepts exactly what ``benchd solve`` accepts.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from fastapi import APIRouter, HTTPException, Response, UploadFile, status
+from pydantic import BaseModel, ConfigDict, Field
+
+from benchd.deps import Actor, StorageDep
+from solver.campaign_io import FORMAT
+
+router = APIRouter(tags=["campaigns"])
+
+MAX_ZIP_BYTES = 2 << 30
+
+
+class ImuIn(BaseModel):
+    serial: str = Field(min_length=1, max_length=200)
+    model: str = Field(min_length=1, max_length=200)
+
+
+class SiteIn(BaseModel):
+    latitude_deg: float = Field(ge=-90, le=90)
+    longitude_deg: float = Field(ge=-180, le=360)
+    height_m: float = Field(ge=-1000, le=20000)
+
+
+class PlateIn(BaseModel):
+    roll_deg: float
+    pitch_deg: float
+    yaw_deg: float
+
+
+class NoiseIn(BaseModel):
+    arw_deg_per_sqrt_h: float = Field(ge=0)
+    vrw_m_per_s_per_sqrt_h: float = Field(ge=0)
+    plate_repeatability_arcsec: float = Field(ge=0)
+
+
+class CampaignIn(BaseModel):
+    """campaign.json without ``datasets`` (the bench records those); extra keys are kept."""
+
+    model_config = ConfigDict(extra="allow")
+    format: Literal["benchd-campaign/1"] = FORMAT
+    name: str = Field("", max_length=200)
+    imu: ImuIn
+    site: SiteIn
+    sample_kind: Literal["rate", "increment"]
+    sample_rate_hz: float = Field(gt=0, le=100000)
+    plates: dict[str, PlateIn] = Field(min_length=1)
+    noise: NoiseIn
+    initial_calibration: dict[str, Any]
+
+
+def reject_datasets(spec: dict[str, Any]) -> None:
+    if "datasets" in spec:
+        raise HTTPException(
+            status.HTTP_422_UNPROCESSABLE_CONTENT,
+            detail="campaign.datasets: not accepted here; datasets are recorded by the bench "
+            "(POST /api/campaigns/{id}/datasets) or imported with the campaign zip",
+        )
+
+
+def _campaign_or_404(storage: Any, campaign_id: int) -> dict[str, Any]:
+    return storage.get_campaign(campaign_id)  # NotFound -> 404 (app exception handler)
+
+
+@router.post("/api/campaigns", status_code=status.HTTP_201_CREATED)
+def create_campaign(body: CampaignIn, storage: StorageDep, actor: Actor) -> dict[str, Any]:
+    spec = body.model_dump()
+    reject_datasets(spec)
+    # The storage validates the meaning with the solver's own parser (InvalidInput -> 422).
+    return storage.create_campaign(spec, actor=actor)
+
+
+@router.get("/api/campaigns")
+def list_campaigns(storage: StorageDep) -> list[dict[str, Any]]:
+    return storage.list_campaigns()
+
+
+@router.get("/api/campaigns/{campaign_id}")
+def get_campaign(campaign_id: int, storage: StorageDep) -> dict[str, Any]:
+    c = _campaign_or_404(storage, campaign_id)
+    c["datasets"] = storage.list_datasets(campaign_id)
+    c["solves"] = [
+        {k: s[k] for k in ("id", "status", "progress", "created_at") if k in s}
+        for s in storage.list_solves(campaign_id)
+    ]
+    return c
+
+
+@router.post("/api/campaigns/import", status_code=status.HTTP_201_CREATED)
+async def import_campaign(file: UploadFile, storage: StorageDep, actor: Actor) -> dict[str, Any]:
+    from benchd import campaign_zip
+
+    data = await file.read(MAX_ZIP_BYTES + 1)
+    if len(data) > MAX_ZIP_BYTES:
+        raise HTTPException(status.HTTP_413_CONTENT_TOO_LARGE, detail="zip larger than 2 GiB")
+    try:
+        cid = campaign_zip.import_zip(storage, data, actor=actor)
+    except ValueError as err:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=str(err)) from None
+    c = _campaign_or_404(storage, cid)
+    c["datasets"] = storage.list_datasets(cid)
+    return c
+
+
+@router.get("/api/campaigns/{campaign_id}/export", response_class=Response)
+def export_campaign(campaign_id: int, storage: StorageDep) -> Response:
+    from benchd import campaign_zip
+
+    _campaign_or_404(storage, campaign_id)
+    try:
+        data = campaign_zip.export_zip(storage, campaign_id)
+    except ValueError as err:
+        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(err)) from None
+    return Response(
+        data,
+        media_type="application/zip",
+        headers={"Content-Disposition": f'attachment; filename="campaign-{campaign_id}.zip"'},
+    )

@@ -1,0 +1,59 @@
+"""Datasets: arm one on a plate, technician actions, state, samples as campaign CSV.
+
+POST /api/campaigns/{id}/datasets {"plate": name} -> 201, the new dataset in ``armed``.
+POST /api/datasets/{id}/actions {"action": "locked"|"unlocked"|"abort"} -> 200, or 409 naming
+the current state and the allowed actions (nothing changed).
+GET  /api/datasets/{id}, GET /api/datasets/{id}/samples.csv.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from fastapi import APIRouter, HTTPException, Response, status
+from pydantic import BaseModel, ConfigDict, Field
+
+from benchd.deps import Actor, BenchDep
+
+router = APIRouter(tags=["datasets"])
+
+
+class DatasetIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    plate: str = Field(min_length=1, max_length=200, description="a plate of the campaign")
+
+
+class ActionIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    action: Literal["locked", "unlocked", "abort"]
+
+
+@router.post("/api/campaigns/{campaign_id}/datasets", status_code=status.HTTP_201_CREATED)
+def create_dataset(
+    campaign_id: int, body: DatasetIn, bench: BenchDep, actor: Actor
+) -> dict[str, Any]:
+    return bench.arm(campaign_id, body.plate, actor)
+
+
+@router.post("/api/datasets/{dataset_id}/actions")
+def dataset_action(
+    dataset_id: int, body: ActionIn, bench: BenchDep, actor: Actor
+) -> dict[str, Any]:
+    return bench.action(dataset_id, body.action, actor)
+
+
+@router.get("/api/datasets/{dataset_id}")
+def get_dataset(dataset_id: int, bench: BenchDep) -> dict[str, Any]:
+    return bench.dataset_view(dataset_id)
+
+
+@router.get("/api/datasets/{dataset_id}/samples.csv", response_class=Response)
+def dataset_samples(dataset_id: int, bench: BenchDep) -> Response:
+    name, data = bench.dataset_csv(dataset_id)
+    if data is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND, detail=f"dataset {dataset_id}: {name}")
+    return Response(
+        data,
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )

@@ -1,0 +1,129 @@
+"""Solves: start (202), status with progress and result, cancel, certificate.
+
+A solve is tied to its exact inputs: the ids and sha256 checksums of the campaign's complete
+datasets at submission time, the options and the software version (stored with the solve;
+the worker re-verifies every checksum before it reads a file).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Literal
+
+from fastapi import APIRouter, HTTPException, Response, status
+from fastapi.responses import HTMLResponse
+from pydantic import BaseModel, ConfigDict
+
+from benchd.certificate import render_certificate, software_version
+from benchd.deps import Actor, JobsDep, SettingsDep, StorageDep
+from benchd.jobs import FINAL, solve_campaign_job
+
+router = APIRouter(tags=["solves"])
+
+
+class SolveIn(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    mode: Literal["gauss-newton", "paper"] = "gauss-newton"
+    velocity_only: bool = False
+
+
+def _solve_or_404(storage: Any, solve_id: int) -> dict[str, Any]:
+    return storage.get_solve(solve_id)  # NotFound -> 404 (app exception handler)
+
+
+def dataset_file_name(d: dict[str, Any]) -> str:
+    return f"ds{d['id']:04d}.csv"
+
+
+@router.post("/api/campaigns/{campaign_id}/solves", status_code=status.HTTP_202_ACCEPTED)
+def start_solve(
+    campaign_id: int, body: SolveIn, storage: StorageDep, jobs: JobsDep, actor: Actor
+) -> dict[str, Any]:
+    camp = storage.get_campaign(campaign_id)
+    complete = [d for d in storage.list_datasets(campaign_id) if d["state"] == "complete"]
+    if not complete:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            detail=f"campaign {campaign_id} has no complete datasets to solve; record some first",
+        )
+    options = body.model_dump()
+    software = software_version()
+    entries = [
+        {
+            "id": d["id"],
+            "file": dataset_file_name(d),
+            "plate": d["plate"],
+            "path": d["sample_path"],
+            "sha256": d["checksum"],
+        }
+        for d in complete
+    ]
+    inputs = [{k: e[k] for k in ("id", "file", "plate", "sha256")} for e in entries]
+    solve_id = storage.create_solve(
+        campaign_id, options=options, inputs=inputs, software_version=software["version"],
+        actor=actor,
+    )["id"]
+    spec = {"campaign": camp["spec"], "datasets": entries, "options": options,
+            "software": software}
+    jobs.submit(str(solve_id), solve_campaign_job, spec)
+    return {"id": solve_id, "status": "queued", "url": f"/api/solves/{solve_id}",
+            "inputs": inputs, "options": options}
+
+
+@router.get("/api/solves/{solve_id}")
+def get_solve(solve_id: int, storage: StorageDep, jobs: JobsDep) -> dict[str, Any]:
+    s = _solve_or_404(storage, solve_id)
+    live = jobs.get(str(solve_id))
+    if live is not None and live.status not in FINAL:  # fresher than the throttled store
+        s.update(status=live.status, progress=live.progress, message=live.message)
+    if s["status"] != "done":
+        s["result"] = None
+    return s
+
+
+@router.post("/api/solves/{solve_id}/cancel")
+def cancel_solve(solve_id: int, storage: StorageDep, jobs: JobsDep, actor: Actor) -> dict:
+    s = _solve_or_404(storage, solve_id)
+    if s["status"] in FINAL or jobs.get(str(solve_id)) is None:
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            detail=f"solve {solve_id} is {s['status']}; only queued or running solves can be "
+            "cancelled",
+        )
+    try:
+        st = jobs.cancel(str(solve_id))
+    except ValueError as err:
+        raise HTTPException(status.HTTP_409_CONFLICT, detail=str(err)) from None
+    storage.audit(actor, "cancel_solve", f"solve:{solve_id}", {})
+    return {"id": solve_id, "status": st.status, "message": st.message}
+
+
+@router.get("/api/solves/{solve_id}/certificate.html", response_class=HTMLResponse)
+def certificate(solve_id: int, storage: StorageDep, settings: SettingsDep) -> Response:
+    s = _solve_or_404(storage, solve_id)
+    if s["status"] != "done":
+        raise HTTPException(
+            status.HTTP_409_CONFLICT,
+            detail=f"solve {solve_id} is {s['status']}; a certificate exists only for a done "
+            "solve",
+        )
+    camp = storage.get_campaign(s["campaign_id"])
+    by_id = {d["id"]: d for d in storage.list_datasets(s["campaign_id"])}
+    datasets = []
+    for inp in s["inputs"]:
+        d = by_id.get(inp["id"], {})
+        datasets.append({
+            "name": inp["file"], "plate": inp["plate"], "state": d.get("state", "?"),
+            "n_samples": d.get("n_samples", ""), "sha256": inp["sha256"],
+            "recorded": d.get("sealed_at"),
+        })
+    html = render_certificate(
+        solve={"id": solve_id, "options": s["options"], "inputs": s["inputs"],
+               "software": s["result"].get("software"), "created": s.get("created_at"),
+               "finished": s.get("finished_at")},
+        campaign={**camp["spec"], "id": camp["id"]},
+        datasets=datasets,
+        result=s["result"],
+        lab={"name": settings.lab_name, "address": settings.lab_address,
+             "customer": settings.customer, "authorised_by": settings.authorised_by},
+    )
+    return HTMLResponse(html)

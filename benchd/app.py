@@ -1,0 +1,121 @@
+"""The FastAPI application: ``create_app`` only builds it (routers, error handlers, static
+page, lifespan).  The lifespan opens storage (and recovers after a crash), the event hub,
+the solve job pool and the bench (driver + acquisition threads); shutdown reverses that.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import AsyncIterator, Callable
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any
+
+from fastapi import FastAPI, Request
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from benchd.api import ROUTERS
+from benchd.bench import Bench, BenchBusy
+from benchd.events import EventHub
+from benchd.jobs import JobManager, JobState
+from benchd.metrics import make_registry
+from benchd.protocol import NotAllowed
+from benchd.settings import Settings, load_settings
+from benchd.storage import InvalidInput, NotFound, StateConflict, Storage
+
+WEB_DIR = Path(__file__).resolve().parent.parent / "web"
+
+
+def _solve_listener(storage: Storage, hub: EventHub) -> Callable[[JobState], None]:
+    """Job state -> stored solve row + ``solve`` event (progress is throttled by the pool)."""
+
+    def on_update(st: JobState) -> None:
+        sid = int(st.id)
+        fields: dict[str, Any] = {"status": st.status, "progress": st.progress,
+                                  "message": st.message}
+        if st.started is not None:
+            fields["started_at"] = st.started
+        if st.finished is not None:
+            fields["finished_at"] = st.finished
+        if st.status == "done":
+            fields["result"] = st.result
+        if st.error is not None:
+            fields["error"] = st.error
+        storage.update_solve(sid, **fields)
+        hub.publish("solve", {"id": sid, "status": st.status, "progress": st.progress,
+                              "message": st.message, "error": st.error})
+
+    return on_update
+
+
+def _handlers(app: FastAPI) -> None:
+    @app.exception_handler(NotAllowed)
+    async def not_allowed(request: Request, exc: NotAllowed) -> JSONResponse:
+        return JSONResponse(
+            status_code=409,
+            content={"detail": str(exc), "state": exc.state,
+                     "allowed_actions": list(exc.allowed)},
+        )
+
+    @app.exception_handler(BenchBusy)
+    async def busy(request: Request, exc: BenchBusy) -> JSONResponse:
+        return JSONResponse(status_code=409, content={"detail": str(exc), **exc.info})
+
+    @app.exception_handler(NotFound)
+    async def not_found(request: Request, exc: NotFound) -> JSONResponse:
+        return JSONResponse(status_code=404, content={"detail": str(exc)})
+
+    @app.exception_handler(InvalidInput)
+    async def invalid(request: Request, exc: InvalidInput) -> JSONResponse:
+        return JSONResponse(status_code=422, content={"detail": str(exc)})
+
+    @app.exception_handler(StateConflict)
+    async def conflict(request: Request, exc: StateConflict) -> JSONResponse:
+        return JSONResponse(status_code=409, content={"detail": str(exc)})
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or load_settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        settings.data_dir.mkdir(parents=True, exist_ok=True)
+        storage = Storage(settings.resolved_database_url, data_dir=settings.data_dir)
+        app.state.recovered = storage.recover_after_crash()
+        hub = EventHub(settings.sse_queue)
+        jobs = JobManager(settings.solve_workers, on_update=_solve_listener(storage, hub))
+        bench = Bench(settings, storage, hub)
+        app.state.storage, app.state.hub, app.state.jobs, app.state.bench = (
+            storage, hub, jobs, bench)
+        app.state.registry = make_registry(bench, hub, jobs, storage)
+        app.state.stopping = False
+        app.state.started_at = time.time()
+        bench.start()
+        try:
+            yield
+        finally:
+            app.state.stopping = True
+            bench.stop()
+            jobs.shutdown()
+            storage.close()
+
+    app = FastAPI(
+        title="benchd",
+        summary="IMU calibration bench daemon: plate-to-plate protocol, storage, solves",
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    if settings.cors_origins:
+        app.add_middleware(
+            CORSMiddleware, allow_origins=settings.cors_origins,
+            allow_methods=["GET", "POST"], allow_headers=["Authorization", "Content-Type"],
+        )
+    _handlers(app)
+    for r in ROUTERS:
+        app.include_router(r)
+    if (WEB_DIR / "index.html").is_file():
+        # Mounted last so every /api route wins; html=True serves index.html at "/".
+        app.mount("/", StaticFiles(directory=WEB_DIR, html=True), name="web")
+    return app

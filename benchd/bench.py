@@ -1,0 +1,498 @@
+"""The bench orchestrator: the driver, the ring buffer, its readers, and the protocol.
+
+Threads (each owns its loop; all stop in :meth:`Bench.stop`):
+
+``acquire``   ``driver.read()`` -> ring buffer.  Nothing else: it never waits on disk, the
+              database or a client.  Device errors mark the link down and reach the protocol
+              as ``device_lost``; CRC error counts are queued for the protocol.
+``pipeline``  ring reader ``recorder``: stillness detector -> protocol verdicts, sample gaps
+              and status-invalid samples -> protocol faults, device-time ticks -> protocol
+              timeouts, then the samples inside the recording window -> the dataset's
+              sample file.  Stillness and recording share one reader on purpose: the window
+              is cut at exactly the device times of the protocol's transitions.
+``live``      ring reader ``live``: decimated samples (~20 Hz), stillness countdown and
+              counters -> the event hub.  It can fall behind or lose samples without
+              touching acquisition or recording.
+
+The protocol object is the only place the protocol is enforced; this module feeds it and
+carries out what its transitions mean: open the sample file at ``plate_start``, seal it
+(fsync + sha256, stored in the same transaction as the final transition) at a final state,
+and on a simulated bench tell the simulated IMU to sit on the plate at "locked" (from
+``armed``) and to run its next motion at "unlocked".
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+import traceback
+from collections import deque
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from benchd.events import EventHub
+from benchd.protocol import (
+    ARMED,
+    TERMINAL_STATES,
+    DaemonStop,
+    DatasetProtocol,
+    DeviceLost,
+    Faults,
+    NotAllowed,
+    ProtocolConfig,
+    Stillness,
+    Tick,
+    Transition,
+)
+from benchd.samplefile import SampleWriter, read_samples, to_csv_bytes
+from benchd.settings import Settings
+from benchd.stillness import StillnessDetector
+from benchd.storage import Storage
+from drivers.frames import SAMPLE_DTYPE
+from drivers.ringbuffer import RingBuffer
+from solver.earth import OMEGA_IE, STANDARD_G, Site
+
+
+class BenchBusy(Exception):
+    """Another dataset is active on this bench (the API answers 409)."""
+
+    def __init__(self, message: str, **info: Any) -> None:
+        super().__init__(message)
+        self.info = info
+
+
+@dataclass
+class _Active:
+    id: int
+    campaign_id: int
+    plate: str
+    kind: str
+    rate_hz: float
+    path: Path
+    protocol: DatasetProtocol
+    writer: SampleWriter | None = None
+    last_seq: int | None = None
+    pending_seal: Transition | None = None
+
+
+def _find_sim(driver: Any) -> Any:
+    """The operator-following simulated IMU behind a ``sim://`` driver, if any."""
+    for obj in (driver, getattr(driver, "device", None), getattr(driver, "sim", None)):
+        for cand in (obj, getattr(obj, "imu", None)):
+            if cand is not None and hasattr(cand, "sit") and hasattr(cand, "start_motion"):
+                return cand
+    return None
+
+
+def _device_kind(url: str) -> str:
+    """Sample kind a driver URL delivers: fogq and KVH delta output are increments."""
+    if "format=fogq" in url or "gyro=delta" in url or "kind=increment" in url:
+        return "increment"
+    return "rate"
+
+
+class Bench:
+    def __init__(
+        self, settings: Settings, storage: Storage, hub: EventHub, driver: Any = None
+    ) -> None:
+        self.settings = settings
+        self.storage = storage
+        self.hub = hub
+        self.driver = driver  # opened in start() unless given (tests, benchmarks)
+        self.url = settings.resolved_device_url
+        self.kind = _device_kind(self.url)
+        self.limits = ProtocolConfig(**settings.protocol_limits())
+        self.ring: RingBuffer | None = None
+        self.connected = False
+        self.device_error = ""
+        self.samples = 0
+        self.last_sample: np.ndarray | None = None
+        self._lock = threading.RLock()  # serializes the protocol, the writer and storage
+        self._active: _Active | None = None
+        self._detector: StillnessDetector | None = None
+        self._crc_queue: deque[tuple[float, int]] = deque()
+        self._crc_seen = 0
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self.thread_errors: list[str] = []
+        self._sim: Any = None
+        self.sample_dir = settings.data_dir / "samples"
+
+    # --- lifecycle ------------------------------------------------------------------------
+    def start(self) -> None:
+        """Start the acquisition thread; it opens the driver (retrying while the device is
+        absent, so the API answers without hardware) and then the other threads."""
+        t = threading.Thread(target=self._guard(self._acquire), name="benchd-acquire",
+                             daemon=True)
+        t.start()
+        self._threads.append(t)
+
+    def _open(self) -> bool:
+        if self.driver is None:
+            from drivers.registry import open_driver
+
+            try:
+                self.driver = open_driver(self.url)
+            except Exception as err:  # absent device, bad URL: say so, keep serving
+                self._link(False, f"cannot open {self.url}: {type(err).__name__}: {err}")
+                return False
+        self._sim = _find_sim(self.driver)
+        rate = float(self.driver.rate_hz)
+        self.ring = RingBuffer(max(1024, int(rate * self.settings.ring_seconds)))
+        self._reader_rec = self.ring.reader("recorder")
+        self._reader_live = self.ring.reader("live")
+        with self._lock:
+            if self._detector is None:
+                self._detector = StillnessDetector(rate, self.kind, STANDARD_G, OMEGA_IE)
+        self.connected = bool(getattr(self.driver, "connected", True))
+        self.device_error = ""
+        self.hub.publish("device", {"connected": self.connected, "error": None})
+        for name, fn in (("pipeline", self._pipeline), ("live", self._live)):
+            t = threading.Thread(target=self._guard(fn), name=f"benchd-{name}", daemon=True)
+            t.start()
+            self._threads.append(t)
+        return True
+
+    def stop(self) -> None:
+        """Interrupt the active dataset (samples kept, sealed), stop threads, close driver."""
+        self._stop.set()
+        if self.ring is not None:
+            self.ring.close()
+        for t in self._threads:
+            if t.name != "benchd-acquire":
+                t.join(timeout=10)
+        with self._lock:
+            a = self._active
+            if a is not None and not a.protocol.terminal:
+                self._apply(a, a.protocol.handle(DaemonStop(detail="daemon stopped"),
+                                                 time.time()))
+        if self.driver is not None:
+            self.driver.close()
+        for t in self._threads:
+            t.join(timeout=10)
+
+    def _guard(self, fn: Any) -> Any:
+        def run() -> None:
+            try:
+                fn()
+            except Exception:  # a dead thread must be visible: health, log, event
+                msg = traceback.format_exc()
+                self.thread_errors.append(msg)
+                self.hub.publish("device", {"connected": self.connected, "error": msg[-500:]})
+                traceback.print_exc()
+
+        return run
+
+    # --- queries --------------------------------------------------------------------------
+    @property
+    def active_dataset_id(self) -> int | None:
+        a = self._active
+        return a.id if a is not None and not a.protocol.terminal else None
+
+    def _counters(self) -> dict[str, int]:
+        c = getattr(self.driver, "counters", None)
+        return c.as_dict() if c is not None else {}
+
+    def stats(self) -> dict[str, Any]:
+        ring_lost = {}
+        if self.ring is not None:
+            ring_lost = {n: r.lost_total for n, r in self.ring.readers.items()}
+        return {
+            "connected": self.connected,
+            "samples": self.samples,
+            "counters": self._counters(),
+            "ring_lost": ring_lost,
+            "rate_hz": getattr(self.driver, "rate_hz", None),
+        }
+
+    def stillness(self) -> dict[str, Any] | None:
+        d = self._detector
+        return d.last.to_dict() if d is not None and d.last is not None else None
+
+    def device_status(self) -> dict[str, Any]:
+        drv = self.driver
+        last = self.last_sample
+        return {
+            "url": self.url,
+            "simulated": self.settings.simulated,
+            "connected": self.connected,
+            "error": self.device_error or None,
+            "rate_hz": getattr(drv, "rate_hz", None),
+            "measured_rate_hz": getattr(drv, "measured_rate_hz", None),
+            "drift_ppm": getattr(drv, "drift_ppm", None),
+            "drift_flag": getattr(drv, "drift_flag", None),
+            "sample_kind": self.kind,
+            "samples": self.samples,
+            "counters": self._counters(),
+            "ring_lost": self.stats()["ring_lost"],
+            "stillness": self.stillness(),
+            "last_sample": None if last is None else {
+                "t_device": float(last["t_device"]), "gyro": last["gyro"].tolist(),
+                "accel": last["accel"].tolist(), "temperature": float(last["temperature"]),
+            },
+            "thread_errors": len(self.thread_errors),
+        }
+
+    def snapshot(self) -> dict[str, Any]:
+        """The bench state for a newly connected page."""
+        a = self._active
+        return {
+            "device": {"url": self.url, "connected": self.connected, "kind": self.kind,
+                       "rate_hz": getattr(self.driver, "rate_hz", None)},
+            "active": None if a is None else {"id": a.id, "campaign_id": a.campaign_id,
+                                              **self._proto_view(a)},
+        }
+
+    @staticmethod
+    def _proto_view(a: _Active) -> dict[str, Any]:
+        snap = a.protocol.snapshot()
+        snap.pop("transitions", None)
+        return snap
+
+    def dataset_view(self, dataset_id: int) -> dict[str, Any]:
+        d = self.storage.get_dataset(dataset_id)
+        with self._lock:
+            a = self._active
+            if a is not None and a.id == dataset_id:
+                d["live"] = self._proto_view(a)
+                d["n_samples"] = a.writer.n_samples if a.writer else d["n_samples"]
+                d["next_action"] = a.protocol.next_action()
+                d["allowed_actions"] = list(a.protocol.allowed_actions())
+            else:
+                d["next_action"] = ("Dataset complete" if d["state"] == "complete"
+                                    else f"Dataset {d['state']}: start a new dataset")
+                d["allowed_actions"] = []
+        return d
+
+    def dataset_csv(self, dataset_id: int) -> tuple[str, bytes | None]:
+        d = self.storage.get_dataset(dataset_id, with_transitions=False)
+        path = d.get("sample_path")
+        if not path or not Path(path).exists():
+            return "no samples were recorded", None
+        with self._lock:
+            a = self._active
+            if a is not None and a.id == dataset_id and not a.protocol.terminal:
+                raise BenchBusy(
+                    f"dataset {dataset_id} is still recording ({a.protocol.state}); its "
+                    "samples are available once it ends", state=a.protocol.state,
+                    allowed_actions=list(a.protocol.allowed_actions()))
+        sf = read_samples(path)
+        return f"ds{dataset_id:04d}.csv", to_csv_bytes(sf, f"ds{dataset_id:04d}", d["plate"])
+
+    # --- technician -----------------------------------------------------------------------
+    def arm(self, campaign_id: int, plate: str, actor: str) -> dict[str, Any]:
+        camp = self.storage.get_campaign(campaign_id)
+        with self._lock:
+            a = self._active
+            if a is not None and not a.protocol.terminal:
+                raise BenchBusy(
+                    f"dataset {a.id} is active in state {a.protocol.state!r} on this bench; "
+                    "finish or abort it first",
+                    state=a.protocol.state, active_dataset=a.id,
+                    allowed_actions=list(a.protocol.allowed_actions()))
+            if self.driver is None or self.ring is None:
+                raise BenchBusy(f"no device is open ({self.device_error or self.url}); "
+                                "connect the IMU first", state="no_device")
+            rate = float(self.driver.rate_hz)
+            if abs(camp["sample_rate_hz"] - rate) > 1e-9 * rate:
+                raise BenchBusy(
+                    f"campaign {campaign_id} is for {camp['sample_rate_hz']:g} Hz samples but "
+                    f"the device delivers {rate:g} Hz; create a campaign for this device",
+                    state="device_mismatch")
+            if camp["sample_kind"] != self.kind:
+                raise BenchBusy(
+                    f"campaign {campaign_id} is for {camp['sample_kind']!r} samples but the "
+                    f"device delivers {self.kind!r}", state="device_mismatch")
+            d = self.storage.create_dataset(campaign_id, plate, actor=actor)
+            path = self.sample_dir / f"campaign{campaign_id}" / f"ds{d['id']:04d}.bsmp"
+            self.storage.set_sample_path(d["id"], str(path))
+            proto = DatasetProtocol(plate, self.limits)
+            self._active = _Active(d["id"], campaign_id, plate, camp["sample_kind"], rate,
+                                   path, proto)
+            site = Site(**camp["site"])
+            self._detector = StillnessDetector.for_site(site, rate, self.kind)
+            self._publish_dataset(self._active)
+        return self.dataset_view(d["id"])
+
+    def action(self, dataset_id: int, action: str, actor: str) -> dict[str, Any]:
+        with self._lock:
+            a = self._active
+            if a is None or a.id != dataset_id:
+                d = self.storage.get_dataset(dataset_id, with_transitions=False)  # 404
+                raise NotAllowed(d["state"], action, ())
+            trs = a.protocol.action(action, time.time(), actor)  # NotAllowed -> 409
+            self._apply(a, trs)
+        return self.dataset_view(dataset_id)
+
+    # --- transitions ----------------------------------------------------------------------
+    def _apply(self, a: _Active, trs: list[Transition], defer_seal: bool = False) -> None:
+        """Carry out what the protocol decided (called with the lock held).  The pipeline
+        defers sealing until it has written the batch's samples up to the end time."""
+        for tr in trs:
+            if tr.from_state == ARMED and tr.to_state not in TERMINAL_STATES:
+                a.writer = SampleWriter(a.path, {
+                    "sample_kind": a.kind, "sample_rate_hz": a.rate_hz, "dataset_id": a.id,
+                    "campaign_id": a.campaign_id, "plate": a.plate})
+                if self._sim is not None:
+                    self._sim.sit(a.plate)
+            if tr.to_state == "motion" and self._sim is not None:
+                self._sim.start_motion()
+            if tr.to_state in TERMINAL_STATES and a.writer is not None:
+                if defer_seal:
+                    a.pending_seal = tr
+                else:
+                    self._seal(a, tr)
+            else:
+                self.storage.record_transition(a.id, tr, counts=dict(a.protocol.counts))
+            self.hub.publish("transition", {"dataset_id": a.id, **tr.to_dict()})
+        if trs:
+            self._publish_dataset(a)
+
+    def _seal(self, a: _Active, tr: Transition) -> None:
+        assert a.writer is not None
+        info = a.writer.seal()
+        a.pending_seal = None
+        self.storage.seal_dataset(a.id, info.sha256, info.n_samples, transition=tr,
+                                  counts=dict(a.protocol.counts))
+        self._publish_dataset(a)
+
+    def _publish_dataset(self, a: _Active) -> None:
+        self.hub.publish("dataset", {"id": a.id, "campaign_id": a.campaign_id,
+                                     "n_samples": a.writer.n_samples if a.writer else 0,
+                                     **self._proto_view(a)})
+
+    # --- threads --------------------------------------------------------------------------
+    def _acquire(self) -> None:
+        from drivers.base import DeviceError, DriverClosed
+
+        while not self._open():
+            if self._stop.wait(2.0):
+                return
+        drv, ring = self.driver, self.ring
+        assert ring is not None
+        while not self._stop.is_set():
+            try:
+                batch = drv.read(timeout=0.2)
+            except DriverClosed:
+                return
+            except DeviceError as err:
+                self._link(False, f"{type(err).__name__}: {err}")
+                time.sleep(0.2)
+                continue
+            if batch is None or batch.size == 0:
+                up = bool(getattr(drv, "connected", True))
+                if up != self.connected:
+                    self._link(up, "" if up else "device not delivering")
+                continue
+            if not self.connected:
+                self._link(True, "")
+            crc = int(getattr(drv.counters, "crc_errors", 0))
+            if crc != self._crc_seen:
+                self._crc_queue.append((float(batch["t_device"][-1]), crc - self._crc_seen))
+                self._crc_seen = crc
+            ring.write(batch)
+            self.samples += int(batch.size)
+            self.last_sample = batch[-1]
+
+    def _link(self, up: bool, error: str) -> None:
+        self.connected, self.device_error = up, error
+        self.hub.publish("device", {"connected": up, "error": error or None})
+        if not up:
+            with self._lock:
+                a = self._active
+                if a is not None and not a.protocol.terminal:
+                    self._apply(a, a.protocol.handle(DeviceLost(detail=f"device lost: {error}"),
+                                                     time.time()))
+
+    def _pipeline(self) -> None:
+        reader = self._reader_rec
+        while not self._stop.is_set():
+            if not reader.wait(timeout=0.2):
+                continue
+            batch, lost = reader.read()
+            if batch.size:
+                self._process(batch, lost)
+
+    def _process(self, batch: np.ndarray, lost: int) -> None:
+        with self._lock:
+            det = self._detector
+            verdicts = det.feed(batch) if det is not None else []
+            a = self._active
+            if a is None or a.protocol.terminal:
+                return
+            p, now = a.protocol, time.time()
+            t_end = float(batch["t_device"][-1])
+            # Device time must not go back: verdicts (window ends inside this batch) first,
+            # then faults and the tick at the batch end.
+            for v in verdicts:
+                if p.terminal:
+                    break
+                t = v.t if p.device_t is None else max(v.t, p.device_t)
+                self._apply(a, p.handle(Stillness(t, v.still, v.still_for), now), True)
+            if p.recording:
+                seq = batch["seq"]
+                gaps = int(np.count_nonzero(np.diff(seq) != 1))
+                if a.last_seq is not None and seq[0] != a.last_seq + 1:
+                    gaps += 1
+                gaps += 1 if lost else 0  # the recorder lost samples: a gap in the file
+                invalid = int(np.count_nonzero(~batch["valid"]))
+                crc = 0
+                while self._crc_queue and self._crc_queue[0][0] <= t_end:
+                    crc += self._crc_queue.popleft()[1]
+                if gaps or invalid or crc:
+                    self._apply(a, p.handle(Faults(t_end, gaps, crc, invalid), now), True)
+            elif not p.terminal:
+                self._crc_queue.clear()  # faults before "locked" do not count
+            if not p.terminal:
+                self._apply(a, p.handle(Tick(t_end), now), True)
+            self._record(a, batch)
+            if a.pending_seal is not None:
+                self._seal(a, a.pending_seal)
+
+    def _record(self, a: _Active, batch: np.ndarray) -> None:
+        """Write the part of ``batch`` inside the recording window (t_record_start, t_end]."""
+        p, w = a.protocol, a.writer
+        if w is None or w.closed or p.t_record_start is None:
+            return
+        t = batch["t_device"]
+        mask = t > p.t_record_start
+        if p.terminal and p.t_end is not None:
+            mask &= t <= p.t_end
+        rows = batch[mask]
+        if rows.size:
+            w.append(np.ascontiguousarray(rows, dtype=SAMPLE_DTYPE))
+            a.last_seq = int(rows["seq"][-1])
+
+    def _live(self) -> None:
+        reader = self._reader_live
+        period = 1.0 / self.settings.live_rate_hz
+        next_counters = 0.0
+        while not self._stop.is_set():
+            time.sleep(period)
+            batch, lost = reader.read()
+            if batch.size:
+                last = batch[-1]
+                self.hub.publish("sample", {
+                    "t_device": float(last["t_device"]), "t_host": float(last["t_host"]),
+                    "n": int(batch.size), "gyro": last["gyro"].tolist(),
+                    "accel": last["accel"].tolist(),
+                    "gyro_mean": batch["gyro"].mean(axis=0).tolist(),
+                    "accel_mean": batch["accel"].mean(axis=0).tolist(),
+                    "temperature": float(last["temperature"]),
+                })
+            a = self._active
+            if a is not None and not a.protocol.terminal:
+                p = a.protocol
+                self.hub.publish("stillness", {
+                    "dataset_id": a.id, "state": p.state, "still": p.still,
+                    "rest_elapsed_s": p.rest_elapsed(), "rest_remaining_s": p.rest_remaining(),
+                    "min_rest_s": p.config.min_rest_s, "next_action": p.next_action(),
+                    "detector": self.stillness(),
+                })
+            now = time.monotonic()
+            if now >= next_counters:
+                next_counters = now + 1.0
+                self.hub.publish("counters", {**self.stats(), "live_lost": lost})

@@ -1,0 +1,75 @@
+"""FastAPI dependencies as ``Annotated`` aliases (the FastAPI "bigger applications" layout).
+
+Everything the routers use lives on ``app.state`` (set by the lifespan in :mod:`benchd.app`);
+tests replace pieces through ``app.dependency_overrides`` or by building the app with other
+settings.
+"""
+
+from __future__ import annotations
+
+import secrets
+from typing import TYPE_CHECKING, Annotated, Any
+
+from fastapi import Depends, HTTPException, Request, status
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from benchd.events import EventHub
+from benchd.jobs import JobManager
+from benchd.settings import Settings
+
+if TYPE_CHECKING:
+    from benchd.bench import Bench
+
+
+def get_settings(request: Request) -> Settings:
+    return request.app.state.settings
+
+
+def get_storage(request: Request) -> Any:
+    return request.app.state.storage
+
+
+def get_hub(request: Request) -> EventHub:
+    return request.app.state.hub
+
+
+def get_jobs(request: Request) -> JobManager:
+    return request.app.state.jobs
+
+
+def get_bench(request: Request) -> Bench:
+    return request.app.state.bench
+
+
+_bearer = HTTPBearer(auto_error=False, description="the token printed by `benchd serve`")
+
+
+def require_token(
+    settings: Annotated[Settings, Depends(get_settings)],
+    creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
+) -> str:
+    """Every POST needs ``Authorization: Bearer <token>``; compared in constant time and
+    never logged.  Returns the actor name recorded in transitions and the audit log."""
+    if creds is None or creds.scheme.lower() != "bearer":
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            detail="missing 'Authorization: Bearer <token>' header (the token is printed by "
+            "`benchd serve` in the page URL)",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+    expected = (settings.token or "").encode()
+    if not expected or not secrets.compare_digest(creds.credentials.encode(), expected):
+        raise HTTPException(
+            status.HTTP_401_UNAUTHORIZED,
+            detail="invalid bearer token",
+            headers={"WWW-Authenticate": "Bearer"},
+        )
+    return "technician"
+
+
+SettingsDep = Annotated[Settings, Depends(get_settings)]
+StorageDep = Annotated[Any, Depends(get_storage)]
+HubDep = Annotated[EventHub, Depends(get_hub)]
+JobsDep = Annotated[JobManager, Depends(get_jobs)]
+BenchDep = Annotated["Bench", Depends(get_bench)]
+Actor = Annotated[str, Depends(require_token)]

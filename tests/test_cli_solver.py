@@ -18,6 +18,7 @@ from solver.model import HUMAN_UNIT, PARAM_NAMES, Calibration
 from solver.report import (
     RESULT_FORMAT,
     format_table,
+    human,
     read_result,
     result_to_dict,
     truth_z,
@@ -129,7 +130,7 @@ def test_truth_as_initial_closes_before(tmp_path: Path) -> None:
 
 
 def test_simulate_truth_option_round_trips(tmp_path: Path) -> None:
-    truth = Calibration.nominal() + np.linspace(-1, 1, 30) * HUMAN_UNIT * 50
+    truth = Calibration.nominal() + np.linspace(-1, 1, 30) * HUMAN_UNIT * 40
     tfile = tmp_path / "t.json"
     tfile.write_text(json.dumps(truth.to_dict()))
     root = tmp_path / "c"
@@ -138,6 +139,13 @@ def test_simulate_truth_option_round_trips(tmp_path: Path) -> None:
     assert p.returncode == 0, p.stderr
     assert np.array_equal(read_truth(root / "truth.json").vector, truth.vector)
     assert read_campaign(root).sample_kind == "increment"
+    # Noise-free increments through the files: the truth is recovered to far below 1e-3
+    # human units (ppm, arcsec, deg/h, ug, mm), i.e. the files lose nothing.
+    out = tmp_path / "r.json"
+    p = benchd("solve", str(root), "--out", str(out), "--quiet")
+    assert p.returncode == 0, p.stderr
+    err = human(read_result(out).calibration.vector) - human(truth.vector)
+    assert np.max(np.abs(err)) < 1e-3, dict(zip(PARAM_NAMES, err, strict=True))
 
 
 # --- bad input: exit 2, one line naming the file/field, nothing written -------------------

@@ -10,6 +10,8 @@ Stencils are centred (nodes j-2..j+3 for interval j) and shifted inward at the e
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 STENCIL = 6
@@ -64,12 +66,22 @@ class IntervalInterpolator:
                 w_u = np.cumsum(wd[:, ::-1], axis=1)[:, ::-1][:, 1:]
             self.weights.append(w_u[inv])
         self.width = STENCIL if kind == "rate" else STENCIL - 1
-        self._gather = self.start[:, None] + np.arange(self.width)[None, :]
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Values at every fraction: shape (n_fractions, n_intervals) + x.shape[1:]."""
-        g = x[self._gather]  # (n_int, width, ...)
+        x = np.asarray(x, dtype=float)
+        extra = (1,) * (x.ndim - 1)
+        shifted = [x[self.start + i] for i in range(self.width)]  # width gathers of (n, ...)
         out = np.empty((len(self.fractions), self.n_intervals) + x.shape[1:])
         for k, w in enumerate(self.weights):
-            out[k] = np.einsum("nw,nw...->n...", w, g)
+            acc = w[:, 0].reshape((-1,) + extra) * shifted[0]
+            for i in range(1, self.width):
+                acc += w[:, i].reshape((-1,) + extra) * shifted[i]
+            out[k] = acc
         return out
+
+
+@lru_cache(maxsize=64)
+def interpolator(n_samples: int, kind: str, fractions: tuple[float, ...]) -> IntervalInterpolator:
+    """Cached interpolators: datasets of one campaign share their length and kind."""
+    return IntervalInterpolator(n_samples, kind, np.array(fractions))

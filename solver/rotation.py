@@ -57,17 +57,30 @@ def dcm_to_euler(C: np.ndarray) -> np.ndarray:
 
 
 def exp_so3(phi: np.ndarray) -> np.ndarray:
-    """Rotation matrix ``exp([phi x])`` (Rodrigues), accurate for tiny angles."""
+    """Rotation matrix ``exp([phi x])`` (Rodrigues), accurate for tiny angles.
+
+    Written element by element (K^2 = phi phi^T - |phi|^2 I) because it runs on every
+    sample interval of every dataset at every iteration."""
     phi = np.asarray(phi, dtype=float)
-    a2 = np.sum(phi * phi, axis=-1)[..., None, None]
-    a = np.sqrt(a2)
-    small = a2 < 1e-12
-    safe = np.where(small, 1.0, a)
-    s1 = np.where(small, 1.0 - a2 / 6.0 + a2 * a2 / 120.0, np.sin(safe) / safe)
-    s2 = np.where(small, 0.5 - a2 / 24.0 + a2 * a2 / 720.0, (1.0 - np.cos(safe)) / (safe * safe))
-    K = skew(phi)
-    eye = np.broadcast_to(np.eye(3), K.shape)
-    return eye + s1 * K + s2 * (K @ K)
+    x, y, z = phi[..., 0], phi[..., 1], phi[..., 2]
+    a2 = x * x + y * y + z * z
+    small = a2 < 1e-8
+    a = np.sqrt(np.where(small, 1.0, a2))
+    # sin(a)/a and (1 - cos a)/a^2 with series near zero (error < 1e-17 for a^2 < 1e-8).
+    s1 = np.where(small, 1.0 - a2 / 6.0 + a2 * a2 / 120.0, np.sin(a) / a)
+    s2 = np.where(small, 0.5 - a2 / 24.0 + a2 * a2 / 720.0, (1.0 - np.cos(a)) / (a * a))
+    out = np.empty(phi.shape[:-1] + (3, 3))
+    out[..., 0, 0] = 1.0 - s2 * (y * y + z * z)
+    out[..., 1, 1] = 1.0 - s2 * (x * x + z * z)
+    out[..., 2, 2] = 1.0 - s2 * (x * x + y * y)
+    xy, xz, yz = s2 * x * y, s2 * x * z, s2 * y * z
+    out[..., 0, 1] = xy - s1 * z
+    out[..., 1, 0] = xy + s1 * z
+    out[..., 0, 2] = xz + s1 * y
+    out[..., 2, 0] = xz - s1 * y
+    out[..., 1, 2] = yz - s1 * x
+    out[..., 2, 1] = yz + s1 * x
+    return out
 
 
 def log_so3(C: np.ndarray) -> np.ndarray:

@@ -26,12 +26,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solver.campaign import Dataset, NoiseModel
-from solver.earth import Site
-from solver.interp import IntervalInterpolator
-from solver.model import Calibration, accel_jacobian, gyro_jacobian
+from solver.campaign import NoiseModel
+from solver.model import Calibration
 from solver.rotation import skew
-from solver.strapdown import FRACTIONS, NavResult, calibrated_mean_rates, earth_rotation
+from solver.strapdown import NavResult, Prepared
 
 
 @dataclass(frozen=True)
@@ -43,56 +41,65 @@ class Linearization:
 
 
 def linearize(
-    ds: Dataset, cal: Calibration, nav: NavResult, site: Site, noise: NoiseModel | None
+    p: Prepared, cal: Calibration, nav: NavResult, noise: NoiseModel | None
 ) -> Linearization:
-    h = nav.h
-    scale = ds.dt if ds.kind == "increment" else 1.0
-    w_r = ds.gyro / scale
-    f_r = ds.accel / scale
-    w_c, _ = calibrated_mean_rates(ds, cal)
-    Jg = gyro_jacobian(w_r)  # (N, 3, 15)
-    Jf = accel_jacobian(f_r, w_c, cal.lever_arm, Jg)  # (N, 3, 30)
-    interp = IntervalInterpolator(ds.n, ds.kind, FRACTIONS[:2])
-    n = interp.n_intervals
-    # Interpolate the Jacobians exactly as the navigation interpolates the samples.
-    Jg_nodes = np.moveaxis(interp(Jg.reshape(ds.n, 45)), 0, 1).reshape(n, 2, 3, 15)
-    Jf_nodes = np.moveaxis(interp(Jf.reshape(ds.n, 90)), 0, 1).reshape(n, 2, 3, 30)
+    """Analytic sensitivity and noise covariance of one navigated dataset.
 
-    T = nav.duration
-    wq = 0.5 * h  # Gauss-Legendre weight of each node
-    A = nav.node_A
-    E1 = earth_rotation(site, nav.node_t, 1.0)
-    E1T = earth_rotation(site, np.array(T), -1.0)
-    E2T = earth_rotation(site, np.array(T), -2.0)
+    The model's Jacobian is linear in the raw samples, row i of d w_c/d k_gyro being
+    [w_r, 1, w_r,i^2] in columns 5i..5i+4, so its interpolated values at the nodes come from
+    the prepared interpolated raw series, and every integral below is one small matrix
+    product over the nodes."""
+    # The integrands are smooth, so one midpoint node per interval (the mean of the two Gauss
+    # nodes) is plenty for a Jacobian: its relative error is ~(w h)^2 / 24, e.g. 1e-5 at
+    # 100 Hz, which only affects how fast Gauss-Newton converges, never where it converges.
+    n2 = p.n
+    wq = p.h
+    mid = lambda x: 0.5 * (x[:, 0] + x[:, 1])  # noqa: E731
+    A = 0.5 * (nav.A[:-1] + nav.A[1:])  # O(h^2) midpoint attitude, enough for a Jacobian
+    E1 = mid(p.E1)
+    w_raw = 0.5 * (p.w_r[0] + p.w_r[1])
+    w2_raw = 0.5 * (p.w2_r[0] + p.w2_r[1])
+    f_raw = 0.5 * (p.f_r[0] + p.f_r[1])
+    H = mid(nav.node_H)
+    w_cal = mid(nav.node_w)
+    f_cal = mid(nav.node_f)
+    ones = np.ones((n2, 1))
+    ug = [np.hstack([w_raw, ones, w2_raw[:, i : i + 1]]) for i in range(3)]  # (n2, 5)
+    ua = [np.hstack([f_raw, ones, H[:, i : i + 1]]) for i in range(3)]
 
-    # psi(s) = E1(-s) Q(s), Q(s) = int_0^s A dw.  AJ at the nodes:
-    AJg = np.einsum("nkij,nkjp->nkip", A, Jg_nodes)  # (n, 2, 3, 15)
-    per_interval = wq * AJg.sum(axis=1)  # (n, 3, 15)
-    Q_start = np.concatenate([np.zeros((1, 3, 15)), np.cumsum(per_interval, axis=0)[:-1]])
-    Q_end = Q_start + per_interval
-    frac = np.array([FRACTIONS[0], FRACTIONS[1]])[None, :, None, None]
-    Q_nodes = Q_start[:, None] + frac * (Q_end - Q_start)[:, None]  # linear inside interval
-
-    # dv(T) = E2(-T) int E2(s) [-[F x] psi + C df] ds, E2(s) C(s) = E1(s) A(s),
-    # and E2(s) [F x] E1(-s) = M(s) with F = C f.
-    F = np.einsum("nkij,nkjl,nkl->nki", np.swapaxes(E1, -1, -2), A, nav.node_f)  # C = E1(-s) A
-    E2 = earth_rotation(site, nav.node_t, 2.0)
-    M = E2 @ skew(F) @ np.swapaxes(E1, -1, -2)  # (n, 2, 3, 3)
-    dv_gyro = -wq * np.einsum("nkij,nkjp->ip", M, Q_nodes)
+    # psi(T) = E1(-T) int A dw.
+    S_psi = np.hstack([wq * A[:, :, i].T @ ug[i] for i in range(3)])  # (3, 15)
+    # dv(T) = E2(-T) int [E1 A df - M psi] with M(s) = E1(s) [(A f)(s) x]; swapping the
+    # order of the double integral, the psi part is -int K(u) A(u) dw(u), K(u) = int_u^T M.
+    Af = (A @ f_cal[..., None])[..., 0]
+    M = E1 @ skew(Af)
+    K = _tail_integral(wq * M)
+    KA = K @ A
+    dv = np.zeros((3, 30))
     E1A = E1 @ A
-    dv_force = wq * np.einsum("nkij,nkjp->ip", E1A, Jf_nodes)
-
+    r = cal.lever_arm
+    for i in range(3):
+        dv[:, 5 * i : 5 * i + 5] = -wq * KA[:, :, i].T @ ug[i]
+        dv[:, 15 + 5 * i : 20 + 5 * i] = wq * E1A[:, :, i].T @ ua[i]
+        # Lever arm: df_j = r_j * 2 w_m dw_m for every m != j (calibrated rates).
+        c = r * (np.arange(3) != i)
+        G = 2.0 * w_cal[:, i : i + 1] * (E1A @ c)
+        dv[:, 5 * i : 5 * i + 5] += wq * G.T @ ug[i]
     J = np.zeros((6, 30))
-    J[:3, :15] = E1T @ Q_end[-1]
-    J[3:, :] = E2T @ dv_force
-    J[3:, :15] += E2T @ dv_gyro
-
-    cov = end_error_covariance(M, wq, T, E1T, E2T, noise)
+    J[:3, :15] = p.E1T @ S_psi
+    J[3:] = p.E2T @ dv
+    cov = end_error_covariance(wq * M, K, wq, p.duration, p.E1T, p.E2T, noise)
     return Linearization(J, cov)
 
 
+def _tail_integral(Mw: np.ndarray) -> np.ndarray:
+    """K at each node: the weighted nodes after it plus half of its own (midpoint rule)."""
+    return np.cumsum(Mw[::-1], axis=0)[::-1] - 0.5 * Mw
+
+
 def end_error_covariance(
-    M: np.ndarray, wq: float, T: float, E1T: np.ndarray, E2T: np.ndarray, noise: NoiseModel | None
+    Mw: np.ndarray, K: np.ndarray, wq: float, T: float, E1T: np.ndarray, E2T: np.ndarray,
+    noise: NoiseModel | None,
 ) -> np.ndarray:
     """6x6 covariance of [psi; dv] at the end from ARW, VRW and the plate offset.
 
@@ -100,9 +107,6 @@ def end_error_covariance(
     K(u) = int_u^T M(s) ds; A is a rotation, so A n is white with the same intensity."""
     if noise is None:
         return np.eye(6)
-    Mw = wq * M.reshape(-1, 3, 3)  # node-weighted
-    # K at each node: sum of the nodes after it plus half of its own (midpoint of the cell).
-    K = np.cumsum(Mw[::-1], axis=0)[::-1] - 0.5 * Mw
     K_int = wq * K.sum(axis=0)  # int K du
     KK_int = wq * np.einsum("nij,nkj->ik", K, K)  # int K K^T du
     K0 = Mw.sum(axis=0)  # K(0)

@@ -20,20 +20,21 @@ The nominal trajectory quantities at the Gauss points are returned for the linea
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from solver.campaign import Dataset
 from solver.earth import Site
-from solver.interp import IntervalInterpolator
-from solver.model import Calibration
+from solver.interp import interpolator
+from solver.model import Calibration, centripetal
 from solver.rotation import (
     dcm_to_quat,
-    exp_so3,
     quat_cumprod,
     quat_from_rotvec,
     quat_mul,
     quat_to_dcm,
+    skew,
 )
 
 SQ3 = np.sqrt(3.0)
@@ -51,46 +52,133 @@ def _magnus(w_a: np.ndarray, w_b: np.ndarray, tau: float | np.ndarray) -> np.nda
 
 
 @dataclass(frozen=True)
+class Prepared:
+    """What depends only on a dataset's raw samples and site, reused across iterations.
+
+    Interpolation is linear, so the calibrated rates at any node are exactly
+    M I(w_r) + b + e I(w_r^2) from the interpolated raw series I(.)."""
+
+    kind: str
+    n_samples: int
+    h: float
+    duration: float
+    w_r: np.ndarray  # (6, n, 3) raw rates at the six fractions
+    w2_r: np.ndarray  # (6, n, 3) raw squared rates at the six fractions
+    f_r: np.ndarray  # (2, n, 3) raw forces at the two Gauss points
+    node_t: np.ndarray  # (n, 2)
+    E1: np.ndarray  # (n, 2, 3, 3) exp([w_ie x] s) at the nodes
+    E2: np.ndarray  # (n, 2, 3, 3) exp(2 [w_ie x] s)
+    E1T: np.ndarray  # (3, 3) exp(-[w_ie x] T)
+    E2T: np.ndarray  # (3, 3) exp(-2 [w_ie x] T)
+    E2g: np.ndarray  # (n, 2, 3) exp(2 [w_ie x] s) g^n
+    raw_rates: np.ndarray  # (N, 3) per-sample raw (mean) rates
+    raw_forces: np.ndarray  # (N, 3)
+
+    @property
+    def n(self) -> int:
+        return self.node_t.shape[0]
+
+
+def earth_rotation(site: Site, t: np.ndarray, factor: float = 1.0) -> np.ndarray:
+    """exp(factor [w_ie x] t) for an array of times, shape t.shape + (3, 3)."""
+    w = site.omega_ie_n
+    rate = float(np.linalg.norm(w))
+    K = skew(w / rate)
+    ang = factor * rate * np.asarray(t, dtype=float)[..., None, None]
+    return np.eye(3) + np.sin(ang) * K + (1.0 - np.cos(ang)) * (K @ K)
+
+
+@lru_cache(maxsize=16)
+def _earth_factors(n: int, h: float, site: Site) -> tuple[np.ndarray, ...]:
+    """Earth-rate factors on the nodes; shared by the datasets of equal length."""
+    node_t = np.arange(n)[:, None] * h + np.array([G1, G2])[None, :] * h
+    T = n * h
+    E1 = earth_rotation(site, node_t, 1.0)
+    E2 = earth_rotation(site, node_t, 2.0)
+    out = (node_t, E1, E2, earth_rotation(site, np.array(T), -1.0),
+           earth_rotation(site, np.array(T), -2.0), E2 @ site.g_n)
+    for a in out:
+        a.setflags(write=False)
+    return out
+
+
+def prepare(ds: Dataset, site: Site) -> Prepared:
+    h = ds.dt
+    scale = h if ds.kind == "increment" else 1.0
+    w_r = ds.gyro / scale
+    f_r = ds.accel / scale
+    interp = interpolator(ds.n, ds.kind, tuple(FRACTIONS))
+    interp2 = interpolator(ds.n, ds.kind, tuple(FRACTIONS[:2]))
+    n = interp.n_intervals
+    node_t, E1, E2, E1T, E2T, E2g = _earth_factors(n, h, site)
+    return Prepared(
+        kind=ds.kind, n_samples=ds.n, h=h, duration=n * h,
+        w_r=interp(w_r), w2_r=interp(w_r * w_r), f_r=interp2(f_r),
+        node_t=node_t, E1=E1, E2=E2, E1T=E1T, E2T=E2T, E2g=E2g, raw_rates=w_r, raw_forces=f_r,
+    )
+
+
+@dataclass(frozen=True)
 class NavResult:
-    """End state of one navigated dataset and the nominal trajectory at Gauss points.
+    """End state of one navigated dataset and the nominal trajectory it followed.
 
     Node arrays have shape (n_intervals, 2, ...): node 0 at G1, node 1 at G2 of each interval.
     """
 
     C_end: np.ndarray  # (3, 3) C_nb at the dataset end
     v_end: np.ndarray  # (3,) velocity at the end [m/s]
-    duration: float
-    h: float
-    node_t: np.ndarray  # (n, 2) times of the Gauss nodes
-    node_A: np.ndarray  # (n, 2, 3, 3) A = exp([w_ie x] t) C_nb at the nodes
+    A: np.ndarray  # (n + 1, 3, 3) A = exp([w_ie x] t) C_nb at the interval boundaries
+    node_w: np.ndarray  # (n, 2, 3) calibrated rates at the nodes (body)
     node_f: np.ndarray  # (n, 2, 3) calibrated specific force at the nodes (body)
+    node_H: np.ndarray  # (n, 2, 3) interpolated centripetal terms of the lever arm
     v_t: np.ndarray | None = None  # (n + 1,) interval boundary times (keep_trace)
     v: np.ndarray | None = None  # (n + 1, 3) velocity at the boundaries (keep_trace)
     C: np.ndarray | None = None  # (n + 1, 3, 3) attitude at the boundaries (keep_trace)
 
 
-def earth_rotation(site: Site, t: np.ndarray, factor: float = 1.0) -> np.ndarray:
-    """exp(factor [w_ie x] t) for an array of times, shape t.shape + (3, 3)."""
-    return exp_so3(factor * np.asarray(t)[..., None] * site.omega_ie_n)
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product over the last axis (np.cross is slow on many short vectors)."""
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1]
+    out[..., 1] = a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2]
+    out[..., 2] = a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+    return out
 
 
-def calibrated_mean_rates(ds: Dataset, cal: Calibration) -> tuple[np.ndarray, np.ndarray]:
-    """Calibrated rates and forces per sample (mean rates for increments), SI."""
-    scale = ds.dt if ds.kind == "increment" else 1.0
-    w_c = cal.gyro_rates(ds.gyro / scale)
-    f_c = cal.accel_forces(ds.accel / scale, w_c)
-    return w_c, f_c
+def _rotate(phi: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """exp([phi x]) v for many rotation vectors at once (Rodrigues on vectors)."""
+    a2 = np.sum(phi * phi, axis=-1, keepdims=True)
+    small = a2 < 1e-8
+    a = np.sqrt(np.where(small, 1.0, a2))
+    s1 = np.where(small, 1.0 - a2 / 6.0 + a2 * a2 / 120.0, np.sin(a) / a)
+    s2 = np.where(small, 0.5 - a2 / 24.0 + a2 * a2 / 720.0, (1.0 - np.cos(a)) / (a * a))
+    pv = _cross(phi, v)
+    return v + s1 * pv + s2 * _cross(phi, pv)
+
+
+def _mul3(x: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """x @ M.T for (..., 3) arrays through one BLAS call."""
+    return np.dot(x.reshape(-1, 3), M.T).reshape(x.shape)
 
 
 def navigate(
-    ds: Dataset, cal: Calibration, C0: np.ndarray, site: Site, keep_trace: bool = False
+    ds: Dataset | None,
+    cal: Calibration,
+    C0: np.ndarray,
+    site: Site,
+    keep_trace: bool = False,
+    prepared: Prepared | None = None,
 ) -> NavResult:
-    """Navigate ``ds`` with calibration ``cal`` from attitude ``C0`` and zero velocity."""
-    h = ds.dt
-    w_c, f_c = calibrated_mean_rates(ds, cal)
-    interp = IntervalInterpolator(ds.n, ds.kind, FRACTIONS)
-    w = interp(w_c)  # (6, n, 3)
-    n = interp.n_intervals
+    """Navigate dataset ``ds`` with calibration ``cal`` from attitude ``C0`` and zero velocity.
+
+    Pass ``prepared = prepare(ds, site)`` to reuse the raw-data work across calls."""
+    p = prepared if prepared is not None else prepare(ds, site)
+    h, n = p.h, p.n
+    w = _mul3(p.w_r, cal.gyro_matrix) + cal.gyro_bias + cal.gyro_quadratic * p.w2_r  # (6, n, 3)
+    # Lever-arm term uses squared calibrated rates per sample, then interpolated.
+    w_samples = cal.gyro_rates(p.raw_rates)
+    H = interpolator(p.n_samples, p.kind, tuple(FRACTIONS[:2]))(centripetal(w_samples))
+    f = _mul3(p.f_r, cal.accel_matrix) + cal.accel_bias + cal.lever_arm * H  # (2, n, 3)
 
     # Attitude: interval rotations, then their running product (prefix scan).
     dq = quat_from_rotvec(_magnus(w[0], w[1], h))
@@ -100,30 +188,23 @@ def navigate(
     qA[1:] = quat_mul(q0[None, :], quat_cumprod(dq))
     A_bound = quat_to_dcm(qA)  # (n + 1, 3, 3) at t_j
 
-    # Attitudes at the Gauss nodes from partial Magnus steps out of each interval start.
-    U1 = exp_so3(_magnus(w[2], w[3], G1 * h))
-    U2 = exp_so3(_magnus(w[4], w[5], G2 * h))
-    node_A = np.stack([A_bound[:-1] @ U1, A_bound[:-1] @ U2], axis=1)  # (n, 2, 3, 3)
-    node_f = np.moveaxis(IntervalInterpolator(ds.n, ds.kind, FRACTIONS[:2])(f_c), 0, 1)
-    t0 = np.arange(n) * h
-    node_t = t0[:, None] + np.array([G1, G2])[None, :] * h
-
-    # Velocity with the integrating factor: v(T) = E2(-T) sum_nodes (h/2) E2(s)[C f + g](s),
-    # where E2(s) = exp(2 [w_ie x] s) and C(s) = E1(-s) A(s), so E2(s) C(s) = E1(s) A(s).
-    E1 = earth_rotation(site, node_t, 1.0)
-    E2 = earth_rotation(site, node_t, 2.0)
-    Af = np.einsum("nkij,nkj->nki", node_A, node_f)
-    integrand = np.einsum("nkij,nkj->nki", E1, Af) + E2 @ site.g_n  # (n, 2, 3)
-    T = n * h
-    ET = earth_rotation(site, np.array(T), -2.0)
+    # Specific force at the Gauss nodes in the frame of the interval start (partial Magnus
+    # rotations), then in A's frame, then with the Earth-rate factor about its fixed axis:
+    # v(T) = E2(-T) sum_nodes (h/2) [E1(s) A(s) f(s) + E2(s) g], as E2(s) C(s) = E1(s) A(s).
+    x = _rotate(_magnus(w[2], w[3], G1 * h), f[0])  # (n, 3)
+    y = _rotate(_magnus(w[4], w[5], G2 * h), f[1])
+    Ax = np.stack([A_bound[:-1] @ x[..., None], A_bound[:-1] @ y[..., None]], axis=1)[..., 0]
+    u = site.omega_ie_n / np.linalg.norm(site.omega_ie_n)
+    integrand = _rotate(np.linalg.norm(site.omega_ie_n) * p.node_t[..., None] * u, Ax) + p.E2g
     contrib = 0.5 * h * integrand.sum(axis=1)  # (n, 3)
-    v_end = ET @ contrib.sum(axis=0)
-    C_end = earth_rotation(site, np.array(T), -1.0) @ A_bound[-1]
+    v_end = p.E2T @ contrib.sum(axis=0)
+    C_end = p.E1T @ A_bound[-1]
 
     v_t = v = C = None
     if keep_trace:
         v_t = np.arange(n + 1) * h
         cum = np.vstack([np.zeros(3), np.cumsum(contrib, axis=0)])
-        v = np.einsum("nij,nj->ni", earth_rotation(site, v_t, -2.0), cum)
+        v = (earth_rotation(site, v_t, -2.0) @ cum[..., None])[..., 0]
         C = earth_rotation(site, v_t, -1.0) @ A_bound
-    return NavResult(C_end, v_end, T, h, node_t, node_A, node_f, v_t, v, C)
+    return NavResult(C_end, v_end, A_bound, np.moveaxis(w[:2], 0, 1), np.moveaxis(f, 0, 1),
+                     np.moveaxis(H, 0, 1), v_t, v, C)

@@ -331,3 +331,30 @@ def test_reading_1khz_30_datasets_is_fast(tmp_path: Path) -> None:
     assert len(back.datasets) == 30 and back.datasets[-1].n == n
     assert np.array_equal(back.datasets[29].gyro, camp.datasets[0].gyro)
     assert elapsed < 8.0, f"reading took {elapsed:.2f} s"
+
+
+def test_any_finite_float64_round_trips_bit_exact(tmp_path_factory: pytest.TempPathFactory
+                                                  ) -> None:
+    from hypothesis import given, settings
+    from hypothesis import strategies as st
+    from hypothesis.extra.numpy import arrays
+
+    base = make_campaign("increment", n_datasets=1)
+    finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+
+    @settings(max_examples=25, deadline=None)
+    @given(arrays(np.float64, (8, 6), elements=finite))
+    def check(block: np.ndarray) -> None:
+        ds = base.datasets[0]
+        g, a = ds.gyro.copy(), ds.accel.copy()
+        g[:8], a[:8] = block[:, :3], block[:, 3:]
+        camp = Campaign(base.imu_serial, base.imu_model, base.site, base.sample_kind,
+                        base.sample_rate_hz, base.plates, base.noise, base.initial_calibration,
+                        (Dataset("ds01", ds.plate, ds.kind, ds.rate_hz, g, a),))
+        out = write_campaign(tmp_path_factory.mktemp("h") / "c", camp)
+        back = read_campaign(out).datasets[0]
+        # Bit-exact, including the sign of zero.
+        assert np.array_equal(back.gyro.view(np.int64), g.view(np.int64))
+        assert np.array_equal(back.accel.view(np.int64), a.view(np.int64))
+
+    check()

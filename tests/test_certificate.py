@@ -1,0 +1,80 @@
+"""Certificate page: 17025 section 7.8 contents, parameters in human units, escaping."""
+
+from __future__ import annotations
+
+import re
+from datetime import UTC, datetime
+
+import numpy as np
+
+from benchd.certificate import cal_vector, certificate_id, parameter_rows, render_certificate
+from solver.model import PARAM_NAMES, Calibration
+from solver.report import vector_to_cal_dict
+from solver.simulator import default_truth
+
+
+def _inputs(seed=1):
+    rng = np.random.default_rng(seed)
+    truth = default_truth(rng)
+    sigma = np.abs(rng.normal(size=30)) * 1e-6 + 1e-7
+    result = {
+        "format": "benchd-result/1",
+        "calibration": truth.to_dict(),
+        "sigma": vector_to_cal_dict(sigma),
+        "initial_calibration": Calibration.nominal().to_dict(),
+        "chi2_dof": 0.93,
+        "iterations": 2,
+        "converged": True,
+        "unobservable": ["a rotation about the plate vertical is weakly observable"],
+        "residuals": {
+            "before": [{"file": f"ds{i}", "attitude_arcsec": [30.0 * i, 1, 2],
+                        "velocity_m_s": [0.1, 0.2, 0.0]} for i in range(3)],
+            "after": [{"file": f"ds{i}", "attitude_arcsec": [0.5, 0.1, 0.2],
+                       "velocity_m_s": [0.001, 0.0, 0.002]} for i in range(3)],
+        },
+    }
+    campaign = {
+        "id": 7, "imu": {"serial": "SN<42>", "model": "FOG-Q"},
+        "site": {"latitude_deg": 35.7, "longitude_deg": 51.4, "height_m": 1200.0},
+        "sample_kind": "rate", "sample_rate_hz": 100.0,
+        "plates": {"level": {"roll_deg": 0, "pitch_deg": 0, "yaw_deg": 0}},
+        "noise": {"arw_deg_per_sqrt_h": 0.01}, "initial_calibration": result["initial_calibration"],
+    }
+    datasets = [{"name": f"ds{i}", "plate": "level", "state": "complete", "n_samples": 5600,
+                 "sha256": f"{i:064x}", "recorded": 1.7e9 + i} for i in range(3)]
+    return truth, sigma, result, campaign, datasets
+
+
+def test_parameter_rows_are_human_units_of_the_vectors():
+    truth, sigma, result, _, _ = _inputs()
+    rows = parameter_rows(result["initial_calibration"], result["calibration"], result["sigma"])
+    assert [r["name"] for r in rows] == list(PARAM_NAMES)
+    np.testing.assert_allclose([r["estimate"] for r in rows], truth.human(), rtol=1e-12)
+    np.testing.assert_allclose(cal_vector(result["sigma"]), sigma, rtol=1e-15)
+    gs = rows[PARAM_NAMES.index("gyro.scale.x")]
+    assert gs["unit"] == "ppm"
+    assert abs(gs["estimate"] - (truth.gyro_matrix[0, 0] - 1.0) * 1e6) < 1e-6
+    assert all(r["expanded"] == 2.0 * r["sigma"] for r in rows)
+
+
+def test_page_has_the_17025_contents_and_escapes_input():
+    truth, _, result, campaign, datasets = _inputs()
+    lab = {"name": "Nav Lab", "address": "Bench 2", "customer": "ACME & Co",
+           "authorised_by": "J. Doe, head of lab"}
+    page = render_certificate(solve={"id": 12, "options": {"mode": "gauss-newton"},
+                                     "finished": 1.7e9},
+                              campaign=campaign, datasets=datasets, result=result, lab=lab,
+                              issued=datetime(2026, 1, 2, tzinfo=UTC))
+    cid = certificate_id(7, 12)
+    assert page.count(cid) >= 2  # title and every page's identification line
+    for needle in ("Calibration certificate", "Nav Lab", "ACME &amp; Co", "SN&lt;42&gt;",
+                   "gauss-newton", "2026-01-02", "latitude 35.7", "χ²/dof 0.93",
+                   "weakly observable", "Traceability", "J. Doe, head of lab",
+                   "coverage factor k = 2", "<svg", "reproduced except in full"):
+        assert needle in page, needle
+    assert "SN<42>" not in page
+    for d in datasets:
+        assert d["sha256"] in page
+    # One table row per parameter, with the estimate printed.
+    for name in PARAM_NAMES:
+        assert re.search(rf"<td>{re.escape(name)}</td>", page), name

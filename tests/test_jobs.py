@@ -1,0 +1,110 @@
+"""Solve jobs in worker processes: progress, result, failure, cancel (queued and running),
+and the real solve worker on sealed sample files (checksums verified)."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from benchd.jobs import JobManager, solve_campaign_job
+from benchd.samplefile import SampleWriter, records_from_dataset
+
+
+def slow_job(n: int, dt: float, progress) -> dict:
+    for i in range(n):
+        progress(i / n, f"step {i}")
+        time.sleep(dt)
+    return {"n": n}
+
+
+def failing_job(progress) -> None:
+    raise ValueError("dataset 3: bad input")
+
+
+@pytest.fixture
+def manager():
+    updates = []
+    m = JobManager(1, on_update=updates.append, progress_interval_s=0.0)
+    m.updates = updates
+    yield m
+    m.shutdown()
+
+
+def test_done_with_progress_and_failed_with_reason(manager):
+    manager.submit("a", slow_job, 5, 0.02)
+    manager.submit("b", failing_job)
+    a = manager.wait("a", 30)
+    b = manager.wait("b", 30)
+    assert a.status == "done" and a.result == {"n": 5} and a.progress == 1.0
+    assert b.status == "failed" and "dataset 3: bad input" in b.error
+    progress = [u.progress for u in manager.updates if u.id == "a" and u.status == "running"]
+    assert progress == sorted(progress) and max(progress) >= 0.8
+    statuses = [u.status for u in manager.updates if u.id == "a"]
+    assert statuses[0] == "queued" and statuses[-1] == "done"
+
+
+def test_cancel_queued_and_running(manager):
+    manager.submit("long", slow_job, 1000, 0.01)
+    manager.submit("next", slow_job, 1, 0.0)
+    deadline = time.monotonic() + 20
+    while manager.get("long").progress < 0.01 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert manager.get("next").status == "queued"
+    assert manager.cancel("next").status == "cancelled"
+    st = manager.cancel("long")
+    assert st.status == "cancelled"
+    with pytest.raises(ValueError, match="cancelled"):
+        manager.cancel("long")
+    with pytest.raises(KeyError):
+        manager.cancel("nope")
+    # The pool is free again after a terminate.
+    manager.submit("after", slow_job, 2, 0.0)
+    assert manager.wait("after", 30).status == "done"
+
+
+def _write_sealed(tmp_path, sim):
+    entries = []
+    for i, ds in enumerate(sim.campaign.datasets):
+        path = tmp_path / f"ds{i}.bsmp"
+        w = SampleWriter(path, {"sample_kind": ds.kind, "sample_rate_hz": ds.rate_hz})
+        w.append(records_from_dataset(ds))
+        info = w.seal()
+        entries.append({"id": i + 1, "file": ds.name, "plate": ds.plate, "path": str(path),
+                        "sha256": info.sha256})
+    return entries
+
+
+def _campaign_fields(c):
+    from solver.campaign_io import campaign_to_dict
+
+    doc = campaign_to_dict(c, [ds.name for ds in c.datasets])
+    doc.pop("datasets")
+    return doc
+
+
+def test_solve_worker_recovers_truth_and_refuses_a_changed_file(tmp_path, manager):
+    from solver.simulator import simulate_campaign
+
+    sim = simulate_campaign(seed=3, rate_hz=100.0)
+    entries = _write_sealed(tmp_path, sim)
+    spec = {"campaign": _campaign_fields(sim.campaign), "datasets": entries,
+            "options": {"mode": "gauss-newton", "velocity_only": False},
+            "software": {"name": "benchd", "version": "test"}}
+    manager.submit("s", solve_campaign_job, spec)
+    st = manager.wait("s", 300)
+    assert st.status == "done", st.error
+    from benchd.certificate import cal_vector
+
+    est, sig = cal_vector(st.result["calibration"]), cal_vector(st.result["sigma"])
+    z = (est - sim.truth.vector) / sig
+    assert np.all(np.abs(z) < 4.0), z
+    assert [x["sha256"] for x in st.result["inputs"]] == [e["sha256"] for e in entries]
+    # A sample file changed after sealing: the worker refuses it, naming the dataset.
+    with open(entries[0]["path"], "r+b") as fh:
+        fh.seek(-8, 2)
+        fh.write(b"\x00" * 8)
+    manager.submit("t", solve_campaign_job, spec)
+    st = manager.wait("t", 60)
+    assert st.status == "failed" and "dataset 1" in st.error and "sha256" in st.error

@@ -1,0 +1,327 @@
+"""The one driver interface: ``Driver.read(timeout) -> SAMPLE_DTYPE rows``.
+
+Shaped like python-can's ``BusABC``: the base class owns the timeout loop, the sequence
+accounting (unwrapped ``seq``, ``t_device``, gaps/lost/duplicates/invalid), the host-vs-device
+clock check and the receive-thread plumbing; a backend implements ``_read_internal`` (decode
+whatever is available within a timeout) and, if it has a receive thread, pushes raw items
+with :meth:`Driver._push` from ``_receive_step``.
+
+Errors: everything a driver raises is a :class:`DriverError`; an exception in a receive thread
+is stored and re-raised from :meth:`Driver.read` (``from`` the original), never swallowed
+(python-can's Notifier swallowed them, issues #1039/#1865).
+
+Time base: device time, ``t_device = (seq - first seq) / rate_hz``.  Host time only resolves
+wraps of short counters across outages and is checked against device time: a unit whose sync
+runs at 962 Hz instead of the configured 1000 Hz shows ``drift_ppm`` of about -38000 and sets
+``drift_flag``.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+import queue
+import threading
+import time
+from abc import ABC, abstractmethod
+from typing import Any
+
+import numpy as np
+
+from drivers.frames import SAMPLE_DTYPE, CodecCounters, DriverCounters, SequenceTracker
+
+
+class DriverError(Exception):
+    """Base of every error a driver raises."""
+
+
+class DriverClosed(DriverError):
+    """``read`` on a closed driver."""
+
+
+class DeviceError(DriverError):
+    """The device or its link failed (open, read, bus error); raised ``from`` the cause."""
+
+
+class ReceiveThreadError(DeviceError):
+    """The receive thread died; the original exception is ``__cause__``."""
+
+
+_WAKE = object()  # queue sentinel: close() wakes a blocked read()
+
+
+class ClockCheck:
+    """Host-vs-device clock comparison from (host time, unwrapped seq) pairs.
+
+    For each ``window_s`` of host time it keeps the smallest offset ``t_host - seq/rate``
+    (the sample that arrived with the least latency; block reads add up to one block of
+    delay), then fits a line through those minima.  The slope is ``1 - true/configured``.
+    """
+
+    def __init__(
+        self, host_rate_hz: float, window_s: float = 1.0, min_span_s: float = 4.0
+    ) -> None:
+        self.host_rate_hz = host_rate_hz
+        self.window_s = window_s
+        self.min_span_s = min_span_s
+        self._minima: collections.deque[tuple[float, float]] = collections.deque(maxlen=600)
+        self._win_start: float | None = None
+        self._win_min = math.inf
+        self._win_t = 0.0
+
+    def update(self, t_host: np.ndarray, seq: np.ndarray) -> None:
+        if t_host.size == 0:
+            return
+        off = t_host - seq / self.host_rate_hz
+        i = int(np.argmin(off))
+        t0 = float(t_host[0])
+        if self._win_start is None:
+            self._win_start = t0
+        if float(t_host[-1]) - self._win_start >= self.window_s:
+            if math.isfinite(self._win_min):
+                self._minima.append((self._win_t, self._win_min))
+            self._win_start = float(t_host[-1])
+            self._win_min = math.inf
+        if off[i] < self._win_min:
+            self._win_min = float(off[i])
+            self._win_t = float(t_host[i])
+
+    def slope(self) -> float | None:
+        if len(self._minima) < 3:
+            return None
+        t = np.array([m[0] for m in self._minima])
+        o = np.array([m[1] for m in self._minima])
+        if t[-1] - t[0] < self.min_span_s:
+            return None
+        return float(np.polyfit(t - t[0], o, 1)[0])
+
+
+class Driver(ABC):
+    """A source of IMU samples.
+
+    Parameters
+    ----------
+    url : the URL it was opened with (for messages and ``benchd`` status).
+    rate_hz : configured device sample rate; device time is derived from it.
+    counter_bits : width of the device sample counter (8 for KVH, 32 for fogq).
+    speed : host-time acceleration of a simulated or replayed device (1 for hardware);
+        host time runs ``speed`` times faster than device time.
+    drift_limit_ppm : ``drift_flag`` is set when |drift_ppm| exceeds it.
+    clock_window_s, clock_span_s : host-time window of the clock check's minimum filter and
+        the span it needs before it reports ``drift_ppm``.
+    """
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        rate_hz: float,
+        counter_bits: int,
+        speed: float = 1.0,
+        drift_limit_ppm: float = 500.0,
+        use_host_time: bool = True,
+        clock_window_s: float = 1.0,
+        clock_span_s: float = 4.0,
+    ) -> None:
+        if not (math.isfinite(speed) and speed > 0):
+            raise ValueError(f"{url}: speed must be a positive number, got {speed!r}")
+        self.url = url
+        self.rate_hz = float(rate_hz)
+        self.speed = float(speed)
+        self.drift_limit_ppm = float(drift_limit_ppm)
+        self._tracker = SequenceTracker(counter_bits, rate_hz)
+        self._use_host_time = use_host_time
+        self._clock = ClockCheck(self.rate_hz * self.speed, clock_window_s, clock_span_s)
+        self._seq = DriverCounters()
+        self._reconnects = 0
+        self._closed = False
+        self._close_lock = threading.Lock()
+        self._error: BaseException | None = None
+        self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._last_wrap_t: float | None = None
+
+    # ---- backend hooks ---------------------------------------------------------------
+    @abstractmethod
+    def _read_internal(self, timeout: float | None) -> np.ndarray | None:
+        """Codec rows (raw counter in ``seq``, ``t_host`` filled) available within
+        ``timeout`` seconds (None: wait for data); None or empty on timeout."""
+
+    @abstractmethod
+    def _codec_counters(self) -> CodecCounters:
+        """Byte/frame counters of every codec this driver used (summed over reconnects)."""
+
+    def _close_internal(self) -> None:
+        """Release the device; called once, after every receive thread has been joined."""
+        return None
+
+    @property
+    def connected(self) -> bool:
+        return not self._closed
+
+    # ---- receive thread ----------------------------------------------------------------
+    def _start_receiver(self, step: Any, name: str) -> None:
+        """Run ``step()`` repeatedly in a thread until close(); an exception ends the thread
+        and is stored for read() to re-raise."""
+
+        def loop() -> None:
+            try:
+                while not self._stop.is_set():
+                    step()
+            except BaseException as err:  # noqa: BLE001 - stored and re-raised by read()
+                self._error = err
+                self._queue.put(_WAKE)
+
+        t = threading.Thread(target=loop, name=f"{name}:{self.url}", daemon=True)
+        self._threads.append(t)
+        t.start()
+
+    def _push(self, item: Any) -> None:
+        self._queue.put(item)
+
+    def _take(self, timeout: float | None) -> list[Any]:
+        """Everything queued: waits up to ``timeout`` for the first item, then drains."""
+        items: list[Any] = []
+        try:
+            first = self._queue.get(timeout=timeout) if timeout != 0 else self._queue.get_nowait()
+        except queue.Empty:
+            return items
+        if first is not _WAKE:
+            items.append(first)
+        while True:
+            try:
+                it = self._queue.get_nowait()
+            except queue.Empty:
+                return items
+            if it is not _WAKE:
+                items.append(it)
+
+    def _raise_stored(self) -> None:
+        err = self._error
+        if err is not None:
+            if isinstance(err, DriverError):
+                raise err
+            raise ReceiveThreadError(f"{self.url}: receive thread failed: {err!r}") from err
+
+    # ---- the template method -------------------------------------------------------------
+    def read(self, timeout: float | None = None) -> np.ndarray:
+        """Samples received so far (possibly none).  Waits up to ``timeout`` seconds for at
+        least one sample (None: until one arrives or the driver is closed).  A timeout
+        returns an empty array; a device or receive-thread failure raises DriverError."""
+        if self._closed:
+            raise DriverClosed(f"{self.url}: driver is closed")
+        deadline = None if timeout is None else time.monotonic() + max(0.0, timeout)
+        while True:
+            left = None if deadline is None else max(0.0, deadline - time.monotonic())
+            rows = self._read_internal(left)
+            if rows is not None and rows.size:
+                out = self._account(rows)
+                if out.size:
+                    return out
+            if self._closed:
+                return np.zeros(0, SAMPLE_DTYPE)
+            self._raise_stored()
+            if deadline is not None and time.monotonic() >= deadline:
+                return np.zeros(0, SAMPLE_DTYPE)
+
+    def _wrap_times(self, rows: np.ndarray) -> np.ndarray:
+        """Host times for wrap resolution, in device seconds.  Rows of one block share its
+        receive time, so each row is back-dated from the batch's last receive time by the
+        counter steps that follow it: a block buffered during an outage then carries the
+        times its samples were produced, not the time the link came back."""
+        m = self._tracker.modulus
+        raw = rows["seq"].astype(np.int64)
+        steps = np.zeros(raw.size, np.int64)
+        steps[1:] = (raw[1:] - raw[:-1]) % m
+        after = steps[::-1].cumsum()[::-1]  # counter steps from row i to the last row
+        after = np.concatenate([after[1:], [0]])
+        t_end = float(rows["t_host"][-1]) * self.speed
+        t = t_end - after / self.rate_hz
+        if self._last_wrap_t is not None:
+            t = np.maximum(t, self._last_wrap_t)
+        self._last_wrap_t = float(t[-1])
+        return t
+
+    def _account(self, rows: np.ndarray) -> np.ndarray:
+        tr = self._tracker
+        g, lo, d = tr.gaps, tr.lost, tr.duplicates
+        th = self._wrap_times(rows) if self._use_host_time else None
+        seq, keep = tr.update(rows["seq"], th)
+        out = rows[keep]
+        out["seq"] = seq[keep]
+        out["t_device"] = tr.device_time(out["seq"])
+        c = self._seq
+        c.gaps += tr.gaps - g
+        c.lost += tr.lost - lo
+        c.duplicates += tr.duplicates - d
+        c.invalid += int(np.count_nonzero(~out["valid"]))
+        if self._use_host_time:
+            self._clock.update(out["t_host"], out["seq"])
+        return out
+
+    # ---- status ------------------------------------------------------------------------
+    @property
+    def counters(self) -> DriverCounters:
+        """A snapshot of the counters."""
+        c = DriverCounters(**self._seq.as_dict())
+        c.add_codec(self._codec_counters())
+        c.reconnects = self._reconnects
+        return c
+
+    @property
+    def drift_ppm(self) -> float | None:
+        """(measured / configured rate - 1) * 1e6, None until a few seconds were seen."""
+        s = self._clock.slope()
+        return None if s is None else -s * 1e6
+
+    @property
+    def measured_rate_hz(self) -> float | None:
+        """Device sample rate measured against host time (device seconds)."""
+        d = self.drift_ppm
+        return None if d is None else self.rate_hz * (1.0 + d * 1e-6)
+
+    @property
+    def drift_flag(self) -> bool:
+        d = self.drift_ppm
+        return d is not None and abs(d) > self.drift_limit_ppm
+
+    def status(self) -> dict[str, Any]:
+        return {
+            "url": self.url,
+            "connected": self.connected,
+            "rate_hz": self.rate_hz,
+            "measured_rate_hz": self.measured_rate_hz,
+            "drift_ppm": self.drift_ppm,
+            "drift_flag": self.drift_flag,
+            "counters": self.counters.as_dict(),
+        }
+
+    # ---- lifetime ----------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop and join every thread this driver started, then release the device.
+        Idempotent; a read() blocked in another thread returns empty."""
+        with self._close_lock:
+            if self._closed:
+                return
+            self._closed = True
+        self._stop.set()
+        self._wake_receiver()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join()
+        self._queue.put(_WAKE)
+        self._close_internal()
+
+    def _wake_receiver(self) -> None:
+        """Interrupt a receive thread blocked in I/O (e.g. pyserial cancel_read)."""
+        return None
+
+    def __enter__(self) -> Driver:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.url!r})"

@@ -1,0 +1,586 @@
+"""Simulated IMU devices that the real drivers read: a serial device behind a pty pair and a
+CAN device on python-can's virtual bus.
+
+Both are driven by :class:`solver.simulator.SimulatedImu` (the operator's actions are
+forwarded: ``sit``, ``start_motion``, ``move_now``) and emit samples on a wall clock that runs
+``speed`` times faster than device time; device time (the counter) is unaffected.  A device
+can run off its nominal rate (``rate_error_ppm``, e.g. a KVH whose sync ran at 962 Hz) and
+inject faults (:class:`Faults`); it records, per sample, exactly what it did (:class:`Record`)
+so tests can account for every counter exactly.
+
+The serial device keeps a stable path (a symlink to the current pty slave) so a driver can
+reopen it after a simulated disconnect, which closes the pty and removes the link.  It writes
+whole frames only and blocks (flow control) when nobody reads, so no byte is silently lost;
+before a disconnect it waits until the reader has drained what was written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import fcntl
+import os
+import select
+import sys
+import tempfile
+import termios
+import threading
+import time
+import tty
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from drivers.codecs import make_codec
+
+SENT, LOST, CORRUPT, DOWN, INCOMPLETE = 0, 1, 2, 3, 4
+FATES = ("sent", "lost", "corrupt", "down", "incomplete")
+
+
+@dataclass(frozen=True)
+class Faults:
+    """Fault injection, probabilities per sample (at most one fate per sample).
+
+    lose          sample not sent (its counter is skipped)
+    flip          one byte after the sync word XORed with a random non-zero value (serial);
+                  one data bit flipped outside the counter (CAN) -> a CRC error
+    drop_byte     one byte after the sync word removed (serial) -> a CRC error
+    duplicate     sample sent twice
+    invalid       a valid bit cleared in the status word (delivered, flagged invalid)
+    garbage       1..garbage_max random bytes (never the sync's first byte) before the frame
+    drop_message  one of the sample's CAN messages not sent -> sample incomplete
+    dup_message   one of the sample's CAN messages sent twice (the sample is still complete)
+    jitter        emission time jitter, uniform in [0, jitter) sample periods (< 1)
+    disconnects   (device time [s], duration [s]) of each disconnect (serial only)
+    """
+
+    lose: float = 0.0
+    flip: float = 0.0
+    drop_byte: float = 0.0
+    duplicate: float = 0.0
+    invalid: float = 0.0
+    garbage: float = 0.0
+    garbage_max: int = 16
+    drop_message: float = 0.0
+    dup_message: float = 0.0
+    jitter: float = 0.0
+    disconnects: tuple[tuple[float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("lose", "flip", "drop_byte", "duplicate", "invalid", "garbage",
+                     "drop_message", "dup_message"):
+            p = getattr(self, name)
+            if not 0.0 <= p <= 1.0:
+                raise ValueError(f"Faults.{name} must be a probability in [0, 1], got {p!r}")
+        if not 0.0 <= self.jitter < 1.0:
+            raise ValueError(f"Faults.jitter must be in [0, 1) sample periods, got {self.jitter}")
+        if self.garbage_max < 1:
+            raise ValueError("Faults.garbage_max must be >= 1")
+
+
+class Record:
+    """What the device did, per sample index (0-based, in emission order)."""
+
+    def __init__(self) -> None:
+        self._fate: list[np.ndarray] = []
+        self._dup: list[np.ndarray] = []
+        self._invalid: list[np.ndarray] = []
+        self._garbage: list[np.ndarray] = []
+        self.dup_messages = 0
+        self.disconnects = 0
+        self.undrained_bytes = 0  # bytes still unread when a disconnect closed the pty
+
+    def add(self, fate: np.ndarray, dup: np.ndarray, invalid: np.ndarray,
+            garbage: np.ndarray) -> None:
+        self._fate.append(fate.astype(np.int8))
+        self._dup.append(dup.astype(bool))
+        self._invalid.append(invalid.astype(bool))
+        self._garbage.append(garbage.astype(np.int64))
+
+    def _cat(self, parts: list[np.ndarray], dtype: Any) -> np.ndarray:
+        return np.concatenate(parts) if parts else np.zeros(0, dtype)
+
+    @property
+    def fate(self) -> np.ndarray:
+        return self._cat(self._fate, np.int8)
+
+    @property
+    def duplicated(self) -> np.ndarray:
+        return self._cat(self._dup, bool)
+
+    @property
+    def invalid(self) -> np.ndarray:
+        return self._cat(self._invalid, bool)
+
+    @property
+    def garbage(self) -> np.ndarray:
+        return self._cat(self._garbage, np.int64)
+
+    @property
+    def n(self) -> int:
+        return int(sum(a.size for a in self._fate))
+
+    def summary(self) -> dict[str, int]:
+        f = self.fate
+        return {
+            "samples": int(f.size),
+            **{name: int(np.count_nonzero(f == code)) for code, name in enumerate(FATES)},
+            "duplicated": int(np.count_nonzero(self.duplicated)),
+            "invalid_sent": int(np.count_nonzero(self.invalid & (f == SENT))),
+            "garbage_bytes": int(self.garbage.sum()),
+            "dup_messages": self.dup_messages,
+            "disconnects": self.disconnects,
+        }
+
+
+class _PacedDevice:
+    """The emission clock, the IMU and fault decisions shared by the serial and CAN devices."""
+
+    status_ok = 0x77
+
+    def __init__(
+        self,
+        *,
+        rate_hz: float = 1000.0,
+        speed: float = 1.0,
+        kind: str = "rate",
+        plan: str = "standard",
+        seed: int = 0,
+        faults: Faults | None = None,
+        rate_error_ppm: float = 0.0,
+        duration_s: float | None = None,
+        tick_s: float = 0.002,
+        temperature: float = 40.0,
+        imu: Any = None,
+    ) -> None:
+        from solver.simulator import SimulatedImu  # the solver's pure device model
+
+        if not (rate_hz > 0 and speed > 0):
+            raise ValueError(f"rate_hz and speed must be > 0, got {rate_hz!r}, {speed!r}")
+        self.rate_hz = float(rate_hz)
+        self.speed = float(speed)
+        self.true_rate_hz = self.rate_hz * (1.0 + rate_error_ppm * 1e-6)
+        self.faults = faults or Faults()
+        self.duration_s = duration_s
+        self.n_total = None if duration_s is None else int(round(duration_s * self.rate_hz))
+        self.tick_s = tick_s
+        self.temperature = temperature
+        self.imu = imu if imu is not None else SimulatedImu(
+            kind=kind, rate_hz=rate_hz, seed=seed, plan=plan
+        )
+        self.record = Record()
+        self._rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xFA17]))
+        self._lock = threading.Lock()  # the IMU is used by the emitter and the operator
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._error: BaseException | None = None
+        self._k = 0  # next sample index
+        self._t0 = 0.0
+        self.finished = threading.Event()  # set when duration_s of device time was emitted
+
+    # ---- operator (forwarded to the IMU) -------------------------------------------------
+    def sit(self, plate: str) -> None:
+        with self._lock:
+            self.imu.sit(plate)
+
+    def start_motion(self) -> str:
+        with self._lock:
+            return self.imu.start_motion()
+
+    def move_now(self) -> str:
+        with self._lock:
+            return self.imu.move_now()
+
+    @property
+    def moving(self) -> bool:
+        with self._lock:
+            return bool(self.imu.moving)
+
+    @property
+    def plate(self) -> str:
+        return self.imu.plate
+
+    @property
+    def device_time(self) -> float:
+        return self._k / self.rate_hz
+
+    def expected_next(self) -> tuple[str, str]:
+        return self.imu.expected_next()
+
+    # ---- emission loop -------------------------------------------------------------------
+    def start(self) -> None:
+        if self._thread is not None:
+            raise RuntimeError("device already started")
+        self._t0 = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name=type(self).__name__, daemon=True)
+        self._thread.start()
+
+    def _emit_time(self, k: np.ndarray) -> np.ndarray:
+        """Wall time (relative to start) at which samples k are emitted."""
+        j = self.faults.jitter
+        period = 1.0 / self.true_rate_hz
+        jit = self._rng.random(k.size) * j if j else 0.0
+        return (k + 1 + jit) * period / self.speed
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic() - self._t0
+                n = int((now * self.speed) * self.true_rate_hz) - self._k
+                if self.n_total is not None:
+                    n = min(n, self.n_total - self._k)
+                if n > 0:
+                    self._step(n)
+                elif self.n_total is not None and self._k >= self.n_total:
+                    self.finished.set()
+                    self._stop.wait(0.01)
+                    continue
+                self._stop.wait(self.tick_s)
+        except BaseException as err:  # noqa: BLE001 - kept for the test/daemon to inspect
+            self._error = err
+            self.finished.set()
+
+    def _step(self, n: int) -> None:
+        """Emit samples k..k+n, splitting at disconnect boundaries."""
+        k0 = self._k
+        for t_dev, dur in self.faults.disconnects:
+            a = int(round(t_dev * self.rate_hz))
+            b = a + max(1, int(round(dur * self.rate_hz)))
+            if k0 < a < k0 + n:
+                n = a - k0  # stop right before the outage; it starts next step
+                break
+            if a <= k0 < b:
+                self._outage(k0, b)
+                return
+        if n <= 0:
+            return
+        with self._lock:
+            g, a_ = self.imu.generate(n)
+        if self._link_ready():
+            self._emit_samples(k0, g, a_)
+        else:  # nobody listening yet: a real UART sends these into the void
+            z = np.zeros(n, bool)
+            self.record.add(np.full(n, DOWN), z, z, np.zeros(n, np.int64))
+        self._k = k0 + n
+
+    def _link_ready(self) -> bool:
+        return True
+
+    def _outage(self, k0: int, b: int) -> None:
+        """Samples k0..b-1 are produced while the link is down: wait for them, record them."""
+        self._disconnect()
+        end = b / self.true_rate_hz / self.speed
+        while not self._stop.is_set() and time.monotonic() - self._t0 < end:
+            self._stop.wait(min(self.tick_s, max(0.0, end - (time.monotonic() - self._t0))))
+        m = b - k0
+        with self._lock:
+            self.imu.generate(m)  # the IMU keeps running while the cable is out
+        z = np.zeros(m, bool)
+        self.record.add(np.full(m, DOWN), z, z, np.zeros(m, np.int64))
+        self.record.disconnects += 1
+        self._k = b
+        self._reconnect()
+
+    def _fates(self, k0: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(fate, duplicated, invalid) decisions for samples k0..k0+n-1."""
+        f = self.faults
+        u = self._rng.random((n, 4))
+        fate = np.full(n, SENT, np.int8)
+        fate[u[:, 0] < f.lose] = LOST
+        corrupt = (fate == SENT) & (u[:, 1] < f.flip + f.drop_byte)
+        fate[corrupt] = CORRUPT
+        dup = (fate == SENT) & (u[:, 2] < f.duplicate)
+        invalid = u[:, 3] < f.invalid
+        # The last sample before an outage or the end is never faulty: a damaged last frame
+        # would be indistinguishable from a torn tail.
+        if self._is_end(k0 + n - 1):
+            fate[-1], dup[-1] = SENT, False
+        return fate, dup, invalid
+
+    def _is_end(self, k: int) -> bool:
+        ends = {int(round(t * self.rate_hz)) - 1 for t, _ in self.faults.disconnects}
+        if self.n_total is not None:
+            ends.add(self.n_total - 1)
+        return k in ends
+
+    def _emit_samples(self, k0: int, gyro: np.ndarray, accel: np.ndarray) -> None:
+        raise NotImplementedError
+
+    def _disconnect(self) -> None:
+        """Take the link down (serial); a no-op for CAN."""
+
+    def _reconnect(self) -> None:
+        """Bring the link back."""
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None and self._thread is not threading.current_thread():
+            self._thread.join()
+        self._close_link()
+
+    def _close_link(self) -> None:
+        pass
+
+    def raise_error(self) -> None:
+        """Re-raise an exception of the emission thread, if any."""
+        if self._error is not None:
+            raise RuntimeError(f"{type(self).__name__} failed: {self._error!r}") from self._error
+
+    def __enter__(self) -> _PacedDevice:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class SimSerialDevice(_PacedDevice):
+    """A serial IMU behind a pty; open :attr:`path` with the serial driver.
+
+    ``format`` is a codec name (``kvh1750``, ``fogq``); ``gyro`` the KVH output setting.
+    The configured ``baud`` must carry the frames: rate * frame bits <= baud (8N1: 10 bits a
+    byte), as on the real wire.
+    """
+
+    def __init__(
+        self,
+        format: str = "kvh1750",
+        *,
+        baud: int = 921600,
+        gyro: str = "rate",
+        path: str | None = None,
+        settle_s: float = 0.02,
+        **kw: Any,
+    ) -> None:
+        opts = {"gyro": gyro} if format == "kvh1750" else {}
+        self.codec = make_codec(format, **opts)
+        kind = getattr(self.codec, "kind", "rate")
+        super().__init__(kind=kw.pop("kind", kind), **kw)
+        self.format = format
+        self.baud = int(baud)
+        bits = self.true_rate_hz * self.codec.frame_size * 10
+        if bits > self.baud:
+            raise ValueError(
+                f"{format} at {self.true_rate_hz:g} Hz needs {bits:.0f} baud; "
+                f"baud={self.baud} cannot carry it"
+            )
+        self.status_ok = 0x77
+        self._sync0 = self.codec.sync[0]
+        self._dir = None
+        if path is None:
+            self._dir = tempfile.mkdtemp(prefix="benchd-sim-")
+            path = os.path.join(self._dir, "ttySIM0")
+        self.path = path
+        self.settle_s = settle_s
+        self._master = -1
+        self._slave = -1
+        self._open_pty()
+
+    # ---- pty -----------------------------------------------------------------------------
+    def _open_pty(self) -> None:
+        m, s = os.openpty()
+        tty.setraw(s)  # no echo, no CR/LF mapping before the driver sets its own mode
+        # Mark the line B50: a reader's open sets its own speed, which tells us it is there.
+        attrs = termios.tcgetattr(s)
+        attrs[4] = attrs[5] = termios.B50
+        termios.tcsetattr(s, termios.TCSANOW, attrs)
+        self._attached_at: float | None = None
+        os.set_blocking(m, False)
+        tmp = f"{self.path}.{os.getpid()}.tmp"
+        if os.path.lexists(tmp):
+            os.unlink(tmp)
+        os.symlink(os.ttyname(s), tmp)
+        os.replace(tmp, self.path)  # atomic: the path always names a live pty or nothing
+        self._master, self._slave = m, s
+
+    def _link_ready(self) -> bool:
+        """A reader has opened the slave, and long enough ago that pyserial's
+        reset_input_buffer() at the end of its open() can no longer discard our frames."""
+        if self._slave < 0:
+            return False
+        if self._attached_at is None:
+            if termios.tcgetattr(self._slave)[5] == termios.B50:
+                return False
+            self._attached_at = time.monotonic()
+        return time.monotonic() - self._attached_at >= self.settle_s
+
+    def _queued(self) -> int:
+        buf = fcntl.ioctl(self._slave, termios.FIONREAD, b"\0\0\0\0")
+        return int.from_bytes(buf, sys.byteorder)
+
+    def _disconnect(self) -> None:
+        deadline = time.monotonic() + 2.0
+        while self._queued() and time.monotonic() < deadline and not self._stop.is_set():
+            time.sleep(0.001)
+        self.record.undrained_bytes += self._queued()
+        self._close_link()
+
+    def _reconnect(self) -> None:
+        if not self._stop.is_set():
+            self._open_pty()
+
+    def _close_link(self) -> None:
+        if os.path.lexists(self.path) and self._master >= 0:
+            os.unlink(self.path)
+        for fd in (self._master, self._slave):
+            if fd >= 0:
+                os.close(fd)
+        self._master = self._slave = -1
+
+    def close(self) -> None:
+        super().close()
+        if self._dir is not None and os.path.isdir(self._dir):
+            os.rmdir(self._dir)
+            self._dir = None
+
+    def _write(self, data: bytes) -> None:
+        view = memoryview(data)
+        while view and not self._stop.is_set():
+            _, w, _ = select.select([], [self._master], [], 0.05)
+            if not w:
+                continue
+            try:
+                k = os.write(self._master, view)
+            except BlockingIOError:
+                continue
+            view = view[k:]
+
+    # ---- frames --------------------------------------------------------------------------
+    def _emit_samples(self, k0: int, gyro: np.ndarray, accel: np.ndarray) -> None:
+        n = gyro.shape[0]
+        F = self.codec.frame_size
+        fate, dup, invalid = self._fates(k0, n)
+        status = np.where(invalid, self.status_ok & ~1, self.status_ok)
+        seq = np.arange(k0, k0 + n, dtype=np.int64)
+        raw = self.codec.encode(seq, gyro, accel, self.temperature, status)
+        frames = np.frombuffer(raw, np.uint8).reshape(n, F)
+        f = self.faults
+        rng = self._rng
+        garbage = np.where(rng.random(n) < f.garbage, rng.integers(1, f.garbage_max + 1, n), 0)
+        flip = rng.random(n) * (f.flip + f.drop_byte) < f.flip  # flip vs drop among corrupt
+        pos = rng.integers(4, F, n)
+        pieces: list[bytes] = []
+        if not (np.any(fate != SENT) or np.any(dup) or np.any(garbage)):
+            pieces.append(raw)
+        else:
+            for i in range(n):
+                if garbage[i]:
+                    g = rng.integers(0, 255, int(garbage[i]), dtype=np.uint8)
+                    g[g >= self._sync0] += 1  # never the sync's first byte
+                    pieces.append(g.tobytes())
+                fr = frames[i]
+                if fate[i] == LOST:
+                    continue
+                if fate[i] == CORRUPT:
+                    b = bytearray(fr.tobytes())
+                    if flip[i]:
+                        b[pos[i]] ^= int(rng.integers(1, 256))
+                    else:
+                        del b[pos[i]]
+                    pieces.append(bytes(b))
+                    continue
+                pieces.append(fr.tobytes())
+                if dup[i]:
+                    pieces.append(fr.tobytes())
+        self.record.add(fate, dup, invalid, garbage)
+        self._wait_until(float(self._emit_time(np.array([k0 + n - 1]))[0]))
+        self._write(b"".join(pieces))
+
+    def _wait_until(self, t_rel: float) -> None:
+        d = t_rel - (time.monotonic() - self._t0)
+        if d > 0:
+            self._stop.wait(d)
+
+
+class SimCanDevice(_PacedDevice):
+    """A FOG/Q-Flex IMU sending the four fogq CAN messages per sample on a python-can bus
+    (by default the in-process ``virtual`` interface on ``channel``)."""
+
+    status_ok = 0x0077
+
+    def __init__(self, channel: str = "benchd-sim", *, bus: Any = None, dbc: str | None = None,
+                 **kw: Any) -> None:
+        import can
+
+        from drivers.can_codec import CanEncoder, FogqCanLayout
+
+        super().__init__(kind=kw.pop("kind", "increment"), **kw)
+        self.channel = channel
+        self._own_bus = bus is None
+        self.bus = bus if bus is not None else can.Bus(interface="virtual", channel=channel)
+        self.encoder = CanEncoder(FogqCanLayout(dbc))
+        self._Message = can.Message
+
+    def _emit_samples(self, k0: int, gyro: np.ndarray, accel: np.ndarray) -> None:
+        n = gyro.shape[0]
+        fate, dup, invalid = self._fates(k0, n)
+        f, rng = self.faults, self._rng
+        drop = (fate == SENT) & (rng.random(n) < f.drop_message)
+        fate[drop] = INCOMPLETE
+        if self._is_end(k0 + n - 1) and drop[-1]:
+            drop[-1], fate[-1] = False, SENT
+        dupm = (fate == SENT) & (rng.random(n) < f.dup_message)
+        part = rng.integers(0, 4, n)
+        byte = rng.integers(1, 8, n)
+        bit = rng.integers(0, 8, n)
+        status = np.where(invalid, self.status_ok & ~1, self.status_ok)
+        seq = np.arange(k0, k0 + n, dtype=np.int64)
+        msgs = self.encoder.encode(seq, gyro, accel, self.temperature, self.temperature, status)
+        self.record.add(fate, dup, invalid, np.zeros(n, np.int64))
+        self._wait_until(float(self._emit_time(np.array([k0 + n - 1]))[0]))
+        ext = self.encoder.layout.extended
+        for i in range(n):
+            if fate[i] == LOST:
+                continue
+            parts = list(msgs[i])
+            if fate[i] == CORRUPT:
+                aid, d = parts[part[i]]
+                b = bytearray(d)
+                b[byte[i]] ^= 1 << int(bit[i])
+                parts[part[i]] = (aid, bytes(b))
+            elif fate[i] == INCOMPLETE:
+                del parts[part[i]]
+            elif dupm[i]:
+                parts.insert(part[i] + 1, parts[part[i]])
+                self.record.dup_messages += 1
+            if dup[i]:
+                parts = parts + parts
+                self.record.dup_messages += 4
+            for j, (aid, d) in enumerate(parts):
+                self.bus.send(self._Message(arbitration_id=aid, data=d,
+                                            is_extended_id=ext[j % 4]))
+
+    def _wait_until(self, t_rel: float) -> None:
+        d = t_rel - (time.monotonic() - self._t0)
+        if d > 0:
+            self._stop.wait(d)
+
+    def _close_link(self) -> None:
+        if self._own_bus and self.bus is not None:
+            self.bus.shutdown()
+            self.bus = None
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run a simulated serial device in its own process (used by bench/driver_bench.py):
+    prints the pty path on one line, runs until stdin closes or --seconds of device time."""
+    p = argparse.ArgumentParser(prog="python -m drivers.sim_device")
+    p.add_argument("--format", default="kvh1750")
+    p.add_argument("--rate", type=float, default=1000.0)
+    p.add_argument("--speed", type=float, default=1.0)
+    p.add_argument("--baud", type=int, default=921600)
+    p.add_argument("--seconds", type=float, default=None)
+    p.add_argument("--seed", type=int, default=0)
+    a = p.parse_args(argv)
+    dev = SimSerialDevice(a.format, baud=a.baud, rate_hz=a.rate, speed=a.speed,
+                          duration_s=a.seconds, seed=a.seed)
+    try:
+        print(dev.path, flush=True)
+        dev.start()
+        sys.stdin.read()  # parent closes the pipe to stop us
+    finally:
+        dev.close()
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

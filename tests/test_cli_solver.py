@@ -246,3 +246,15 @@ def test_run_demo_prints_table_and_truth_comparison() -> None:
     mean_z2 = float(line.split("mean z^2 ")[1].split(",")[0])
     max_z = float(line.split("max |z| ")[1].split(",")[0])
     assert 0.2 < mean_z2 < 3.0 and max_z < 4.5
+
+
+def test_single_plate_warnings_reach_table_and_file(tmp_path: Path) -> None:
+    root, out = tmp_path / "c", tmp_path / "r.json"
+    assert benchd("simulate", "--out", str(root), "--plan", "single-plate").returncode == 0
+    p = benchd("solve", str(root), "--out", str(out), "--quiet")
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(out.read_text())
+    assert doc["unobservable"] and any("vertical" in s for s in doc["unobservable"])
+    assert "observability warnings:" in p.stdout
+    for s in doc["unobservable"]:
+        assert s in p.stdout

@@ -75,6 +75,10 @@ class Segment:
         """R(T), the relative rotation at the end of the segment."""
         return self.evaluate(np.array([self.duration]))[0][0]
 
+    def kinks(self) -> tuple[float, ...]:
+        """Interior local times where the motion is only piecewise smooth (for quadrature)."""
+        return ()
+
 
 @dataclass(frozen=True)
 class Rest(Segment):
@@ -188,6 +192,12 @@ class Sea(Segment):
         if self.windowed and not self.ramp_s > 0.0:
             raise ValueError(f"Sea: ramp_s must be positive, got {self.ramp_s!r}")
 
+    def kinks(self) -> tuple[float, ...]:
+        r = min(self.ramp_s, 0.5 * self.duration)
+        if not self.windowed:
+            return ()
+        return (r,) if 2 * r >= self.duration else (r, self.duration - r)
+
     def angles(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Euler angles [psi, theta, phi] (N, 3) and their time derivatives (N, 3)."""
         t = _tau(tau)[:, None]
@@ -253,8 +263,11 @@ class Trajectory:
 
     @property
     def breakpoints(self) -> np.ndarray:
-        """Times where the motion is only piecewise smooth (segment joins and the end)."""
-        return self.bounds[1:]
+        """Times where the motion is only piecewise smooth (joins, ramp ends, the end)."""
+        pts = list(self.bounds[1:])
+        for t0, seg in zip(self.bounds[:-1], self.segments, strict=True):
+            pts.extend(t0 + k for k in seg.kinks())
+        return np.unique(np.array(pts, dtype=float))
 
     def state(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(C_nb (N,3,3), omega_nb_b (N,3)) at times t (s from the trajectory start)."""

@@ -40,10 +40,38 @@ RATE_RANGE_HZ = (1.0, 10000.0)
 def true_imu(traj: Trajectory, site: Site, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact (omega_ib_b (N,3), f_b (N,3)) at times t (s from the trajectory start)."""
     C, w = traj.state(t)
-    # C^T v for constant nav vectors: (C^T v)_i = sum_j C_ji v_j.
-    omega = w + np.einsum("nji,j->ni", C, site.omega_ie_n)
-    f = np.einsum("nji,j->ni", C, -site.g_n)
-    return omega, f
+    return w + _to_body(C, site.omega_ie_n), _to_body(C, -site.g_n)
+
+
+def _to_body(C: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """C^T v for a constant nav vector, (C^T v)_i = sum_j C_ji v_j, written elementwise.
+
+    Here and below the streaming device needs every row computed the same way whatever the
+    array length (BLAS kernels differ by size at the last bit), hence no matmul/einsum.
+    """
+    return C[:, 0, :] * v[0] + C[:, 1, :] * v[1] + C[:, 2, :] * v[2]
+
+
+def _rows_times(x: np.ndarray, M: np.ndarray) -> np.ndarray:
+    """x @ M for x (N,3), elementwise so each row is independent of N."""
+    return x[:, 0:1] * M[0] + x[:, 1:2] * M[1] + x[:, 2:3] * M[2]
+
+
+def invert_rows(cal: Calibration, gyro: np.ndarray, accel: np.ndarray, kind: str, dt: float):
+    """``Calibration.invert`` (same formulas, same fixed-point count) with row-independent
+    arithmetic, so a chunked stream reproduces the unchunked one bit for bit."""
+    scale = dt if kind == "increment" else 1.0
+    w_t, f_t = gyro / scale, accel / scale
+    Mi = np.linalg.inv(cal.gyro_matrix).T
+    b, e = cal.gyro_bias, cal.gyro_quadratic
+    w_r = _rows_times(w_t - b, Mi)
+    for _ in range(4):
+        w_r = _rows_times(w_t - b - e * w_r**2, Mi)
+    Ai = np.linalg.inv(cal.accel_matrix).T
+    s = w_t * w_t
+    cent = (s[:, 0:1] + s[:, 1:2] + s[:, 2:3]) - s
+    f_r = _rows_times(f_t - cal.accel_bias - cal.lever_arm * cent, Ai)
+    return w_r * scale, f_r * scale
 
 
 def true_increments(
@@ -59,26 +87,32 @@ def true_increments(
     j = np.arange(first, first + n, dtype=float)
     a = j * h
     b = (j + 1.0) * h
-    out = _gl(traj, site, a, b, x, wts)
-    # Intervals that straddle a breakpoint (integrand only C^1 there): integrate both parts.
+    # Midpoints and the exact half-width h/2 (not (b - a)/2, which carries the rounding of
+    # t ~ 56 s into the width: 1e-13 relative at 100 Hz).
+    out = _gl(traj, site, (j + 0.5) * h, np.full(n, 0.5 * h), x, wts)
+    # Intervals holding breakpoints (integrand only C^1 or C^2 there): integrate piecewise.
+    cuts: dict[int, list[float]] = {}
     for bp in traj.breakpoints:
         k = int(np.floor(bp * rate_hz)) - first
         for kk in (k - 1, k, k + 1):
             if 0 <= kk < n and a[kk] < bp < b[kk] and min(bp - a[kk], b[kk] - bp) > 1e-12 * h:
-                left = _gl(traj, site, a[kk : kk + 1], np.array([bp]), x, wts)
-                right = _gl(traj, site, np.array([bp]), b[kk : kk + 1], x, wts)
-                out[kk] = left[0] + right[0]
+                cuts.setdefault(kk, []).append(float(bp))
+    for kk, pts in cuts.items():
+        edges = np.array([a[kk], *sorted(pts), b[kk]])
+        mids, halves = 0.5 * (edges[:-1] + edges[1:]), 0.5 * np.diff(edges)
+        out[kk] = _gl(traj, site, mids, halves, x, wts).sum(axis=0)
     return out[:, :3].copy(), out[:, 3:].copy()
 
 
-def _gl(traj: Trajectory, site: Site, a: np.ndarray, b: np.ndarray, x, wts) -> np.ndarray:
-    """Gauss-Legendre integral of [omega_ib_b, f_b] over each [a_i, b_i] -> (N, 6)."""
-    mid = 0.5 * (a + b)
-    half = 0.5 * (b - a)
+def _gl(traj: Trajectory, site: Site, mid: np.ndarray, half: np.ndarray, x, wts) -> np.ndarray:
+    """Gauss-Legendre integral of [omega_ib_b, f_b] over each [mid - half, mid + half]."""
     t = (mid[:, None] + half[:, None] * x[None, :]).ravel()
     om, f = true_imu(traj, site, t)
-    vals = np.concatenate([om, f], axis=1).reshape(a.shape[0], x.shape[0], 6)
-    return half[:, None] * np.einsum("k,nkc->nc", wts, vals)
+    vals = np.concatenate([om, f], axis=1).reshape(mid.shape[0], x.shape[0], 6)
+    acc = wts[0] * vals[:, 0]
+    for k in range(1, x.shape[0]):
+        acc = acc + wts[k] * vals[:, k]
+    return half[:, None] * acc
 
 
 def true_samples(
@@ -155,7 +189,7 @@ class SensorErrors:
             x = x + self._rng_white.standard_normal((n, 6)) * self._sigma
         if self.bias_instability is not None:
             x = x + self._gauss_markov(n) * (self.h if self.kind == "increment" else 1.0)
-        g, a = self.truth.invert(x[:, :3], x[:, 3:], self.kind, self.h)
+        g, a = invert_rows(self.truth, x[:, :3], x[:, 3:], self.kind, self.h)
         if self.quantization is not None:
             g, a = self._quantize(np.concatenate([g, a], axis=1))
         return g, a

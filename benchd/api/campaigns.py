@@ -113,9 +113,8 @@ async def import_campaign(file: UploadFile, storage: StorageDep, actor: Actor) -
 
 @router.get("/api/campaigns/{campaign_id}/export", response_class=Response)
 def export_campaign(campaign_id: int, storage: StorageDep) -> Response:
-    from benchd import campaign_zip
-
     _campaign_or_404(storage, campaign_id)
+    from benchd import campaign_zip
     try:
         data = campaign_zip.export_zip(storage, campaign_id)
     except ValueError as err:

@@ -1,0 +1,161 @@
+"""A dataset over REST through the real serial driver reading a simulated pty IMU:
+armed -> locked -> ready -> unlocked -> motion -> locked -> complete, its samples, the 409s
+of the protocol (state and allowed actions named, nothing changed), a rule break, SSE."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+from fastapi.testclient import TestClient
+
+from benchd.app import create_app
+from benchd.settings import load_settings
+from drivers.sim_device import SimSerialDevice
+from solver.model import Calibration
+
+TOKEN = "flow-token-0123456789"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+RATE = 200.0
+
+
+def campaign_spec(imu, rate=RATE) -> dict:
+    site = imu.site
+    return {
+        "imu": {"serial": "SIM-1", "model": "simulated FOG/Q-Flex"},
+        "site": {"latitude_deg": site.latitude_deg, "longitude_deg": site.longitude_deg,
+                 "height_m": site.height_m},
+        "sample_kind": imu.kind, "sample_rate_hz": rate,
+        "plates": {n: {"roll_deg": p.roll_deg, "pitch_deg": p.pitch_deg, "yaw_deg": p.yaw_deg}
+                   for n, p in imu.plates.items()},
+        "noise": {"arw_deg_per_sqrt_h": 0.01, "vrw_m_per_s_per_sqrt_h": 0.05,
+                  "plate_repeatability_arcsec": 1.0},
+        "initial_calibration": Calibration.nominal().to_dict(),
+    }
+
+
+def wait_for(fn, timeout=60.0, step=0.02):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        v = fn()
+        if v:
+            return v
+        time.sleep(step)
+    raise AssertionError(f"condition not met within {timeout} s")
+
+
+@pytest.fixture
+def bench(tmp_path):
+    dev = SimSerialDevice("kvh1750", rate_hz=RATE, speed=10.0, seed=5)
+    dev.start()
+    s = load_settings(None, data_dir=tmp_path, token=TOKEN,
+                      device_url=f"serial://{dev.path}?format=kvh1750&rate={RATE:g}")
+    with TestClient(create_app(s)) as c:
+        wait_for(lambda: c.get("/api/device").json()["samples"] > 0, 20)
+        cid = c.post("/api/campaigns", json=campaign_spec(dev.imu), headers=AUTH).json()["id"]
+        yield c, dev, cid
+    dev.close()
+
+
+def state(c, did):
+    return c.get(f"/api/datasets/{did}").json()["state"]
+
+
+def run_dataset(c, dev, cid, plate):
+    """The technician's sequence; the simulated IMU follows as a person would."""
+    did = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate}, headers=AUTH)
+    assert did.status_code == 201, did.text
+    did = did.json()["id"]
+    dev.sit(plate)
+    r = c.post(f"/api/datasets/{did}/actions", json={"action": "locked"}, headers=AUTH)
+    assert r.status_code == 200 and r.json()["state"] == "plate_start", r.text
+    wait_for(lambda: state(c, did) == "ready")
+    dev.start_motion()
+    r = c.post(f"/api/datasets/{did}/actions", json={"action": "unlocked"}, headers=AUTH)
+    assert r.json()["state"] == "motion", r.text
+    wait_for(lambda: not dev.moving)
+    # Lock once the detector has seen the rest (as the page's "Re-lock" prompt says).
+    wait_for(lambda: c.get(f"/api/datasets/{did}").json()["live"]["still"])
+    r = c.post(f"/api/datasets/{did}/actions", json={"action": "locked"}, headers=AUTH)
+    assert r.json()["state"] == "plate_stop", r.text
+    wait_for(lambda: state(c, did) == "complete")
+    return did
+
+
+def test_one_dataset_end_to_end_and_protocol_conflicts(bench):
+    c, dev, cid = bench
+    plate = dev.imu.expected_next()[0]
+    # 409 from the protocol: unlocked while armed; nothing changes.
+    did = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate}, headers=AUTH).json()
+    assert did["state"] == "armed" and did["allowed_actions"] == ["locked", "abort"]
+    r = c.post(f"/api/datasets/{did['id']}/actions", json={"action": "unlocked"}, headers=AUTH)
+    assert r.status_code == 409
+    body = r.json()
+    assert body["state"] == "armed" and body["allowed_actions"] == ["locked", "abort"]
+    assert "unlocked" in body["detail"]
+    assert state(c, did["id"]) == "armed"
+    # A second dataset while one is active: 409 naming the active one.
+    r = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate}, headers=AUTH)
+    assert r.status_code == 409 and r.json()["active_dataset"] == did["id"]
+    r = c.post(f"/api/datasets/{did['id']}/actions", json={"action": "abort"}, headers=AUTH)
+    assert r.json()["state"] == "aborted"
+    r = c.post(f"/api/datasets/{did['id']}/actions", json={"action": "abort"}, headers=AUTH)
+    assert r.status_code == 409 and r.json()["allowed_actions"] == []
+
+    did = run_dataset(c, dev, cid, plate)
+    d = c.get(f"/api/datasets/{did}").json()
+    states = [t["to_state"] for t in d["transitions"]]
+    assert states == ["plate_start", "ready", "motion", "plate_stop", "complete"]
+    assert all(t["device_t"] is not None and t["host_t"] > 0 for t in d["transitions"])
+    assert len(d["checksum"]) == 64 and d["n_samples"] > 0
+    t_first = d["transitions"][0]["device_t"]
+    t_last = d["transitions"][-1]["device_t"]
+    # Every sample of the window is in the file, uniformly spaced (no gap).
+    assert abs(d["n_samples"] - (t_last - t_first) * RATE) <= 1
+    csv = c.get(f"/api/datasets/{did}/samples.csv")
+    assert csv.status_code == 200 and csv.text.startswith("t,gx,gy,gz,ax,ay,az")
+    assert len(csv.text.strip().splitlines()) == d["n_samples"] + 1
+    # Forbidden after completion, nothing changes.
+    r = c.post(f"/api/datasets/{did}/actions", json={"action": "unlocked"}, headers=AUTH)
+    assert r.status_code == 409 and state(c, did) == "complete"
+    m = c.get("/metrics").text
+    assert 'benchd_datasets{state="complete"} 1.0' in m
+
+
+def test_moving_before_unlocked_is_rejected_with_the_reason(bench):
+    c, dev, cid = bench
+    plate = dev.imu.expected_next()[0]
+    did = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate}, headers=AUTH).json()
+    dev.sit(plate)
+    c.post(f"/api/datasets/{did['id']}/actions", json={"action": "locked"}, headers=AUTH)
+    wait_for(lambda: state(c, did["id"]) == "ready")
+    dev.move_now()  # an unrequested bump on the plate
+    wait_for(lambda: state(c, did["id"]) == "rejected")
+    d = c.get(f"/api/datasets/{did['id']}").json()
+    assert "moved after the start rest was satisfied but before 'unlocked'" in d["reason"]
+    assert d["checksum"] is not None  # its samples are kept and sealed
+
+
+def test_event_stream_carries_samples_transitions_and_countdown(bench):
+    c, dev, cid = bench
+    plate = dev.imu.expected_next()[0]
+    did = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate}, headers=AUTH).json()
+    dev.sit(plate)
+    c.post(f"/api/datasets/{did['id']}/actions", json={"action": "locked"}, headers=AUTH)
+    seen: dict[str, list] = {}
+    with c.stream("GET", "/api/events") as r:
+        assert r.headers["content-type"].startswith("text/event-stream")
+        t0 = time.monotonic()
+        for line in r.iter_lines():
+            if line.startswith("data:"):
+                ev = json.loads(line[5:])
+                seen.setdefault(ev["class"], []).append(ev)
+            done = "transition" in seen and any(
+                e["to_state"] == "ready" for e in seen["transition"])
+            if (done and len(seen.get("sample", [])) >= 5) or time.monotonic() - t0 > 30:
+                break
+    assert seen["hello"][0]["bench"]["active"]["id"] == did["id"]
+    assert len(seen["sample"]) >= 5 and len(seen["sample"][0]["gyro"]) == 3
+    assert any(e["rest_remaining_s"] is not None for e in seen["stillness"])
+    assert any(e["to_state"] == "ready" for e in seen["transition"])

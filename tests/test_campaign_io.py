@@ -325,12 +325,13 @@ def test_reading_1khz_30_datasets_is_fast(tmp_path: Path) -> None:
         (out / name).write_bytes((out / "ds01.csv").read_bytes())
     edit_json(out, lambda d: d.__setitem__("datasets",
                                            [{"file": f, "plate": "level"} for f in names]))
-    t0 = time.perf_counter()
+    # CPU time, not wall time: other jobs share this machine (measured ~3.5 s alone).
+    t0 = time.process_time()
     back = read_campaign(out)
-    elapsed = time.perf_counter() - t0
+    elapsed = time.process_time() - t0
     assert len(back.datasets) == 30 and back.datasets[-1].n == n
     assert np.array_equal(back.datasets[29].gyro, camp.datasets[0].gyro)
-    assert elapsed < 8.0, f"reading took {elapsed:.2f} s"
+    assert elapsed < 8.0, f"reading took {elapsed:.2f} s of CPU"
 
 
 def test_any_finite_float64_round_trips_bit_exact(tmp_path_factory: pytest.TempPathFactory

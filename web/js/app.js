@@ -42,6 +42,9 @@ const ui = {
     solves?.renderControls();
   },
   onDatasetChange: () => refreshCampaignSoon(),
+  onActiveCampaign: (id) => {
+    if (id != null && String(store.campaign?.id) !== String(id)) campaigns?.refreshList(id).catch(() => {});
+  },
   onReconnect: () => campaigns?.refreshList().catch(() => {}),
 };
 

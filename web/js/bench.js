@@ -49,7 +49,7 @@ export class Bench {
     window.benchdLive.events++;
     switch (cls) {
       case "sample": {
-        const s = normalizeSamples(d);
+        const s = normalizeSamples(d, this.device?.sample_kind, this.device?.rate_hz);
         if (!s.t.length) return;
         window.benchdLive.samples += s.t.length;
         this.gyro.push(s.t, s.gyro);
@@ -58,6 +58,7 @@ export class Bench {
       }
       case "stillness":
         this.still = d;
+        this.stillAt = performance.now();
         this.renderStill();
         this.renderGuidance();
         return;
@@ -67,19 +68,29 @@ export class Bench {
       case "device":
         this.onDevice({ ...(this.device ?? {}), ...d }, true);
         return;
-      case "transition":
       case "dataset": {
-        const ds = d.dataset ?? d;
-        const id = ds.id ?? ds.dataset_id;
-        if (id == null) return;
+        // The protocol snapshot of the active dataset: take it as it is, no round trip.
         const cur = this.store.dataset;
-        if (!cur || cur.id === id || TERMINAL.has(cur.state)) this.refreshDataset(id);
-        this.ui.onDatasetChange?.();
+        if (d.id == null) return;
+        if (cur && cur.id === d.id) this.setDataset({ ...cur, ...d });
+        else if (!cur || TERMINAL.has(cur.state)) this.refreshDataset(d.id);
         return;
       }
-      case "hello":
-        if (Number.isFinite(d.min_rest_s)) this.minRest = d.min_rest_s;
+      case "transition": {
+        const id = d.dataset_id ?? d.id;
+        const cur = this.store.dataset;
+        if (id != null && (!cur || cur.id === id || TERMINAL.has(cur.state))) this.refreshDataset(id);
         return;
+      }
+      case "hello": {
+        // A (re)connected page picks up the dataset in flight, and its campaign.
+        const active = d.bench?.active;
+        if (active?.id != null) {
+          this.ui.onActiveCampaign?.(active.campaign_id);
+          this.refreshDataset(active.id);
+        }
+        return;
+      }
       default:
     }
   }
@@ -98,11 +109,15 @@ export class Bench {
     $("banner-device").hidden = connected;
     if (!connected && dev.error) $("banner-device-text").textContent = dev.error;
     if (dev.counters) this.renderCounters(dev.counters);
-    if (dev.stillness && !fromEvent) {
+    // The detector's verdict fills in when no protocol stillness event came lately
+    // (no dataset recording); during a rest the protocol's own figures win.
+    const fresh = this.stillAt && performance.now() - this.stillAt < 2000;
+    if (dev.stillness && !fromEvent && !fresh) {
       this.still = dev.stillness;
       this.renderStill();
     }
-    if (Number.isFinite(dev.rate ?? dev.rate_hz)) $("c-rate").textContent = `${(dev.rate ?? dev.rate_hz).toFixed(1)} Hz`;
+    const rate = dev.measured_rate_hz ?? dev.rate_hz ?? dev.rate;
+    if (Number.isFinite(rate)) $("c-rate").textContent = `${rate.toFixed(1)} Hz`;
     $("device-url").textContent = dev.url ?? "";
     if (Number.isFinite(dev.min_rest_s)) this.minRest = dev.min_rest_s;
     if (dev.dataset && dev.dataset.id != null && !this.store.dataset) this.refreshDataset(dev.dataset.id);
@@ -204,14 +219,21 @@ export class Bench {
   renderStill() {
     const s = this.still;
     const el = $("still");
-    const still = s ? Boolean(s.still ?? s.is_still ?? s.verdict === "still") : null;
+    const still = s ? Boolean(s.still) : null;
     el.dataset.still = s ? String(still) : "unknown";
     $("still-text").textContent = s ? (still ? "still" : "moving") : "—";
-    const sf = Number.isFinite(s?.still_for_s) ? s.still_for_s : null;
-    const min = Number.isFinite(s?.min_rest_s) ? s.min_rest_s : this.minRest;
     if (Number.isFinite(s?.min_rest_s)) this.minRest = s.min_rest_s;
-    $("still-count").textContent = sf == null ? "—" : `${sf.toFixed(1)} s of ${min} s`;
-    $("still-progress").value = sf == null ? 0 : Math.min(1, sf / min);
+    const min = this.minRest;
+    // Protocol rest (counts only inside plate_start / plate_stop) or the detector's run.
+    const resting = s && ["plate_start", "plate_stop"].includes(s.state);
+    const sf = resting ? s.rest_elapsed_s : (s?.detector?.still_for ?? s?.still_for ?? null);
+    const left = Number.isFinite(s?.rest_remaining_s) ? s.rest_remaining_s : null;
+    $("still-count").textContent = !Number.isFinite(sf)
+      ? "—"
+      : resting && left != null
+        ? `${sf.toFixed(1)} s of ${min} s · ${Math.ceil(left)} s left`
+        : `still for ${sf.toFixed(1)} s (rest needs ${min} s)`;
+    $("still-progress").value = Number.isFinite(sf) ? Math.min(1, sf / min) : 0;
   }
 
   renderCounters(c) {

@@ -119,7 +119,7 @@ export class Campaigns {
       s.hidden = false;
       const site = c.site ?? {};
       s.textContent =
-        `IMU ${c.imu?.serial ?? "?"} (${c.imu?.model ?? "?"}) · site ${site.latitude_deg}°, ${site.longitude_deg}°, ${site.height_m} m · ` +
+        `IMU ${c.imu?.serial ?? c.imu_serial ?? "?"} (${c.imu?.model ?? c.imu_model ?? "?"}) · site ${site.latitude_deg}°, ${site.longitude_deg}°, ${site.height_m} m · ` +
         `${c.sample_kind} at ${c.sample_rate_hz} Hz · plates ${plates.join(", ")}`;
     } else {
       exp.href = "#";

@@ -72,26 +72,29 @@ export function pollDevice(onDevice, periodMs = 1000) {
 }
 
 // Sample events -> {t: [...], gyro: [[deg/s x3]...], accel: [[m/s^2 x3]...]}.
-// Accepts a batch in columns ({t: [..], gyro: [[..]..], accel: ..}), a list of sample objects
-// ({samples: [{t, gyro, accel}]}) or one sample ({t, gyro, accel}).
-export function normalizeSamples(d) {
+// benchd sends one decimated sample per event ({t_device, gyro_mean, accel_mean, gyro, accel}:
+// the batch mean is the anti-aliased value, used when present).  Increment-kind devices send
+// delta-angle / delta-velocity per sample: times the sample rate gives rates for the plot.
+// A batch in columns ({t: [..], gyro: [[..]..]}) is accepted too.
+export function normalizeSamples(d, kind = "rate", rateHz = null) {
   let t = [];
   let g = [];
   let a = [];
-  if (Array.isArray(d.samples)) {
-    for (const s of d.samples) {
-      t.push(s.t);
-      g.push(s.gyro ?? [s.gx, s.gy, s.gz]);
-      a.push(s.accel ?? [s.ax, s.ay, s.az]);
-    }
-  } else if (Array.isArray(d.t)) {
-    t = d.t;
-    g = d.gyro ?? d.t.map((_, k) => [d.gx[k], d.gy[k], d.gz[k]]);
-    a = d.accel ?? d.t.map((_, k) => [d.ax[k], d.ay[k], d.az[k]]);
-  } else if (Number.isFinite(d.t)) {
-    t = [d.t];
-    g = [d.gyro ?? [d.gx, d.gy, d.gz]];
-    a = [d.accel ?? [d.ax, d.ay, d.az]];
+  const time = d.t_device ?? d.t;
+  if (Array.isArray(time)) {
+    t = time;
+    g = d.gyro_mean ?? d.gyro;
+    a = d.accel_mean ?? d.accel;
+  } else if (Number.isFinite(time)) {
+    t = [time];
+    g = [d.gyro_mean ?? d.gyro];
+    a = [d.accel_mean ?? d.accel];
   }
-  return { t, gyro: g.map((r) => r.map((v) => v * RAD2DEG)), accel: a };
+  if (!t.length || !Array.isArray(g[0]) || !Array.isArray(a[0])) return { t: [], gyro: [], accel: [] };
+  const k = kind === "increment" && Number.isFinite(rateHz) ? rateHz : 1;
+  return {
+    t,
+    gyro: g.map((r) => r.map((v) => v * k * RAD2DEG)),
+    accel: a.map((r) => r.map((v) => v * k)),
+  };
 }

@@ -16,6 +16,7 @@ Public API (ids are integers)::
 
     Storage(url=None, data_dir="var")          .url  .dialect  .close()
     create_campaign(spec, actor) -> campaign    spec = campaign.json fields (no datasets)
+    import_campaign(spec, datasets, actor) -> campaign   (sealed datasets, one transaction)
     list_campaigns() / get_campaign(id)
     create_dataset(campaign_id, plate, actor, sample_path=None) -> dataset (state armed)
     set_sample_path(id, path)
@@ -173,11 +174,9 @@ class Storage:
         with self.engine.connect() as conn:
             return [_row(r) for r in conn.execute(select(S.imus).order_by(S.imus.c.id))]
 
-    def create_campaign(
-        self, spec: Mapping[str, Any], actor: str = "api", now: float | None = None
-    ) -> dict[str, Any]:
-        """Validate ``spec`` (the campaign.json fields without ``datasets``) with the solver's
-        own parser and store it.  Unknown extra keys are kept in ``spec``."""
+    @staticmethod
+    def _validate_spec(spec: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any], str]:
+        """The campaign.json document without ``datasets``, checked by the solver's parser."""
         from solver.campaign_io import FORMAT, CampaignError, parse_campaign_json
 
         if not isinstance(spec, Mapping):
@@ -197,21 +196,70 @@ class Storage:
         name = doc.get("name", "")
         if not isinstance(name, str):
             raise InvalidInput(f"campaign.name: expected a string, got {name!r}")
+        return doc, header, name
+
+    def _insert_campaign(
+        self, conn: Connection, doc: dict[str, Any], header: dict[str, Any], name: str,
+        actor: str, t: float,
+    ) -> int:
+        imu_id = self._imu_id(conn, header["imu_serial"], header["imu_model"], t)
+        res = conn.execute(
+            insert(S.campaigns).values(
+                imu_id=imu_id, name=name, site=doc["site"], plates=doc["plates"],
+                initial_calibration=doc["initial_calibration"], noise=doc["noise"],
+                sample_kind=header["sample_kind"], sample_rate_hz=header["sample_rate_hz"],
+                spec=doc, created_at=t, created_by=actor,
+            )
+        )
+        return int(res.inserted_primary_key[0])
+
+    def create_campaign(
+        self, spec: Mapping[str, Any], actor: str = "api", now: float | None = None
+    ) -> dict[str, Any]:
+        """Validate ``spec`` (the campaign.json fields without ``datasets``) with the solver's
+        own parser and store it.  Unknown extra keys are kept in ``spec``."""
+        doc, header, name = self._validate_spec(spec)
         t = _now(now)
         with self._tx() as conn:
-            imu_id = self._imu_id(conn, header["imu_serial"], header["imu_model"], t)
-            res = conn.execute(
-                insert(S.campaigns).values(
-                    imu_id=imu_id, name=name, site=doc["site"], plates=doc["plates"],
-                    initial_calibration=doc["initial_calibration"], noise=doc["noise"],
-                    sample_kind=header["sample_kind"],
-                    sample_rate_hz=header["sample_rate_hz"], spec=doc, created_at=t,
-                    created_by=actor,
-                )
-            )
-            cid = int(res.inserted_primary_key[0])
+            cid = self._insert_campaign(conn, doc, header, name, actor, t)
             self._audit(conn, actor, "create_campaign", f"campaign:{cid}",
                         {"imu_serial": header["imu_serial"]}, t)
+        return self.get_campaign(cid)
+
+    def import_campaign(
+        self, spec: Mapping[str, Any], datasets: Iterable[Mapping[str, Any]],
+        actor: str = "api", now: float | None = None,
+    ) -> dict[str, Any]:
+        """A campaign with already sealed datasets, in one transaction (all or nothing).
+
+        ``datasets``: ``[{"plate", "sample_path", "checksum", "n_samples", "reason"}]``; each
+        becomes a ``complete`` dataset with one transition ``armed -> complete``.
+        """
+        doc, header, name = self._validate_spec(spec)
+        items = [dict(d) for d in datasets]
+        for i, d in enumerate(items):
+            if d.get("plate") not in doc["plates"]:
+                raise InvalidInput(f"datasets[{i}].plate: unknown plate {d.get('plate')!r}")
+            if not (isinstance(d.get("checksum"), str) and len(d["checksum"]) == 64):
+                raise InvalidInput(f"datasets[{i}].checksum: expected a sha256 hex digest")
+        t = _now(now)
+        with self._tx() as conn:
+            cid = self._insert_campaign(conn, doc, header, name, actor, t)
+            for d in items:
+                res = conn.execute(insert(S.datasets).values(
+                    campaign_id=cid, plate=d["plate"], state="complete",
+                    reason=d.get("reason", "imported"), counts={}, quality={},
+                    sample_path=str(d["sample_path"]), n_samples=int(d["n_samples"]),
+                    checksum=d["checksum"], created_at=t, updated_at=t, sealed_at=t,
+                    created_by=actor,
+                ))
+                did = int(res.inserted_primary_key[0])
+                conn.execute(insert(S.transitions).values(
+                    dataset_id=did, seq=1, device_t=None, host_t=t, from_state="armed",
+                    to_state="complete", reason=d.get("reason", "imported"), actor=actor,
+                ))
+            self._audit(conn, actor, "import_campaign", f"campaign:{cid}",
+                        {"imu_serial": header["imu_serial"], "datasets": len(items)}, t)
         return self.get_campaign(cid)
 
     def _campaign_query(self) -> Any:

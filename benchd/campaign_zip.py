@@ -1,0 +1,311 @@
+"""Campaign zips: import a zip of a campaign directory, export a stored campaign as one.
+
+The zip holds a campaign directory of the ``benchd-campaign/1`` contract
+(:mod:`solver.campaign_io`): ``campaign.json`` and the dataset CSVs, either at the top level
+or inside one top-level folder.  Import extracts into a private temporary directory with
+strict checks, validates with :func:`solver.campaign_io.read_campaign`, writes one sample
+file per dataset and stores campaign and datasets in one transaction; on any error nothing
+is left behind (temporary directory and sample files removed, no rows).
+
+Rejected entries (each with a clear :class:`CampaignZipError`): ``..`` components, absolute
+or drive paths, backslashes, duplicates, symbolic links and other special files, encrypted
+entries, more than ``max_entries`` entries, an entry above ``max_entry_bytes`` or a total
+above ``max_total_bytes`` (declared *and* actually inflated sizes are checked), and a
+compression ratio above ``max_ratio`` for entries over 1 MiB (zip bombs).
+
+Export writes the campaign's ``complete`` datasets (checksums verified first) with
+:func:`solver.campaign_io.write_campaign`, the same writer the offline tools use, and zips
+the directory with fixed timestamps, so the same data always give the same bytes.
+:func:`campaign_from_storage` returns the very :class:`solver.campaign.Campaign` the zip
+holds: a solve of it in the daemon and ``benchd solve`` of the unzipped directory see
+bit-identical samples.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import shutil
+import stat
+import tempfile
+import uuid
+import zipfile
+from collections.abc import Iterable
+from dataclasses import dataclass
+from pathlib import Path, PurePosixPath
+from typing import IO, Any
+
+from benchd.samplefile import (
+    SampleFileError,
+    SampleWriter,
+    file_sha256,
+    read_samples,
+    records_from_dataset,
+    to_dataset,
+)
+from benchd.storage import Storage
+from solver.campaign import Campaign, Dataset
+from solver.campaign_io import (
+    CAMPAIGN_FILE,
+    CampaignError,
+    campaign_to_dict,
+    dataset_file_names,
+    json_bytes,
+    load_json,
+    read_campaign,
+    write_campaign,
+)
+
+MiB = 1 << 20
+ZIP_DATE = (1980, 1, 1, 0, 0, 0)
+PROVENANCE_FILE = "benchd-datasets.json"
+
+
+class CampaignZipError(ValueError):
+    """A zip that cannot be imported or a campaign that cannot be exported (message says why)."""
+
+
+@dataclass(frozen=True)
+class ZipLimits:
+    max_entries: int = 1000
+    max_entry_bytes: int = 512 * MiB
+    max_total_bytes: int = 2048 * MiB
+    max_ratio: float = 100.0
+
+
+def _entry_name(info: zipfile.ZipInfo) -> str:
+    name = info.filename
+    if "\\" in name:
+        raise CampaignZipError(f"zip entry {name!r}: backslashes are not allowed in paths")
+    if name.startswith("/") or (len(name) > 1 and name[1] == ":"):
+        raise CampaignZipError(f"zip entry {name!r}: absolute paths are not allowed")
+    parts = PurePosixPath(name).parts
+    if any(p == ".." for p in parts):
+        raise CampaignZipError(f"zip entry {name!r}: '..' is not allowed (entries stay inside "
+                               "the campaign directory)")
+    if "\x00" in name or not parts:
+        raise CampaignZipError(f"zip entry {name!r}: not a valid file name")
+    return "/".join(p for p in parts if p != ".")
+
+
+def _check_entries(zf: zipfile.ZipFile, limits: ZipLimits) -> list[tuple[zipfile.ZipInfo, str]]:
+    infos = zf.infolist()
+    if len(infos) > limits.max_entries:
+        raise CampaignZipError(f"zip has {len(infos)} entries; at most {limits.max_entries} "
+                               "are allowed")
+    seen: set[str] = set()
+    files: list[tuple[zipfile.ZipInfo, str]] = []
+    total = 0
+    for info in infos:
+        name = _entry_name(info)
+        mode = info.external_attr >> 16
+        if stat.S_ISLNK(mode):
+            raise CampaignZipError(f"zip entry {info.filename!r}: symbolic links are not allowed")
+        if mode and not (stat.S_ISREG(mode) or stat.S_ISDIR(mode)) and stat.S_IFMT(mode):
+            raise CampaignZipError(f"zip entry {info.filename!r}: only regular files and "
+                                   "directories are allowed")
+        if info.flag_bits & 0x1:
+            raise CampaignZipError(f"zip entry {info.filename!r}: encrypted entries are not "
+                                   "supported")
+        key = name.rstrip("/")
+        if key in seen:
+            raise CampaignZipError(f"zip entry {info.filename!r}: duplicate entry")
+        seen.add(key)
+        if info.is_dir():
+            continue
+        if info.file_size > limits.max_entry_bytes:
+            raise CampaignZipError(f"zip entry {info.filename!r}: {info.file_size} bytes "
+                                   f"exceeds the limit of {limits.max_entry_bytes} bytes")
+        total += info.file_size
+        if total > limits.max_total_bytes:
+            raise CampaignZipError(f"zip contents exceed the limit of {limits.max_total_bytes} "
+                                   "bytes uncompressed")
+        if info.file_size > MiB and info.file_size > limits.max_ratio * max(1, info.compress_size):
+            raise CampaignZipError(
+                f"zip entry {info.filename!r}: compression ratio "
+                f"{info.file_size / max(1, info.compress_size):.0f}:1 exceeds "
+                f"{limits.max_ratio:.0f}:1 (zip bomb?)"
+            )
+        files.append((info, name))
+    # A file may not also be a directory prefix of another entry.
+    for _, name in files:
+        if any(other.startswith(name + "/") for other in seen):
+            raise CampaignZipError(f"zip entry {name!r} is both a file and a directory")
+    return files
+
+
+def _find_root(dest: Path, names: Iterable[str]) -> Path:
+    names = list(names)
+    if CAMPAIGN_FILE in names:
+        return dest
+    tops = {n.split("/", 1)[0] for n in names}
+    if len(tops) == 1:
+        top = tops.pop()
+        if f"{top}/{CAMPAIGN_FILE}" in names:
+            return dest / top
+    raise CampaignZipError(f"zip has no {CAMPAIGN_FILE} at the top level or in a single "
+                           "top-level folder")
+
+
+def extract_campaign_zip(
+    source: bytes | str | os.PathLike[str] | IO[bytes], dest: str | os.PathLike[str],
+    limits: ZipLimits | None = None,
+) -> Path:
+    """Extract safely into the new directory ``dest`` (must not exist); returns the campaign
+    root inside it.  On error ``dest`` is removed."""
+    limits = limits or ZipLimits()
+    dest = Path(dest)
+    src = io.BytesIO(source) if isinstance(source, (bytes, bytearray)) else source
+    try:
+        zf = zipfile.ZipFile(src)
+    except (zipfile.BadZipFile, OSError) as err:
+        raise CampaignZipError(f"not a zip file: {err}") from None
+    dest.mkdir(parents=True, exist_ok=False)
+    try:
+        with zf:
+            files = _check_entries(zf, limits)
+            total = 0
+            for info, name in files:
+                target = dest / name
+                target.parent.mkdir(parents=True, exist_ok=True)
+                written = 0
+                with zf.open(info) as fin, open(target, "wb") as fout:
+                    # Count what really inflates: the declared sizes can lie.
+                    for chunk in iter(lambda: fin.read(MiB), b""):  # noqa: B023
+                        written += len(chunk)
+                        total += len(chunk)
+                        if written > max(info.file_size, 0) or total > limits.max_total_bytes:
+                            raise CampaignZipError(f"zip entry {info.filename!r} inflates "
+                                                   "beyond its declared size (zip bomb?)")
+                        fout.write(chunk)
+        return _find_root(dest, [n for _, n in files])
+    except zipfile.BadZipFile as err:
+        shutil.rmtree(dest, ignore_errors=True)
+        raise CampaignZipError(f"corrupt zip: {err}") from None
+    except BaseException:
+        shutil.rmtree(dest, ignore_errors=True)
+        raise
+
+
+def read_campaign_zip(
+    source: bytes | str | os.PathLike[str] | IO[bytes], limits: ZipLimits | None = None
+) -> tuple[Campaign, dict[str, Any]]:
+    """The campaign of a zip and its campaign.json document (extra keys kept)."""
+    tmp = Path(tempfile.mkdtemp(prefix="benchd-import-"))
+    try:
+        root = extract_campaign_zip(source, tmp / "x", limits)
+        try:
+            campaign = read_campaign(root)
+            doc = load_json(root / CAMPAIGN_FILE)
+        except CampaignError as err:
+            # Name files relative to the zip, not the temporary directory.
+            raise CampaignZipError(str(err).replace(str(root) + os.sep, "")) from None
+        return campaign, doc
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def import_campaign_zip(
+    storage: Storage, source: bytes | str | os.PathLike[str] | IO[bytes],
+    samples_dir: str | os.PathLike[str], actor: str = "api", limits: ZipLimits | None = None,
+    now: float | None = None,
+) -> dict[str, Any]:
+    """Validate and store a campaign zip; returns the campaign with its ``datasets``."""
+    campaign, doc = read_campaign_zip(source, limits)
+    spec = {k: v for k, v in doc.items() if k != "datasets"}
+    out_dir = Path(samples_dir) / "imported" / uuid.uuid4().hex
+    items = []
+    try:
+        for i, ds in enumerate(campaign.datasets):
+            path = out_dir / f"{i + 1:03d}.samples"
+            meta = {"sample_kind": campaign.sample_kind,
+                    "sample_rate_hz": campaign.sample_rate_hz, "plate": ds.plate,
+                    "imported_from": ds.name}
+            with SampleWriter(path, meta) as w:
+                w.append(records_from_dataset(ds))
+            items.append({"plate": ds.plate, "sample_path": str(path),
+                          "checksum": file_sha256(path), "n_samples": ds.n,
+                          "reason": f"imported from {ds.name} by {actor}"})
+        camp = storage.import_campaign(spec, items, actor=actor, now=now)
+    except BaseException:
+        shutil.rmtree(out_dir, ignore_errors=True)
+        raise
+    camp["datasets"] = storage.list_datasets(camp["id"])
+    return camp
+
+
+def campaign_from_storage(
+    storage: Storage, campaign_id: int, states: Iterable[str] = ("complete",)
+) -> tuple[Campaign, list[dict[str, Any]]]:
+    """The solver campaign of the stored ``complete`` datasets (checksums verified), and the
+    dataset rows used, in id order.  Dataset names are ``dsNNNN.csv`` (NNNN = dataset id)."""
+    from solver.campaign_io import parse_campaign_json
+
+    row = storage.get_campaign(campaign_id)
+    rows = storage.list_datasets(campaign_id, states=list(states))
+    if not rows:
+        raise CampaignZipError(f"campaign {campaign_id} has no datasets in state "
+                               f"{sorted(states)} to export")
+    datasets: list[Dataset] = []
+    for r in rows:
+        path = r["sample_path"]
+        if not path or not Path(path).exists():
+            raise CampaignZipError(f"dataset {r['id']}: sample file {path!r} is missing")
+        if r["checksum"] is None or file_sha256(path) != r["checksum"]:
+            raise CampaignZipError(f"dataset {r['id']}: sample file {path} does not match its "
+                                   "stored sha256 checksum")
+        try:
+            ds = to_dataset(read_samples(path), f"ds{r['id']:04d}.csv", r["plate"])
+        except SampleFileError as err:
+            raise CampaignZipError(f"dataset {r['id']}: {err}") from None
+        datasets.append(ds)
+    doc = {**row["spec"], "datasets": [{"file": "x.csv", "plate": rows[0]["plate"]}]}
+    try:
+        header, _ = parse_campaign_json(doc, where=f"campaign {campaign_id}")
+    except CampaignError as err:
+        raise CampaignZipError(str(err)) from None
+    return Campaign(datasets=tuple(datasets), **header), rows
+
+
+def _zip_dir(root: Path) -> bytes:
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
+        for path in sorted(p for p in root.rglob("*") if p.is_file()):
+            info = zipfile.ZipInfo(path.relative_to(root).as_posix(), date_time=ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = (stat.S_IFREG | 0o644) << 16
+            zf.writestr(info, path.read_bytes())
+    return buf.getvalue()
+
+
+def export_campaign_zip(storage: Storage, campaign_id: int) -> bytes:
+    """The zip of a stored campaign's complete datasets, in the campaign directory format.
+
+    ``benchd-datasets.json`` (an extension file) maps each CSV to its dataset id, sample file
+    checksum and protocol transitions, for traceability.
+    """
+    campaign, rows = campaign_from_storage(storage, campaign_id)
+    files = dataset_file_names(campaign)
+    spec = storage.get_campaign(campaign_id)["spec"]
+    canonical = campaign_to_dict(campaign, files)
+    extras = {k: v for k, v in spec.items() if k not in canonical}
+    provenance = {
+        "campaign_id": campaign_id,
+        "datasets": [
+            {"file": f, "dataset_id": r["id"], "plate": r["plate"],
+             "sample_sha256": r["checksum"], "n_samples": r["n_samples"],
+             "transitions": storage.get_dataset(r["id"])["transitions"]}
+            for f, r in zip(files, rows, strict=True)
+        ],
+    }
+    tmp = Path(tempfile.mkdtemp(prefix="benchd-export-"))
+    try:
+        root = write_campaign(tmp / "campaign", campaign,
+                              extra_files={PROVENANCE_FILE: provenance})
+        if extras:  # keep the campaign's extra campaign.json keys (the contract allows them)
+            doc = json.loads((root / CAMPAIGN_FILE).read_text(encoding="utf-8"))
+            (root / CAMPAIGN_FILE).write_bytes(json_bytes({**doc, **extras}))
+        return _zip_dir(root)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)

@@ -19,6 +19,10 @@ the directory with fixed timestamps, so the same data always give the same bytes
 :func:`campaign_from_storage` returns the very :class:`solver.campaign.Campaign` the zip
 holds: a solve of it in the daemon and ``benchd solve`` of the unzipped directory see
 bit-identical samples.
+
+Entry points: :func:`import_campaign_zip` / :func:`import_zip` (returns the id),
+:func:`export_campaign_zip` (= :func:`export_zip`), :func:`campaign_from_storage`,
+:func:`read_campaign_zip`, :func:`extract_campaign_zip`.
 """
 
 from __future__ import annotations
@@ -309,3 +313,16 @@ def export_campaign_zip(storage: Storage, campaign_id: int) -> bytes:
         return _zip_dir(root)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def import_zip(
+    storage: Storage, source: bytes | str | os.PathLike[str] | IO[bytes], actor: str = "api",
+    samples_dir: str | os.PathLike[str] | None = None,
+) -> int:
+    """What the REST layer calls: import, sample files under ``<data_dir>/samples``; returns
+    the new campaign id."""
+    where = Path(samples_dir) if samples_dir is not None else storage.data_dir / "samples"
+    return int(import_campaign_zip(storage, source, where, actor=actor)["id"])
+
+
+export_zip = export_campaign_zip

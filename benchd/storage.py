@@ -108,6 +108,7 @@ class Storage:
         self, url: str | None = None, data_dir: str | os.PathLike[str] = "var", echo: bool = False
     ) -> None:
         self.url = resolve_url(url, data_dir)
+        self.data_dir = Path(data_dir)  # sample files of imported campaigns go under it
         u = make_url(self.url)
         self.dialect = u.get_backend_name()
         kwargs: dict[str, Any] = {"echo": echo, "future": True}

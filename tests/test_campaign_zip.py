@@ -205,3 +205,14 @@ def test_failed_store_removes_sample_files(store, tmp_path, campaign_dir):
         import_campaign_zip(store, zip_dir(campaign_dir), samples)
     assert not any(samples.rglob("*.samples"))
     assert store.list_campaigns() == []
+
+
+def test_rest_entry_points(store, campaign_dir):
+    from benchd.campaign_zip import export_zip, import_zip
+
+    cid = import_zip(store, zip_dir(campaign_dir), actor="bob")
+    assert isinstance(cid, int) and store.get_campaign(cid)["created_by"] == "bob"
+    paths = [Path(d["sample_path"]) for d in store.list_datasets(cid)]
+    assert all(p.is_relative_to(store.data_dir / "samples") and p.exists() for p in paths)
+    exported, _ = read_campaign_zip(export_zip(store, cid))
+    assert_same_campaign(exported, read_campaign(campaign_dir))

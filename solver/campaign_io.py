@@ -162,9 +162,11 @@ def parse_campaign_json(doc: Any, where: str = CAMPAIGN_FILE) -> tuple[dict[str,
                              _number(pose, "yaw_deg", pw))
     noise_d = _object(doc, "noise", where)
     nw = f"{where}.noise"
+    # ARW and VRW must be > 0: the solver weights every dataset by this noise model, and a
+    # zero white-noise level would make its end-error covariance singular.
     noise = NoiseModel.from_human(
-        _number(noise_d, "arw_deg_per_sqrt_h", nw, nonnegative=True),
-        _number(noise_d, "vrw_m_per_s_per_sqrt_h", nw, nonnegative=True),
+        _number(noise_d, "arw_deg_per_sqrt_h", nw, positive=True),
+        _number(noise_d, "vrw_m_per_s_per_sqrt_h", nw, positive=True),
         _number(noise_d, "plate_repeatability_arcsec", nw, nonnegative=True),
     )
     if "initial_calibration" not in doc:
@@ -395,6 +397,10 @@ def _validate_for_writing(campaign: Campaign, files: list[str]) -> None:
         raise CampaignError(f"campaign.sample_kind must be one of {SAMPLE_KINDS}")
     if not campaign.datasets:
         raise CampaignError("campaign has no datasets")
+    nz = campaign.noise
+    if not (nz.arw > 0.0 and nz.vrw > 0.0 and nz.plate_sigma >= 0.0):
+        raise CampaignError(f"campaign.noise: ARW and VRW must be > 0 and the plate "
+                            f"repeatability >= 0, got {nz.to_human()}")
     rate = float(campaign.sample_rate_hz)
     for f, ds in zip(files, campaign.datasets, strict=True):
         if ds.plate not in campaign.plates:

@@ -108,6 +108,13 @@ def test_failed_write_leaves_nothing(tmp_path: Path) -> None:
     short = make_campaign("rate", seconds=5.0)
     with pytest.raises(CampaignError, match="at least 10 s"):
         write_campaign(tmp_path / "c", short)
+    from dataclasses import replace
+
+    from solver.campaign import NoiseModel
+
+    with pytest.raises(CampaignError, match="ARW and VRW must be > 0"):
+        write_campaign(tmp_path / "c", replace(make_campaign("rate"),
+                                               noise=NoiseModel(0.0, 1e-3, 0.0)))
     assert list(tmp_path.iterdir()) == []
 
 
@@ -248,7 +255,9 @@ def test_wrong_format_tag(good: Path) -> None:
         (("site", "latitude_deg"), 95.0, "within [-90, 90]"),
         (("imu", "serial"), 17, "imu.serial: expected a string"),
         (("plates", "side", "yaw_deg"), None, "plates.side.yaw_deg: expected a number"),
-        (("noise", "arw_deg_per_sqrt_h"), -0.1, "noise.arw_deg_per_sqrt_h: must be >= 0"),
+        (("noise", "arw_deg_per_sqrt_h"), -0.1, "noise.arw_deg_per_sqrt_h: must be > 0"),
+        (("noise", "vrw_m_per_s_per_sqrt_h"), 0.0, "noise.vrw_m_per_s_per_sqrt_h: must be > 0"),
+        (("noise", "plate_repeatability_arcsec"), -1, "plate_repeatability_arcsec: must be >= 0"),
         (("initial_calibration", "gyro", "bias"), [0, 0], "initial_calibration.gyro.bias"),
         (("datasets",), [], "datasets: expected a non-empty list"),
         (("datasets", 0, "file"), 3, "datasets[0].file: expected a string"),

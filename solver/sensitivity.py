@@ -28,7 +28,7 @@ import numpy as np
 
 from solver.campaign import NoiseModel
 from solver.model import Calibration
-from solver.rotation import skew
+from solver.rotation import exp_so3, skew
 from solver.strapdown import NavResult, Prepared
 
 
@@ -49,20 +49,18 @@ def linearize(
     [w_r, 1, w_r,i^2] in columns 5i..5i+4, so its interpolated values at the nodes come from
     the prepared interpolated raw series, and every integral below is one small matrix
     product over the nodes."""
-    # The integrands are smooth, so one midpoint node per interval (the mean of the two Gauss
-    # nodes) is plenty for a Jacobian: its relative error is ~(w h)^2 / 24, e.g. 1e-5 at
-    # 100 Hz, which only affects how fast Gauss-Newton converges, never where it converges.
-    n2 = p.n
-    wq = p.h
-    mid = lambda x: 0.5 * (x[:, 0] + x[:, 1])  # noqa: E731
-    A = 0.5 * (nav.A[:-1] + nav.A[1:])  # O(h^2) midpoint attitude, enough for a Jacobian
-    E1 = mid(p.E1)
-    w_raw = 0.5 * (p.w_r[0] + p.w_r[1])
-    w2_raw = 0.5 * (p.w2_r[0] + p.w2_r[1])
-    f_raw = 0.5 * (p.f_r[0] + p.f_r[1])
-    H = mid(nav.node_H)
-    w_cal = mid(nav.node_w)
-    f_cal = mid(nav.node_f)
+    # Two Gauss nodes per interval with their exact attitudes: the integrands oscillate
+    # with the motion and largely cancel, so a midpoint rule's O(h^2) error would show.
+    n2 = 2 * p.n
+    wq = 0.5 * p.h  # Gauss-Legendre weight of each node
+    A = (nav.A[:-1, None] @ exp_so3(nav.node_phi)).reshape(n2, 3, 3)
+    E1 = p.E1.reshape(n2, 3, 3)
+    w_raw = np.moveaxis(p.w_r[:2], 0, 1).reshape(n2, 3)
+    w2_raw = np.moveaxis(p.w2_r[:2], 0, 1).reshape(n2, 3)
+    f_raw = np.moveaxis(p.f_r, 0, 1).reshape(n2, 3)
+    H = nav.node_H.reshape(n2, 3)
+    w_cal = nav.node_w.reshape(n2, 3)
+    f_cal = nav.node_f.reshape(n2, 3)
     ones = np.ones((n2, 1))
     ug = [np.hstack([w_raw, ones, w2_raw[:, i : i + 1]]) for i in range(3)]  # (n2, 5)
     ua = [np.hstack([f_raw, ones, H[:, i : i + 1]]) for i in range(3)]

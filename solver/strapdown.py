@@ -131,6 +131,7 @@ class NavResult:
     node_w: np.ndarray  # (n, 2, 3) calibrated rates at the nodes (body)
     node_f: np.ndarray  # (n, 2, 3) calibrated specific force at the nodes (body)
     node_H: np.ndarray  # (n, 2, 3) interpolated centripetal terms of the lever arm
+    node_phi: np.ndarray  # (n, 2, 3) rotation vectors from each interval start to its nodes
     v_t: np.ndarray | None = None  # (n + 1,) interval boundary times (keep_trace)
     v: np.ndarray | None = None  # (n + 1, 3) velocity at the boundaries (keep_trace)
     C: np.ndarray | None = None  # (n + 1, 3, 3) attitude at the boundaries (keep_trace)
@@ -191,8 +192,9 @@ def navigate(
     # Specific force at the Gauss nodes in the frame of the interval start (partial Magnus
     # rotations), then in A's frame, then with the Earth-rate factor about its fixed axis:
     # v(T) = E2(-T) sum_nodes (h/2) [E1(s) A(s) f(s) + E2(s) g], as E2(s) C(s) = E1(s) A(s).
-    x = _rotate(_magnus(w[2], w[3], G1 * h), f[0])  # (n, 3)
-    y = _rotate(_magnus(w[4], w[5], G2 * h), f[1])
+    phi = np.stack([_magnus(w[2], w[3], G1 * h), _magnus(w[4], w[5], G2 * h)], axis=1)
+    x = _rotate(phi[:, 0], f[0])  # (n, 3)
+    y = _rotate(phi[:, 1], f[1])
     Ax = np.stack([A_bound[:-1] @ x[..., None], A_bound[:-1] @ y[..., None]], axis=1)[..., 0]
     u = site.omega_ie_n / np.linalg.norm(site.omega_ie_n)
     integrand = _rotate(np.linalg.norm(site.omega_ie_n) * p.node_t[..., None] * u, Ax) + p.E2g
@@ -207,4 +209,4 @@ def navigate(
         v = (earth_rotation(site, v_t, -2.0) @ cum[..., None])[..., 0]
         C = earth_rotation(site, v_t, -1.0) @ A_bound
     return NavResult(C_end, v_end, A_bound, np.moveaxis(w[:2], 0, 1), np.moveaxis(f, 0, 1),
-                     np.moveaxis(H, 0, 1), v_t, v, C)
+                     np.moveaxis(H, 0, 1), phi, v_t, v, C)

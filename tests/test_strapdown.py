@@ -1,0 +1,75 @@
+"""Strapdown navigation accuracy: a perfect IMU through the paper's sea motion must close."""
+
+import numpy as np
+import pytest
+
+from solver.campaign import Dataset
+from solver.earth import Site
+from solver.model import Calibration
+from solver.motion import Sea, Trajectory
+from solver.rotation import log_so3, plate_dcm, quat_cumprod, quat_from_rotvec, quat_mul
+from solver.simulator import true_imu, true_increments
+from solver.strapdown import navigate
+from solver.units import ARCSEC
+
+SITE = Site(35.7, 51.4, 1200.0)
+
+
+def sea_dataset(kind: str, rate_hz: float = 100.0, duration: float = 56.0):
+    """Paper Eq 30 at 4x amplitude (un-windowed), perfect IMU: raw = truth."""
+    traj = Trajectory(plate_dcm(3.0, -2.0, 40.0), [Sea(duration, scale=4.0, windowed=False)])
+    h = 1.0 / rate_hz
+    n = int(round(duration * rate_hz))
+    if kind == "rate":
+        t = np.arange(n + 1) * h
+        w, f = true_imu(traj, SITE, t)
+    else:
+        w, f = true_increments(traj, SITE, rate_hz, n)
+    C = traj.attitude(np.array([0.0, n * h]))
+    return Dataset("sea", "p", kind, rate_hz, w, f), C[0], C[1]
+
+
+@pytest.mark.parametrize("kind", ["rate", "increment"])
+def test_perfect_imu_closes_on_sea_motion(kind):
+    ds, C0, C_end_true = sea_dataset(kind)
+    nav = navigate(ds, Calibration.nominal(), C0, SITE)
+    att = log_so3(nav.C_end @ C_end_true.T) / ARCSEC
+    vel = nav.v_end * 1e3  # mm/s; the truth is at rest (rotation about the measurement point)
+    assert np.max(np.abs(att)) <= 1e-3, att
+    assert np.max(np.abs(vel)) <= 1e-3, vel
+
+
+def test_closure_is_not_trivially_small_with_a_bad_integrator():
+    """The bar is meaningful: dropping the Magnus commutator (coning) term breaks it."""
+    import solver.strapdown as sd
+
+    ds, C0, C_end_true = sea_dataset("rate")
+    orig = sd.SQ3
+    try:
+        sd.SQ3 = 0.0  # removes the commutator term and moves the Gauss points to midpoints
+        nav = navigate(ds, Calibration.nominal(), C0, SITE)
+    finally:
+        sd.SQ3 = orig
+    att = log_so3(nav.C_end @ C_end_true.T) / ARCSEC
+    assert np.max(np.abs(att)) > 1e-2
+
+
+def test_trace_ends_where_end_state_is():
+    ds, C0, _ = sea_dataset("increment", duration=20.0)
+    nav = navigate(ds, Calibration.nominal(), C0, SITE, keep_trace=True)
+    np.testing.assert_allclose(nav.v[-1], nav.v_end, atol=1e-15)
+    np.testing.assert_allclose(nav.C[-1], nav.C_end, atol=1e-15)
+    np.testing.assert_allclose(nav.C[0], C0, atol=1e-15)
+    assert nav.v_t[-1] == pytest.approx(ds.duration)
+
+
+def test_prefix_product_equals_sequential_chain():
+    rng = np.random.default_rng(3)
+    dq = quat_from_rotvec(rng.normal(scale=0.05, size=(1000, 3)))
+    P = quat_cumprod(dq)
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    for k in (0, 1, 2, 500, 999):
+        q = np.array([1.0, 0.0, 0.0, 0.0])
+        for j in range(k + 1):
+            q = quat_mul(q, dq[j])
+        np.testing.assert_allclose(P[k], q, atol=1e-13)

@@ -6,13 +6,11 @@ Increments are the exact integrals of these over each sample interval (Gauss-Leg
 every interval, split where the motion is only piecewise smooth).
 
 Raw outputs: white noise is added to the *true* samples, then the truth calibration is
-inverted (``Calibration.invert``), so ``truth.apply(raw)`` gives true + noise to rounding and
-the noise model holds exactly in the frame the navigation works in.  Optional Gauss-Markov
-bias instability is added the same way; optional quantization acts on the raw increments
-with the residual carried, so it never accumulates.
-
-The streaming device model :class:`SimulatedImu` (below) drives the simulated serial/CAN
-devices with the same truth and error chain.
+inverted (``Calibration.invert``'s formulas, row-independent), so ``truth.apply(raw)`` gives
+true + noise to rounding and the noise model holds exactly in the navigation frame.  Optional
+Gauss-Markov bias instability is added the same way; optional quantization acts on the raw
+increments with the residual carried, so it never accumulates.  :class:`SimulatedImu` (the
+streaming model behind the simulated serial/CAN devices) uses the same truth and chain.
 """
 
 from __future__ import annotations
@@ -44,11 +42,8 @@ def true_imu(traj: Trajectory, site: Site, t: np.ndarray) -> tuple[np.ndarray, n
 
 
 def _to_body(C: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """C^T v for a constant nav vector, (C^T v)_i = sum_j C_ji v_j, written elementwise.
-
-    Here and below the streaming device needs every row computed the same way whatever the
-    array length (BLAS kernels differ by size at the last bit), hence no matmul/einsum.
-    """
+    """C^T v, elementwise: a chunked stream must compute each row exactly as an unchunked one,
+    and BLAS kernels differ by array size in the last bit, hence no matmul/einsum here."""
     return C[:, 0, :] * v[0] + C[:, 1, :] * v[1] + C[:, 2, :] * v[2]
 
 
@@ -354,13 +349,8 @@ def simulate_campaign(
     if declared_noise is None:
         declared_noise = noise if noise is not None else TABLE1_NOISE
     camp = Campaign(
-        imu_serial=imu_serial,
-        imu_model=imu_model,
-        site=site,
-        sample_kind=kind,
-        sample_rate_hz=float(rate_hz),
-        plates=plan_plates(datasets_plan),
-        noise=declared_noise,
+        imu_serial=imu_serial, imu_model=imu_model, site=site, sample_kind=kind,
+        sample_rate_hz=float(rate_hz), plates=plan_plates(datasets_plan), noise=declared_noise,
         initial_calibration=Calibration.nominal() if initial is None else initial,
         datasets=tuple(datasets),
     )
@@ -399,6 +389,7 @@ class SimulatedImu:
         self.kind, self.rate_hz, self.noise = kind, float(rate_hz), noise
         self.plan: tuple[DatasetPlan, ...] = get_plan(plan)
         self.plates: dict[str, Plate] = {**PLATES, **plan_plates(self.plan)}
+        # Child 0 is simulate_campaign's truth stream: the same seed gives the same truth.
         s_truth, s_plate, s_sensor = np.random.SeedSequence(int(seed)).spawn(3)
         self.truth = default_truth(np.random.default_rng(s_truth)) if truth is None else truth
         self._rng_plate = np.random.default_rng(s_plate)

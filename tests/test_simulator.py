@@ -21,6 +21,7 @@ from solver.simulator import (
     SensorErrors,
     SimulatedImu,
     default_truth,
+    invert_rows,
     n_samples,
     simulate_campaign,
     simulate_dataset,
@@ -89,6 +90,17 @@ def test_apply_recovers_true_samples(kind: str) -> None:
     assert np.abs(ds.accel - a_true).max() > 1e-4 * np.abs(a_true).max()
     assert ds.duration == pytest.approx(56.0) and ds.name == "ds05.csv"
     assert np.array_equal(info.C_start, dp.plate.C_nb)  # noise-free: no plate error
+
+
+@pytest.mark.parametrize("kind", ["rate", "increment"])
+def test_row_inversion_equals_calibration_invert(kind: str) -> None:
+    truth = default_truth(np.random.default_rng(6))
+    rng = np.random.default_rng(7)
+    g, a = rng.normal(0, 3.0, (500, 3)) * 0.01, rng.normal(0, 9.8, (500, 3)) * 0.01
+    mine, ref = invert_rows(truth, g, a, kind, 0.01), truth.invert(g, a, kind, 0.01)
+    for x, y in zip(mine, ref, strict=True):
+        assert np.abs(x - y).max() < 1e-15 * np.abs(y).max()
+    assert np.abs(mine[0] - g).max() > 1e-5 * np.abs(g).max()
 
 
 @pytest.mark.parametrize("kind", ["rate", "increment"])
@@ -177,6 +189,8 @@ def test_campaign_is_deterministic_and_laid_out() -> None:
     quiet = simulate_campaign(seed=7, noise=None, kind="increment")
     assert quiet.campaign.sample_kind == "increment" and quiet.campaign.datasets[0].n == 5600
     assert all(not info.plate_error.any() for info in quiet.infos)
+    # The streaming IMU of the same seed is the same unit (same truth calibration).
+    assert np.array_equal(SimulatedImu(seed=7).truth.vector, a.truth.vector)
 
 
 def test_default_truth_magnitudes() -> None:

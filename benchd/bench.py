@@ -159,8 +159,6 @@ class Bench:
     def stop(self) -> None:
         """Interrupt the active dataset (samples kept, sealed), stop threads, close driver."""
         self._stop.set()
-        if self.ring is not None:
-            self.ring.close()
         for t in self._threads:
             if t.name != "benchd-acquire":
                 t.join(timeout=10)
@@ -173,6 +171,8 @@ class Bench:
             self.driver.close()
         for t in self._threads:
             t.join(timeout=10)
+        if self.ring is not None:
+            self.ring.close()
 
     def _guard(self, fn: Any) -> Any:
         def run() -> None:

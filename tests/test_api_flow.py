@@ -71,9 +71,9 @@ def run_dataset(c, dev, cid, plate):
     r = c.post(f"/api/datasets/{did}/actions", json={"action": "locked"}, headers=AUTH)
     assert r.status_code == 200 and r.json()["state"] == "plate_start", r.text
     wait_for(lambda: state(c, did) == "ready")
-    dev.start_motion()
     r = c.post(f"/api/datasets/{did}/actions", json={"action": "unlocked"}, headers=AUTH)
     assert r.json()["state"] == "motion", r.text
+    dev.start_motion()  # the technician unlocks, then moves
     wait_for(lambda: not dev.moving)
     # Lock once the detector has seen the rest (as the page's "Re-lock" prompt says).
     wait_for(lambda: c.get(f"/api/datasets/{did}").json()["live"]["still"])

@@ -1,0 +1,64 @@
+"""End to end: the standard plan over REST through the real serial driver reading a
+simulated pty IMU at an accelerated clock, a forced rule break, then a solve over REST whose
+estimate agrees with the simulator's truth within 4 sigma; certificate and export."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from test_api_flow import AUTH, TOKEN, campaign_spec, run_dataset, state, wait_for
+
+from benchd.app import create_app
+from benchd.certificate import cal_vector
+from benchd.settings import load_settings
+from drivers.sim_device import SimSerialDevice
+
+RATE = 100.0
+
+
+@pytest.mark.slow
+def test_standard_plan_solve_matches_truth(tmp_path):
+    dev = SimSerialDevice("kvh1750", rate_hz=RATE, speed=60.0, seed=11)
+    dev.start()
+    s = load_settings(None, data_dir=tmp_path, token=TOKEN,
+                      device_url=f"serial://{dev.path}?format=kvh1750&rate={RATE:g}")
+    try:
+        with TestClient(create_app(s)) as c:
+            wait_for(lambda: c.get("/api/device").json()["samples"] > 0, 20)
+            spec = campaign_spec(dev.imu, RATE)
+            cid = c.post("/api/campaigns", json=spec, headers=AUTH).json()["id"]
+            # A forced rule break: "locked" declared while still moving.
+            plate = dev.imu.expected_next()[0]
+            bad = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate},
+                         headers=AUTH).json()["id"]
+            dev.sit(plate)
+            c.post(f"/api/datasets/{bad}/actions", json={"action": "locked"}, headers=AUTH)
+            wait_for(lambda: state(c, bad) == "ready")
+            dev.move_now()
+            wait_for(lambda: state(c, bad) == "rejected")
+            reason = c.get(f"/api/datasets/{bad}").json()["reason"]
+            assert "moved after the start rest was satisfied but before 'unlocked'" in reason
+
+            n_plan = len(dev.imu.plan)
+            for _ in range(n_plan):
+                run_dataset(c, dev, cid, dev.imu.expected_next()[0])
+            camp = c.get(f"/api/campaigns/{cid}").json()
+            assert camp["dataset_states"] == {"complete": n_plan, "rejected": 1}
+
+            r = c.post(f"/api/campaigns/{cid}/solves", json={"mode": "gauss-newton"},
+                       headers=AUTH)
+            assert r.status_code == 202
+            sid = r.json()["id"]
+            assert len(r.json()["inputs"]) == n_plan  # the rejected one is not an input
+            sv = wait_for(lambda: (lambda j: j if j["status"] in ("done", "failed") else None)(
+                c.get(f"/api/solves/{sid}").json()), timeout=600, step=0.5)
+            assert sv["status"] == "done", sv["error"]
+            est = cal_vector(sv["result"]["calibration"])
+            sig = cal_vector(sv["result"]["sigma"])
+            z = (est - dev.imu.truth.vector) / sig
+            assert np.all(np.abs(z) < 4.0), np.round(z, 2)
+            cert = c.get(f"/api/solves/{sid}/certificate.html")
+            assert cert.status_code == 200 and "Calibration certificate" in cert.text
+    finally:
+        dev.close()

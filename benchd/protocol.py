@@ -52,6 +52,7 @@ run, so a rest that began before "locked" does not count.
 
 from __future__ import annotations
 
+import numbers
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
@@ -161,8 +162,9 @@ class Faults:
     def __post_init__(self) -> None:
         for key in ("gaps", "crc_errors", "invalid"):
             v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 0:
                 raise ValueError(f"faults.{key} must be an integer >= 0, got {v!r}")
+            object.__setattr__(self, key, int(v))  # numpy counts become plain ints
 
 
 @dataclass(frozen=True)

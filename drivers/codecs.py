@@ -90,7 +90,10 @@ class FrameCodec:
         else:
             sel = np.ones(good.size, bool)
         acc = good[sel]
-        frames = rows[ok][sel]
+        if acc.size == cand.size:  # the common case: every candidate is a frame, no copy
+            frames = rows
+        else:
+            frames = rows[np.flatnonzero(ok)[sel]]
 
         failed = cand[~ok]
         if failed.size:

@@ -110,15 +110,15 @@ def test_result_file_round_trip(simulated: Path, solved, tmp_path: Path) -> None
     assert format_table(res) == format_table(read_result(again))
 
 
-def test_truth_as_initial_closes_before(tmp_path: Path) -> None:
-    """A campaign whose initial calibration is the truth: residuals before are at the
-    integrator's closure level (noise-free data)."""
+@pytest.mark.parametrize("kind", ["rate", "increment"])
+def test_truth_as_initial_closes_before(tmp_path: Path, kind: str) -> None:
+    """A campaign whose initial calibration is the truth: residuals before are within the
+    closure bar (1e-3 arcsec, 1e-3 mm/s) on noise-free data."""
     from solver.campaign_io import write_campaign
     from solver.simulator import simulate_campaign
 
-    sim = simulate_campaign(seed=2, noise=None)
-    truth = sim.truth
-    sim2 = simulate_campaign(seed=2, noise=None, truth=truth, initial=truth)
+    truth = simulate_campaign(seed=2, noise=None).truth
+    sim2 = simulate_campaign(seed=2, noise=None, truth=truth, initial=truth, kind=kind)
     root = write_campaign(tmp_path / "c", sim2.campaign)
     out = tmp_path / "r.json"
     p = benchd("solve", str(root), "--out", str(out), "--quiet")
@@ -258,3 +258,21 @@ def test_single_plate_warnings_reach_table_and_file(tmp_path: Path) -> None:
     assert "observability warnings:" in p.stdout
     for s in doc["unobservable"]:
         assert s in p.stdout
+
+
+def test_progress_lines_are_throttled() -> None:
+    import io
+
+    from solver.cli_solve import ProgressLine
+
+    buf = io.StringIO()
+    prog = ProgressLine(buf, interval=3600.0)
+    for it in (1, 2):
+        for d in range(1, 31):
+            prog(((it - 1) * 30 + d) / 90, f"iteration {it}: dataset {d}/30")
+    prog(1.0, "final residuals: dataset 30/30")
+    lines = buf.getvalue().splitlines()
+    assert [ln.split("] ")[1] for ln in lines] == [
+        "iteration 1: dataset 1/30", "iteration 2: dataset 1/30",
+        "final residuals: dataset 30/30"]
+    assert lines[-1].startswith("[100.0%]")

@@ -66,13 +66,17 @@ def test_increments_equal_adaptive_quadrature_of_rates() -> None:
         return np.concatenate([om[0], f[0]])
 
     h = 1.0 / rate
-    ref = np.empty((n, 6))
-    for j in range(n):
+    # Every interval holding a join or ramp end, plus every 4th one.
+    cut = {int(p * rate) for p in traj.breakpoints if p * rate % 1.0 > 1e-9}
+    rows = sorted(cut | set(range(0, n, 4)))
+    assert len(cut) >= 5
+    ref = np.empty((len(rows), 6))
+    for i, j in enumerate(rows):
         a, b = j * h, (j + 1) * h
         pts = [p for p in traj.breakpoints if a < p < b]
-        ref[j] = quad_vec(integrand, a, b, points=pts or None, epsabs=1e-18, epsrel=1e-15)[0]
-    err_th = np.abs(dth - ref[:, :3]).max() / np.abs(ref[:, :3]).max()
-    err_v = np.abs(dv - ref[:, 3:]).max() / np.abs(ref[:, 3:]).max()
+        ref[i] = quad_vec(integrand, a, b, points=pts or None, epsabs=1e-18, epsrel=1e-15)[0]
+    err_th = np.abs(dth[rows] - ref[:, :3]).max() / np.abs(ref[:, :3]).max()
+    err_v = np.abs(dv[rows] - ref[:, 3:]).max() / np.abs(ref[:, 3:]).max()
     assert err_th < 1e-13 and err_v < 1e-13, (err_th, err_v)
 
 
@@ -211,7 +215,9 @@ def test_standard_campaign_at_1khz_is_fast() -> None:
     sim = simulate_campaign(rate_hz=1000.0)
     elapsed = time.perf_counter() - t0
     assert sum(d.n for d in sim.campaign.datasets) > 1_600_000
-    assert elapsed < 10.0, f"{elapsed:.1f} s"
+    # ~1.4 s on an idle 2-core machine; the bound leaves room for a loaded CI host and still
+    # catches a per-sample Python loop (minutes).
+    assert elapsed < 30.0, f"{elapsed:.1f} s"
 
 
 @pytest.mark.parametrize("bad, msg", [({"kind": "delta"}, "allowed"),

@@ -5,6 +5,8 @@ from __future__ import annotations
 import itertools
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from benchd.protocol import (
     ACTIONS,
@@ -316,3 +318,39 @@ def test_bad_inputs_are_clear():
         ProtocolConfig(max_motion_s=0)
     with pytest.raises(ValueError, match="rest_timeout_s"):
         ProtocolConfig(min_rest_s=10, rest_timeout_s=5)
+
+
+def _random_event(kind: str, t: float, still_for: float):
+    return {
+        "locked": Action("locked", "h"), "unlocked": Action("unlocked", "h"),
+        "abort": Action("abort", "h"), "still": Stillness(t, True, still_for),
+        "moving": Stillness(t, False), "faults": Faults(t, gaps=1),
+        "device_lost": DeviceLost(t), "daemon_stop": DaemonStop(t), "tick": Tick(t),
+    }[kind]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(EVENT_KINDS), st.floats(0.0, 20.0),
+                          st.floats(0.0, 30.0)), max_size=40))
+def test_random_event_sequences_keep_invariants(steps):
+    p = DatasetProtocol("A", ProtocolConfig(max_gaps=3))
+    t = 0.0
+    for kind, dt, still_for in steps:
+        t += dt
+        ev = _random_event(kind, t, still_for)
+        before = p.snapshot()
+        was_terminal = p.terminal
+        try:
+            trs = p.handle(ev, t)
+        except NotAllowed as err:
+            assert p.snapshot() == before and err.state == before["state"]
+            assert (before["state"], kind) not in TRANSITIONS
+            continue
+        assert not was_terminal  # final states accept nothing
+        assert p.state in STATES and len(trs) <= 1
+        for tr in trs:
+            assert tr.from_state == before["state"] and tr.to_state == p.state and tr.reason
+    # The stored chain of transitions is connected from armed to the current state.
+    states = ["armed"] + [tr.to_state for tr in p.transitions]
+    assert [tr.from_state for tr in p.transitions] == states[:-1] and states[-1] == p.state
+    assert p.recording == (p.state in ("plate_start", "ready", "motion", "plate_stop"))

@@ -43,6 +43,7 @@ CHROME_ARGS = [
     "--disable-sync",
 ]
 SIM_SPEED = "8"  # simulated clock acceleration: a 5 s rest takes ~0.6 s
+SIM_RATE = "100"  # Hz
 URL_RE = re.compile(r"(http://127\.0\.0\.1:\d+/\?token=[\w\-]+)")
 
 sync_api = pytest.importorskip("playwright.sync_api", reason="pip install playwright")
@@ -63,13 +64,15 @@ def _free_port() -> int:
 class Daemon:
     """`benchd serve` as a subprocess; its output is kept for failure messages."""
 
-    def __init__(self, data_dir: Path) -> None:
+    def __init__(self, data_dir: Path, *extra: str) -> None:
         self.port = _free_port()
         benchd = Path(sys.executable).with_name("benchd")
-        env = {**os.environ, "BENCHD_DATA_DIR": str(data_dir), "PYTHONUNBUFFERED": "1"}
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         env.pop("BENCHD_DATABASE_URL", None)  # this test uses the embedded SQLite default
+        cmd = [str(benchd), "serve", "--port", str(self.port), "--data-dir", str(data_dir)]
+        cmd += list(extra) or ["--sim-speed", SIM_SPEED, "--sim-rate", SIM_RATE]
         self.proc = subprocess.Popen(
-            [str(benchd), "serve", "--port", str(self.port), "--sim-speed", SIM_SPEED],
+            cmd,
             cwd=data_dir,
             env=env,
             stdout=subprocess.PIPE,
@@ -186,6 +189,15 @@ def _wait_state(pg: Page, states: set[str], timeout_s: float, daemon: Daemon) ->
     raise AssertionError(f"state {_state(pg)!r}, wanted {states}; daemon log:\n{daemon.log()}")
 
 
+def _first_motion_pause() -> float:
+    """Longest rest inside the first motion of the simulated bench's plan [s]."""
+    from solver.motion import Rest
+    from solver.plans import get_plan
+
+    first = get_plan("standard")[0]
+    return max((s.duration for s in first.motion if isinstance(s, Rest)), default=0.0)
+
+
 def _create_campaign_from_form(pg: Page, serial: str) -> None:
     p = pg.page
     p.click("#new-campaign summary")
@@ -231,13 +243,13 @@ def test_first_load_is_small_and_token_is_kept(browser: object, daemon: Daemon) 
 def test_full_dataset_from_the_page(page: Page, daemon: Daemon) -> None:
     p = page.page
     _create_campaign_from_form(page, "WEB-DS-1")
-    p.select_option("#arm-plate", "A")
+    p.select_option("#arm-plate", "level")
     p.click("#arm-btn")
     _wait_state(page, {"armed"}, 10, daemon)
     # Forbidden now: "unlocked" before any rest; its button is disabled, Locked is enabled.
     assert p.is_disabled("#act-unlocked")
     assert p.is_enabled("#act-locked")
-    assert "Lock the IMU on plate A" in p.inner_text("#next-action")
+    assert "Lock the IMU on plate level" in p.inner_text("#next-action")
     assert p.is_disabled("#arm-btn")  # one dataset at a time
     # By keyboard: focus the button and press Enter.
     p.focus("#act-locked")
@@ -248,11 +260,18 @@ def test_full_dataset_from_the_page(page: Page, daemon: Daemon) -> None:
     assert "Unlock and move" in p.inner_text("#next-action")
     p.click("#act-unlocked")
     _wait_state(page, {"motion"}, 10, daemon)
-    # The simulated IMU runs its motion and comes to rest: wait for the stillness verdict.
+    # The simulated IMU runs the plan's first motion, which pauses mid-way; as the technician
+    # who made the move knows it is over, wait until the page shows it still for longer
+    # than that pause (device time).
     p.wait_for_selector("#still[data-still='false']", timeout=30000)
-    p.wait_for_selector("#still[data-still='true']", timeout=60000)
+    pause = _first_motion_pause() + 1.0
+    p.wait_for_function(
+        f"(s => s && s.still && (s.detector?.still_for ?? 0) > {pause})(window.benchdLive.still)",
+        timeout=90000,
+    )
+    assert p.get_attribute("#still", "data-still") == "true"
     page.shot("bench-motion-done")
-    assert "Re-lock on plate A" in p.inner_text("#next-action")
+    assert "Re-lock on plate level" in p.inner_text("#next-action")
     p.click("#act-locked")
     _wait_state(page, {"plate_stop", "complete"}, 10, daemon)
     final = _wait_state(page, {"complete", "rejected"}, 40, daemon)
@@ -348,3 +367,32 @@ def test_tablet_layout_fits(browser: object, daemon: Daemon) -> None:
         assert pg.errors == []
     finally:
         pg.close()
+
+
+def test_lost_device_shows_its_banner(browser: object, tmp_path: Path) -> None:
+    """A real loss: the daemon reads a simulated serial IMU behind a pty that this test owns
+    (through the real serial driver); closing the device ends the stream."""
+    from drivers.sim_device import SimSerialDevice
+
+    dev = SimSerialDevice("kvh1750", rate_hz=100.0, speed=1.0)
+    dev.start()
+    daemon = None
+    try:
+        daemon = Daemon(tmp_path, "--device", f"serial://{dev.path}?format=kvh1750&rate=100")
+        pg = Page(browser, daemon, viewport={"width": 1366, "height": 900})
+        try:
+            pg.page.wait_for_selector("#pill-device[data-ok='true']", timeout=15000)
+            assert pg.page.is_hidden("#banner-device")
+            dev.close()
+            pg.page.wait_for_selector("#banner-device", state="visible", timeout=15000)
+            assert pg.page.get_attribute("#pill-device", "data-ok") == "false"
+            assert pg.page.is_disabled("#arm-btn")  # nothing to record from
+            pg.shot("device-lost")
+            # The browser logs nothing for a lost device: the daemon still answers.
+            assert pg.errors == []
+        finally:
+            pg.close()
+    finally:
+        if daemon is not None:
+            daemon.stop()
+        dev.close()

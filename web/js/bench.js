@@ -59,6 +59,7 @@ export class Bench {
       case "stillness":
         this.still = d;
         this.stillAt = performance.now();
+        window.benchdLive.still = d;
         this.renderStill();
         this.renderGuidance();
         return;

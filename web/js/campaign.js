@@ -6,11 +6,12 @@ import { checkCal, nominalCal } from "./params.js";
 
 const $ = (id) => document.getElementById(id);
 
-// Three poses that make every parameter observable (FIELD_NOTES: level, on its side, on its nose).
+// Three poses that make every parameter observable: level, on its side (roll 90°), on its
+// nose (pitch 90°); the names and poses of the standard plan (solver/plans.py).
 const DEFAULT_PLATES = [
-  ["A", 0, 0, 0],
-  ["B", 90, 0, 0],
-  ["C", 0, 90, 0],
+  ["level", 0, 0, 0],
+  ["side", 90, 0, 0],
+  ["nose", 0, 90, 0],
 ];
 
 function el(tag, attrs = {}, ...kids) {

@@ -31,7 +31,7 @@ export class LiveTraces {
       scales: { x: { time: false } },
       legend: { live: false },
       cursor: { show: false },
-      series: [{ label: "t [s]" }, ...names.map((n, i) => ({ label: n, stroke: COLORS[i], width: 1.5 }))],
+      series: [{ label: "t [s]" }, ...names.map((n, i) => ({ label: n, stroke: COLORS[i], width: 1.5, points: { show: false } }))],
       axes: [{ label: "device time [s]", size: 40 }, { size: 60 }],
     };
     this.plot = new window.uPlot(opts, [this.t, ...this.y], el);

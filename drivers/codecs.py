@@ -19,7 +19,7 @@ import importlib
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
-from drivers.crc import crc32_mpeg2_rows
+from drivers.crc import crc32_mpeg2_fast, crc32_mpeg2_rows
 from drivers.frames import SAMPLE_DTYPE, CodecCounters
 
 # format name -> "module:Class"; imported lazily.
@@ -52,6 +52,10 @@ class FrameCodec:
     counter_bits: int = 0
     sync: bytes = b""
     kind: str = "rate"  # solver sample kind of the decoded gyro/accel: "rate" or "increment"
+    # Buffers up to this size are scanned with bytes.find and a zlib-based CRC: a live
+    # reader feeds a few frames at a time, where numpy's per-call overhead would dominate.
+    # Both paths give identical results (tests run each against a reference decoder).
+    small_feed_bytes: int = 2048
 
     def __init__(self) -> None:
         if len(self.sync) != 4 or self.frame_size <= 8:
@@ -71,11 +75,14 @@ class FrameCodec:
         """Accept bytes; return the raw frames (N, frame_size) uint8 that are complete and
         pass the CRC, in stream order, and update the counters."""
         F = self.frame_size
-        buf = np.frombuffer(self._tail + bytes(data), np.uint8)
-        L = buf.size
+        raw = self._tail + bytes(data)
+        L = len(raw)
         if L < F:
-            self._tail = buf.tobytes()
+            self._tail = raw
             return np.zeros((0, F), np.uint8)
+        if L <= self.small_feed_bytes:
+            return self._feed_small(raw)
+        buf = np.frombuffer(raw, np.uint8)
         nstart = L - F + 1  # positions that hold a complete candidate
         s = self._sync_arr
         cand = np.flatnonzero(buf[:nstart] == s[0])
@@ -120,6 +127,40 @@ class FrameCodec:
             self._skip_pending = self._skip_pending or keep_from > 0
         self._tail = buf[keep_from:].tobytes()
         return frames
+
+    def _feed_small(self, raw: bytes) -> np.ndarray:
+        """The byte-at-a-time definition, jumping between sync words with bytes.find."""
+        F, L, sync = self.frame_size, len(raw), self.sync
+        c = self.counters
+        frames: list[bytes] = []
+        p = 0  # start of the bytes not yet in a frame or skipped
+        skipping = self._skip_pending
+        last = L - F  # last position that holds a complete candidate
+        q = raw.find(sync, 0, last + 4)
+        while q != -1:
+            fr = raw[q : q + F]
+            if crc32_mpeg2_fast(fr[:-4]) == int.from_bytes(fr[-4:], "big"):
+                if q > p:
+                    c.bytes_skipped += q - p
+                    skipping = True
+                c.resyncs += skipping
+                skipping = False
+                frames.append(fr)
+                p = q + F
+                q = raw.find(sync, p, last + 4) if p <= last else -1
+            else:
+                c.crc_errors += 1
+                q = raw.find(sync, q + 1, last + 4)
+        keep_from = max(p, last + 1)
+        if keep_from > p:
+            c.bytes_skipped += keep_from - p
+            skipping = True
+        c.frames += len(frames)
+        self._skip_pending = skipping
+        self._tail = raw[keep_from:]
+        if not frames:
+            return np.zeros((0, F), np.uint8)
+        return np.frombuffer(bytearray(b"".join(frames)), np.uint8).reshape(-1, F)
 
     def _non_overlapping(self, starts: np.ndarray) -> np.ndarray:
         # Rare (a sync word and a valid CRC inside a valid frame): resolve left to right.

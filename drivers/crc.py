@@ -8,6 +8,8 @@ L/4 times whatever N is; each step is a handful of numpy operations over N value
 
 from __future__ import annotations
 
+import zlib
+
 import numpy as np
 
 POLY = 0x04C11DB7
@@ -41,6 +43,18 @@ def crc32_mpeg2(data: bytes | bytearray | memoryview) -> int:
     for b in bytes(data):
         crc = ((crc << 8) & 0xFFFFFFFF) ^ t8[((crc >> 24) ^ b) & 0xFF]
     return crc
+
+
+# Bit-reversal of every byte value.  CRC-32/MPEG-2 is the bit-mirror image of the reflected
+# CRC-32 that zlib implements in C (same polynomial and init; zlib adds a final xor), so
+# mirroring the input bytes and the result turns zlib.crc32 into a fast scalar MPEG-2 CRC.
+_REV8 = bytes(int(f"{i:08b}"[::-1], 2) for i in range(256))
+
+
+def crc32_mpeg2_fast(data: bytes) -> int:
+    """CRC of one message via zlib (about 1 us for a frame); equal to :func:`crc32_mpeg2`."""
+    r = zlib.crc32(data.translate(_REV8)) ^ 0xFFFFFFFF
+    return int.from_bytes(r.to_bytes(4, "little").translate(_REV8), "big")
 
 
 def crc32_mpeg2_rows(rows: np.ndarray) -> np.ndarray:

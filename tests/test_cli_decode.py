@@ -13,6 +13,7 @@ import pytest
 from benchd.cli import main
 from drivers.codec_fogq import DTHETA_LSB, DV_LSB, FogqCodec
 from drivers.codec_kvh import G, KvhFormatA
+from drivers.crc import crc32_mpeg2
 
 KEYS = ["seq", "t", "gyro", "accel", "temperature", "status"]
 COUNTER_KEYS = ["frames", "crc_errors", "bytes_skipped", "resyncs", "gaps", "lost",
@@ -97,8 +98,6 @@ def test_non_finite_values_are_written_as_null(tmp_path: Path, capsys):
     # A device can send NaN floats in a frame with a valid CRC; output stays strict JSON.
     fr = bytearray(KvhFormatA().encode([3], [[0.1, 0.2, 0.3]], [[0.0, 0.0, G]], 20.0, 0x77))
     fr[4:8] = np.array([np.nan], ">f4").tobytes()
-    from drivers.crc import crc32_mpeg2
-
     fr[32:36] = crc32_mpeg2(bytes(fr[:32])).to_bytes(4, "big")
     path = tmp_path / "nan.bin"
     path.write_bytes(bytes(fr))

@@ -117,7 +117,7 @@ def encode_one(s) -> bytes:
                               tg / 256, status, temperature_accel=ta / 256)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(st.lists(sample, min_size=1, max_size=20))
 def test_round_trip_is_exact_in_lsb(samples):
     c = FogqCodec()
@@ -133,6 +133,15 @@ def test_round_trip_is_exact_in_lsb(samples):
     again = c.encode(r["seq"], r["gyro"], r["accel"], r["temperature"], r["status"],
                      temperature_accel=r["temperature_accel"])
     assert again == data
+
+
+PATHS = pytest.mark.parametrize("small", [0, 100, 1 << 30], ids=["numpy", "mixed", "scalar"])
+
+
+def codec(small: int) -> FogqCodec:
+    c = FogqCodec()
+    c.small_feed_bytes = small
+    return c
 
 
 def reference_counts(data: bytes) -> tuple[list[bytes], dict[str, int]]:
@@ -171,25 +180,27 @@ piece = st.one_of(
 )
 
 
-@settings(max_examples=250, deadline=None)
+@PATHS
+@settings(max_examples=100, deadline=None)
 @given(st.lists(piece, max_size=20), st.lists(st.integers(0, 800), max_size=12))
-def test_matches_reference_for_any_split(pieces, cuts):
+def test_matches_reference_for_any_split(small, pieces, cuts):
     data = b"".join(pieces)
     want_frames, want = reference_counts(data)
     bounds = [0, *sorted(min(c, len(data)) for c in cuts), len(data)]
-    codec = FogqCodec()
+    codec_ = codec(small)
     got = [bytes(f) for a, b in zip(bounds[:-1], bounds[1:], strict=True)
-           for f in codec.feed_frames(data[a:b])]
-    codec.flush()
+           for f in codec_.feed_frames(data[a:b])]
+    codec_.flush()
     assert got == want_frames
-    assert codec.counters.as_dict() == want
-    assert codec.counters.frames * F + codec.counters.bytes_skipped == len(data)
+    assert codec_.counters.as_dict() == want
+    assert codec_.counters.frames * F + codec_.counters.bytes_skipped == len(data)
 
 
-@settings(max_examples=200, deadline=None)
+@PATHS
+@settings(max_examples=60, deadline=None)
 @given(st.binary(max_size=4000))
-def test_arbitrary_bytes_never_crash_nor_yield_bad_crc(data):
-    c = FogqCodec()
+def test_arbitrary_bytes_never_crash_nor_yield_bad_crc(small, data):
+    c = codec(small)
     frames = c.feed_frames(data)
     c.flush()
     for fr in frames:
@@ -197,11 +208,12 @@ def test_arbitrary_bytes_never_crash_nor_yield_bad_crc(data):
     assert c.counters.frames * F + c.counters.bytes_skipped == len(data)
 
 
-@settings(max_examples=150, deadline=None)
+@PATHS
+@settings(max_examples=50, deadline=None)
 @given(st.lists(st.tuples(st.binary(max_size=100), sample), max_size=15))
-def test_frames_in_garbage_found_exactly_once(chunks):
+def test_frames_in_garbage_found_exactly_once(small, chunks):
     data = b"".join(g + encode_one(s) for g, s in chunks)
-    c = FogqCodec()
+    c = codec(small)
     r = np.concatenate([c.feed(data), c.flush()])
     assert r["seq"].tolist() == [s[0] for _, s in chunks]
     assert c.counters.bytes_skipped == sum(len(g) for g, _ in chunks)

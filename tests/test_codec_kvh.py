@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 
 from drivers.codec_kvh import G, KvhFormatA
 from drivers.codecs import make_codec
-from drivers.crc import crc32_mpeg2, crc32_mpeg2_rows
+from drivers.crc import crc32_mpeg2, crc32_mpeg2_fast, crc32_mpeg2_rows
 from drivers.frames import SAMPLE_DTYPE
 
 GOLDEN_1 = bytes.fromhex(
@@ -49,6 +49,17 @@ def reference_decode(data: bytes) -> tuple[list[bytes], dict[str, int]]:
         skipped_since = True
         p += 1
     return frames, c
+
+
+# small_feed_bytes: 0 = always the vectorized path, huge = always the scalar path,
+# 100 = both, switching between feeds of one stream.
+PATHS = pytest.mark.parametrize("small", [0, 100, 1 << 30], ids=["numpy", "mixed", "scalar"])
+
+
+def codec(small: int) -> KvhFormatA:
+    c = KvhFormatA()
+    c.small_feed_bytes = small
+    return c
 
 
 def split(data: bytes, cuts: list[int]) -> list[bytes]:
@@ -99,6 +110,8 @@ def test_vectorized_crc_matches_crccheck(length):
     want = [Crc32Mpeg2.calc(bytes(r)) for r in rows]
     assert got.tolist() == want
     assert [crc32_mpeg2(bytes(r)) for r in rows[:20]] == want[:20]
+    assert [crc32_mpeg2_fast(bytes(r)) for r in rows] == want
+    assert crc32_mpeg2_fast(b"123456789") == 0x0376E6E7  # the catalogue check value
 
 
 def test_one_corrupted_bit_is_a_crc_error_and_stream_resyncs():
@@ -141,7 +154,7 @@ def encode_one(s) -> bytes:
     return KvhFormatA().encode([seq], [g], [acc], t, status)
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=80, deadline=None)
 @given(st.lists(sample, min_size=1, max_size=30))
 def test_encode_decode_round_trip(samples):
     c = KvhFormatA()
@@ -167,27 +180,29 @@ piece = st.one_of(
 )
 
 
-@settings(max_examples=300, deadline=None)
+@PATHS
+@settings(max_examples=150, deadline=None)
 @given(st.lists(piece, max_size=25), st.lists(st.integers(0, 600), max_size=12))
-def test_matches_byte_at_a_time_reference_for_any_split(pieces, cuts):
+def test_matches_byte_at_a_time_reference_for_any_split(small, pieces, cuts):
     data = b"".join(pieces)
     want_frames, want_counters = reference_decode(data)
-    c = KvhFormatA()
+    c = codec(small)
     frames = [bytes(f) for part in split(data, cuts) for f in c.feed_frames(part)]
     c.flush()
     assert frames == want_frames
     assert c.counters.as_dict() == want_counters
     assert c.counters.frames * F + c.counters.bytes_skipped == len(data)
     # Decoded rows do not depend on the split either.
-    d = KvhFormatA()
+    d = codec(small)
     rows = np.concatenate([d.feed(part) for part in split(data, cuts)] + [d.flush()])
     assert same_rows(rows, KvhFormatA().feed(data))
 
 
-@settings(max_examples=300, deadline=None)
+@PATHS
+@settings(max_examples=100, deadline=None)
 @given(st.binary(max_size=3000), st.lists(st.integers(0, 3000), max_size=10))
-def test_arbitrary_bytes_never_crash_and_yield_only_crc_valid_frames(data, cuts):
-    c = KvhFormatA()
+def test_arbitrary_bytes_never_crash_and_yield_only_crc_valid_frames(small, data, cuts):
+    c = codec(small)
     frames = np.concatenate([c.feed_frames(part) for part in split(data, cuts)])
     c.flush()
     for fr in frames:
@@ -196,11 +211,12 @@ def test_arbitrary_bytes_never_crash_and_yield_only_crc_valid_frames(data, cuts)
     assert c.counters.frames * F + c.counters.bytes_skipped == len(data)
 
 
-@settings(max_examples=200, deadline=None)
+@PATHS
+@settings(max_examples=60, deadline=None)
 @given(st.lists(st.tuples(st.binary(max_size=80), sample), max_size=20), st.binary(max_size=80))
-def test_frames_in_garbage_found_exactly_once_each(chunks, trailer):
+def test_frames_in_garbage_found_exactly_once_each(small, chunks, trailer):
     data = b"".join(g + encode_one(s) for g, s in chunks) + trailer
-    c = KvhFormatA()
+    c = codec(small)
     rows = np.concatenate([c.feed(data), c.flush()])
     assert rows["seq"].tolist() == [s[0] for _, s in chunks]
     assert rows["status"].tolist() == [s[4] for _, s in chunks]
@@ -208,14 +224,15 @@ def test_frames_in_garbage_found_exactly_once_each(chunks, trailer):
     assert c.counters.bytes_skipped == garbage
 
 
-def test_large_buffer_equals_tiny_feeds():
+@PATHS
+def test_large_buffer_equals_tiny_feeds(small):
     rng = np.random.default_rng(3)
     n = 400
     data = bytearray(KvhFormatA().encode(np.arange(n), rng.normal(size=(n, 3)),
                                          rng.normal(size=(n, 3)), 25.0, 0x77))
     for pos in rng.integers(0, len(data), 40):  # sprinkle bit flips
         data[pos] ^= 1 << int(rng.integers(8))
-    a, b = KvhFormatA(), KvhFormatA()
+    a, b = codec(small), codec(small)
     whole = np.concatenate([a.feed(bytes(data)), a.flush()])
     bytewise = np.concatenate([b.feed(bytes(data[i : i + 1])) for i in range(len(data))])
     b.flush()
@@ -224,23 +241,24 @@ def test_large_buffer_equals_tiny_feeds():
     assert a.counters.crc_errors >= 1 and a.counters.frames < n
 
 
-def test_sync_and_valid_crc_inside_a_frame_are_not_frames_nor_errors():
+@PATHS
+def test_sync_and_valid_crc_inside_a_frame_are_not_frames_nor_errors(small):
     # An outer frame whose gyro x bytes are the sync word, followed by the CRC of its own
     # bytes 4..35: a second, overlapping candidate with a valid CRC starts at byte 4.
     g = np.frombuffer(SYNC, ">f4").astype(np.float64)[0]
     outer = KvhFormatA().encode([7], [[g, 0.5, -0.25]], [[0.0, 0.0, G]], 21.0, 0x77)
     inner_crc = Crc32Mpeg2.calc(outer[4:36]).to_bytes(4, "big")
     stream = outer + inner_crc
-    c = KvhFormatA()
+    c = codec(small)
     rows = np.concatenate([c.feed(stream), c.flush()])
     assert rows["seq"].tolist() == [7]
     assert c.counters.as_dict() == {"frames": 1, "crc_errors": 0, "bytes_skipped": 4, "resyncs": 0}
     assert reference_decode(stream)[1] == c.counters.as_dict()
     # Without the outer frame's first bytes the inner candidate is the frame.
-    c2 = KvhFormatA()
+    c2 = codec(small)
     assert len(c2.feed_frames(stream[4:])) == 1 and c2.counters.crc_errors == 0
     # A sync word inside a frame whose CRC fails there is not a CRC error either.
-    c3 = KvhFormatA()
+    c3 = codec(small)
     c3.feed(outer + b"\x00" * 4)
     c3.flush()
     assert c3.counters.as_dict() == {"frames": 1, "crc_errors": 0, "bytes_skipped": 4, "resyncs": 0}

@@ -74,6 +74,22 @@ def decode_throughput(
     return statistics.median(rates)
 
 
+def live_decode_share(
+    format: str, rate_hz: float = 1000.0, frames_per_read: int = 10, seconds: float = 20.0
+) -> float:
+    """Share of one core the codec alone needs for live acquisition: ``rate_hz`` frames/s
+    arriving in reads of ``frames_per_read`` frames (10 = a read every 10 ms at 1 kHz).
+    Decodes ``seconds`` of device time as fast as possible and divides CPU time by it."""
+    n = int(rate_hz * seconds)
+    data = make_stream(format, n)
+    step = make_codec(format).frame_size * frames_per_read
+    codec = make_codec(format)
+    t0 = time.thread_time()
+    for i in range(0, len(data), step):
+        codec.feed(data[i : i + step])
+    return (time.thread_time() - t0) / seconds
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--frames", type=int, default=200_000)
@@ -91,6 +107,11 @@ def main(argv: list[str] | None = None) -> int:
             if fmt == "kvh1750" and label == "1 MiB chunks":
                 ok = r >= GOAL_KVH
     print(f"kvh1750 goal >= {GOAL_KVH:,.0f} frames/s: {'met' if ok else 'NOT met'}")
+    for fmt, rate in (("kvh1750", 1000.0), ("fogq", 2000.0)):
+        for per_read in (1, 10):
+            share = live_decode_share(fmt, rate, per_read)
+            print(f"{fmt:8s} live {rate:.0f} Hz, {per_read:2d} frames/read: "
+                  f"{100 * share:.2f} % of one core (codec only)")
     return 0
 
 

@@ -155,10 +155,10 @@ class Page:
         self.page.goto(daemon.url)
         self.page.wait_for_function("window.benchdLive !== undefined")
 
-    def shot(self, name: str) -> Path:
+    def shot(self, name: str, full_page: bool = True) -> Path:
         ARTIFACTS.mkdir(exist_ok=True)
         path = ARTIFACTS / f"{name}.png"
-        self.page.screenshot(path=str(path), full_page=True)
+        self.page.screenshot(path=str(path), full_page=full_page)
         return path
 
     def close(self) -> None:
@@ -189,13 +189,11 @@ def _wait_state(pg: Page, states: set[str], timeout_s: float, daemon: Daemon) ->
     raise AssertionError(f"state {_state(pg)!r}, wanted {states}; daemon log:\n{daemon.log()}")
 
 
-def _first_motion_pause() -> float:
-    """Longest rest inside the first motion of the simulated bench's plan [s]."""
-    from solver.motion import Rest
+def _first_motion_duration() -> float:
+    """Duration of the first motion of the simulated bench's plan [s, device time]."""
     from solver.plans import get_plan
 
-    first = get_plan("standard")[0]
-    return max((s.duration for s in first.motion if isinstance(s, Rest)), default=0.0)
+    return get_plan("standard")[0].motion_duration
 
 
 def _create_campaign_from_form(pg: Page, serial: str) -> None:
@@ -260,17 +258,23 @@ def test_full_dataset_from_the_page(page: Page, daemon: Daemon) -> None:
     assert "Unlock and move" in p.inner_text("#next-action")
     p.click("#act-unlocked")
     _wait_state(page, {"motion"}, 10, daemon)
-    # The simulated IMU runs the plan's first motion, which pauses mid-way; as the technician
-    # who made the move knows it is over, wait until the page shows it still for longer
-    # than that pause (device time).
+    # The simulated IMU runs the plan's first motion, which pauses mid-way.  The technician
+    # who makes the move knows when it is over: wait until the motion's duration has passed
+    # (device time since "unlocked") and the page shows the IMU still again.
     p.wait_for_selector("#still[data-still='false']", timeout=30000)
-    pause = _first_motion_pause() + 1.0
     p.wait_for_function(
-        f"(s => s && s.still && (s.detector?.still_for ?? 0) > {pause})(window.benchdLive.still)",
+        """md => {
+          const s = benchdLive.still, d = benchdLive.dataset;
+          const tu = d && (d.t_unlocked ?? d.live?.t_unlocked);
+          return Boolean(s && s.still && s.detector && tu != null
+                         && s.detector.t - tu > md && s.detector.still_for > 1.0);
+        }""",
+        arg=_first_motion_duration(),
         timeout=90000,
     )
     assert p.get_attribute("#still", "data-still") == "true"
     page.shot("bench-motion-done")
+    page.shot("bench-view", full_page=False)  # the one in docs/img/bench.png
     assert "Re-lock on plate level" in p.inner_text("#next-action")
     p.click("#act-locked")
     _wait_state(page, {"plate_stop", "complete"}, 10, daemon)
@@ -282,7 +286,7 @@ def test_full_dataset_from_the_page(page: Page, daemon: Daemon) -> None:
     with urllib.request.urlopen(daemon.base + href, timeout=10) as r:
         head = r.read(200).decode()
     assert head.startswith("t,gx,gy,gz,ax,ay,az")
-    assert p.is_enabled("#arm-btn")
+    p.wait_for_selector("#arm-btn:enabled", timeout=5000)  # ready for the next dataset
     page.shot("bench-complete")
 
 
@@ -295,19 +299,20 @@ def test_live_plot_keeps_up(page: Page) -> None:
     p.wait_for_timeout(3000)
     after = p.evaluate(
         """() => ({u: benchdLive.gyro.updates, s: benchdLive.samples, t: performance.now(),
-                   lag: benchdLive.gyro.lastReceivedT - benchdLive.gyro.lastPlottedT,
+                   behind: benchdLive.gyro.pushed - benchdLive.gyro.drawn,
                    traces: benchdLive.gyro.y.length})"""
     )
     secs = (after["t"] - before["t"]) / 1000
     rate = (after["u"] - before["u"]) / secs
     samples = (after["s"] - before["s"]) / secs
-    print(f"\nlive plot: {rate:.1f} redraws/s, {samples:.1f} samples/s, lag {after['lag']:.3f} s")
+    print(
+        f"\nlive plot: {rate:.1f} redraws/s with 3 traces, {samples:.1f} points/s received, "
+        f"{after['behind']} point(s) not yet drawn"
+    )
     assert after["traces"] == 3
     assert rate >= 10
-    # Not falling behind: the last plotted point is within one frame of the last received.
-    p.wait_for_timeout(100)
-    lag = p.evaluate("benchdLive.gyro.lastReceivedT - benchdLive.gyro.lastPlottedT")
-    assert lag < 0.5
+    # Not falling behind: at most the points of the current animation frame wait for a redraw.
+    assert after["behind"] <= 2
 
 
 def _campaign_zip(tmp: Path) -> bytes:

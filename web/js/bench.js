@@ -147,6 +147,7 @@ export class Bench {
   setDataset(ds) {
     const prev = this.store.dataset;
     this.store.dataset = ds;
+    window.benchdLive.dataset = ds;
     this.render();
     if (!prev || prev.id !== ds?.id || prev.state !== ds?.state) this.ui.onDatasetChange?.();
   }

@@ -140,7 +140,11 @@ export class Campaigns {
       const counts = d.counts ?? d.quality ?? {};
       const n = d.n_samples ?? d.samples ?? counts.samples;
       const dur = d.duration_s ?? d.duration ??
-        (Number.isFinite(d.end_device_t) && Number.isFinite(d.start_device_t) ? d.end_device_t - d.start_device_t : null);
+        (Number.isFinite(d.end_device_t) && Number.isFinite(d.start_device_t)
+          ? d.end_device_t - d.start_device_t
+          : d.n_samples > 0 && this.store.campaign?.sample_rate_hz > 0
+            ? d.n_samples / this.store.campaign.sample_rate_hz // imported: no device times
+            : null);
       const q = [counts.gaps ?? d.gaps, counts.crc_errors ?? d.crc_errors, counts.invalid ?? d.invalid];
       const link = el("a", { href: `/api/datasets/${d.id}/samples.csv`, download: `dataset-${d.id}.csv`, text: "CSV" });
       const tr = el(

@@ -25,6 +25,8 @@ export class LiveTraces {
     this.updates = 0; // redraws done
     this.lastPlottedT = null;
     this.lastReceivedT = null;
+    this.pushed = 0; // points received
+    this.drawn = 0; // points received when the last redraw happened
     const opts = {
       width: widthOf(el),
       height,
@@ -46,6 +48,7 @@ export class LiveTraces {
       for (let i = 0; i < this.y.length; i++) this.y[i].push(rows[k][i]);
       this.lastReceivedT = t[k];
     }
+    this.pushed += t.length;
     if (!this.pending) {
       this.pending = true;
       requestAnimationFrame(() => this.draw());
@@ -71,6 +74,7 @@ export class LiveTraces {
     }
     this.plot.setData([this.t, ...this.y]);
     this.updates++;
+    this.drawn = this.pushed;
     this.lastPlottedT = this.t[this.t.length - 1];
   }
 }

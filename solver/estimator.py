@@ -199,6 +199,7 @@ def solve(
     converged = False
     relinearize = True
     J = None
+    B: np.ndarray | None = None
     before: tuple[Residual, ...] = ()
     it = 0
     ratio = np.inf
@@ -210,13 +211,18 @@ def solve(
         if it == 1:
             before = _residuals(campaign, E)
         b, A = prob.whiten(E, J)
-        obs, U, s, Vt = analyse(
-            A * HUMAN_UNIT, unique_plates, options.observability_factor, options.rcond
-        )
+        A_s = A * HUMAN_UNIT  # columns in human units, so directions compare like with like
+        obs, _, _, Vt = analyse(A_s, unique_plates, options.observability_factor, options.rcond)
+        if B is None:
+            # The observable subspace of the first linearization; unobservable directions stay
+            # at the initial calibration for the whole solve (constrained, and reported).
+            B = Vt.T
+            obs_first = obs
+        Ur, sr, Wt = np.linalg.svd(A_s @ B, full_matrices=False)
+        G = B @ Wt.T  # (30, rank)
         # Gauss-Newton step in human-unit coordinates, only along observable directions.
-        y = -Vt.T @ ((U.T @ b) / s)
-        step = y * HUMAN_UNIT
-        cov = (Vt.T / s**2) @ Vt * np.outer(HUMAN_UNIT, HUMAN_UNIT)
+        step = (-G @ ((Ur.T @ b) / sr)) * HUMAN_UNIT
+        cov = (G / sr**2) @ G.T * np.outer(HUMAN_UNIT, HUMAN_UNIT)
         sigma = np.sqrt(np.diag(cov))
         ratio = float(np.max(np.abs(step) / np.where(sigma > 0, sigma, np.inf)))
         if options.mode == "paper":
@@ -237,6 +243,8 @@ def solve(
         b_after = np.concatenate([R @ e[prob.sel] for R, e in zip(prob.R, E_after, strict=True)])
     if progress is not None:
         progress(1.0, "done")
+    if obs_first.rank < 30:
+        obs = obs_first  # its null directions are the ones the solve kept constrained
     dof = max(b_after.size - obs.rank, 1)
     chi2_dof = float(b_after @ b_after) / dof
     unit = "run" if options.mode == "paper" else "iteration"

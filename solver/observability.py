@@ -108,6 +108,11 @@ def analyse(
     to the observable rank, for the estimator's step and covariance."""
     U, s, Vt = np.linalg.svd(A_scaled, full_matrices=False)
     rank = int(np.sum(s > rcond * s[0])) if s.size and s[0] > 0 else 0
+    if Vt.shape[0] < Vt.shape[1]:
+        # Fewer rows than parameters: complete the null space (V's missing rows).
+        _, _, Vfull = np.linalg.svd(A_scaled, full_matrices=True)
+        Vt = np.vstack([Vt, Vfull[Vt.shape[0]:]])
+        s = np.concatenate([s, np.zeros(Vt.shape[1] - s.size)])
     Vr, sr = Vt[:rank], s[:rank]
     var = np.sum((Vr / sr[:, None]) ** 2, axis=0)
     sigma = np.sqrt(var)

@@ -70,7 +70,7 @@ def test_covariance_matches_closed_form_for_a_stationary_site():
 @pytest.mark.slow
 def test_covariance_matches_monte_carlo():
     """Noise-only end errors over many seeds scatter as the propagated covariance says."""
-    noise = NoiseModel(arw=TABLE1_NOISE.arw, vrw=TABLE1_NOISE.vrw, plate_sigma=TABLE1_NOISE.plate_sigma)
+    noise = NoiseModel(TABLE1_NOISE.arw, TABLE1_NOISE.vrw, TABLE1_NOISE.plate_sigma)
     ds0, C0, truth = _dataset("increment", 9, None, rate=50.0)
     p0 = prepare(ds0, SITE)
     nav0 = navigate(ds0, truth, C0, SITE, prepared=p0)

@@ -1,0 +1,45 @@
+"""Observability: the single-plate trap is named; rank deficiency is constrained and said."""
+
+import numpy as np
+
+from solver.campaign import Campaign
+from solver.estimator import solve
+from solver.model import HUMAN_UNIT
+from solver.simulator import simulate_campaign
+
+
+def test_single_plate_campaign_names_the_plate_vertical_rotation():
+    sc = simulate_campaign(plan="single-plate", seed=3, rate_hz=100.0, kind="rate")
+    r = solve(sc.campaign)
+    text = " ".join(r.unobservable)
+    assert "common rotation of both triads about the plate vertical" in text
+    assert "different plate pose" in text
+    # The flagged parameters are the misalignments that rotate about the vertical (z).
+    flagged = set(r.observability.flagged)
+    assert {"gyro.misalignment.xy", "accel.misalignment.yx"} & flagged
+
+
+def test_standard_campaign_has_no_weak_direction():
+    sc = simulate_campaign(plan="standard", seed=3, rate_hz=100.0, kind="rate")
+    r = solve(sc.campaign)
+    assert r.unobservable == ()
+    assert r.observability.rank == 30
+
+
+def test_rank_deficient_problem_is_constrained_and_reported():
+    # Only the first three datasets, rest-only: many parameters cannot be seen at all.
+    sc = simulate_campaign(plan="standard", seed=3, rate_hz=100.0, kind="rate", noise=None)
+    c = sc.campaign
+    few = Campaign(c.imu_serial, c.imu_model, c.site, c.sample_kind, c.sample_rate_hz, c.plates,
+                   c.noise, c.initial_calibration, c.datasets[:2])
+    r = solve(few)
+    assert r.observability.rank < 30
+    assert any("constrained" in m for m in r.unobservable)
+    assert "unobservable and constrained" in r.message
+    assert np.all(np.isfinite(r.calibration.vector)) and np.all(np.isfinite(r.sigma))
+    # Along the null directions the estimate did not move from the initial calibration.
+    null = [d.vector for d in r.observability.directions if d.constrained]
+    dk = (r.calibration.vector - r.initial.vector) / HUMAN_UNIT
+    for v in null:
+        # (the null space moves slightly as the Jacobian is relinearized: 1e-3 of the step)
+        assert abs(v @ dk) < 1e-3 * max(np.linalg.norm(dk), 1.0)

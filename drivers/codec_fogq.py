@@ -94,11 +94,12 @@ class FogqCodec(FrameCodec):
         temperature: np.ndarray | float = 25.0,
         status: np.ndarray | int = STATUS_OK,
         temperature_accel: np.ndarray | float | None = None,
+        saturate: bool = False,
     ) -> bytes:
         """Frames for N samples: seq (modulo 2**32), gyro (N, 3) delta-angle rad, accel
         (N, 3) delta-velocity m/s, temperatures deg C, status uint16.  Values are rounded to
-        the LSB; out-of-range values raise ValueError (the firmware sets the overrange bit
-        and saturates instead, which a simulator must do explicitly)."""
+        the LSB.  Out-of-range increments raise ValueError, or with ``saturate`` are clipped
+        to full scale with the axis's over-range status bit set, as the firmware does."""
         g = as_rows("gyro", gyro, None, 3)
         n = g.shape[0]
         a = as_rows("accel", accel, n, 3)
@@ -108,6 +109,16 @@ class FogqCodec(FrameCodec):
         )
         qg = np.rint(g / DTHETA_LSB)
         qa = np.rint(a / DV_LSB)
+        s = np.atleast_1d(np.asarray(status, np.int64))
+        if np.any((s < 0) | (s > 0xFFFF)):
+            raise ValueError("fogq status must be in 0..65535")
+        if saturate:
+            over_g, over_a = np.abs(qg) > INT48_MAX, np.abs(qa) > INT32_MAX
+            axis = np.arange(3)  # over-range bits: gyro 8 + axis, accel 12 + axis
+            s = s | (over_g.astype(np.int64) << (8 + axis)).sum(1)
+            s = s | (over_a.astype(np.int64) << (12 + axis)).sum(1)
+            qg = np.clip(qg, -INT48_MAX, INT48_MAX)
+            qa = np.clip(qa, -INT32_MAX, INT32_MAX)
         if np.any(np.abs(qg) > INT48_MAX):
             raise ValueError(f"fogq delta-theta exceeds +-{INT48_MAX * DTHETA_LSB:.3f} rad")
         if np.any(np.abs(qa) > INT32_MAX):
@@ -115,9 +126,6 @@ class FogqCodec(FrameCodec):
         qt = np.rint(np.stack([tg, ta], axis=1) / TEMP_LSB)
         if np.any(np.abs(qt) > 32767):
             raise ValueError("fogq temperatures must be within +-127.99 deg C")
-        s = np.atleast_1d(np.asarray(status, np.int64))
-        if np.any((s < 0) | (s > 0xFFFF)):
-            raise ValueError("fogq status must be in 0..65535")
         q = np.atleast_1d(np.asarray(seq, np.int64))
         if q.ndim != 1 or (q.size != n and q.size != 1):
             raise ValueError(f"seq must be a scalar or have {n} values, got shape {q.shape}")

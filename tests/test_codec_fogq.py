@@ -88,6 +88,18 @@ def test_int48_extremes_and_sign_extension():
         c.encode([0], [[0, 0, 0]], [[0, 0, 0]], 20.0, 1 << 16)
 
 
+def test_saturating_encode_clips_and_flags_the_axis():
+    c = FogqCodec()
+    g = [[200.0, 0.0, -1e-3], [0.0, -300.0, 0.0]]
+    a = [[0.0, 0.0, -9.0], [1.0, 0.0, 0.0]]
+    r = c.feed(c.encode([1, 2], g, a, saturate=True))
+    assert r["status"].tolist() == [0x0077 | 0x0100 | 0x4000, 0x0077 | 0x0200]
+    assert not r["valid"].any()
+    assert r["gyro"][0, 0] == INT48_MAX * DTHETA_LSB and r["gyro"][1, 1] == -INT48_MAX * DTHETA_LSB
+    assert r["accel"][0, 2] == -(2**31 - 1) * DV_LSB and r["accel"][1, 0] == 1.0
+    assert r["gyro"][0, 2] == np.rint(-1e-3 / DTHETA_LSB) * DTHETA_LSB
+
+
 def test_status_validity_bits():
     st_ = np.array([0x0077, 0x0076, 0x0067, 0x0177, 0x1077, 0x8077, 0x0877, 0x00FF])
     assert status_valid(st_).tolist() == [True, False, False, False, False, False, True, True]

@@ -49,7 +49,7 @@ def sse_client(base: str, lat: list, stop: threading.Event) -> None:
             if line.startswith("data:"):
                 ev = json.loads(line[5:])
                 if ev["class"] == "sample" and ev.get("t_host"):
-                    lat.append(time.time() - ev["t_host"])
+                    lat.append(time.monotonic() - ev["t_host"])  # driver t_host is CLOCK_MONOTONIC
 
 
 def run(rate: float, seconds: float) -> dict:

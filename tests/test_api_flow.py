@@ -78,7 +78,7 @@ def run_dataset(c, dev, cid, plate):
     # Lock once the detector has seen the rest (as the page's "Re-lock" prompt says).
     wait_for(lambda: c.get(f"/api/datasets/{did}").json()["live"]["still"])
     r = c.post(f"/api/datasets/{did}/actions", json={"action": "locked"}, headers=AUTH)
-    assert r.json()["state"] == "plate_stop", r.text
+    assert r.json()["state"] == "plate_stop", c.get(f"/api/datasets/{did}").json()["reason"]
     wait_for(lambda: state(c, did) == "complete")
     return did
 

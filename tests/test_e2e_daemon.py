@@ -19,9 +19,11 @@ RATE = 100.0
 
 @pytest.mark.slow
 def test_standard_plan_solve_matches_truth(tmp_path):
-    dev = SimSerialDevice("kvh1750", rate_hz=RATE, speed=60.0, seed=11)
+    dev = SimSerialDevice("kvh1750", rate_hz=RATE, speed=30.0, seed=11)
     dev.start()
-    s = load_settings(None, data_dir=tmp_path, token=TOKEN,
+    # The plan's motions run ~56 s after "unlocked" and the test's HTTP polling adds device
+    # seconds at this clock: a 90 s motion limit keeps the rule from firing on timing alone.
+    s = load_settings(None, data_dir=tmp_path, token=TOKEN, max_motion_s=90.0,
                       device_url=f"serial://{dev.path}?format=kvh1750&rate={RATE:g}")
     try:
         with TestClient(create_app(s)) as c:

@@ -140,7 +140,10 @@ class Driver(ABC):
         self._queue: queue.SimpleQueue[Any] = queue.SimpleQueue()
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
-        self._last_wrap_t: float | None = None
+        self._vlast: float | None = None  # virtual clock of the last row (device s)
+        self._vraw = 0
+        self._outage = False
+        self._offsets: collections.deque[tuple[float, float]] = collections.deque()
 
     # ---- backend hooks ---------------------------------------------------------------
     @abstractmethod
@@ -159,6 +162,11 @@ class Driver(ABC):
     @property
     def connected(self) -> bool:
         return not self._closed
+
+    @property
+    def exhausted(self) -> bool:
+        """True when no sample will ever come again (end of a replayed file)."""
+        return False
 
     # ---- receive thread ----------------------------------------------------------------
     def _start_receiver(self, step: Any, name: str) -> None:
@@ -219,29 +227,58 @@ class Driver(ABC):
                 out = self._account(rows)
                 if out.size:
                     return out
-            if self._closed:
+            if self._closed or self.exhausted:
                 return np.zeros(0, SAMPLE_DTYPE)
             self._raise_stored()
             if deadline is not None and time.monotonic() >= deadline:
                 return np.zeros(0, SAMPLE_DTYPE)
 
+    def _mark_outage(self) -> None:
+        """Backends call this when the link was down (a reconnect): the next batch's counter
+        step is resolved against host time, since samples may have been missed by whole
+        counter wraps."""
+        self._outage = True
+
     def _wrap_times(self, rows: np.ndarray) -> np.ndarray:
-        """Host times for wrap resolution, in device seconds.  Rows of one block share its
-        receive time, so each row is back-dated from the batch's last receive time by the
-        counter steps that follow it: a block buffered during an outage then carries the
-        times its samples were produced, not the time the link came back."""
+        """Times (device seconds) handed to the tracker to resolve counter wraps.
+
+        On a live link samples are only lost a few at a time (corrupt frames, dropped
+        messages), so between outages the times follow the counter exactly (a "virtual
+        clock") and never add a wrap, however late a block arrives on a loaded host.
+        Across an outage the first sample after it gets its real time, back-dated from its
+        block's receive time by the counter steps that follow it (a backlog read at once
+        then carries the time it was produced), minus the virtual clock's offset from host
+        time (minimum over the last seconds before the outage: the least-delayed arrival).
+        """
         m = self._tracker.modulus
+        r = self.rate_hz
         raw = rows["seq"].astype(np.int64)
         steps = np.zeros(raw.size, np.int64)
         steps[1:] = (raw[1:] - raw[:-1]) % m
         after = steps[::-1].cumsum()[::-1]  # counter steps from row i to the last row
         after = np.concatenate([after[1:], [0]])
-        t_end = float(rows["t_host"][-1]) * self.speed
-        t = t_end - after / self.rate_hz
-        if self._last_wrap_t is not None:
-            t = np.maximum(t, self._last_wrap_t)
-        self._last_wrap_t = float(t[-1])
-        return t
+        t_host = float(rows["t_host"][-1])
+        real = t_host * self.speed - after / r
+        if self._vlast is None or self._outage:
+            if self._vlast is None:
+                v0 = real[0]
+            else:
+                off = min((o for _, o in self._offsets), default=0.0)
+                # Errors are lopsided (a sample arrives late, hardly before it was made):
+                # a quarter wrap earlier makes the tracker, which rounds to the nearest
+                # wrap, accept -1/4 .. +3/4 wrap of error instead of +-1/2.
+                v0 = real[0] - off - min(64, m // 4) / r
+            self._offsets.clear()
+            v = v0 + np.cumsum(steps) / r
+        else:
+            first = (int(raw[0]) - self._vraw) % m
+            v = self._vlast + (first + np.cumsum(steps)) / r
+        self._outage = False
+        self._offsets.append((t_host, float(np.min(real - v))))
+        while self._offsets and self._offsets[0][0] < t_host - 2.0:
+            self._offsets.popleft()
+        self._vlast, self._vraw = float(v[-1]), int(raw[-1])
+        return v
 
     def _account(self, rows: np.ndarray) -> np.ndarray:
         tr = self._tracker

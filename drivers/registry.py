@@ -88,7 +88,7 @@ _SCHEMES: dict[str, tuple[str, str, dict[str, Callable[[str], Any]]]] = {
         "from_url",
         {**_COMMON, "format": _choice("format", FORMATS), "baud": _int("baud"),
          "plan": str, "speed": _float("speed"), "seed": _int("seed"),
-         "transport": _choice("transport", ("serial", "can")), "kind": str},
+         "transport": _choice("transport", ("serial", "can"))},
     ),
     "replay": (
         "drivers.replay",

@@ -87,6 +87,7 @@ class SerialDriver(Driver):
         self._retired = CodecCounters()
         self._port_lock = threading.Lock()
         self._sinks: list[RawSink] = []
+        self._pending: list[Any] = []  # items after a reconnect marker, for the next read
         self._ser: serial.Serial | None = self._open()
         self._start_receiver(self._receive_step, "serial-rx")
 
@@ -141,8 +142,12 @@ class SerialDriver(Driver):
             if not first:
                 return
             self._stop.wait(self.block_s)  # let a block accumulate: few reads, low CPU
-            n = ser.in_waiting
-            data = first + ser.read(n) if n else first
+            data = bytearray(first)
+            # A tty hands out at most its 4 KiB line buffer per read; take the whole backlog
+            # so that it is one block with one receive time (see Driver._wrap_times).
+            while (n := ser.in_waiting) and len(data) < (1 << 22):
+                data += ser.read(n)
+            data = bytes(data)
         except (serial.SerialException, OSError) as err:
             self._drop_port()
             if self._stop.is_set():
@@ -172,13 +177,18 @@ class SerialDriver(Driver):
         self.codec.reset()
 
     def _read_internal(self, timeout: float | None) -> np.ndarray | None:
-        items = self._take(timeout)
+        items = self._pending + self._take(0 if self._pending else timeout)
+        self._pending = []
         if not items:
             return None
         out: list[np.ndarray] = []
-        for it in items:
+        for i, it in enumerate(items):
             if it is _RECONNECTED:
+                if out:  # account the samples before the outage first
+                    self._pending = items[i:]
+                    break
                 self._retire_codec()
+                self._mark_outage()
                 continue
             t, data = it
             for sink in self._sinks:

@@ -86,6 +86,7 @@ class Record:
         self._dup: list[np.ndarray] = []
         self._invalid: list[np.ndarray] = []
         self._garbage: list[np.ndarray] = []
+        self.junk_bytes = 0  # bytes written that belong to no valid frame (garbage, corrupt)
         self.dup_messages = 0
         self.disconnects = 0
         self.undrained_bytes = 0  # bytes still unread when a disconnect closed the pty
@@ -128,6 +129,7 @@ class Record:
             "duplicated": int(np.count_nonzero(self.duplicated)),
             "invalid_sent": int(np.count_nonzero(self.invalid & (f == SENT))),
             "garbage_bytes": int(self.garbage.sum()),
+            "junk_bytes": self.junk_bytes,
             "dup_messages": self.dup_messages,
             "disconnects": self.disconnects,
         }
@@ -348,7 +350,7 @@ class SimSerialDevice(_PacedDevice):
         baud: int = 921600,
         gyro: str = "rate",
         path: str | None = None,
-        settle_s: float = 0.02,
+        settle_s: float = 0.1,
         **kw: Any,
     ) -> None:
         opts = {"gyro": gyro} if format == "kvh1750" else {}
@@ -467,6 +469,7 @@ class SimSerialDevice(_PacedDevice):
                     g = rng.integers(0, 255, int(garbage[i]), dtype=np.uint8)
                     g[g >= self._sync0] += 1  # never the sync's first byte
                     pieces.append(g.tobytes())
+                    self.record.junk_bytes += g.size
                 fr = frames[i]
                 if fate[i] == LOST:
                     continue
@@ -477,6 +480,7 @@ class SimSerialDevice(_PacedDevice):
                     else:
                         del b[pos[i]]
                     pieces.append(bytes(b))
+                    self.record.junk_bytes += len(b)
                     continue
                 pieces.append(fr.tobytes())
                 if dup[i]:

@@ -1,0 +1,198 @@
+"""Serial driver through a real pty: exact accounting against what the simulated device did."""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+import serial
+
+from drivers.base import DeviceError, DriverClosed
+from drivers.frames import SAMPLE_DTYPE
+from drivers.serial_driver import SerialDriver
+from drivers.sim_device import CORRUPT, SENT, Faults, SimSerialDevice
+from solver.simulator import SimulatedImu
+
+
+def drain(drv, dev, limit_s: float = 120.0) -> np.ndarray:
+    """Read until the device emitted its whole duration and nothing more arrives."""
+    out = []
+    end = time.monotonic() + limit_s
+    quiet = 0
+    while time.monotonic() < end:
+        r = drv.read(timeout=0.1)
+        dev.raise_error()
+        if r.size:
+            out.append(r)
+            quiet = 0
+        elif dev.finished.is_set():
+            quiet += 1
+            if quiet >= 3:
+                break
+    return np.concatenate(out) if out else np.zeros(0, SAMPLE_DTYPE)
+
+
+def device_indices(rows: np.ndarray, fate: np.ndarray) -> np.ndarray:
+    """Map unwrapped seq back to device sample indices (the tracker anchors at the first
+    raw counter value)."""
+    k_first = int(np.flatnonzero(fate == SENT)[0])
+    return rows["seq"] + (k_first - k_first % 256)
+
+
+def expected_gaps(fate: np.ndarray) -> tuple[int, int]:
+    """(lost, gaps): non-sent samples between the first and last sent one, and their runs."""
+    sent = np.flatnonzero(fate == SENT)
+    inner = fate[sent[0] : sent[-1] + 1] != SENT
+    runs = int(np.count_nonzero(np.diff(np.concatenate([[0], inner.astype(int)])) == 1))
+    return int(np.count_nonzero(inner)), runs
+
+
+def test_pty_kvh_60s_one_percent_corrupt_and_reconnect():
+    faults = Faults(flip=0.005, drop_byte=0.005, disconnects=((30.0, 0.4),))
+    seed = 11
+    dev = SimSerialDevice("kvh1750", baud=921600, rate_hz=1000.0, speed=4.0, duration_s=60.0,
+                          faults=faults, seed=seed)
+    drv = SerialDriver(dev.path, format="kvh1750", baud=921600, rate_hz=1000.0, speed=4.0,
+                       drift_limit_ppm=20000.0)
+    try:
+        dev.start()
+        rows = drain(drv, dev)
+        c = drv.counters
+        rec = dev.record
+        fate = rec.fate
+        assert fate.size == 60000
+        assert rec.undrained_bytes == 0 and rec.disconnects == 1
+
+        # every clean frame exactly once, in order, nothing else
+        k = device_indices(rows, fate)
+        np.testing.assert_array_equal(k, np.flatnonzero(fate == SENT))
+        n_corrupt = int(np.count_nonzero(fate == CORRUPT))
+        assert 450 < n_corrupt < 750  # ~1 % of 60000
+        assert c.crc_errors == n_corrupt
+        lost, gaps = expected_gaps(fate)
+        assert c.lost == lost and c.gaps == gaps
+        assert c.frames == rows.size == int(np.count_nonzero(fate == SENT))
+        assert c.duplicates == 0 and c.invalid == 0 and c.reconnects == 1
+        assert c.bytes_skipped == rec.junk_bytes
+
+        # the data are the simulated IMU's (float32 on the wire), device time from the counter
+        g, a = SimulatedImu(kind="rate", rate_hz=1000.0, seed=seed).generate(60000)
+        np.testing.assert_array_equal(rows["gyro"], g[k].astype(np.float32))
+        np.testing.assert_allclose(rows["accel"], a[k], rtol=1e-6)
+        np.testing.assert_allclose(np.diff(rows["t_device"]), np.diff(k) / 1000.0)
+        assert np.all(rows["valid"]) and np.all(np.diff(rows["t_host"]) >= 0)
+
+        # host clock agrees with the device within the min-filter's resolution
+        assert drv.drift_ppm is not None and abs(drv.drift_ppm) < 20000
+    finally:
+        drv.close()
+        dev.close()
+    assert not any(t.is_alive() for t in drv._threads)
+
+
+def test_faults_exact_accounting_duplicates_garbage_invalid_lost():
+    faults = Faults(lose=0.01, duplicate=0.01, invalid=0.02, garbage=0.02, flip=0.005,
+                    jitter=0.5)
+    dev = SimSerialDevice("fogq", rate_hz=1000.0, speed=5.0, duration_s=8.0, faults=faults,
+                          seed=5)
+    with SerialDriver(dev.path, format="fogq", rate_hz=1000.0, speed=5.0) as drv:
+        dev.start()
+        rows = drain(drv, dev)
+        c = drv.counters
+    dev.close()
+    rec = dev.record
+    fate = rec.fate
+    sent = np.flatnonzero(fate == SENT)
+    # fogq has a 32-bit counter: unwrapped seq is the device index itself
+    np.testing.assert_array_equal(rows["seq"], sent)
+    lost, gaps = expected_gaps(fate)
+    assert (c.lost, c.gaps) == (lost, gaps)
+    assert c.duplicates == int(np.count_nonzero(rec.duplicated)) > 0
+    assert c.invalid == int(np.count_nonzero(rec.invalid[sent])) > 0
+    np.testing.assert_array_equal(~rows["valid"], rec.invalid[sent])
+    assert c.crc_errors == int(np.count_nonzero(fate == CORRUPT))
+    assert c.bytes_skipped == rec.junk_bytes > int(rec.garbage.sum()) > 0
+    assert c.frames == sent.size + c.duplicates
+
+
+def test_drift_flag_for_a_962_hz_sync():
+    # The KVH field report: configured 1000 Hz, internal sync at 962 Hz.
+    dev = SimSerialDevice("kvh1750", rate_hz=1000.0, speed=4.0, duration_s=20.0,
+                          rate_error_ppm=-38000.0, seed=2)
+    with SerialDriver(dev.path, rate_hz=1000.0, speed=4.0, clock_window_s=0.25,
+                      clock_span_s=2.5) as drv:
+        dev.start()
+        drain(drv, dev)
+        d, rate = drv.drift_ppm, drv.measured_rate_hz
+        flag = drv.drift_flag
+    dev.close()
+    assert d is not None and rate is not None
+    assert flag
+    assert abs(d - (-38000.0)) < 5000.0
+    assert abs(rate - 962.0) < 5.0
+
+
+def test_close_never_races_a_blocked_read():
+    dev = SimSerialDevice("kvh1750", speed=1.0)  # never started: the read blocks
+    drv = SerialDriver(dev.path)
+    result: list[object] = []
+
+    def reader() -> None:
+        result.append(drv.read(timeout=None))
+
+    t = threading.Thread(target=reader)
+    t.start()
+    time.sleep(0.3)
+    assert t.is_alive()  # really blocked
+    t0 = time.monotonic()
+    drv.close()
+    t.join(timeout=2.0)
+    assert not t.is_alive() and time.monotonic() - t0 < 2.0
+    assert isinstance(result[0], np.ndarray) and result[0].size == 0
+    assert not any(th.is_alive() for th in drv._threads)
+    drv.close()  # idempotent
+    with pytest.raises(DriverClosed, match="closed"):
+        drv.read(0.1)
+    dev.close()
+
+
+def test_timeout_returns_empty_without_raising():
+    dev = SimSerialDevice("kvh1750")
+    with SerialDriver(dev.path) as drv:
+        t0 = time.monotonic()
+        r = drv.read(timeout=0.2)
+        assert r.size == 0 and r.dtype == SAMPLE_DTYPE
+        assert 0.15 < time.monotonic() - t0 < 1.0
+    dev.close()
+
+
+def test_link_failure_without_reconnect_is_raised_from_read():
+    dev = SimSerialDevice("kvh1750", speed=2.0, faults=Faults(disconnects=((0.5, 30.0),)))
+    drv = SerialDriver(dev.path, speed=2.0, reconnect=False)
+    dev.start()
+    got = 0
+    with pytest.raises(DeviceError, match="read from .* failed") as ei:
+        end = time.monotonic() + 10
+        while time.monotonic() < end:
+            got += drv.read(timeout=0.1).size
+    assert isinstance(ei.value.__cause__, serial.SerialException)
+    assert got > 0
+    drv.close()
+    dev.close()
+
+
+def test_open_errors_name_the_port():
+    with pytest.raises(DeviceError, match="/nonexistent/ttyX"):
+        SerialDriver("/nonexistent/ttyX")
+    dev = SimSerialDevice("kvh1750")
+    with SerialDriver(dev.path):
+        with pytest.raises(DeviceError, match="cannot open"):
+            SerialDriver(dev.path)  # exclusive open
+    dev.close()
+
+
+def test_baud_must_carry_the_rate():
+    with pytest.raises(ValueError, match="baud=115200 cannot carry"):
+        SimSerialDevice("kvh1750", baud=115200, rate_hz=1000.0)

@@ -4,7 +4,8 @@ Columns are scaled to human units (ppm, arcsec, deg/h, ug, mm, ppm per rad/s), s
 directions compare like with like.  A direction whose singular value is below ``rcond`` times
 the largest is rank-deficient: the estimator keeps the initial calibration along it
 (constrained) and says so.  Parameters whose 1 sigma exceeds ``factor`` times the median of
-their group are traced to the weak directions that cause them, which are described in words,
+their group, and directions whose 1 sigma exceeds ``factor`` times the median over all
+directions (a whole group can be weak), are described in words,
 with the fix, e.g. the common rotation of both triads about the plate vertical that a
 single-plate campaign cannot see.
 """
@@ -46,11 +47,11 @@ class Observability:
         return tuple(d.description for d in self.directions)
 
 
-def _rotation_templates() -> np.ndarray:
-    """(30, 3): a common small rotation (1 arcsec about body x, y, z) of both triads changes
-    the misalignment entries of both matrices by the skew matrix of the rotation."""
+def _rotation_templates(offsets: tuple[int, ...] = (0, 15)) -> np.ndarray:
+    """(30, 3): a small rotation (1 arcsec about body x, y, z) of the triads at ``offsets``
+    (0 gyro, 15 accel) changes their misalignment entries by the skew matrix of the rotation."""
     T = np.zeros((30, 3))
-    for off in (0, 15):
+    for off in offsets:
         for (i, j), axis in _AXIS_INDEX.items():
             # [theta x][i, j] = -eps_ijk theta_k
             sign = 1.0 if (i, j) in ((2, 1), (0, 2), (1, 0)) else -1.0
@@ -58,10 +59,27 @@ def _rotation_templates() -> np.ndarray:
     return T
 
 
-def _describe(v: np.ndarray, sigma: float, constrained: bool, plates: Sequence[Plate]) -> str:
-    T = _rotation_templates()
+def _fit(T: np.ndarray, v: np.ndarray) -> tuple[float, np.ndarray]:
     coef, *_ = np.linalg.lstsq(T, v, rcond=None)
-    fit = np.linalg.norm(T @ coef) / max(np.linalg.norm(v), 1e-300)
+    return float(np.linalg.norm(T @ coef) / max(np.linalg.norm(v), 1e-300)), coef
+
+
+def _describe(v: np.ndarray, sigma: float, constrained: bool, plates: Sequence[Plate]) -> str:
+    fit, coef = _fit(_rotation_templates(), v)
+    for triad, off in (("accelerometer", 15), ("gyro", 0)):
+        fit_one, coef_one = _fit(_rotation_templates((off,)), v)
+        if fit_one > 0.9 and fit < 0.9:
+            axis = coef_one / np.linalg.norm(coef_one)
+            ax_txt = "[" + ", ".join(f"{a:+.2f}" for a in axis) + "]"
+            amount = "constrained: the initial value is kept" if constrained else (
+                f"1 sigma {sigma * np.linalg.norm(coef_one):.3g} arcsec")
+            return (
+                f"rotation of the {triad} triad alone about body axis {ax_txt} is weakly "
+                f"observable ({amount}): little in the data ties the {triad} triad's orientation "
+                "to the plate (typical of velocity-only solves) - use the end-attitude "
+                "measurements (not velocity-only), or add plate poses and holds in more "
+                "orientations"
+            )
     size = "not observable (constrained: the initial value is kept)" if constrained else (
         f"weakly observable (1 sigma {sigma:.3g} along it)"
     )
@@ -132,6 +150,14 @@ def analyse(
         if k not in seen:
             seen.add(k)
             directions.append(_direction(Vr[k], 1.0 / sr[k], False, plates))
+    # A whole group can be weak (then its median is too): also report every direction whose
+    # 1 sigma exceeds ``factor`` times the median over all directions (human units).
+    if rank:
+        limit = factor * float(np.median(1.0 / sr))
+        for k in np.flatnonzero(1.0 / sr > limit):
+            if int(k) not in seen:
+                seen.add(int(k))
+                directions.append(_direction(Vr[k], 1.0 / sr[k], False, plates))
     obs = Observability(
         s, rank, sigma, tuple(PARAM_NAMES[i] for i in flagged), tuple(directions)
     )

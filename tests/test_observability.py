@@ -43,3 +43,11 @@ def test_rank_deficient_problem_is_constrained_and_reported():
     for v in null:
         # (the null space moves slightly as the Jacobian is relinearized: 1e-3 of the step)
         assert abs(v @ dk) < 1e-3 * max(np.linalg.norm(dk), 1.0)
+
+
+def test_velocity_only_names_the_accelerometer_triad_rotation():
+    sc = simulate_campaign(plan="standard", seed=3, rate_hz=50.0, kind="rate")
+    from solver.estimator import SolveOptions
+
+    r = solve(sc.campaign, SolveOptions(velocity_only=True))
+    assert any("rotation of the accelerometer triad alone" in m for m in r.unobservable)

@@ -547,8 +547,8 @@ class SimCanDevice(_PacedDevice):
                 parts.insert(part[i] + 1, parts[part[i]])
                 self.record.dup_messages += 1
             if dup[i]:
+                self.record.dup_messages += len(parts)
                 parts = parts + parts
-                self.record.dup_messages += 4
             for j, (aid, d) in enumerate(parts):
                 self.bus.send(self._Message(arbitration_id=aid, data=d,
                                             is_extended_id=ext[j % 4]))

@@ -4,21 +4,31 @@ VENV    := .venv
 BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 
-.PHONY: setup run test lint bench clean lock
+.PHONY: setup sysdeps run demo test lint bench clean lock
 
 setup: $(STAMP)
 
-# Installs the project and its test extras into .venv, pinned by requirements.lock.
-$(STAMP): pyproject.toml requirements.lock
+# The project and its test extras into .venv, pinned by requirements.lock; uPlot for the page.
+$(STAMP): pyproject.toml requirements.lock web/package-lock.json
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
 	$(BIN)/pip install --quiet -c requirements.lock -e '.[test]'
+	@command -v npm >/dev/null 2>&1 || scripts/install-system-deps
+	cd web && npm ci --no-audit --no-fund --loglevel=error
 	touch $(STAMP)
 
+# Debian packages the tests need (chromium, PostgreSQL server, npm), only when missing.
+sysdeps:
+	scripts/install-system-deps
+
 run: setup
+	$(BIN)/benchd serve
+
+# Offline: simulate a standard campaign, solve it, print the table.
+demo: setup
 	$(BIN)/benchd run-demo
 
-test: setup
+test: setup sysdeps
 	$(BIN)/ruff check .
 	$(BIN)/python -m pytest -q
 
@@ -27,6 +37,8 @@ lint: setup
 
 bench: setup
 	$(BIN)/python bench/solver_bench.py
+	$(BIN)/python bench/driver_bench.py
+	$(BIN)/python bench/daemon_bench.py
 
 # Re-resolve the lock from pyproject (needs the registry).
 lock:
@@ -35,4 +47,4 @@ lock:
 	/tmp/benchd-lock/bin/pip freeze --exclude benchd > requirements.lock
 
 clean:
-	rm -rf $(VENV) .pytest_cache
+	rm -rf $(VENV) .pytest_cache web/node_modules

@@ -148,7 +148,7 @@ class _Problem:
             E[d, :3] = log_so3(nav.C_end @ C_plate.T)
             E[d, 3:] = nav.v_end
             if jacobian:
-                lin = linearize(prep, cal, nav, c.noise)
+                lin = linearize(prep, cal, nav, c.noise, covariance=self.R is None)
                 J[d] = lin.jacobian
                 covs.append(lin.covariance)
             if progress is not None:

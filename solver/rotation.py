@@ -168,17 +168,39 @@ def dcm_to_quat(C: np.ndarray) -> np.ndarray:
     return q if q[0] >= 0 else -q
 
 
-def quat_cumprod(dq: np.ndarray) -> np.ndarray:
+def quat_cumprod(dq: np.ndarray, block: int = 64) -> np.ndarray:
     """Running products ``P_j = dq_0 * dq_1 * ... * dq_j`` (shape (N, 4)).
 
-    A Hillis-Steele parallel prefix scan: log2(N) vectorized passes instead of an N-step Python
-    loop; quaternion products are associative, so the result equals the sequential chain to
-    rounding, and it is renormalized once at the end.
+    Vectorized two-level scan instead of an N-step Python loop: a Hillis-Steele prefix scan
+    inside blocks of ``block`` (log2(block) passes over the array), a short sequential chain
+    of the block totals, and one pass applying each block's carry.  Quaternion products are
+    associative, so this equals the sequential chain to rounding; renormalized once at the end.
     """
-    P = np.array(dq, dtype=float, copy=True)
-    n = P.shape[0]
+    dq = np.asarray(dq, dtype=float)
+    n = dq.shape[0]
+    nb = -(-n // block)
+    P = np.zeros((nb * block, 4))
+    P[:, 0] = 1.0  # identity padding
+    P[:n] = dq
+    P = P.reshape(nb, block, 4)
     k = 1
-    while k < n:
-        P[k:] = quat_mul(P[:-k], P[k:])
+    while k < block:
+        P[:, k:] = quat_mul(P[:, :-k], P[:, k:])
         k *= 2
+    carry = np.empty((nb, 4))
+    carry[0] = (1.0, 0.0, 0.0, 0.0)
+    for b in range(1, nb):  # n / block sequential products of single quaternions
+        carry[b] = _quat_mul1(carry[b - 1], P[b - 1, -1])
+    P = quat_mul(carry[:, None, :], P).reshape(nb * block, 4)[:n]
     return P / np.linalg.norm(P, axis=-1, keepdims=True)
+
+
+def _quat_mul1(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    return np.array([
+        pw * qw - px * qx - py * qy - pz * qz,
+        pw * qx + px * qw + py * qz - pz * qy,
+        pw * qy - px * qz + py * qw + pz * qx,
+        pw * qz + px * qy - py * qx + pz * qw,
+    ])

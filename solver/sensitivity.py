@@ -37,24 +37,29 @@ class Linearization:
     """Sensitivity (6, 30) of [psi; dv] at the dataset end, and the 6x6 noise covariance."""
 
     jacobian: np.ndarray
-    covariance: np.ndarray
+    covariance: np.ndarray  # identity when no noise model is given or it was not asked for
 
 
 def linearize(
-    p: Prepared, cal: Calibration, nav: NavResult, noise: NoiseModel | None
+    p: Prepared, cal: Calibration, nav: NavResult, noise: NoiseModel | None,
+    covariance: bool = True,
 ) -> Linearization:
     """Analytic sensitivity and noise covariance of one navigated dataset.
 
     The model's Jacobian is linear in the raw samples, row i of d w_c/d k_gyro being
     [w_r, 1, w_r,i^2] in columns 5i..5i+4, so its interpolated values at the nodes come from
-    the prepared interpolated raw series, and every integral below is one small matrix
-    product over the nodes."""
+    the prepared interpolated raw series.  The Earth factor is split as
+    E1(s) = I + sin(a) Ku + (1 - cos a) Ku^2 with a constant Ku, so every integral is a few
+    (3 x nodes) @ (nodes x 5) products and row-wise cross products: no per-node 3x3 algebra."""
     # Two Gauss nodes per interval with their exact attitudes: the integrands oscillate
     # with the motion and largely cancel, so a midpoint rule's O(h^2) error would show.
     n2 = 2 * p.n
     wq = 0.5 * p.h  # Gauss-Legendre weight of each node
     A = (nav.A[:-1, None] @ exp_so3(nav.node_phi)).reshape(n2, 3, 3)
-    E1 = p.E1.reshape(n2, 3, 3)
+    cols = [np.ascontiguousarray(A[:, :, i]) for i in range(3)]  # A e_i, (n2, 3)
+    Ku, Ku2 = p.Ku, p.Ku @ p.Ku
+    ws = wq * p.sin_a.reshape(n2, 1)
+    wc = wq * p.cos1_a.reshape(n2, 1)
     w_raw = np.moveaxis(p.w_r[:2], 0, 1).reshape(n2, 3)
     w2_raw = np.moveaxis(p.w2_r[:2], 0, 1).reshape(n2, 3)
     f_raw = np.moveaxis(p.f_r, 0, 1).reshape(n2, 3)
@@ -65,49 +70,66 @@ def linearize(
     ug = [np.hstack([w_raw, ones, w2_raw[:, i : i + 1]]) for i in range(3)]  # (n2, 5)
     ua = [np.hstack([f_raw, ones, H[:, i : i + 1]]) for i in range(3)]
 
+    def e1_sum(x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """sum_nodes wq E1(s) x(s) u(s)^T for x (n2, 3), u (n2, k)."""
+        return wq * (x.T @ u) + Ku @ ((ws * x).T @ u) + Ku2 @ ((wc * x).T @ u)
+
     # psi(T) = E1(-T) int A dw.
-    S_psi = np.hstack([wq * A[:, :, i].T @ ug[i] for i in range(3)])  # (3, 15)
-    # dv(T) = E2(-T) int [E1 A df - M psi] with M(s) = E1(s) [(A f)(s) x]; swapping the
-    # order of the double integral, the psi part is -int K(u) A(u) dw(u), K(u) = int_u^T M.
+    S_psi = np.hstack([wq * cols[i].T @ ug[i] for i in range(3)])  # (3, 15)
+    # dv(T) = E2(-T) int [E1 A df - M psi], M(s) = E1(s) [(A f)(s) x].  Swapping the order of
+    # the double integral, the psi part is -int K(u) A(u) dw(u) with the tail integral
+    # K(u) = int_u^T M = [t0 x] + Ku [t1 x] + Ku^2 [t2 x], t_k tail integrals of (A f) weights.
     Af = (A @ f_cal[..., None])[..., 0]
-    M = E1 @ skew(Af)
-    K = _tail_integral(wq * M)
-    KA = K @ A
+    t0, t1, t2 = (_tail(w * Af) for w in (wq, ws, wc))
     dv = np.zeros((3, 30))
-    E1A = E1 @ A
     r = cal.lever_arm
     for i in range(3):
-        dv[:, 5 * i : 5 * i + 5] = -wq * KA[:, :, i].T @ ug[i]
-        dv[:, 15 + 5 * i : 20 + 5 * i] = wq * E1A[:, :, i].T @ ua[i]
+        a = cols[i]
+        dv[:, 5 * i : 5 * i + 5] = -wq * (
+            _cross(t0, a).T @ ug[i] + Ku @ (_cross(t1, a).T @ ug[i])
+            + Ku2 @ (_cross(t2, a).T @ ug[i])
+        )
+        dv[:, 15 + 5 * i : 20 + 5 * i] = e1_sum(a, ua[i])
         # Lever arm: df_j = r_j * 2 w_m dw_m for every m != j (calibrated rates).
         c = r * (np.arange(3) != i)
-        G = 2.0 * w_cal[:, i : i + 1] * (E1A @ c)
-        dv[:, 5 * i : 5 * i + 5] += wq * G.T @ ug[i]
+        y = cols[0] * c[0] + cols[1] * c[1] + cols[2] * c[2]  # A c
+        dv[:, 5 * i : 5 * i + 5] += e1_sum(2.0 * w_cal[:, i : i + 1] * y, ug[i])
     J = np.zeros((6, 30))
     J[:3, :15] = p.E1T @ S_psi
     J[3:] = p.E2T @ dv
-    cov = end_error_covariance(wq * M, K, wq, p.duration, p.E1T, p.E2T, noise)
-    return Linearization(J, cov)
+    cov = None if noise is None or not covariance else _covariance(
+        t0, t1, t2, Af, wq, ws, wc, Ku, Ku2, p.duration, p.E1T, p.E2T, noise)
+    return Linearization(J, np.eye(6) if cov is None else cov)
 
 
-def _tail_integral(Mw: np.ndarray) -> np.ndarray:
-    """K at each node: the weighted nodes after it plus half of its own (midpoint rule)."""
-    return np.cumsum(Mw[::-1], axis=0)[::-1] - 0.5 * Mw
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    out = np.empty_like(a)
+    out[:, 0] = a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1]
+    out[:, 1] = a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2]
+    out[:, 2] = a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]
+    return out
 
 
-def end_error_covariance(
-    Mw: np.ndarray, K: np.ndarray, wq: float, T: float, E1T: np.ndarray, E2T: np.ndarray,
-    noise: NoiseModel | None,
-) -> np.ndarray:
+def _tail(x: np.ndarray) -> np.ndarray:
+    """Tail integral at each node: the weighted nodes after it plus half its own."""
+    return np.cumsum(x[::-1], axis=0)[::-1] - 0.5 * x
+
+
+def _covariance(t0, t1, t2, Af, wq, ws, wc, Ku, Ku2, T, E1T, E2T, noise: NoiseModel):
     """6x6 covariance of [psi; dv] at the end from ARW, VRW and the plate offset.
 
-    Gyro noise n(u) enters psi as E1(-T) A(u) n(u) du and dv as -E2(-T) K(u) A(u) n(u) du with
-    K(u) = int_u^T M(s) ds; A is a rotation, so A n is white with the same intensity."""
-    if noise is None:
-        return np.eye(6)
-    K_int = wq * K.sum(axis=0)  # int K du
-    KK_int = wq * np.einsum("nij,nkj->ik", K, K)  # int K K^T du
-    K0 = Mw.sum(axis=0)  # K(0)
+    Gyro noise n(u) enters psi as E1(-T) A(u) n(u) du and dv as -E2(-T) K(u) A(u) n(u) du;
+    A is a rotation, so A n is white with the same intensity: only int K and int K K^T
+    matter."""
+    def kmat(a0, a1, a2):
+        return skew(a0) + Ku @ skew(a1) + Ku2 @ skew(a2)
+
+    # Per-node K for int K K^T (constant matrices act from the left).
+    Kn = skew(t0) + np.matmul(Ku, skew(t1)) + np.matmul(Ku2, skew(t2))
+    X = Kn.transpose(1, 0, 2).reshape(3, -1)
+    KK_int = wq * (X @ X.T)
+    K_int = kmat(wq * t0.sum(0), wq * t1.sum(0), wq * t2.sum(0))
+    K0 = kmat((wq * Af).sum(0), (ws * Af).sum(0), (wc * Af).sum(0))
     arw2, vrw2, p2 = noise.arw**2, noise.vrw**2, noise.plate_sigma**2
     cov = np.zeros((6, 6))
     cov[:3, :3] = arw2 * T * np.eye(3)

@@ -71,6 +71,10 @@ class Prepared:
     E1T: np.ndarray  # (3, 3) exp(-[w_ie x] T)
     E2T: np.ndarray  # (3, 3) exp(-2 [w_ie x] T)
     E2g: np.ndarray  # (n, 2, 3) exp(2 [w_ie x] s) g^n
+    # E1(s) = I + sin(a) Ku + (1 - cos a) Ku^2 with a = |w_ie| s and Ku = [u x], u = w_ie/|w_ie|
+    Ku: np.ndarray  # (3, 3)
+    sin_a: np.ndarray  # (n, 2)
+    cos1_a: np.ndarray  # (n, 2) 1 - cos(a)
     raw_rates: np.ndarray  # (N, 3) per-sample raw (mean) rates
     raw_forces: np.ndarray  # (N, 3)
 
@@ -95,8 +99,11 @@ def _earth_factors(n: int, h: float, site: Site) -> tuple[np.ndarray, ...]:
     T = n * h
     E1 = earth_rotation(site, node_t, 1.0)
     E2 = earth_rotation(site, node_t, 2.0)
+    rate = float(np.linalg.norm(site.omega_ie_n))
+    a = rate * node_t
     out = (node_t, E1, E2, earth_rotation(site, np.array(T), -1.0),
-           earth_rotation(site, np.array(T), -2.0), E2 @ site.g_n)
+           earth_rotation(site, np.array(T), -2.0), E2 @ site.g_n,
+           skew(site.omega_ie_n / rate), np.sin(a), 1.0 - np.cos(a))
     for a in out:
         a.setflags(write=False)
     return out
@@ -110,11 +117,12 @@ def prepare(ds: Dataset, site: Site) -> Prepared:
     interp = interpolator(ds.n, ds.kind, tuple(FRACTIONS))
     interp2 = interpolator(ds.n, ds.kind, tuple(FRACTIONS[:2]))
     n = interp.n_intervals
-    node_t, E1, E2, E1T, E2T, E2g = _earth_factors(n, h, site)
+    node_t, E1, E2, E1T, E2T, E2g, Ku, sin_a, cos1_a = _earth_factors(n, h, site)
     return Prepared(
         kind=ds.kind, n_samples=ds.n, h=h, duration=n * h,
         w_r=interp(w_r), w2_r=interp(w_r * w_r), f_r=interp2(f_r),
-        node_t=node_t, E1=E1, E2=E2, E1T=E1T, E2T=E2T, E2g=E2g, raw_rates=w_r, raw_forces=f_r,
+        node_t=node_t, E1=E1, E2=E2, E1T=E1T, E2T=E2T, E2g=E2g, Ku=Ku, sin_a=sin_a,
+        cos1_a=cos1_a, raw_rates=w_r, raw_forces=f_r,
     )
 
 
@@ -196,8 +204,9 @@ def navigate(
     x = _rotate(phi[:, 0], f[0])  # (n, 3)
     y = _rotate(phi[:, 1], f[1])
     Ax = np.stack([A_bound[:-1] @ x[..., None], A_bound[:-1] @ y[..., None]], axis=1)[..., 0]
-    u = site.omega_ie_n / np.linalg.norm(site.omega_ie_n)
-    integrand = _rotate(np.linalg.norm(site.omega_ie_n) * p.node_t[..., None] * u, Ax) + p.E2g
+    Ku = p.Ku
+    integrand = (Ax + p.sin_a[..., None] * _mul3(Ax, Ku)
+                 + p.cos1_a[..., None] * _mul3(Ax, Ku @ Ku) + p.E2g)  # E1(s) A f + E2(s) g
     contrib = 0.5 * h * integrand.sum(axis=1)  # (n, 3)
     v_end = p.E2T @ contrib.sum(axis=0)
     C_end = p.E1T @ A_bound[-1]

@@ -76,6 +76,7 @@ class _Active:
     writer: SampleWriter | None = None
     last_seq: int | None = None
     pending_seal: Transition | None = None
+    t_min: float = -np.inf  # simulated bench: first device time on the plate
 
 
 def _find_sim(driver: Any) -> Any:
@@ -337,7 +338,10 @@ class Bench:
                     "sample_kind": a.kind, "sample_rate_hz": a.rate_hz, "dataset_id": a.id,
                     "campaign_id": a.campaign_id, "plate": a.plate})
                 if self._sim is not None:
+                    # The simulated IMU generates ahead of what the pipeline has processed:
+                    # samples before this device time are still off the plate.
                     self._sim.sit(a.plate)
+                    a.t_min = float(self._sim.device_time)
             if tr.to_state == "motion" and self._sim is not None:
                 self._sim.start_motion()
             if tr.to_state in TERMINAL_STATES and a.writer is not None:
@@ -458,7 +462,7 @@ class Bench:
         if w is None or w.closed or p.t_record_start is None:
             return
         t = batch["t_device"]
-        mask = t > p.t_record_start
+        mask = t > max(p.t_record_start, a.t_min)
         if p.terminal and p.t_end is not None:
             mask &= t <= p.t_end
         rows = batch[mask]

@@ -62,12 +62,20 @@ def state(c, did):
     return c.get(f"/api/datasets/{did}").json()["state"]
 
 
+def sit_on_plate(c, dev, did, plate):
+    """Put the IMU on the plate, and wait until the bench has processed samples past that
+    moment (the device generates ahead of the pipeline), as a technician locks, then clicks."""
+    dev.sit(plate)
+    t_sit = dev.device_time
+    wait_for(lambda: (c.get(f"/api/datasets/{did}").json()["live"]["device_t"] or 0) > t_sit)
+
+
 def run_dataset(c, dev, cid, plate):
     """The technician's sequence; the simulated IMU follows as a person would."""
     did = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate}, headers=AUTH)
     assert did.status_code == 201, did.text
     did = did.json()["id"]
-    dev.sit(plate)
+    sit_on_plate(c, dev, did, plate)
     r = c.post(f"/api/datasets/{did}/actions", json={"action": "locked"}, headers=AUTH)
     assert r.status_code == 200 and r.json()["state"] == "plate_start", r.text
     wait_for(lambda: state(c, did) == "ready")
@@ -127,7 +135,7 @@ def test_moving_before_unlocked_is_rejected_with_the_reason(bench):
     c, dev, cid = bench
     plate = dev.imu.expected_next()[0]
     did = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate}, headers=AUTH).json()
-    dev.sit(plate)
+    sit_on_plate(c, dev, did["id"], plate)
     c.post(f"/api/datasets/{did['id']}/actions", json={"action": "locked"}, headers=AUTH)
     wait_for(lambda: state(c, did["id"]) == "ready")
     dev.move_now()  # an unrequested bump on the plate
@@ -141,7 +149,7 @@ def test_event_stream_carries_samples_transitions_and_countdown(bench):
     c, dev, cid = bench
     plate = dev.imu.expected_next()[0]
     did = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate}, headers=AUTH).json()
-    dev.sit(plate)
+    sit_on_plate(c, dev, did["id"], plate)
     c.post(f"/api/datasets/{did['id']}/actions", json={"action": "locked"}, headers=AUTH)
     seen: dict[str, list] = {}
     with c.stream("GET", "/api/events") as r:

@@ -7,7 +7,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from test_api_flow import AUTH, TOKEN, campaign_spec, run_dataset, state, wait_for
+from test_api_flow import (
+    AUTH,
+    TOKEN,
+    campaign_spec,
+    run_dataset,
+    sit_on_plate,
+    state,
+    wait_for,
+)
 
 from benchd.app import create_app
 from benchd.certificate import cal_vector
@@ -30,11 +38,14 @@ def test_standard_plan_solve_matches_truth(tmp_path):
             wait_for(lambda: c.get("/api/device").json()["samples"] > 0, 20)
             spec = campaign_spec(dev.imu, RATE)
             cid = c.post("/api/campaigns", json=spec, headers=AUTH).json()["id"]
-            # A forced rule break: "locked" declared while still moving.
+            n_plan = len(dev.imu.plan)
+            for _ in range(n_plan):
+                run_dataset(c, dev, cid, dev.imu.expected_next()[0])
+            # A forced rule break after the plan: a bump on the plate before "unlocked".
             plate = dev.imu.expected_next()[0]
             bad = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate},
                          headers=AUTH).json()["id"]
-            dev.sit(plate)
+            sit_on_plate(c, dev, bad, plate)
             c.post(f"/api/datasets/{bad}/actions", json={"action": "locked"}, headers=AUTH)
             wait_for(lambda: state(c, bad) == "ready")
             dev.move_now()
@@ -42,9 +53,6 @@ def test_standard_plan_solve_matches_truth(tmp_path):
             reason = c.get(f"/api/datasets/{bad}").json()["reason"]
             assert "moved after the start rest was satisfied but before 'unlocked'" in reason
 
-            n_plan = len(dev.imu.plan)
-            for _ in range(n_plan):
-                run_dataset(c, dev, cid, dev.imu.expected_next()[0])
             camp = c.get(f"/api/campaigns/{cid}").json()
             assert camp["dataset_states"] == {"complete": n_plan, "rejected": 1}
 

@@ -252,30 +252,28 @@ class Driver(ABC):
         """
         m = self._tracker.modulus
         r = self.rate_hz
-        raw = rows["seq"].astype(np.int64)
-        steps = np.zeros(raw.size, np.int64)
-        steps[1:] = (raw[1:] - raw[:-1]) % m
-        after = steps[::-1].cumsum()[::-1]  # counter steps from row i to the last row
-        after = np.concatenate([after[1:], [0]])
-        t_host = float(rows["t_host"][-1])
-        real = t_host * self.speed - after / r
-        if self._vlast is None or self._outage:
-            if self._vlast is None:
-                v0 = real[0]
-            else:
-                off = min((o for _, o in self._offsets), default=0.0)
-                # Errors are lopsided (a sample arrives late, hardly before it was made):
-                # a quarter wrap earlier makes the tracker, which rounds to the nearest
-                # wrap, accept -1/4 .. +3/4 wrap of error instead of +-1/2.
-                v0 = real[0] - off - min(64, m // 4) / r
-            self._offsets.clear()
-            v = v0 + np.cumsum(steps) / r
+        raw = rows["seq"]
+        restart = self._vlast is None or self._outage
+        steps = np.diff(raw, prepend=raw[0] if restart else self._vraw) % m
+        cs = np.cumsum(steps)
+        t_end = float(rows["t_host"][-1]) * self.speed
+        if not restart:
+            v0 = self._vlast
+        elif self._vlast is None:
+            v0 = t_end - cs[-1] / r
         else:
-            first = (int(raw[0]) - self._vraw) % m
-            v = self._vlast + (first + np.cumsum(steps)) / r
+            off = min((o for _, o in self._offsets), default=0.0)
+            # Errors are lopsided (a sample arrives late, hardly before it was made): a
+            # quarter wrap earlier makes the tracker, which rounds to the nearest wrap,
+            # accept -1/4 .. +3/4 wrap of error instead of +-1/2.
+            v0 = t_end - cs[-1] / r - off - min(64, m // 4) / r
+            self._offsets.clear()
+        v = v0 + cs / r
         self._outage = False
-        self._offsets.append((t_host, float(np.min(real - v))))
-        while self._offsets and self._offsets[0][0] < t_host - 2.0:
+        # Back-dated real time minus virtual time is the same for every row of a block.
+        t_host = t_end / self.speed
+        self._offsets.append((t_host, t_end - float(v[-1])))
+        while self._offsets[0][0] < t_host - 2.0:
             self._offsets.popleft()
         self._vlast, self._vraw = float(v[-1]), int(raw[-1])
         return v

@@ -1,0 +1,144 @@
+"""Driver benchmarks: codec decode throughput and the CPU share of live acquisition.
+
+    .venv/bin/python bench/driver_bench.py [--seconds 10]
+
+1. Decode throughput on one core (frames/s, median of 5; bench/decode_bench.py's function)
+   for each serial codec, and the CAN assembler's samples/s (4 messages a sample).
+2. Live 1 kHz acquisition through a pty: the simulated device runs in a subprocess (so its
+   CPU is not counted); this process runs the real SerialDriver (receive thread + read()
+   loop) and its CPU time (time.process_time, all threads) is divided by wall time.
+   Goals: >= 1,000,000 KVH frames/s decode; live 1 kHz acquisition <= 3 % of one core.
+3. Live CAN at 1 kHz on the virtual bus (in-process by nature): the CPU of the driver's
+   threads only, from /proc/self/task/<tid>/stat.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+if __package__ in (None, ""):  # run as a script from the repo root or bench/
+    sys.path.insert(0, str(ROOT))
+
+from drivers.can_codec import CanAssembler, CanEncoder  # noqa: E402
+from drivers.serial_driver import SerialDriver  # noqa: E402
+
+GOAL_KVH = 1_000_000.0
+GOAL_LIVE = 0.03
+
+
+def decode_rates() -> dict[str, float]:
+    try:
+        sys.path.insert(0, str(ROOT / "bench"))
+        from decode_bench import decode_throughput  # the codec helper's benchmark
+    except ImportError:  # pragma: no cover - only if the other benchmark is missing
+        return {}
+    return {fmt: decode_throughput(fmt) for fmt in ("kvh1750", "fogq")}
+
+
+def can_assembler_rate(n: int = 20000, repeats: int = 5) -> float:
+    rng = np.random.default_rng(0)
+    msgs = CanEncoder().encode(np.arange(n), rng.normal(0, 1e-4, (n, 3)),
+                               rng.normal(9.8e-3, 1e-5, (n, 3)))
+    flat = [(aid, d, 0.0) for s in msgs for aid, d in s]
+    rates = []
+    for _ in range(repeats):
+        asm = CanAssembler()
+        t0 = time.thread_time()
+        k = asm.feed(flat).size
+        rates.append(k / (time.thread_time() - t0))
+    return statistics.median(rates)
+
+
+def live_serial_share(
+    fmt: str, rate_hz: float, seconds: float, baud: int = 921600
+) -> tuple[float, dict]:
+    """(CPU time / wall time of this process, driver counters) while reading a subprocess
+    device at ``rate_hz`` in real time."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "drivers.sim_device", "--format", fmt, "--rate", str(rate_hz),
+         "--speed", "1", "--baud", str(baud)],
+        cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )
+    try:
+        assert proc.stdout is not None and proc.stdin is not None
+        path = proc.stdout.readline().strip()
+        if not path:
+            raise RuntimeError("simulated device did not start")
+        with SerialDriver(path, format=fmt, rate_hz=rate_hz, baud=baud) as drv:
+            # warm up until data flows (the device waits for the reader, then settles)
+            end = time.monotonic() + 10
+            while time.monotonic() < end and drv.read(0.1).size == 0:
+                pass
+            n = 0
+            c0, t0 = time.process_time(), time.monotonic()
+            while time.monotonic() - t0 < seconds:
+                n += drv.read(timeout=0.1).size
+            share = (time.process_time() - c0) / (time.monotonic() - t0)
+            counters = drv.counters.as_dict()
+            counters["samples_read"] = n
+    finally:
+        if proc.stdin is not None:
+            proc.stdin.close()
+        proc.wait(timeout=10)
+    return share, counters
+
+
+def _thread_cpu(tid: int) -> float:
+    fields = Path(f"/proc/self/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def live_can_share(rate_hz: float, seconds: float) -> tuple[float, dict]:
+    from drivers.sim_driver import open_sim
+
+    drv = open_sim(transport="can", rate_hz=rate_hz, speed=1.0)
+    try:
+        while drv.read(0.1).size == 0:
+            pass
+        tids = [t.native_id for t in drv._threads] + [threading.get_native_id()]
+        c0, t0 = sum(_thread_cpu(t) for t in tids), time.monotonic()
+        while time.monotonic() - t0 < seconds:
+            drv.read(timeout=0.1)
+        share = (sum(_thread_cpu(t) for t in tids) - c0) / (time.monotonic() - t0)
+        counters = drv.counters.as_dict()
+    finally:
+        drv.close()
+    return share, counters
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--seconds", type=float, default=10.0, help="live measurement duration")
+    a = p.parse_args(argv)
+    rates = decode_rates()
+    for fmt, r in rates.items():
+        print(f"decode {fmt:8s} {r:14,.0f} frames/s on one core (median of 5)")
+    if "kvh1750" in rates:
+        ok = rates["kvh1750"] >= GOAL_KVH
+        print(f"  kvh1750 goal >= {GOAL_KVH:,.0f} frames/s: {'met' if ok else 'NOT met'}")
+    print(f"decode can      {can_assembler_rate():14,.0f} samples/s on one core (4 msgs each)")
+    # fogq (48 bytes) at 2 kHz needs 960 kbaud: the bench's FOG link runs at 2 Mbaud
+    for fmt, rate, baud in (("kvh1750", 1000.0, 921600), ("fogq", 2000.0, 2000000)):
+        share, c = live_serial_share(fmt, rate, a.seconds, baud)
+        verdict = "met" if share <= GOAL_LIVE else "NOT met"
+        print(f"live {fmt:8s} {rate:5.0f} Hz, {baud} baud pty: {100 * share:5.2f} % of one core "
+              f"(goal <= 3 %: {verdict}); {c['samples_read']} samples, lost {c['lost']}, "
+              f"crc errors {c['crc_errors']}")
+    share, c = live_can_share(1000.0, a.seconds)
+    print(f"live can       1000 Hz virtual bus: {100 * share:5.2f} % of one core (driver "
+          f"threads); lost {c['lost']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -41,7 +41,9 @@ def test_sensitivity_matches_finite_differences(kind, index):
         return np.concatenate([log_so3(nav.C_end @ nav0.C_end.T), nav.v_end - nav0.v_end])
 
     for i in range(30):
-        step = 20 * HUMAN_UNIT[i]
+        # A step that moves the end errors by ~1e-6 (rad, m/s): far above rounding, and
+        # central differences cancel the second-order term of the nonlinearity.
+        step = 1e-6 / max(np.linalg.norm(J[:, i]), 1e-3)
         dk = np.zeros(30)
         dk[i] = step
         fd = (end_error(cal0 + dk) - end_error(cal0 + (-dk))) / (2 * step)

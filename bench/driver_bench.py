@@ -65,8 +65,7 @@ def live_serial_share(
     """(CPU time / wall time of this process, driver counters) while reading a subprocess
     device at ``rate_hz`` in real time."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "drivers.sim_device", "--format", fmt, "--rate", str(rate_hz),
-         "--speed", "1", "--baud", str(baud)],
+        [sys.executable, __file__, "--device", fmt, "--rate", str(rate_hz), "--baud", str(baud)],
         cwd=ROOT, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
     )
     try:
@@ -116,10 +115,27 @@ def live_can_share(rate_hz: float, seconds: float) -> tuple[float, dict]:
     return share, counters
 
 
+def run_device(fmt: str, rate_hz: float, baud: int) -> int:
+    """Child process: a real-time simulated device; prints its pty path, runs until stdin
+    closes."""
+    from drivers.sim_device import SimSerialDevice
+
+    with SimSerialDevice(fmt, baud=baud, rate_hz=rate_hz, speed=1.0) as dev:
+        print(dev.path, flush=True)
+        dev.start()
+        sys.stdin.read()
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=10.0, help="live measurement duration")
+    p.add_argument("--device", help=argparse.SUPPRESS)  # internal: run the child device
+    p.add_argument("--rate", type=float, default=1000.0, help=argparse.SUPPRESS)
+    p.add_argument("--baud", type=int, default=921600, help=argparse.SUPPRESS)
     a = p.parse_args(argv)
+    if a.device:
+        return run_device(a.device, a.rate, a.baud)
     rates = decode_rates()
     for fmt, r in rates.items():
         print(f"decode {fmt:8s} {r:14,.0f} frames/s on one core (median of 5)")

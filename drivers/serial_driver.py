@@ -3,8 +3,9 @@ with backoff, and a shutdown that never races a blocked read.
 
 The receive thread only moves bytes: it waits for the first byte of a block, lets ``block_s``
 of data accumulate, reads everything waiting and queues ``(host time, bytes)``; decoding
-happens in the caller of :meth:`read` (one codec, one thread).  A 1 kHz KVH stream is then
-~100 small reads a second instead of 1000.
+happens in the caller of :meth:`read` (one codec, one thread).  With the default 50 ms
+block a 1 kHz KVH stream is ~20 reads and decodes a second instead of 1000 (about 2 % of one
+core, bench/driver_bench.py); ``block_s`` trades that for latency.
 
 pyserial's ``close()`` is not thread-safe against a blocked ``read()`` (issues #712/#713), so
 ``close()`` sets the stop flag, interrupts the read with ``cancel_read()`` (under the port
@@ -54,7 +55,7 @@ class SerialDriver(Driver):
         baud: int = 921600,
         gyro: str = "rate",
         rate_hz: float = 1000.0,
-        block_s: float = 0.02,
+        block_s: float = 0.05,
         exclusive: bool = True,
         reconnect: bool = True,
         backoff_s: float = 0.005,
@@ -230,7 +231,7 @@ def from_url(url: str, p: Any, **kw: Any) -> SerialDriver:
         baud=o.get("baud", 921600),
         gyro=o.get("gyro", "rate"),
         rate_hz=o.get("rate", 1000.0),
-        block_s=o.get("block", 0.02),
+        block_s=o.get("block", 0.05),
         exclusive=o.get("exclusive", "1") == "1",
         drift_limit_ppm=o.get("drift_limit_ppm", 500.0),
         url=url,

@@ -16,7 +16,6 @@ before a disconnect it waits until the reader has drained what was written.
 
 from __future__ import annotations
 
-import argparse
 import fcntl
 import os
 import select
@@ -79,13 +78,13 @@ class Faults:
 
 
 class Record:
-    """What the device did, per sample index (0-based, in emission order)."""
+    """What the device did, per sample index (0-based, in emission order): ``fate`` (one of
+    FATES), ``duplicated``, ``invalid`` (status bit cleared), ``garbage`` (bytes before it)."""
+
+    _COLUMNS = {"fate": np.int8, "duplicated": bool, "invalid": bool, "garbage": np.int64}
 
     def __init__(self) -> None:
-        self._fate: list[np.ndarray] = []
-        self._dup: list[np.ndarray] = []
-        self._invalid: list[np.ndarray] = []
-        self._garbage: list[np.ndarray] = []
+        self._parts: dict[str, list[np.ndarray]] = {k: [] for k in self._COLUMNS}
         self.junk_bytes = 0  # bytes written that belong to no valid frame (garbage, corrupt)
         self.dup_messages = 0
         self.disconnects = 0
@@ -93,33 +92,21 @@ class Record:
 
     def add(self, fate: np.ndarray, dup: np.ndarray, invalid: np.ndarray,
             garbage: np.ndarray) -> None:
-        self._fate.append(fate.astype(np.int8))
-        self._dup.append(dup.astype(bool))
-        self._invalid.append(invalid.astype(bool))
-        self._garbage.append(garbage.astype(np.int64))
+        for (k, dt), v in zip(self._COLUMNS.items(), (fate, dup, invalid, garbage), strict=True):
+            self._parts[k].append(np.asarray(v, dt))
 
-    def _cat(self, parts: list[np.ndarray], dtype: Any) -> np.ndarray:
-        return np.concatenate(parts) if parts else np.zeros(0, dtype)
+    def add_down(self, n: int) -> None:
+        z = np.zeros(n, bool)
+        self.add(np.full(n, DOWN), z, z, np.zeros(n, np.int64))
 
-    @property
-    def fate(self) -> np.ndarray:
-        return self._cat(self._fate, np.int8)
+    def column(self, name: str) -> np.ndarray:
+        parts = self._parts[name]
+        return np.concatenate(parts) if parts else np.zeros(0, self._COLUMNS[name])
 
-    @property
-    def duplicated(self) -> np.ndarray:
-        return self._cat(self._dup, bool)
-
-    @property
-    def invalid(self) -> np.ndarray:
-        return self._cat(self._invalid, bool)
-
-    @property
-    def garbage(self) -> np.ndarray:
-        return self._cat(self._garbage, np.int64)
-
-    @property
-    def n(self) -> int:
-        return int(sum(a.size for a in self._fate))
+    fate = property(lambda self: self.column("fate"))
+    duplicated = property(lambda self: self.column("duplicated"))
+    invalid = property(lambda self: self.column("invalid"))
+    garbage = property(lambda self: self.column("garbage"))
 
     def summary(self) -> dict[str, int]:
         f = self.fate
@@ -261,8 +248,7 @@ class _PacedDevice:
         if self._link_ready():
             self._emit_samples(k0, g, a_)
         else:  # nobody listening yet: a real UART sends these into the void
-            z = np.zeros(n, bool)
-            self.record.add(np.full(n, DOWN), z, z, np.zeros(n, np.int64))
+            self.record.add_down(n)
         self._k = k0 + n
 
     def _link_ready(self) -> bool:
@@ -277,8 +263,7 @@ class _PacedDevice:
         m = b - k0
         with self._lock:
             self.imu.generate(m)  # the IMU keeps running while the cable is out
-        z = np.zeros(m, bool)
-        self.record.add(np.full(m, DOWN), z, z, np.zeros(m, np.int64))
+        self.record.add_down(m)
         self.record.disconnects += 1
         self._k = b
         self._reconnect()
@@ -307,6 +292,11 @@ class _PacedDevice:
 
     def _emit_samples(self, k0: int, gyro: np.ndarray, accel: np.ndarray) -> None:
         raise NotImplementedError
+
+    def _wait_until(self, t_rel: float) -> None:
+        d = t_rel - (time.monotonic() - self._t0)
+        if d > 0:
+            self._stop.wait(d)
 
     def _disconnect(self) -> None:
         """Take the link down (serial); a no-op for CAN."""
@@ -489,11 +479,6 @@ class SimSerialDevice(_PacedDevice):
         self._wait_until(float(self._emit_time(np.array([k0 + n - 1]))[0]))
         self._write(b"".join(pieces))
 
-    def _wait_until(self, t_rel: float) -> None:
-        d = t_rel - (time.monotonic() - self._t0)
-        if d > 0:
-            self._stop.wait(d)
-
 
 class SimCanDevice(_PacedDevice):
     """A FOG/Q-Flex IMU sending the four fogq CAN messages per sample on a python-can bus
@@ -553,38 +538,7 @@ class SimCanDevice(_PacedDevice):
                 self.bus.send(self._Message(arbitration_id=aid, data=d,
                                             is_extended_id=ext[j % 4]))
 
-    def _wait_until(self, t_rel: float) -> None:
-        d = t_rel - (time.monotonic() - self._t0)
-        if d > 0:
-            self._stop.wait(d)
-
     def _close_link(self) -> None:
         if self._own_bus and self.bus is not None:
             self.bus.shutdown()
             self.bus = None
-
-
-def main(argv: list[str] | None = None) -> int:
-    """Run a simulated serial device in its own process (used by bench/driver_bench.py):
-    prints the pty path on one line, runs until stdin closes or --seconds of device time."""
-    p = argparse.ArgumentParser(prog="python -m drivers.sim_device")
-    p.add_argument("--format", default="kvh1750")
-    p.add_argument("--rate", type=float, default=1000.0)
-    p.add_argument("--speed", type=float, default=1.0)
-    p.add_argument("--baud", type=int, default=921600)
-    p.add_argument("--seconds", type=float, default=None)
-    p.add_argument("--seed", type=int, default=0)
-    a = p.parse_args(argv)
-    dev = SimSerialDevice(a.format, baud=a.baud, rate_hz=a.rate, speed=a.speed,
-                          duration_s=a.seconds, seed=a.seed)
-    try:
-        print(dev.path, flush=True)
-        dev.start()
-        sys.stdin.read()  # parent closes the pipe to stop us
-    finally:
-        dev.close()
-    return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -9,7 +9,7 @@ import can
 import numpy as np
 import pytest
 
-from drivers.base import DeviceError
+from drivers.base import DeviceError, ReceiveThreadError
 from drivers.can_codec import (
     DBC_PATH,
     CanAssembler,
@@ -167,3 +167,26 @@ def test_timeout_empty_and_unknown_interface_error():
         assert r.size == 0 and r.dtype == SAMPLE_DTYPE
     with pytest.raises(DeviceError, match="cannot open CAN bus"):
         CanDriver("no-such-interface", "x")
+
+
+class _FailingBus(can.BusABC):
+    """A bus whose receive path fails with a non-CAN exception (e.g. a vendor bug)."""
+
+    def __init__(self) -> None:
+        super().__init__(channel="failing")
+
+    def _recv_internal(self, timeout):
+        raise RuntimeError("vendor library crashed")
+
+    def send(self, msg, timeout=None):  # pragma: no cover - never called
+        raise NotImplementedError
+
+
+def test_any_receive_thread_exception_is_surfaced_not_swallowed():
+    drv = CanDriver("virtual", "unused", bus=_FailingBus())
+    with pytest.raises(ReceiveThreadError, match="vendor library crashed") as ei:
+        drv.read(timeout=2.0)
+    assert isinstance(ei.value.__cause__, RuntimeError)
+    with pytest.raises(ReceiveThreadError):  # stays failed: never silently recovers
+        drv.read(timeout=0.1)
+    drv.close()

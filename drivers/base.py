@@ -55,7 +55,8 @@ class ClockCheck:
 
     For each ``window_s`` of host time it keeps the smallest offset ``t_host - seq/rate``
     (the sample that arrived with the least latency; block reads add up to one block of
-    delay), then fits a line through those minima.  The slope is ``1 - true/configured``.
+    delay), then fits a robust line through those minima (at most the last 600 windows).
+    The slope is ``1 - true/configured``.
     """
 
     def __init__(
@@ -93,7 +94,12 @@ class ClockCheck:
         o = np.array([m[1] for m in self._minima])
         if t[-1] - t[0] < self.min_span_s:
             return None
-        return float(np.polyfit(t - t[0], o, 1)[0])
+        # Theil-Sen (median of pairwise slopes): a window whose best sample was still late
+        # (host or device stalled for the whole window) is an outlier, not a trend.
+        i, j = np.triu_indices(t.size, 1)
+        dt = t[j] - t[i]
+        ok = dt > 0.5 * self.window_s
+        return float(np.median((o[j] - o[i])[ok] / dt[ok]))
 
 
 class Driver(ABC):

@@ -87,6 +87,10 @@ def test_sim_scheme_serial_and_can():
         assert drv.device.plate == drv.device.expected_next()[0]
         dev = drv.device
     assert dev._thread is not None and not dev._thread.is_alive()  # closing stops the device
+    with open_driver("sim://?gyro=delta&speed=4&seed=3") as drv:  # KVH =ROTFMT,DELTA
+        assert drv.kind == "increment"
+        inc = first_samples(drv)
+        assert np.abs(inc["accel"][:, 2]).mean() == pytest.approx(9.79e-3, rel=0.01)  # g * 1 ms
     with open_driver("sim://?transport=can&speed=2&seed=1") as drv:
         assert isinstance(drv, SimCanDriver)
         assert first_samples(drv).size >= 50

@@ -68,6 +68,9 @@ def test_pty_kvh_60s_one_percent_corrupt_and_reconnect():
         # every clean frame exactly once, in order, nothing else
         k = device_indices(rows, fate)
         np.testing.assert_array_equal(k, np.flatnonzero(fate == SENT))
+        # the outage (0.4 s + the device's settle after the reopen) spans several wraps of
+        # the 8-bit counter: host time resolved them exactly
+        assert np.diff(k).max() > 3 * 256
         n_corrupt = int(np.count_nonzero(fate == CORRUPT))
         assert 450 < n_corrupt < 750  # ~1 % of 60000
         assert c.crc_errors == n_corrupt

@@ -115,7 +115,13 @@ class Driver(ABC):
     drift_limit_ppm : ``drift_flag`` is set when |drift_ppm| exceeds it.
     clock_window_s, clock_span_s : host-time window of the clock check's minimum filter and
         the span it needs before it reports ``drift_ppm``.
+    Attributes
+    ----------
+    kind : solver sample kind of ``gyro``/``accel``: "rate" (rad/s, m/s^2) or "increment"
+        (rad, m/s over each sample interval); set by the backend from its format.
     """
+
+    kind: str = "rate"
 
     def __init__(
         self,

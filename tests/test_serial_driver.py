@@ -199,3 +199,21 @@ def test_open_errors_name_the_port():
 def test_baud_must_carry_the_rate():
     with pytest.raises(ValueError, match="baud=115200 cannot carry"):
         SimSerialDevice("kvh1750", baud=115200, rate_hz=1000.0)
+
+
+def test_close_while_reconnecting_to_a_vanished_device():
+    dev = SimSerialDevice("kvh1750", speed=2.0, faults=Faults(disconnects=((0.3, 60.0),)))
+    drv = SerialDriver(dev.path, speed=2.0)
+    dev.start()
+    end = time.monotonic() + 5
+    while drv.connected and time.monotonic() < end:
+        drv.read(timeout=0.05)
+    assert not drv.connected  # the device vanished; the receive thread is backing off
+    while drv.read(timeout=0.2).size:  # what arrived before the outage; never an error
+        pass
+    assert not drv.connected and drv.counters.reconnects == 0
+    t0 = time.monotonic()
+    drv.close()
+    assert time.monotonic() - t0 < 1.0
+    assert not any(t.is_alive() for t in drv._threads)
+    dev.close()

@@ -68,16 +68,24 @@ class IntervalInterpolator:
         self.width = STENCIL if kind == "rate" else STENCIL - 1
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        """Values at every fraction: shape (n_fractions, n_intervals) + x.shape[1:]."""
+        """Values at every fraction: shape (n_fractions, n_intervals) + x.shape[1:].
+
+        Interior intervals share one stencil offset, so their weights are scalars applied to
+        shifted slices (no gathers); only the two intervals at each end use their own."""
         x = np.asarray(x, dtype=float)
+        n = self.n_intervals
+        out = np.empty((len(self.fractions), n) + x.shape[1:])
+        m = n - 4  # interior intervals j = 2 .. n-3 start their stencil at j - 2
+        edge = np.r_[0, 1, n - 2, n - 1]
+        g = x[self.start[edge][:, None] + np.arange(self.width)[None, :]]  # (4, width, ...)
         extra = (1,) * (x.ndim - 1)
-        shifted = [x[self.start + i] for i in range(self.width)]  # width gathers of (n, ...)
-        out = np.empty((len(self.fractions), self.n_intervals) + x.shape[1:])
         for k, w in enumerate(self.weights):
-            acc = w[:, 0].reshape((-1,) + extra) * shifted[0]
+            wi = w[2]
+            acc = wi[0] * x[0:m]
             for i in range(1, self.width):
-                acc += w[:, i].reshape((-1,) + extra) * shifted[i]
-            out[k] = acc
+                acc += wi[i] * x[i : i + m]
+            out[k, 2 : n - 2] = acc
+            out[k, edge] = np.sum(w[edge].reshape(w[edge].shape + extra) * g, axis=1)
         return out
 
 

@@ -168,39 +168,52 @@ def dcm_to_quat(C: np.ndarray) -> np.ndarray:
     return q if q[0] >= 0 else -q
 
 
+def _qmul_soa(a, b):
+    """Hamilton product on component tuples (w, x, y, z) of equal-shape arrays."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
 def quat_cumprod(dq: np.ndarray, block: int = 64) -> np.ndarray:
     """Running products ``P_j = dq_0 * dq_1 * ... * dq_j`` (shape (N, 4)).
 
     Vectorized two-level scan instead of an N-step Python loop: a Hillis-Steele prefix scan
-    inside blocks of ``block`` (log2(block) passes over the array), a short sequential chain
-    of the block totals, and one pass applying each block's carry.  Quaternion products are
-    associative, so this equals the sequential chain to rounding; renormalized once at the end.
+    inside blocks of ``block`` (log2(block) passes), a short sequential chain of the block
+    totals, and one pass applying each block's carry; components are kept as separate
+    contiguous arrays.  Quaternion products are associative, so this equals the sequential
+    chain to rounding; renormalized once at the end.
     """
     dq = np.asarray(dq, dtype=float)
     n = dq.shape[0]
     nb = -(-n // block)
-    P = np.zeros((nb * block, 4))
-    P[:, 0] = 1.0  # identity padding
-    P[:n] = dq
-    P = P.reshape(nb, block, 4)
+    pad = np.zeros((nb * block, 4))
+    pad[:, 0] = 1.0  # identity padding
+    pad[:n] = dq
+    P = [np.ascontiguousarray(pad[:, c].reshape(nb, block)) for c in range(4)]
     k = 1
     while k < block:
-        P[:, k:] = quat_mul(P[:, :-k], P[:, k:])
+        new = _qmul_soa([c[:, :-k] for c in P], [c[:, k:] for c in P])
+        for c, v in zip(P, new, strict=True):
+            c[:, k:] = v
         k *= 2
+    # Carries: the product of all previous blocks, a sequential chain over nb totals.
+    tot = np.stack([c[:, -1] for c in P], axis=1)
     carry = np.empty((nb, 4))
     carry[0] = (1.0, 0.0, 0.0, 0.0)
-    for b in range(1, nb):  # n / block sequential products of single quaternions
-        carry[b] = _quat_mul1(carry[b - 1], P[b - 1, -1])
-    P = quat_mul(carry[:, None, :], P).reshape(nb * block, 4)[:n]
-    return P / np.linalg.norm(P, axis=-1, keepdims=True)
-
-
-def _quat_mul1(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    pw, px, py, pz = p
-    qw, qx, qy, qz = q
-    return np.array([
-        pw * qw - px * qx - py * qy - pz * qz,
-        pw * qx + px * qw + py * qz - pz * qy,
-        pw * qy - px * qz + py * qw + pz * qx,
-        pw * qz + px * qy - py * qx + pz * qw,
-    ])
+    cw, cx, cy, cz = 1.0, 0.0, 0.0, 0.0
+    for b in range(1, nb):
+        tw, tx, ty, tz = tot[b - 1]
+        cw, cx, cy, cz = (cw * tw - cx * tx - cy * ty - cz * tz,
+                          cw * tx + cx * tw + cy * tz - cz * ty,
+                          cw * ty - cx * tz + cy * tw + cz * tx,
+                          cw * tz + cx * ty - cy * tx + cz * tw)
+        carry[b] = (cw, cx, cy, cz)
+    out = _qmul_soa([carry[:, c : c + 1] for c in range(4)], P)
+    Q = np.stack([c.reshape(-1)[:n] for c in out], axis=1)
+    return Q / np.linalg.norm(Q, axis=-1, keepdims=True)

@@ -49,7 +49,8 @@ def linearize(
     The model's Jacobian is linear in the raw samples, row i of d w_c/d k_gyro being
     [w_r, 1, w_r,i^2] in columns 5i..5i+4, so its interpolated values at the nodes come from
     the prepared interpolated raw series.  The Earth factor is split as
-    E1(s) = I + sin(a) Ku + (1 - cos a) Ku^2 with a constant Ku, so every integral is a few
+    E1(s) = I + sin(a) Ku + (1 - cos a) Ku^2 with a constant Ku (the last term, ~1e-5, is
+    dropped), so every integral is a few
     (3 x nodes) @ (nodes x 5) products and row-wise cross products: no per-node 3x3 algebra."""
     # Two Gauss nodes per interval with their exact attitudes: the integrands oscillate
     # with the motion and largely cancel, so a midpoint rule's O(h^2) error would show.
@@ -57,38 +58,41 @@ def linearize(
     wq = 0.5 * p.h  # Gauss-Legendre weight of each node
     A = (nav.A[:-1, None] @ exp_so3(nav.node_phi)).reshape(n2, 3, 3)
     cols = [np.ascontiguousarray(A[:, :, i]) for i in range(3)]  # A e_i, (n2, 3)
-    Ku, Ku2 = p.Ku, p.Ku @ p.Ku
+    Ku = p.Ku
     ws = wq * p.sin_a.reshape(n2, 1)
-    wc = wq * p.cos1_a.reshape(n2, 1)
     w_raw = np.moveaxis(p.w_r[:2], 0, 1).reshape(n2, 3)
     w2_raw = np.moveaxis(p.w2_r[:2], 0, 1).reshape(n2, 3)
     f_raw = np.moveaxis(p.f_r, 0, 1).reshape(n2, 3)
     H = nav.node_H.reshape(n2, 3)
     w_cal = nav.node_w.reshape(n2, 3)
     f_cal = nav.node_f.reshape(n2, 3)
-    ones = np.ones((n2, 1))
-    ug = [np.hstack([w_raw, ones, w2_raw[:, i : i + 1]]) for i in range(3)]  # (n2, 5)
-    ua = [np.hstack([f_raw, ones, H[:, i : i + 1]]) for i in range(3)]
+    ug = np.empty((3, n2, 5))  # rows of d w_c / d k_gyro per axis: [w_r, 1, w_r,i^2]
+    ug[:, :, :3] = w_raw
+    ug[:, :, 3] = 1.0
+    ug[:, :, 4] = w2_raw.T
+    ua = np.empty((3, n2, 5))  # rows of d f_c / d k_accel per axis: [f_r, 1, H_i]
+    ua[:, :, :3] = f_raw
+    ua[:, :, 3] = 1.0
+    ua[:, :, 4] = H.T
+    # E1(s) = I + sin(a) Ku + (1 - cos a) Ku^2; the last term is below (w_ie T)^2 / 2 ~ 1e-5
+    # of the others and is dropped here (the navigation keeps it).
 
     def e1_sum(x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """sum_nodes wq E1(s) x(s) u(s)^T for x (n2, 3), u (n2, k)."""
-        return wq * (x.T @ u) + Ku @ ((ws * x).T @ u) + Ku2 @ ((wc * x).T @ u)
+        return wq * (x.T @ u) + Ku @ ((ws * x).T @ u)
 
     # psi(T) = E1(-T) int A dw.
     S_psi = np.hstack([wq * cols[i].T @ ug[i] for i in range(3)])  # (3, 15)
     # dv(T) = E2(-T) int [E1 A df - M psi], M(s) = E1(s) [(A f)(s) x].  Swapping the order of
     # the double integral, the psi part is -int K(u) A(u) dw(u) with the tail integral
-    # K(u) = int_u^T M = [t0 x] + Ku [t1 x] + Ku^2 [t2 x], t_k tail integrals of (A f) weights.
+    # K(u) = int_u^T M = [t0 x] + Ku [t1 x], t_k tail integrals of the weighted A f.
     Af = (A @ f_cal[..., None])[..., 0]
-    t0, t1, t2 = (_tail(w * Af) for w in (wq, ws, wc))
+    t0, t1 = _tail(wq * Af), _tail(ws * Af)
     dv = np.zeros((3, 30))
     r = cal.lever_arm
     for i in range(3):
         a = cols[i]
-        dv[:, 5 * i : 5 * i + 5] = -wq * (
-            _cross(t0, a).T @ ug[i] + Ku @ (_cross(t1, a).T @ ug[i])
-            + Ku2 @ (_cross(t2, a).T @ ug[i])
-        )
+        dv[:, 5 * i : 5 * i + 5] = -wq * (_cross(t0, a).T @ ug[i] + Ku @ (_cross(t1, a).T @ ug[i]))
         dv[:, 15 + 5 * i : 20 + 5 * i] = e1_sum(a, ua[i])
         # Lever arm: df_j = r_j * 2 w_m dw_m for every m != j (calibrated rates).
         c = r * (np.arange(3) != i)
@@ -98,7 +102,7 @@ def linearize(
     J[:3, :15] = p.E1T @ S_psi
     J[3:] = p.E2T @ dv
     cov = None if noise is None or not covariance else _covariance(
-        t0, t1, t2, Af, wq, ws, wc, Ku, Ku2, p.duration, p.E1T, p.E2T, noise)
+        t0, t1, Af, wq, ws, Ku, p.duration, p.E1T, p.E2T, noise)
     return Linearization(J, np.eye(6) if cov is None else cov)
 
 
@@ -115,21 +119,21 @@ def _tail(x: np.ndarray) -> np.ndarray:
     return np.cumsum(x[::-1], axis=0)[::-1] - 0.5 * x
 
 
-def _covariance(t0, t1, t2, Af, wq, ws, wc, Ku, Ku2, T, E1T, E2T, noise: NoiseModel):
+def _covariance(t0, t1, Af, wq, ws, Ku, T, E1T, E2T, noise: NoiseModel):
     """6x6 covariance of [psi; dv] at the end from ARW, VRW and the plate offset.
 
     Gyro noise n(u) enters psi as E1(-T) A(u) n(u) du and dv as -E2(-T) K(u) A(u) n(u) du;
     A is a rotation, so A n is white with the same intensity: only int K and int K K^T
     matter."""
-    def kmat(a0, a1, a2):
-        return skew(a0) + Ku @ skew(a1) + Ku2 @ skew(a2)
+    def kmat(a0, a1):
+        return skew(a0) + Ku @ skew(a1)
 
     # Per-node K for int K K^T (constant matrices act from the left).
-    Kn = skew(t0) + np.matmul(Ku, skew(t1)) + np.matmul(Ku2, skew(t2))
+    Kn = skew(t0) + np.matmul(Ku, skew(t1))
     X = Kn.transpose(1, 0, 2).reshape(3, -1)
     KK_int = wq * (X @ X.T)
-    K_int = kmat(wq * t0.sum(0), wq * t1.sum(0), wq * t2.sum(0))
-    K0 = kmat((wq * Af).sum(0), (ws * Af).sum(0), (wc * Af).sum(0))
+    K_int = kmat(wq * t0.sum(0), wq * t1.sum(0))
+    K0 = kmat((wq * Af).sum(0), (ws * Af).sum(0))
     arw2, vrw2, p2 = noise.arw**2, noise.vrw**2, noise.plate_sigma**2
     cov = np.zeros((6, 6))
     cov[:3, :3] = arw2 * T * np.eye(3)

@@ -43,7 +43,8 @@ class Faults:
     lose          sample not sent (its counter is skipped)
     flip          one byte after the sync word XORed with a random non-zero value (serial);
                   one data bit flipped outside the counter (CAN) -> a CRC error
-    drop_byte     one byte after the sync word removed (serial) -> a CRC error
+    drop_byte     one payload byte (after the sync word, before the CRC) removed (serial)
+                  -> a CRC error
     duplicate     sample sent twice
     invalid       a valid bit cleared in the status word (delivered, flagged invalid)
     garbage       1..garbage_max random bytes (never the sync's first byte) before the frame
@@ -450,6 +451,10 @@ class SimSerialDevice(_PacedDevice):
         garbage = np.where(rng.random(n) < f.garbage, rng.integers(1, f.garbage_max + 1, n), 0)
         flip = rng.random(n) * (f.flip + f.drop_byte) < f.flip  # flip vs drop among corrupt
         pos = rng.integers(4, F, n)
+        # A byte dropped from the CRC itself can leave the payload intact and, 1 time in
+        # 256, the next frame's sync byte completes a valid CRC: the codec then rightly
+        # takes the frame.  Drop only payload bytes so the injected fault is always one.
+        pos = np.where(flip, pos, rng.integers(4, F - 4, n))
         pieces: list[bytes] = []
         if not (np.any(fate != SENT) or np.any(dup) or np.any(garbage)):
             pieces.append(raw)
@@ -468,7 +473,15 @@ class SimSerialDevice(_PacedDevice):
                     if flip[i]:
                         b[pos[i]] ^= int(rng.integers(1, 256))
                     else:
-                        del b[pos[i]]
+                        # Dropping byte q leaves b[q+1:] + the next frame's first byte (the
+                        # sync's): if every byte from q on equals it, that is the original
+                        # frame again, which decodes fine.  Drop a byte that differs.
+                        q = int(pos[i])
+                        tail = fr[q:] == self._sync0
+                        if tail.all():
+                            diff = np.flatnonzero(fr[4:q] != self._sync0)
+                            q = 4 + int(diff[-1]) if diff.size else 4
+                        del b[q]
                     pieces.append(bytes(b))
                     self.record.junk_bytes += len(b)
                     continue

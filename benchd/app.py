@@ -15,9 +15,10 @@ from fastapi import FastAPI, Request
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import OperationalError
 
 from benchd.api import ROUTERS
-from benchd.bench import Bench, BenchBusy
+from benchd.bench import Bench, BenchBusy, RecordingError
 from benchd.events import EventHub
 from benchd.jobs import JobManager, JobState
 from benchd.metrics import make_registry
@@ -70,6 +71,16 @@ def _handlers(app: FastAPI) -> None:
     @app.exception_handler(InvalidInput)
     async def invalid(request: Request, exc: InvalidInput) -> JSONResponse:
         return JSONResponse(status_code=422, content={"detail": str(exc)})
+
+    @app.exception_handler(RecordingError)
+    async def no_space(request: Request, exc: RecordingError) -> JSONResponse:
+        return JSONResponse(status_code=507, content={"detail": str(exc)})
+
+    @app.exception_handler(OperationalError)
+    async def db_down(request: Request, exc: OperationalError) -> JSONResponse:
+        # The database is locked by another process beyond the busy timeout, or gone.
+        return JSONResponse(status_code=503, headers={"Retry-After": "5"}, content={
+            "detail": f"database unavailable, nothing was changed: {str(exc.orig or exc)[:200]}"})
 
     @app.exception_handler(StateConflict)
     async def conflict(request: Request, exc: StateConflict) -> JSONResponse:

@@ -47,13 +47,17 @@ from benchd.protocol import (
     Tick,
     Transition,
 )
-from benchd.samplefile import SampleWriter, read_samples, to_csv_bytes
+from benchd.samplefile import SampleFileError, SampleWriter, read_samples, to_csv_bytes
 from benchd.settings import Settings
 from benchd.stillness import StillnessDetector
-from benchd.storage import Storage
+from benchd.storage import InvalidInput, Storage
 from drivers.frames import SAMPLE_DTYPE
 from drivers.ringbuffer import RingBuffer
 from solver.earth import OMEGA_IE, STANDARD_G, Site
+
+
+class RecordingError(Exception):
+    """The sample file cannot be created or written (disk full); the API answers 507."""
 
 
 class BenchBusy(Exception):
@@ -116,10 +120,18 @@ class Bench:
         self._detector: StillnessDetector | None = None
         self._crc_queue: deque[tuple[float, int]] = deque()
         self._crc_seen = 0
+        # Link outages in device time: samples before t_boundary belong before the outage.
+        self._outages: deque[tuple[float, str]] = deque()
+        self._reconnects_seen = 0
+        self._reconnect_pending: str | None = None
+        self.storage_errors = 0
+        self._reconnect_batches = 0
+        self._processed_t = -np.inf
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self.thread_errors: list[str] = []
         self._sim: Any = None
+        self._sim_t0: float | None = None
         self.sample_dir = settings.data_dir / "samples"
 
     # --- lifecycle ------------------------------------------------------------------------
@@ -307,6 +319,7 @@ class Bench:
                 raise BenchBusy(
                     f"campaign {campaign_id} is for {camp['sample_kind']!r} samples but the "
                     f"device delivers {self.kind!r}", state="device_mismatch")
+            self._check_sim_plate(plate)
             d = self.storage.create_dataset(campaign_id, plate, actor=actor)
             path = self.sample_dir / f"campaign{campaign_id}" / f"ds{d['id']:04d}.bsmp"
             self.storage.set_sample_path(d["id"], str(path))
@@ -318,12 +331,38 @@ class Bench:
             self._publish_dataset(self._active)
         return self.dataset_view(d["id"])
 
+    def _sim_offset(self) -> float:
+        """Device time of the simulated IMU at the driver's first sample: the driver counts
+        device time from the first sample it received, the simulator from its own start
+        (samples sent before the port was opened never reached the driver)."""
+        if self._sim_t0 is None:
+            rec = getattr(self._sim, "record", None)
+            sent = np.flatnonzero(rec.fate == 0) if rec is not None else np.zeros(0)
+            if not sent.size:
+                return 0.0
+            self._sim_t0 = float(sent[0]) / float(self._sim.rate_hz)
+        return self._sim_t0
+
+    def _check_sim_plate(self, plate: str) -> None:
+        """A simulated IMU can only sit on plates it knows: refuse others at arm time (422),
+        before anything is stored, instead of failing at "locked" halfway through a
+        transition (memory and storage would then disagree)."""
+        if self._sim is None:
+            return
+        known = getattr(getattr(self._sim, "imu", self._sim), "plates", None)
+        if known is not None and plate not in known:
+            raise InvalidInput(
+                f"plate: the simulated IMU has no plate {plate!r}; its plates are "
+                f"{sorted(known)}")
+
     def action(self, dataset_id: int, action: str, actor: str) -> dict[str, Any]:
         with self._lock:
             a = self._active
             if a is None or a.id != dataset_id:
                 d = self.storage.get_dataset(dataset_id, with_transitions=False)  # 404
                 raise NotAllowed(d["state"], action, ())
+            if action == "locked" and a.protocol.state == ARMED and a.writer is None:
+                a.writer = self._open_writer(a)  # may raise RecordingError: nothing changed
             trs = a.protocol.action(action, time.time(), actor)  # NotAllowed -> 409
             self._apply(a, trs)
         return self.dataset_view(dataset_id)
@@ -334,14 +373,13 @@ class Bench:
         defers sealing until it has written the batch's samples up to the end time."""
         for tr in trs:
             if tr.from_state == ARMED and tr.to_state not in TERMINAL_STATES:
-                a.writer = SampleWriter(a.path, {
-                    "sample_kind": a.kind, "sample_rate_hz": a.rate_hz, "dataset_id": a.id,
-                    "campaign_id": a.campaign_id, "plate": a.plate})
+                if a.writer is None:
+                    a.writer = self._open_writer(a)
                 if self._sim is not None:
                     # The simulated IMU generates ahead of what the pipeline has processed:
                     # samples before this device time are still off the plate.
                     self._sim.sit(a.plate)
-                    a.t_min = float(self._sim.device_time)
+                    a.t_min = float(self._sim.device_time) - self._sim_offset()
             if tr.to_state == "motion" and self._sim is not None:
                 self._sim.start_motion()
             if tr.to_state in TERMINAL_STATES and a.writer is not None:
@@ -350,17 +388,49 @@ class Bench:
                 else:
                     self._seal(a, tr)
             else:
-                self.storage.record_transition(a.id, tr, counts=dict(a.protocol.counts))
+                self._store(self.storage.record_transition, a.id, tr,
+                            counts=dict(a.protocol.counts))
             self.hub.publish("transition", {"dataset_id": a.id, **tr.to_dict()})
         if trs:
             self._publish_dataset(a)
+
+    def _open_writer(self, a: _Active) -> SampleWriter:
+        try:
+            return SampleWriter(a.path, {
+                "sample_kind": a.kind, "sample_rate_hz": a.rate_hz, "dataset_id": a.id,
+                "campaign_id": a.campaign_id, "plate": a.plate})
+        except OSError as err:  # disk full, read-only: refuse before the protocol moves
+            try:
+                a.path.unlink()
+            except OSError:
+                pass  # never created
+            raise RecordingError(
+                f"cannot create the sample file {a.path}: {err.strerror or err}; "
+                "free disk space, then lock again") from None
+
+    def _store(self, fn: Any, *args: Any, **kw: Any) -> Any:
+        """A storage write the protocol has already decided: retried while the database is
+        locked or unreachable (a lock held by another process outlasting SQLite's busy
+        timeout), so memory and storage never disagree; the acquisition thread is not
+        involved and keeps filling the ring meanwhile."""
+        from sqlalchemy.exc import OperationalError
+
+        while True:
+            try:
+                return fn(*args, **kw)
+            except OperationalError as err:
+                self.storage_errors += 1
+                msg = f"database write failed, retrying: {str(err.orig or err)[:200]}"
+                self.hub.publish("device", {"connected": self.connected, "error": msg})
+                if self._stop.wait(0.5):
+                    raise
 
     def _seal(self, a: _Active, tr: Transition) -> None:
         assert a.writer is not None
         info = a.writer.seal()
         a.pending_seal = None
-        self.storage.seal_dataset(a.id, info.sha256, info.n_samples, transition=tr,
-                                  counts=dict(a.protocol.counts))
+        self._store(self.storage.seal_dataset, a.id, info.sha256, info.n_samples,
+                    transition=tr, counts=dict(a.protocol.counts))
         self._publish_dataset(a)
 
     def _publish_dataset(self, a: _Active) -> None:
@@ -393,10 +463,18 @@ class Bench:
                 continue
             if not self.connected:
                 self._link(True, "")
-            crc = int(getattr(drv.counters, "crc_errors", 0))
+            c = getattr(drv, "counters", None)
+            crc = int(getattr(c, "crc_errors", 0))
             if crc != self._crc_seen:
                 self._crc_queue.append((float(batch["t_device"][-1]), crc - self._crc_seen))
                 self._crc_seen = crc
+            rc = int(getattr(c, "reconnects", 0))
+            if rc != self._reconnects_seen:
+                self._reconnects_seen = rc
+                self._reconnect_pending = f"device lost: the link was re-opened (reconnect {rc})"
+                self._reconnect_batches = 0
+            if self._reconnect_pending is not None:
+                self._place_reconnect(batch)
             ring.write(batch)
             self.samples += int(batch.size)
             self.last_sample = batch[-1]
@@ -404,23 +482,58 @@ class Bench:
     def _link(self, up: bool, error: str) -> None:
         self.connected, self.device_error = up, error
         self.hub.publish("device", {"connected": up, "error": error or None})
-        if not up:
-            with self._lock:
-                a = self._active
-                if a is not None and not a.protocol.terminal:
-                    self._apply(a, a.protocol.handle(DeviceLost(detail=f"device lost: {error}"),
-                                                     time.time()))
+        if not up and self.ring is not None:
+            # In band: the dataset ends after the last sample acquired before the outage,
+            # once the pipeline has recorded it (not at whatever it had processed so far).
+            last = self.last_sample
+            t_b = -np.inf if last is None else float(last["t_device"]) + 1e-9
+            self._outages.append((t_b, f"device lost: {error}"))
+
+    def _place_reconnect(self, batch: np.ndarray) -> None:
+        """After a reconnect, the outage sits at the first counter jump (the samples sent
+        while the cable was out are missing); the reconnect count may change a batch before
+        the driver delivers the post-outage samples, so look a few batches ahead."""
+        seq = batch["seq"]
+        prev = int(self.last_sample["seq"]) if self.last_sample is not None else int(seq[0]) - 1
+        jumps = np.flatnonzero(np.diff(seq, prepend=prev) != 1)
+        self._reconnect_batches += 1
+        if jumps.size or self._reconnect_batches >= 3:
+            i = int(jumps[0]) if jumps.size else 0
+            self._outages.append((float(batch["t_device"][i]), self._reconnect_pending or ""))
+            self._reconnect_pending = None
+
+    def _device_lost(self, detail: str) -> None:
+        with self._lock:
+            a = self._active
+            if a is not None and not a.protocol.terminal:
+                self._apply(a, a.protocol.handle(DeviceLost(detail=detail), time.time()))
 
     def _pipeline(self) -> None:
         reader = self._reader_rec
         while not self._stop.is_set():
             if not reader.wait(timeout=0.2):
+                # Nothing unread: outages after the last processed sample take effect now.
+                while self._outages and self._outages[0][0] <= self._processed_t + 1e-6:
+                    self._device_lost(self._outages.popleft()[1])
                 continue
             batch, lost = reader.read()
+            while batch.size and self._outages:
+                t_b, detail = self._outages[0]
+                t = batch["t_device"]
+                if t[-1] < t_b:
+                    break
+                k = int(np.searchsorted(t, t_b, "left"))  # rows before the outage
+                if k:
+                    self._process(batch[:k], lost)
+                    lost = 0
+                self._outages.popleft()
+                self._device_lost(detail)
+                batch = batch[k:]
             if batch.size:
                 self._process(batch, lost)
 
     def _process(self, batch: np.ndarray, lost: int) -> None:
+        self._processed_t = float(batch["t_device"][-1])
         with self._lock:
             det = self._detector
             verdicts = det.feed(batch) if det is not None else []
@@ -467,7 +580,16 @@ class Bench:
             mask &= t <= p.t_end
         rows = batch[mask]
         if rows.size:
-            w.append(np.ascontiguousarray(rows, dtype=SAMPLE_DTYPE))
+            try:
+                w.append(np.ascontiguousarray(rows, dtype=SAMPLE_DTYPE))
+            except (OSError, SampleFileError) as err:
+                # Disk full: the file keeps whole records (the writer cut the torn one); the
+                # dataset ends interrupted with the reason, sealed with what was written.
+                why = getattr(err, "strerror", None) or str(err)
+                self._apply(a, p.handle(DaemonStop(
+                    detail=f"recording stopped: cannot write the sample file ({why})"),
+                    time.time()), True)
+                return
             a.last_seq = int(rows["seq"][-1])
 
     def _live(self) -> None:

@@ -130,13 +130,22 @@ class SampleWriter:
         return self._fd is None
 
     def _write(self, data: bytes | memoryview) -> None:
+        """Write all of ``data`` or nothing: on an error (disk full, file size limit) the
+        part already written is cut off again, so the file holds whole records only and the
+        running checksum covers exactly the file."""
         assert self._fd is not None
         view = memoryview(data)
-        self._hash.update(view)
-        while view:
-            n = os.write(self._fd, view)
-            view = view[n:]
-            self._size += n
+        start = self._size
+        try:
+            while view:
+                n = os.write(self._fd, view)
+                view = view[n:]
+                self._size += n
+        except OSError:
+            os.ftruncate(self._fd, start)
+            self._size = start
+            raise
+        self._hash.update(data)
 
     def append(self, records: np.ndarray) -> None:
         """Append a batch of records (one ``os.write``); fsync if the interval has passed."""

@@ -272,3 +272,13 @@ def test_daemon_stops_cleanly_on_sigterm(tmp_path):
     assert db.exists() and not Path(f"{db}-wal").exists()
     out = d.proc.stdout.read() if d.proc.stdout else ""
     assert "Traceback" not in out, out
+
+
+def test_every_api_path_in_readme_is_in_the_openapi_schema(daemon):
+    schema = httpx.get(f"{daemon.base}/openapi.json").json()
+    # Template paths: /api/solves/{solve_id} matches /api/solves/{id} and /api/solves/$SID.
+    known = [re.sub(r"\{[^}]+\}", "[^/]+", p) for p in schema["paths"]]
+    used = set(re.findall(r"(/api/[\w{}$/.-]*\w)", README.read_text()))
+    assert "/api/campaigns/import" in used and len(used) >= 8
+    for path in used:
+        assert any(re.fullmatch(k, path) for k in known), f"README names {path}: not an API path"

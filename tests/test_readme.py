@@ -282,3 +282,11 @@ def test_every_api_path_in_readme_is_in_the_openapi_schema(daemon):
     assert "/api/campaigns/import" in used and len(used) >= 8
     for path in used:
         assert any(re.fullmatch(k, path) for k in known), f"README names {path}: not an API path"
+
+
+def test_fresh_clone_check_parses_and_names_its_options():
+    script = ROOT / "scripts" / "fresh-clone-check"
+    assert os.access(script, os.X_OK)
+    assert subprocess.run(["bash", "-n", str(script)]).returncode == 0
+    r = subprocess.run([str(script), "--bogus"], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and "--skip-test" in r.stderr

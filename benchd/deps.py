@@ -10,7 +10,7 @@ from __future__ import annotations
 import secrets
 from typing import TYPE_CHECKING, Annotated, Any
 
-from fastapi import Depends, HTTPException, Request, status
+from fastapi import Depends, HTTPException, Path, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from benchd.events import EventHub
@@ -73,3 +73,6 @@ HubDep = Annotated[EventHub, Depends(get_hub)]
 JobsDep = Annotated[JobManager, Depends(get_jobs)]
 BenchDep = Annotated["Bench", Depends(get_bench)]
 Actor = Annotated[str, Depends(require_token)]
+
+# Row ids are 64-bit in the database: a larger path id is a 422, never a driver overflow (500).
+Id = Annotated[int, Path(ge=1, le=2**63 - 1, description="row id")]

@@ -12,7 +12,7 @@ from typing import Any, Literal
 from fastapi import APIRouter, HTTPException, Response, UploadFile, status
 from pydantic import BaseModel, ConfigDict, Field
 
-from benchd.deps import Actor, StorageDep
+from benchd.deps import Actor, Id, StorageDep
 from solver.campaign_io import FORMAT
 
 router = APIRouter(tags=["campaigns"])
@@ -85,7 +85,7 @@ def list_campaigns(storage: StorageDep) -> list[dict[str, Any]]:
 
 
 @router.get("/api/campaigns/{campaign_id}")
-def get_campaign(campaign_id: int, storage: StorageDep) -> dict[str, Any]:
+def get_campaign(campaign_id: Id, storage: StorageDep) -> dict[str, Any]:
     c = _campaign_or_404(storage, campaign_id)
     c["datasets"] = storage.list_datasets(campaign_id)
     c["solves"] = [
@@ -112,7 +112,7 @@ async def import_campaign(file: UploadFile, storage: StorageDep, actor: Actor) -
 
 
 @router.get("/api/campaigns/{campaign_id}/export", response_class=Response)
-def export_campaign(campaign_id: int, storage: StorageDep) -> Response:
+def export_campaign(campaign_id: Id, storage: StorageDep) -> Response:
     _campaign_or_404(storage, campaign_id)
     from benchd import campaign_zip
     try:

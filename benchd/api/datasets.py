@@ -13,7 +13,7 @@ from typing import Any, Literal
 from fastapi import APIRouter, HTTPException, Response, status
 from pydantic import BaseModel, ConfigDict, Field
 
-from benchd.deps import Actor, BenchDep
+from benchd.deps import Actor, BenchDep, Id
 
 router = APIRouter(tags=["datasets"])
 
@@ -30,25 +30,25 @@ class ActionIn(BaseModel):
 
 @router.post("/api/campaigns/{campaign_id}/datasets", status_code=status.HTTP_201_CREATED)
 def create_dataset(
-    campaign_id: int, body: DatasetIn, bench: BenchDep, actor: Actor
+    campaign_id: Id, body: DatasetIn, bench: BenchDep, actor: Actor
 ) -> dict[str, Any]:
     return bench.arm(campaign_id, body.plate, actor)
 
 
 @router.post("/api/datasets/{dataset_id}/actions")
 def dataset_action(
-    dataset_id: int, body: ActionIn, bench: BenchDep, actor: Actor
+    dataset_id: Id, body: ActionIn, bench: BenchDep, actor: Actor
 ) -> dict[str, Any]:
     return bench.action(dataset_id, body.action, actor)
 
 
 @router.get("/api/datasets/{dataset_id}")
-def get_dataset(dataset_id: int, bench: BenchDep) -> dict[str, Any]:
+def get_dataset(dataset_id: Id, bench: BenchDep) -> dict[str, Any]:
     return bench.dataset_view(dataset_id)
 
 
 @router.get("/api/datasets/{dataset_id}/samples.csv", response_class=Response)
-def dataset_samples(dataset_id: int, bench: BenchDep) -> Response:
+def dataset_samples(dataset_id: Id, bench: BenchDep) -> Response:
     name, data = bench.dataset_csv(dataset_id)
     if data is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND, detail=f"dataset {dataset_id}: {name}")

@@ -14,7 +14,7 @@ from fastapi.responses import HTMLResponse
 from pydantic import BaseModel, ConfigDict
 
 from benchd.certificate import render_certificate, software_version
-from benchd.deps import Actor, JobsDep, SettingsDep, StorageDep
+from benchd.deps import Actor, Id, JobsDep, SettingsDep, StorageDep
 from benchd.jobs import FINAL, solve_campaign_job
 
 router = APIRouter(tags=["solves"])
@@ -36,7 +36,7 @@ def dataset_file_name(d: dict[str, Any]) -> str:
 
 @router.post("/api/campaigns/{campaign_id}/solves", status_code=status.HTTP_202_ACCEPTED)
 def start_solve(
-    campaign_id: int, body: SolveIn, storage: StorageDep, jobs: JobsDep, actor: Actor
+    campaign_id: Id, body: SolveIn, storage: StorageDep, jobs: JobsDep, actor: Actor
 ) -> dict[str, Any]:
     camp = storage.get_campaign(campaign_id)
     complete = [d for d in storage.list_datasets(campaign_id) if d["state"] == "complete"]
@@ -70,7 +70,7 @@ def start_solve(
 
 
 @router.get("/api/solves/{solve_id}")
-def get_solve(solve_id: int, storage: StorageDep, jobs: JobsDep) -> dict[str, Any]:
+def get_solve(solve_id: Id, storage: StorageDep, jobs: JobsDep) -> dict[str, Any]:
     s = _solve_or_404(storage, solve_id)
     live = jobs.get(str(solve_id))
     if live is not None and live.status not in FINAL:  # fresher than the throttled store
@@ -81,7 +81,7 @@ def get_solve(solve_id: int, storage: StorageDep, jobs: JobsDep) -> dict[str, An
 
 
 @router.post("/api/solves/{solve_id}/cancel")
-def cancel_solve(solve_id: int, storage: StorageDep, jobs: JobsDep, actor: Actor) -> dict:
+def cancel_solve(solve_id: Id, storage: StorageDep, jobs: JobsDep, actor: Actor) -> dict:
     s = _solve_or_404(storage, solve_id)
     if s["status"] in FINAL or jobs.get(str(solve_id)) is None:
         raise HTTPException(
@@ -98,7 +98,7 @@ def cancel_solve(solve_id: int, storage: StorageDep, jobs: JobsDep, actor: Actor
 
 
 @router.get("/api/solves/{solve_id}/certificate.html", response_class=HTMLResponse)
-def certificate(solve_id: int, storage: StorageDep, settings: SettingsDep) -> Response:
+def certificate(solve_id: Id, storage: StorageDep, settings: SettingsDep) -> Response:
     s = _solve_or_404(storage, solve_id)
     if s["status"] != "done":
         raise HTTPException(

@@ -331,7 +331,9 @@ class SimSerialDevice(_PacedDevice):
 
     ``format`` is a codec name (``kvh1750``, ``fogq``); ``gyro`` the KVH output setting.
     The configured ``baud`` must carry the frames: rate * frame bits <= baud (8N1: 10 bits a
-    byte), as on the real wire.
+    byte), as on the real wire.  Frames are sent only while a reader has the port open, from
+    ``settle_s`` after it opened it (pyserial's open ends by flushing the input, which would
+    discard frames written earlier); before that they are recorded DOWN.
     """
 
     def __init__(
@@ -341,7 +343,7 @@ class SimSerialDevice(_PacedDevice):
         baud: int = 921600,
         gyro: str = "rate",
         path: str | None = None,
-        settle_s: float = 0.1,
+        settle_s: float = 0.2,
         **kw: Any,
     ) -> None:
         opts = {"gyro": gyro} if format == "kvh1750" else {}
@@ -401,8 +403,19 @@ class SimSerialDevice(_PacedDevice):
         return int.from_bytes(buf, sys.byteorder)
 
     def _disconnect(self) -> None:
+        # Wait until the reader took everything.  FIONREAD does not count bytes still in the
+        # pty's flip buffer (pushed to the line discipline by a kernel worker, late on a
+        # loaded host), so the queue must stay empty for a while, not just once.
         deadline = time.monotonic() + 2.0
-        while self._queued() and time.monotonic() < deadline and not self._stop.is_set():
+        empty_since: float | None = None
+        while time.monotonic() < deadline and not self._stop.is_set():
+            now = time.monotonic()
+            if self._queued():
+                empty_since = None
+            elif empty_since is None:
+                empty_since = now
+            elif now - empty_since >= self.settle_s / 2:
+                break
             time.sleep(0.001)
         self.record.undrained_bytes += self._queued()
         self._close_link()

@@ -117,7 +117,7 @@ def test_can_socketcan_without_hardware_is_a_device_error():
 
 
 def test_replay_scheme(tmp_path):
-    dev = SimSerialDevice("kvh1750", speed=5.0, duration_s=1.0)
+    dev = SimSerialDevice("kvh1750", speed=5.0, duration_s=3.0)
     path = tmp_path / "c.bin"
     with open(path, "wb") as fh, SerialDriver(dev.path, speed=5.0) as drv:
         drv.add_raw_sink(lambda _t, d: fh.write(d))

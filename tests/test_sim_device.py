@@ -71,7 +71,7 @@ def test_disconnect_removes_the_path_and_reconnect_restores_it():
 
 def test_record_summary_adds_up_and_device_time_is_unaffected_by_speed():
     f = Faults(lose=0.05, flip=0.05, duplicate=0.05, invalid=0.05, garbage=0.05)
-    dev = SimSerialDevice("fogq", speed=8.0, duration_s=2.0, faults=f, seed=9)
+    dev = SimSerialDevice("fogq", speed=8.0, duration_s=4.0, faults=f, seed=9)
     with SerialDriver(dev.path, format="fogq", speed=8.0) as drv:
         dev.start()
         assert dev.finished.wait(10)
@@ -81,8 +81,8 @@ def test_record_summary_adds_up_and_device_time_is_unaffected_by_speed():
         rows = np.concatenate(parts)
     dev.close()
     s = dev.record.summary()
-    assert s["samples"] == 2000 == sum(s[name] for name in FATES)
-    assert dev.device_time == pytest.approx(2.0)
+    assert s["samples"] == 4000 == sum(s[name] for name in FATES)
+    assert dev.device_time == pytest.approx(4.0)
     assert s["lost"] > 0 and s["corrupt"] > 0 and s["duplicated"] > 0
     assert s["garbage_bytes"] > 0 and s["junk_bytes"] > s["garbage_bytes"]
     # fogq: 32-bit counter; device time = index / rate regardless of speed

@@ -54,18 +54,22 @@ def linearize(
     (3 x nodes) @ (nodes x 5) products and row-wise cross products: no per-node 3x3 algebra."""
     # Two Gauss nodes per interval with their exact attitudes: the integrands oscillate
     # with the motion and largely cancel, so a midpoint rule's O(h^2) error would show.
-    n2 = 2 * p.n
-    wq = 0.5 * p.h  # Gauss-Legendre weight of each node
-    A = (nav.A[:-1, None] @ exp_so3(nav.node_phi)).reshape(n2, 3, 3)
+    # Above LIN_RATE_HZ the integrands (smooth: the motion is a few rad/s) are sampled at the
+    # Gauss nodes of the centre interval of every block of m (odd) intervals, weighted m:
+    # a symmetric composite rule, relative error ~(w m h)^2 / 24 (1e-5 at 1 kHz).
+    sel, wts = _node_selection(p.n, p.h)
+    n2 = 2 * sel.size
+    A = (nav.A[:-1][sel, None] @ exp_so3(nav.node_phi[sel])).reshape(n2, 3, 3)
     cols = [np.ascontiguousarray(A[:, :, i]) for i in range(3)]  # A e_i, (n2, 3)
     Ku = p.Ku
-    ws = wq * p.sin_a.reshape(n2, 1)
-    w_raw = np.moveaxis(p.w_r[:2], 0, 1).reshape(n2, 3)
-    w2_raw = np.moveaxis(p.w2_r[:2], 0, 1).reshape(n2, 3)
-    f_raw = np.moveaxis(p.f_r, 0, 1).reshape(n2, 3)
-    H = nav.node_H.reshape(n2, 3)
-    w_cal = nav.node_w.reshape(n2, 3)
-    f_cal = nav.node_f.reshape(n2, 3)
+    wn = np.repeat(wts, 2)[:, None]  # per-node quadrature weight
+    ws = wn * p.sin_a[sel].reshape(n2, 1)
+    w_raw = np.moveaxis(p.w_r[:2, sel], 0, 1).reshape(n2, 3)
+    w2_raw = np.moveaxis(p.w2_r[:2, sel], 0, 1).reshape(n2, 3)
+    f_raw = np.moveaxis(p.f_r[:, sel], 0, 1).reshape(n2, 3)
+    H = nav.node_H[sel].reshape(n2, 3)
+    w_cal = nav.node_w[sel].reshape(n2, 3)
+    f_cal = nav.node_f[sel].reshape(n2, 3)
     ug = np.empty((3, n2, 5))  # rows of d w_c / d k_gyro per axis: [w_r, 1, w_r,i^2]
     ug[:, :, :3] = w_raw
     ug[:, :, 3] = 1.0
@@ -78,21 +82,23 @@ def linearize(
     # of the others and is dropped here (the navigation keeps it).
 
     def e1_sum(x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """sum_nodes wq E1(s) x(s) u(s)^T for x (n2, 3), u (n2, k)."""
-        return wq * (x.T @ u) + Ku @ ((ws * x).T @ u)
+        """sum_nodes w E1(s) x(s) u(s)^T for x (n2, 3), u (n2, k)."""
+        return (wn * x).T @ u + Ku @ ((ws * x).T @ u)
 
     # psi(T) = E1(-T) int A dw.
-    S_psi = np.hstack([wq * cols[i].T @ ug[i] for i in range(3)])  # (3, 15)
+    S_psi = np.hstack([(wn * cols[i]).T @ ug[i] for i in range(3)])  # (3, 15)
     # dv(T) = E2(-T) int [E1 A df - M psi], M(s) = E1(s) [(A f)(s) x].  Swapping the order of
     # the double integral, the psi part is -int K(u) A(u) dw(u) with the tail integral
     # K(u) = int_u^T M = [t0 x] + Ku [t1 x], t_k tail integrals of the weighted A f.
     Af = (A @ f_cal[..., None])[..., 0]
-    t0, t1 = _tail(wq * Af), _tail(ws * Af)
+    t0, t1 = _tail(wn * Af), _tail(ws * Af)
     dv = np.zeros((3, 30))
     r = cal.lever_arm
     for i in range(3):
         a = cols[i]
-        dv[:, 5 * i : 5 * i + 5] = -wq * (_cross(t0, a).T @ ug[i] + Ku @ (_cross(t1, a).T @ ug[i]))
+        dv[:, 5 * i : 5 * i + 5] = -(
+            (wn * _cross(t0, a)).T @ ug[i] + Ku @ ((wn * _cross(t1, a)).T @ ug[i])
+        )
         dv[:, 15 + 5 * i : 20 + 5 * i] = e1_sum(a, ua[i])
         # Lever arm: df_j = r_j * 2 w_m dw_m for every m != j (calibrated rates).
         c = r * (np.arange(3) != i)
@@ -102,8 +108,23 @@ def linearize(
     J[:3, :15] = p.E1T @ S_psi
     J[3:] = p.E2T @ dv
     cov = None if noise is None or not covariance else _covariance(
-        t0, t1, Af, wq, ws, Ku, p.duration, p.E1T, p.E2T, noise)
+        t0, t1, Af, wn, ws, Ku, p.duration, p.E1T, p.E2T, noise)
     return Linearization(J, np.eye(6) if cov is None else cov)
+
+
+LIN_RATE_HZ = 200.0
+
+
+def _node_selection(n: int, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """Intervals whose Gauss nodes carry the sensitivity integrals, and their node weights."""
+    m = int(1.0 / (h * LIN_RATE_HZ))
+    m = max(1, m - (1 - m % 2))  # odd, so the centre interval is centred in its block
+    if m == 1:
+        return np.arange(n), np.full(n, 0.5 * h)
+    nb = n // m
+    centre = np.arange(nb) * m + m // 2
+    rest = np.arange(nb * m, n)  # the incomplete last block, interval by interval
+    return np.r_[centre, rest], np.r_[np.full(nb, 0.5 * h * m), np.full(rest.size, 0.5 * h)]
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -119,7 +140,7 @@ def _tail(x: np.ndarray) -> np.ndarray:
     return np.cumsum(x[::-1], axis=0)[::-1] - 0.5 * x
 
 
-def _covariance(t0, t1, Af, wq, ws, Ku, T, E1T, E2T, noise: NoiseModel):
+def _covariance(t0, t1, Af, wn, ws, Ku, T, E1T, E2T, noise: NoiseModel):
     """6x6 covariance of [psi; dv] at the end from ARW, VRW and the plate offset.
 
     Gyro noise n(u) enters psi as E1(-T) A(u) n(u) du and dv as -E2(-T) K(u) A(u) n(u) du;
@@ -130,10 +151,10 @@ def _covariance(t0, t1, Af, wq, ws, Ku, T, E1T, E2T, noise: NoiseModel):
 
     # Per-node K for int K K^T (constant matrices act from the left).
     Kn = skew(t0) + np.matmul(Ku, skew(t1))
-    X = Kn.transpose(1, 0, 2).reshape(3, -1)
-    KK_int = wq * (X @ X.T)
-    K_int = kmat(wq * t0.sum(0), wq * t1.sum(0))
-    K0 = kmat((wq * Af).sum(0), (ws * Af).sum(0))
+    X = (Kn * np.sqrt(wn)[:, :, None]).transpose(1, 0, 2).reshape(3, -1)
+    KK_int = X @ X.T
+    K_int = kmat((wn * t0).sum(0), (wn * t1).sum(0))
+    K0 = kmat((wn * Af).sum(0), (ws * Af).sum(0))
     arw2, vrw2, p2 = noise.arw**2, noise.vrw**2, noise.plate_sigma**2
     cov = np.zeros((6, 6))
     cov[:3, :3] = arw2 * T * np.eye(3)

@@ -42,6 +42,7 @@ G1, G2 = 0.5 - SQ3 / 6.0, 0.5 + SQ3 / 6.0
 # Fractions inside an interval: the two Gauss points, then the Gauss points of the partial
 # intervals [0, G1 h] and [0, G2 h] (for attitudes at the velocity quadrature nodes).
 FRACTIONS = np.array([G1, G2, G1 * G1, G1 * G2, G2 * G1, G2 * G2])
+CHUNK = 4096  # intervals per navigation chunk
 
 
 def _magnus(w_a: np.ndarray, w_b: np.ndarray, tau: float | np.ndarray) -> np.ndarray:
@@ -66,8 +67,6 @@ class Prepared:
     w2_r: np.ndarray  # (6, n, 3) raw squared rates at the six fractions
     f_r: np.ndarray  # (2, n, 3) raw forces at the two Gauss points
     node_t: np.ndarray  # (n, 2)
-    E1: np.ndarray  # (n, 2, 3, 3) exp([w_ie x] s) at the nodes
-    E2: np.ndarray  # (n, 2, 3, 3) exp(2 [w_ie x] s)
     E1T: np.ndarray  # (3, 3) exp(-[w_ie x] T)
     E2T: np.ndarray  # (3, 3) exp(-2 [w_ie x] T)
     E2g: np.ndarray  # (n, 2, 3) exp(2 [w_ie x] s) g^n
@@ -97,11 +96,10 @@ def _earth_factors(n: int, h: float, site: Site) -> tuple[np.ndarray, ...]:
     """Earth-rate factors on the nodes; shared by the datasets of equal length."""
     node_t = np.arange(n)[:, None] * h + np.array([G1, G2])[None, :] * h
     T = n * h
-    E1 = earth_rotation(site, node_t, 1.0)
     E2 = earth_rotation(site, node_t, 2.0)
     rate = float(np.linalg.norm(site.omega_ie_n))
     a = rate * node_t
-    out = (node_t, E1, E2, earth_rotation(site, np.array(T), -1.0),
+    out = (node_t, earth_rotation(site, np.array(T), -1.0),
            earth_rotation(site, np.array(T), -2.0), E2 @ site.g_n,
            skew(site.omega_ie_n / rate), np.sin(a), 1.0 - np.cos(a))
     for a in out:
@@ -117,11 +115,11 @@ def prepare(ds: Dataset, site: Site) -> Prepared:
     interp = interpolator(ds.n, ds.kind, tuple(FRACTIONS))
     interp2 = interpolator(ds.n, ds.kind, tuple(FRACTIONS[:2]))
     n = interp.n_intervals
-    node_t, E1, E2, E1T, E2T, E2g, Ku, sin_a, cos1_a = _earth_factors(n, h, site)
+    node_t, E1T, E2T, E2g, Ku, sin_a, cos1_a = _earth_factors(n, h, site)
     return Prepared(
         kind=ds.kind, n_samples=ds.n, h=h, duration=n * h,
         w_r=interp(w_r), w2_r=interp(w_r * w_r), f_r=interp2(f_r),
-        node_t=node_t, E1=E1, E2=E2, E1T=E1T, E2T=E2T, E2g=E2g, Ku=Ku, sin_a=sin_a,
+        node_t=node_t, E1T=E1T, E2T=E2T, E2g=E2g, Ku=Ku, sin_a=sin_a,
         cos1_a=cos1_a, raw_rates=w_r, raw_forces=f_r,
     )
 
@@ -183,31 +181,42 @@ def navigate(
     Pass ``prepared = prepare(ds, site)`` to reuse the raw-data work across calls."""
     p = prepared if prepared is not None else prepare(ds, site)
     h, n = p.h, p.n
-    w = _mul3(p.w_r, cal.gyro_matrix) + cal.gyro_bias + cal.gyro_quadratic * p.w2_r  # (6, n, 3)
+    M, b, e = cal.gyro_matrix, cal.gyro_bias, cal.gyro_quadratic
+    Ma, ba, r = cal.accel_matrix, cal.accel_bias, cal.lever_arm
     # Lever-arm term uses squared calibrated rates per sample, then interpolated.
     w_samples = cal.gyro_rates(p.raw_rates)
     H = interpolator(p.n_samples, p.kind, tuple(FRACTIONS[:2]))(centripetal(w_samples))
-    f = _mul3(p.f_r, cal.accel_matrix) + cal.accel_bias + cal.lever_arm * H  # (2, n, 3)
-
-    # Attitude: interval rotations, then their running product (prefix scan).
-    dq = quat_from_rotvec(_magnus(w[0], w[1], h))
-    q0 = dcm_to_quat(np.asarray(C0, dtype=float))
-    qA = np.empty((n + 1, 4))
-    qA[0] = q0
-    qA[1:] = quat_mul(q0[None, :], quat_cumprod(dq))
-    A_bound = quat_to_dcm(qA)  # (n + 1, 3, 3) at t_j
-
-    # Specific force at the Gauss nodes in the frame of the interval start (partial Magnus
-    # rotations), then in A's frame, then with the Earth-rate factor about its fixed axis:
-    # v(T) = E2(-T) sum_nodes (h/2) [E1(s) A(s) f(s) + E2(s) g], as E2(s) C(s) = E1(s) A(s).
-    phi = np.stack([_magnus(w[2], w[3], G1 * h), _magnus(w[4], w[5], G2 * h)], axis=1)
-    x = _rotate(phi[:, 0], f[0])  # (n, 3)
-    y = _rotate(phi[:, 1], f[1])
-    Ax = np.stack([A_bound[:-1] @ x[..., None], A_bound[:-1] @ y[..., None]], axis=1)[..., 0]
-    Ku = p.Ku
-    integrand = (Ax + p.sin_a[..., None] * _mul3(Ax, Ku)
-                 + p.cos1_a[..., None] * _mul3(Ax, Ku @ Ku) + p.E2g)  # E1(s) A f + E2(s) g
-    contrib = 0.5 * h * integrand.sum(axis=1)  # (n, 3)
+    A_bound = np.empty((n + 1, 3, 3))  # A at the interval boundaries t_j
+    node_w = np.empty((n, 2, 3))
+    node_f = np.empty((n, 2, 3))
+    phi = np.empty((n, 2, 3))
+    contrib = np.empty((n, 3))
+    q = dcm_to_quat(np.asarray(C0, dtype=float))
+    A_bound[0] = quat_to_dcm(q)
+    Ku, Ku2 = p.Ku, p.Ku @ p.Ku
+    # Chunks of CHUNK intervals keep every temporary in cache; the attitude carries over.
+    for a in range(0, n, CHUNK):
+        z = min(n, a + CHUNK)
+        w = _mul3(p.w_r[:, a:z], M) + b + e * p.w2_r[:, a:z]  # (6, c, 3) calibrated rates
+        f = _mul3(p.f_r[:, a:z], Ma) + ba + r * H[:, a:z]  # (2, c, 3)
+        # Attitude: interval rotations (fourth-order Magnus), then their running product.
+        qc = quat_mul(q[None, :], quat_cumprod(quat_from_rotvec(_magnus(w[0], w[1], h))))
+        A_bound[a + 1 : z + 1] = quat_to_dcm(qc)
+        q = qc[-1]
+        # Specific force at the Gauss nodes in the frame of the interval start (partial
+        # Magnus rotations), then in A's frame, then with the Earth-rate factor about its
+        # fixed axis: v(T) = E2(-T) sum_nodes (h/2) [E1(s) A(s) f(s) + E2(s) g], because
+        # E2(s) C(s) = E1(s) A(s).
+        ph = np.stack([_magnus(w[2], w[3], G1 * h), _magnus(w[4], w[5], G2 * h)], axis=1)
+        A0 = A_bound[a:z]
+        Ax = np.stack([A0 @ _rotate(ph[:, 0], f[0])[..., None],
+                       A0 @ _rotate(ph[:, 1], f[1])[..., None]], axis=1)[..., 0]
+        sa, ca = p.sin_a[a:z, :, None], p.cos1_a[a:z, :, None]
+        integrand = Ax + sa * _mul3(Ax, Ku) + ca * _mul3(Ax, Ku2) + p.E2g[a:z]
+        contrib[a:z] = 0.5 * h * integrand.sum(axis=1)
+        node_w[a:z] = np.moveaxis(w[:2], 0, 1)
+        node_f[a:z] = np.moveaxis(f, 0, 1)
+        phi[a:z] = ph
     v_end = p.E2T @ contrib.sum(axis=0)
     C_end = p.E1T @ A_bound[-1]
 
@@ -217,5 +226,4 @@ def navigate(
         cum = np.vstack([np.zeros(3), np.cumsum(contrib, axis=0)])
         v = (earth_rotation(site, v_t, -2.0) @ cum[..., None])[..., 0]
         C = earth_rotation(site, v_t, -1.0) @ A_bound
-    return NavResult(C_end, v_end, A_bound, np.moveaxis(w[:2], 0, 1), np.moveaxis(f, 0, 1),
-                     np.moveaxis(H, 0, 1), phi, v_t, v, C)
+    return NavResult(C_end, v_end, A_bound, node_w, node_f, np.moveaxis(H, 0, 1), phi, v_t, v, C)

@@ -89,3 +89,20 @@ def test_covariance_matches_monte_carlo():
     z = np.linalg.solve(L, errs.T).T
     np.testing.assert_allclose(np.cov(z.T), np.eye(6), atol=0.25)
     assert np.all(np.abs(np.diag(mc) / np.diag(cov) - 1.0) < 0.3)
+
+
+@pytest.mark.parametrize("kind", ["rate", "increment"])
+def test_subsampled_sensitivity_at_1khz_matches_all_nodes(kind, monkeypatch):
+    """Above 200 Hz the integrals use the centre interval of every block of m: same answer."""
+    import solver.sensitivity as sens
+
+    ds, C0, truth = _dataset(kind, 3, rate=1000.0)
+    p = prepare(ds, SITE)
+    nav = navigate(ds, truth, C0, SITE, prepared=p)
+    fast = linearize(p, truth, nav, TABLE1_NOISE)
+    monkeypatch.setattr(sens, "LIN_RATE_HZ", 1e9)  # every interval
+    full = linearize(p, truth, nav, TABLE1_NOISE)
+    for i in range(30):
+        scale = np.linalg.norm(full.jacobian[:, i])
+        assert np.linalg.norm(fast.jacobian[:, i] - full.jacobian[:, i]) <= 1e-4 * scale
+    np.testing.assert_allclose(fast.covariance, full.covariance, rtol=1e-4, atol=1e-18)

@@ -1,9 +1,10 @@
 """Solver benchmark: wall time of one converged solve (median of 5) for the standard plan at
 100 Hz and 1 kHz, the paper's 600-run schedule on the same code, and peak memory.
 
-Each configuration runs in its own process so its peak RSS is its own.  The paper schedule
-costs the same per run throughout, so it is timed over ``--paper-runs`` runs and scaled to
-600 (printed as such); ``--full-paper`` runs all 600 instead.
+Each campaign is simulated and written by one process and read and solved by another, so the
+printed peak RSS is that of a solve process (reading the campaign files included).  The
+paper schedule costs the same per run throughout, so it is timed over ``--paper-runs`` runs
+and scaled to 600 (printed as such); ``--full-paper`` runs all 600 instead.
 
     .venv/bin/python bench/solver_bench.py [--repeats 5] [--paper-runs 20] [--full-paper]
 """
@@ -16,17 +17,38 @@ import resource
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 
 
-def one(rate: float, repeats: int, paper_runs: int) -> dict:
-    import numpy as np
-
-    from solver.estimator import SolveOptions, solve
-    from solver.model import HUMAN_UNIT
+def make(directory: str, rate: float) -> None:
+    """Simulate the campaign (and its truth) into ``directory``: its own process, so the
+    solve process's peak memory is the solve's (reading the files included)."""
+    from solver.campaign_io import write_campaign
     from solver.simulator import simulate_campaign
 
     sc = simulate_campaign(plan="standard", seed=1, rate_hz=rate, kind="rate")
+    write_campaign(directory, sc.campaign, extra_files={
+        "truth.json": json.dumps(sc.truth.to_dict()).encode()}, overwrite=True)
+
+
+def one(directory: str, rate: float, repeats: int, paper_runs: int) -> dict:
+    import pathlib
+
+    import numpy as np
+
+    from solver.campaign_io import read_campaign
+    from solver.estimator import SolveOptions, solve
+    from solver.model import HUMAN_UNIT, Calibration
+    from solver.simulator import simulate_campaign
+
+    campaign = read_campaign(directory)
+    truth = Calibration.from_dict(json.loads(pathlib.Path(directory, "truth.json").read_text()))
+
+    class sc:  # noqa: N801 - same shape as a SimulatedCampaign
+        pass
+
+    sc.campaign, sc.truth = campaign, truth
     samples = sum(ds.n for ds in sc.campaign.datasets)
     times = []
     result = None
@@ -38,6 +60,7 @@ def one(rate: float, repeats: int, paper_runs: int) -> dict:
     solve(sc.campaign, SolveOptions(mode="paper", paper_runs=paper_runs))
     paper = time.perf_counter() - t0
     z = (result.calibration.vector - sc.truth.vector) / result.sigma
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     nf = simulate_campaign(plan="standard", seed=1, rate_hz=rate, kind="rate", noise=None)
     r_nf = solve(nf.campaign)
     err = np.abs(r_nf.calibration.vector - nf.truth.vector) / HUMAN_UNIT
@@ -53,7 +76,7 @@ def one(rate: float, repeats: int, paper_runs: int) -> dict:
         "paper_runs": paper_runs,
         "paper_s": paper,
         "noise_free_max_err_human": float(err.max()),
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
+        "peak_rss_mb": peak,
     }
 
 
@@ -63,19 +86,27 @@ def main() -> int:
     ap.add_argument("--paper-runs", type=int, default=20)
     ap.add_argument("--full-paper", action="store_true", help="run all 600 paper runs")
     ap.add_argument("--rates", default="100,1000")
-    ap.add_argument("--one", type=float, help=argparse.SUPPRESS)
+    ap.add_argument("--one", nargs=2, help=argparse.SUPPRESS)
+    ap.add_argument("--make", nargs=2, help=argparse.SUPPRESS)
     args = ap.parse_args()
     runs = 600 if args.full_paper else args.paper_runs
+    if args.make:
+        make(args.make[0], float(args.make[1]))
+        return 0
     if args.one:
-        print(json.dumps(one(args.one, args.repeats, runs)))
+        print(json.dumps(one(args.one[0], float(args.one[1]), args.repeats, runs)))
         return 0
     print("benchd solver benchmark: standard plan (30 datasets x 56 s), Table 1 noise, rate kind")
     print(f"{'rate':>6} {'samples':>9} {'GN solve s':>11} {'iters':>5} {'paper 600 s':>12} "
           f"{'ratio':>7} {'peak MB':>8} {'chi2/dof':>8} {'max|z|':>6} {'noise-free err':>14}")
     for rate in [float(r) for r in args.rates.split(",")]:
-        out = subprocess.run(
-            [sys.executable, __file__, "--one", str(rate), "--repeats", str(args.repeats),
-             "--paper-runs", str(runs)], capture_output=True, text=True, check=True)
+        with tempfile.TemporaryDirectory() as tmp:
+            camp = f"{tmp}/campaign"
+            subprocess.run([sys.executable, __file__, "--make", camp, str(rate)], check=True)
+            out = subprocess.run(
+                [sys.executable, __file__, "--one", camp, str(rate), "--repeats",
+                 str(args.repeats), "--paper-runs", str(runs)],
+                capture_output=True, text=True, check=True)
         d = json.loads(out.stdout.strip().splitlines()[-1])
         med = statistics.median(d["solve_s"])
         paper600 = d["paper_s"] * 600.0 / d["paper_runs"]

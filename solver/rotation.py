@@ -100,17 +100,7 @@ def log_so3(C: np.ndarray) -> np.ndarray:
 
 def quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Hamilton product ``p * q`` (rotation q applied first in the body, i.e. C(p) @ C(q))."""
-    pw, px, py, pz = np.moveaxis(p, -1, 0)
-    qw, qx, qy, qz = np.moveaxis(q, -1, 0)
-    return np.stack(
-        [
-            pw * qw - px * qx - py * qy - pz * qz,
-            pw * qx + px * qw + py * qz - pz * qy,
-            pw * qy - px * qz + py * qw + pz * qx,
-            pw * qz + px * qy - py * qx + pz * qw,
-        ],
-        axis=-1,
-    )
+    return np.stack(_qmul_soa(np.moveaxis(p, -1, 0), np.moveaxis(q, -1, 0)), axis=-1)
 
 
 def quat_from_rotvec(phi: np.ndarray) -> np.ndarray:
@@ -206,14 +196,10 @@ def quat_cumprod(dq: np.ndarray, block: int = 64) -> np.ndarray:
     tot = np.stack([c[:, -1] for c in P], axis=1)
     carry = np.empty((nb, 4))
     carry[0] = (1.0, 0.0, 0.0, 0.0)
-    cw, cx, cy, cz = 1.0, 0.0, 0.0, 0.0
+    c = (1.0, 0.0, 0.0, 0.0)
     for b in range(1, nb):
-        tw, tx, ty, tz = tot[b - 1]
-        cw, cx, cy, cz = (cw * tw - cx * tx - cy * ty - cz * tz,
-                          cw * tx + cx * tw + cy * tz - cz * ty,
-                          cw * ty - cx * tz + cy * tw + cz * tx,
-                          cw * tz + cx * ty - cy * tx + cz * tw)
-        carry[b] = (cw, cx, cy, cz)
+        c = _qmul_soa(c, tuple(tot[b - 1]))
+        carry[b] = c
     out = _qmul_soa([carry[:, c : c + 1] for c in range(4)], P)
     Q = np.stack([c.reshape(-1)[:n] for c in out], axis=1)
     return Q / np.linalg.norm(Q, axis=-1, keepdims=True)

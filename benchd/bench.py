@@ -247,6 +247,10 @@ class Bench:
                 "accel": last["accel"].tolist(), "temperature": float(last["temperature"]),
             },
             "thread_errors": len(self.thread_errors),
+            "storage_errors": self.storage_errors,
+            # Message-level accounting of a CAN link (incomplete samples, error frames...).
+            "can": (lambda c: c.as_dict() if c is not None else None)(
+                getattr(drv, "can_counters", None)),
         }
 
     def snapshot(self) -> dict[str, Any]:

@@ -129,7 +129,8 @@ def _residuals(rs: Sequence[Residual]) -> list[dict[str, Any]]:
 
 
 def result_to_dict(result: Any, campaign: Campaign,
-                   inputs: Sequence[Mapping[str, str]] | None = None) -> dict[str, Any]:
+                   inputs: Sequence[Mapping[str, str]] | None = None,
+                   validation: bool = True) -> dict[str, Any]:
     """The ``benchd-result/1`` document of a solve (see the module docstring)."""
     k0 = np.asarray(result.initial.vector)
     k1 = np.asarray(result.calibration.vector)
@@ -168,7 +169,33 @@ def result_to_dict(result: Any, campaign: Campaign,
     }
     if inputs is not None:
         doc["inputs"] = [dict(x) for x in inputs]
+    if validation and campaign.datasets:
+        doc["validation"] = validation_section(result, campaign)
     return _finite_or_none(doc)
+
+
+def validation_section(result: Any, campaign: Campaign, max_points: int = 500) -> dict[str, Any]:
+    """Paper Fig 10-11 on the campaign's longest dataset: its velocity-error curve navigated
+    with the initial and with the estimated calibration, and the static checks of its rests
+    (mean |f| - g in ug, mean |w| - Earth rate in deg/h)."""
+    from solver.validation import static_checks, velocity_curve
+
+    ds = max(campaign.datasets, key=lambda d: d.n)
+    C0 = campaign.plate_of(ds).C_nb
+    curves = {name: velocity_curve(ds, cal, C0, campaign.site, max_points)
+              for name, cal in (("initial", result.initial), ("estimated", result.calibration))}
+    checks = {}
+    for name, cal in (("initial", result.initial), ("estimated", result.calibration)):
+        start, end = static_checks(ds, cal, campaign.site)
+        checks[name] = [{"window_s": list(c.window_s), "f_error_ug": c.f_error_ug,
+                         "w_error_deg_h": c.w_error_deg_h} for c in (start, end)]
+    return {
+        "dataset": ds.name,
+        "t": curves["estimated"].t.tolist(),
+        "series": {name: c.speed.tolist() for name, c in curves.items()},
+        "max_speed_m_s": {name: c.max_speed for name, c in curves.items()},
+        "static_checks": checks,
+    }
 
 
 def write_result(path: str | os.PathLike[str], result: Any, campaign: Campaign,

@@ -54,3 +54,16 @@ def test_static_checks_see_gravity_and_earth_rate():
     with pytest.raises(ValueError, match="does not fit"):
         static_checks(ds, sc.truth, sc.campaign.site, window_s=40.0)
     assert np.isfinite(good[0].mean_f)
+
+
+def test_result_file_carries_the_validation_section():
+    from solver.report import result_to_dict
+
+    sc = simulate_campaign(plan="standard", seed=24, rate_hz=50.0, kind="rate")
+    r = solve(sc.campaign)
+    doc = result_to_dict(r, sc.campaign)
+    v = doc["validation"]
+    assert set(v["series"]) == {"initial", "estimated"}
+    assert len(v["t"]) == len(v["series"]["initial"]) == len(v["series"]["estimated"]) <= 501
+    assert v["max_speed_m_s"]["estimated"] < 0.2 * v["max_speed_m_s"]["initial"]
+    assert len(v["static_checks"]["estimated"]) == 2

@@ -6,7 +6,7 @@ import pytest
 
 from solver.campaign import TABLE1_NOISE, NoiseModel
 from solver.earth import Site
-from solver.model import HUMAN_UNIT, PARAM_NAMES, Calibration
+from solver.model import PARAM_NAMES, Calibration
 from solver.plans import get_plan
 from solver.rotation import log_so3
 from solver.sensitivity import linearize

@@ -45,6 +45,23 @@ def rss_bytes() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+def record_bytes(rec: Any) -> int:
+    """Memory held by the simulated device's per-sample record (test instrumentation)."""
+    return sum(sys.getsizeof(a) + 8 for parts in rec._parts.values()  # noqa: SLF001
+               for a in parts)
+
+
+def compact_record(rec: Any) -> None:
+    """Merge the record's per-tick pieces (4 small arrays every 2 ms would otherwise cost
+    ~100 MB of object overhead in 10 minutes).  Safe against the emitter thread: it only
+    appends, and a slice assignment is one atomic list operation under the GIL."""
+    for parts in rec._parts.values():  # noqa: SLF001
+        n = len(parts)
+        if n > 1:
+            merged = np.concatenate(parts[:n])
+            parts[:n] = [merged]
+
+
 def campaign(imu: Any, rate: float) -> dict[str, Any]:
     from solver.model import Calibration
 
@@ -184,20 +201,26 @@ class Soak:
         for t in sse:
             t.start()
         tech = threading.Thread(target=self._technician, args=(c, cid, dev), daemon=True)
+
+        def compactor() -> None:
+            while not self.stop.wait(5.0):
+                compact_record(dev.record)
+
+        threading.Thread(target=compactor, name="soak-compact", daemon=True).start()
         wall0, cpu0 = time.monotonic(), time.process_time()
         tech.start()
         warm = min(60.0, self.seconds / 4)
         time.sleep(warm)
         rss0 = rss_bytes()
-        rec_mb0 = sum(sys.getsizeof(a) + 8 for parts in dev.record._parts.values()  # noqa: SLF001
-                      for a in parts) / 2**20
+        compact_record(dev.record)
+        rec_mb0 = record_bytes(dev.record) / 2**20
         time.sleep(max(0.0, self.seconds - warm))
         self.stop.set()
         tech.join(120)
         wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
         rss1 = rss_bytes()
-        rec_mb1 = sum(sys.getsizeof(a) + 8 for parts in dev.record._parts.values()  # noqa: SLF001
-                      for a in parts) / 2**20
+        compact_record(dev.record)
+        rec_mb1 = record_bytes(dev.record) / 2**20
         # Stop the device cleanly, let the daemon drain, then account.
         dev.n_total = dev._k + int(self.rate)  # noqa: SLF001 - end one second from now
         dev.finished.wait(30)
@@ -221,8 +244,7 @@ class Soak:
         }
         # The simulated device's own per-sample record lives in this process too (test
         # instrumentation, not the daemon): its growth is taken out of the RSS figure.
-        rec_mb = sum(sys.getsizeof(a) + 8 for parts in rec._parts.values()  # noqa: SLF001
-                     for a in parts) / 2**20
+        rec_mb = record_bytes(rec) / 2**20
         ring_lost = sum(bench.stats()["ring_lost"].get(k, 0) for k in ("recorder",))
         recorded, holes, states = 0, 0, {}
         for did in self.datasets:

@@ -542,10 +542,11 @@ class Bench:
             det = self._detector
             verdicts = det.feed(batch) if det is not None else []
             a = self._active
+            t_end = float(batch["t_device"][-1])
             if a is None or a.protocol.terminal:
+                self._take_crc(np.inf, t_end)  # CRC errors while idle belong to no dataset
                 return
             p, now = a.protocol, time.time()
-            t_end = float(batch["t_device"][-1])
             # Device time must not go back: verdicts (window ends inside this batch) first,
             # then faults and the tick at the batch end.
             for v in verdicts:
@@ -560,18 +561,28 @@ class Bench:
                     gaps += 1
                 gaps += 1 if lost else 0  # the recorder lost samples: a gap in the file
                 invalid = int(np.count_nonzero(~batch["valid"]))
-                crc = 0
-                while self._crc_queue and self._crc_queue[0][0] <= t_end:
-                    crc += self._crc_queue.popleft()[1]
+                crc = self._take_crc(p.t_record_start, t_end)
                 if gaps or invalid or crc:
                     self._apply(a, p.handle(Faults(t_end, gaps, crc, invalid), now), True)
             elif not p.terminal:
-                self._crc_queue.clear()  # faults before "locked" do not count
+                self._take_crc(np.inf, t_end)  # faults before "locked" do not count
             if not p.terminal:
                 self._apply(a, p.handle(Tick(t_end), now), True)
             self._record(a, batch)
             if a.pending_seal is not None:
                 self._seal(a, a.pending_seal)
+
+    def _take_crc(self, t_from: float | None, t_end: float) -> int:
+        """CRC errors the acquisition noticed in samples up to ``t_end``, counting those
+        after ``t_from`` (the recording start); earlier ones are dropped (they happened
+        while idle or armed, even when "locked" came before the pipeline saw them)."""
+        n = 0
+        lo = -np.inf if t_from is None else t_from
+        while self._crc_queue and self._crc_queue[0][0] <= t_end:
+            t, k = self._crc_queue.popleft()
+            if t > lo:
+                n += k
+        return n
 
     def _record(self, a: _Active, batch: np.ndarray) -> None:
         """Write the part of ``batch`` inside the recording window (t_record_start, t_end]."""

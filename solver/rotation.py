@@ -174,10 +174,10 @@ def quat_cumprod(dq: np.ndarray, block: int = 64) -> np.ndarray:
     """Running products ``P_j = dq_0 * dq_1 * ... * dq_j`` (shape (N, 4)).
 
     Vectorized two-level scan instead of an N-step Python loop: a Hillis-Steele prefix scan
-    inside blocks of ``block`` (log2(block) passes), a short sequential chain of the block
-    totals, and one pass applying each block's carry; components are kept as separate
-    contiguous arrays.  Quaternion products are associative, so this equals the sequential
-    chain to rounding; renormalized once at the end.
+    inside blocks of ``block`` (log2(block) passes), an exclusive scan of the block totals
+    (another Hillis-Steele), and one pass applying each block's carry; components are kept
+    as separate contiguous arrays.  Quaternion products are associative, so this equals the
+    sequential chain to rounding; renormalized once at the end.
     """
     dq = np.asarray(dq, dtype=float)
     n = dq.shape[0]
@@ -192,14 +192,15 @@ def quat_cumprod(dq: np.ndarray, block: int = 64) -> np.ndarray:
         for c, v in zip(P, new, strict=True):
             c[:, k:] = v
         k *= 2
-    # Carries: the product of all previous blocks, a sequential chain over nb totals.
-    tot = np.stack([c[:, -1] for c in P], axis=1)
-    carry = np.empty((nb, 4))
-    carry[0] = (1.0, 0.0, 0.0, 0.0)
-    c = (1.0, 0.0, 0.0, 0.0)
-    for b in range(1, nb):
-        c = _qmul_soa(c, tuple(tot[b - 1]))
-        carry[b] = c
-    out = _qmul_soa([carry[:, c : c + 1] for c in range(4)], P)
+    # Carries: the product of all previous blocks (an exclusive scan of the block totals,
+    # itself a Hillis-Steele scan over nb entries).
+    T = [np.r_[1.0 if c == 0 else 0.0, comp[:-1, -1]] for c, comp in enumerate(P)]
+    k = 1
+    while k < nb:
+        new = _qmul_soa([c[:-k] for c in T], [c[k:] for c in T])
+        for c, v in zip(T, new, strict=True):
+            c[k:] = v
+        k *= 2
+    out = _qmul_soa([c[:, None] for c in T], P)
     Q = np.stack([c.reshape(-1)[:n] for c in out], axis=1)
     return Q / np.linalg.norm(Q, axis=-1, keepdims=True)

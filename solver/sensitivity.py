@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from solver.campaign import NoiseModel
-from solver.model import Calibration
-from solver.rotation import exp_so3, skew
+from solver.model import Calibration, centripetal
+from solver.rotation import skew
 from solver.strapdown import NavResult, Prepared
 
 
@@ -52,24 +52,22 @@ def linearize(
     E1(s) = I + sin(a) Ku + (1 - cos a) Ku^2 with a constant Ku (the last term, ~1e-5, is
     dropped), so every integral is a few
     (3 x nodes) @ (nodes x 5) products and row-wise cross products: no per-node 3x3 algebra."""
-    # Two Gauss nodes per interval with their exact attitudes: the integrands oscillate
-    # with the motion and largely cancel, so a midpoint rule's O(h^2) error would show.
-    # Above LIN_RATE_HZ the integrands (smooth: the motion is a few rad/s) are sampled at the
-    # Gauss nodes of the centre interval of every block of m (odd) intervals, weighted m:
-    # a symmetric composite rule, relative error ~(w m h)^2 / 24 (1e-5 at 1 kHz).
-    sel, wts = _node_selection(p.n, p.h)
-    n2 = 2 * sel.size
-    A = (nav.A[:-1][sel, None] @ exp_so3(nav.node_phi[sel])).reshape(n2, 3, 3)
+    # The integrands are smooth and, the IMU resting on its plate at both ends, have
+    # vanishing derivatives there, so the trapezoid rule on the interval boundaries (where
+    # the navigation's attitudes are exact) is accurate far beyond its nominal order; the
+    # tail (inner) integrals keep an O(h^2) error, ~1e-4 relative at 100 Hz.  Above
+    # LIN_RATE_HZ every m-th boundary is used.
+    idx, wn, hn = _node_selection(p.n, p.h)
+    n2 = idx.size
+    A = nav.A[idx]
     cols = [np.ascontiguousarray(A[:, :, i]) for i in range(3)]  # A e_i, (n2, 3)
     Ku = p.Ku
-    wn = np.repeat(wts, 2)[:, None]  # per-node quadrature weight
-    ws = wn * p.sin_a[sel].reshape(n2, 1)
-    w_raw = np.moveaxis(p.w_r[:2, sel], 0, 1).reshape(n2, 3)
-    w2_raw = np.moveaxis(p.w2_r[:2, sel], 0, 1).reshape(n2, 3)
-    f_raw = np.moveaxis(p.f_r[:, sel], 0, 1).reshape(n2, 3)
-    H = nav.node_H[sel].reshape(n2, 3)
-    w_cal = nav.node_w[sel].reshape(n2, 3)
-    f_cal = nav.node_f[sel].reshape(n2, 3)
+    sin_a = p.b_sin[idx][:, None]
+    ws = wn * sin_a
+    w_raw, w2_raw, f_raw = p.b_w[idx], p.b_w2[idx], p.b_f[idx]
+    w_cal = w_raw @ cal.gyro_matrix.T + cal.gyro_bias + cal.gyro_quadratic * w2_raw
+    H = centripetal(w_cal)
+    f_cal = f_raw @ cal.accel_matrix.T + cal.accel_bias + cal.lever_arm * H
     ug = np.empty((3, n2, 5))  # rows of d w_c / d k_gyro per axis: [w_r, 1, w_r,i^2]
     ug[:, :, :3] = w_raw
     ug[:, :, 3] = 1.0
@@ -91,7 +89,7 @@ def linearize(
     # the double integral, the psi part is -int K(u) A(u) dw(u) with the tail integral
     # K(u) = int_u^T M = [t0 x] + Ku [t1 x], t_k tail integrals of the weighted A f.
     Af = (A @ f_cal[..., None])[..., 0]
-    t0, t1 = _tail(wn * Af), _tail(ws * Af)
+    t0, t1 = _tail(Af, wn, hn), _tail(sin_a * Af, wn, hn)
     dv = np.zeros((3, 30))
     r = cal.lever_arm
     for i in range(3):
@@ -115,16 +113,19 @@ def linearize(
 LIN_RATE_HZ = 200.0
 
 
-def _node_selection(n: int, h: float) -> tuple[np.ndarray, np.ndarray]:
-    """Intervals whose Gauss nodes carry the sensitivity integrals, and their node weights."""
-    m = int(1.0 / (h * LIN_RATE_HZ))
-    m = max(1, m - (1 - m % 2))  # odd, so the centre interval is centred in its block
-    if m == 1:
-        return np.arange(n), np.full(n, 0.5 * h)
-    nb = n // m
-    centre = np.arange(nb) * m + m // 2
-    rest = np.arange(nb * m, n)  # the incomplete last block, interval by interval
-    return np.r_[centre, rest], np.r_[np.full(nb, 0.5 * h * m), np.full(rest.size, 0.5 * h)]
+def _node_selection(n: int, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Boundaries t_j carrying the sensitivity integrals (every m-th above LIN_RATE_HZ, both
+    ends always), their trapezoid weights, and half the step to the next one (0 at the end)."""
+    m = max(1, int(1.0 / (h * LIN_RATE_HZ)))
+    idx = np.arange(0, n + 1, m)
+    if idx[-1] != n:
+        idx = np.r_[idx, n]
+    t = idx * h
+    half = np.diff(t) / 2.0
+    w = np.zeros(idx.size)
+    w[:-1] += half
+    w[1:] += half
+    return idx, w[:, None], np.r_[half, 0.0][:, None]
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -135,9 +136,11 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def _tail(x: np.ndarray) -> np.ndarray:
-    """Tail integral at each node: the weighted nodes after it plus half its own."""
-    return np.cumsum(x[::-1], axis=0)[::-1] - 0.5 * x
+def _tail(x: np.ndarray, w: np.ndarray, half_next: np.ndarray) -> np.ndarray:
+    """Trapezoid integral of x from each node to the end: the weighted nodes from it on, with
+    the node's own weight replaced by half the step to the next node."""
+    wx = w * x
+    return np.cumsum(wx[::-1], axis=0)[::-1] - wx + half_next * x
 
 
 def _covariance(t0, t1, Af, wn, ws, Ku, T, E1T, E2T, noise: NoiseModel):

@@ -13,8 +13,8 @@ partial Magnus steps, and the Coriolis term is solved exactly with the integrati
 exp(2 [w_ie x] t).  On the paper's sea motion at 4x amplitude, 100 Hz, 56 s, a perfect IMU
 closes far below 1e-3 arcsec and 1e-3 mm/s (see tests/test_strapdown.py).
 
-The nominal trajectory quantities at the Gauss points are returned for the linear error model
-(:mod:`solver.sensitivity`), which integrates on the same nodes.
+The nominal attitudes at the interval boundaries are returned for the linear error model
+(:mod:`solver.sensitivity`).
 """
 
 from __future__ import annotations
@@ -42,7 +42,7 @@ G1, G2 = 0.5 - SQ3 / 6.0, 0.5 + SQ3 / 6.0
 # Fractions inside an interval: the two Gauss points, then the Gauss points of the partial
 # intervals [0, G1 h] and [0, G2 h] (for attitudes at the velocity quadrature nodes).
 FRACTIONS = np.array([G1, G2, G1 * G1, G1 * G2, G2 * G1, G2 * G2])
-CHUNK = 4096  # intervals per navigation chunk
+CHUNK = 16384  # intervals per navigation chunk (temporaries stay in cache)
 
 
 def _magnus(w_a: np.ndarray, w_b: np.ndarray, tau: float | np.ndarray) -> np.ndarray:
@@ -75,6 +75,12 @@ class Prepared:
     sin_a: np.ndarray  # (n, 2)
     cos1_a: np.ndarray  # (n, 2) 1 - cos(a)
     raw_rates: np.ndarray  # (N, 3) per-sample raw (mean) rates
+    # Raw rates, squared rates and forces at the interval boundaries t_0..t_n (the samples
+    # themselves for the rate kind; interpolated for increments), for the error model.
+    b_w: np.ndarray  # (n + 1, 3)
+    b_w2: np.ndarray  # (n + 1, 3)
+    b_f: np.ndarray  # (n + 1, 3)
+    b_sin: np.ndarray  # (n + 1,) sin(|w_ie| t_j)
     raw_forces: np.ndarray  # (N, 3)
 
     @property
@@ -101,7 +107,8 @@ def _earth_factors(n: int, h: float, site: Site) -> tuple[np.ndarray, ...]:
     a = rate * node_t
     out = (node_t, earth_rotation(site, np.array(T), -1.0),
            earth_rotation(site, np.array(T), -2.0), E2 @ site.g_n,
-           skew(site.omega_ie_n / rate), np.sin(a), 1.0 - np.cos(a))
+           skew(site.omega_ie_n / rate), np.sin(a), 1.0 - np.cos(a),
+           np.sin(rate * h * np.arange(n + 1)))
     for a in out:
         a.setflags(write=False)
     return out
@@ -115,12 +122,22 @@ def prepare(ds: Dataset, site: Site) -> Prepared:
     interp = interpolator(ds.n, ds.kind, tuple(FRACTIONS))
     interp2 = interpolator(ds.n, ds.kind, tuple(FRACTIONS[:2]))
     n = interp.n_intervals
-    node_t, E1T, E2T, E2g, Ku, sin_a, cos1_a = _earth_factors(n, h, site)
+    node_t, E1T, E2T, E2g, Ku, sin_a, cos1_a, b_sin = _earth_factors(n, h, site)
+    if ds.kind == "rate":
+        b_w, b_w2, b_f = w_r, w_r * w_r, f_r
+    else:
+        ends = interpolator(ds.n, ds.kind, (0.0, 1.0))
+
+        def at_bounds(x: np.ndarray) -> np.ndarray:
+            v = ends(x)
+            return np.vstack([v[0], v[1][-1:]])
+
+        b_w, b_w2, b_f = at_bounds(w_r), at_bounds(w_r * w_r), at_bounds(f_r)
     return Prepared(
         kind=ds.kind, n_samples=ds.n, h=h, duration=n * h,
         w_r=interp(w_r), w2_r=interp(w_r * w_r), f_r=interp2(f_r),
         node_t=node_t, E1T=E1T, E2T=E2T, E2g=E2g, Ku=Ku, sin_a=sin_a,
-        cos1_a=cos1_a, raw_rates=w_r, raw_forces=f_r,
+        cos1_a=cos1_a, raw_rates=w_r, raw_forces=f_r, b_w=b_w, b_w2=b_w2, b_f=b_f, b_sin=b_sin,
     )
 
 
@@ -134,10 +151,6 @@ class NavResult:
     C_end: np.ndarray  # (3, 3) C_nb at the dataset end
     v_end: np.ndarray  # (3,) velocity at the end [m/s]
     A: np.ndarray  # (n + 1, 3, 3) A = exp([w_ie x] t) C_nb at the interval boundaries
-    node_w: np.ndarray  # (n, 2, 3) calibrated rates at the nodes (body)
-    node_f: np.ndarray  # (n, 2, 3) calibrated specific force at the nodes (body)
-    node_H: np.ndarray  # (n, 2, 3) interpolated centripetal terms of the lever arm
-    node_phi: np.ndarray  # (n, 2, 3) rotation vectors from each interval start to its nodes
     v_t: np.ndarray | None = None  # (n + 1,) interval boundary times (keep_trace)
     v: np.ndarray | None = None  # (n + 1, 3) velocity at the boundaries (keep_trace)
     C: np.ndarray | None = None  # (n + 1, 3, 3) attitude at the boundaries (keep_trace)
@@ -187,9 +200,6 @@ def navigate(
     w_samples = cal.gyro_rates(p.raw_rates)
     H = interpolator(p.n_samples, p.kind, tuple(FRACTIONS[:2]))(centripetal(w_samples))
     A_bound = np.empty((n + 1, 3, 3))  # A at the interval boundaries t_j
-    node_w = np.empty((n, 2, 3))
-    node_f = np.empty((n, 2, 3))
-    phi = np.empty((n, 2, 3))
     contrib = np.empty((n, 3))
     q = dcm_to_quat(np.asarray(C0, dtype=float))
     A_bound[0] = quat_to_dcm(q)
@@ -214,9 +224,6 @@ def navigate(
         sa, ca = p.sin_a[a:z, :, None], p.cos1_a[a:z, :, None]
         integrand = Ax + sa * _mul3(Ax, Ku) + ca * _mul3(Ax, Ku2) + p.E2g[a:z]
         contrib[a:z] = 0.5 * h * integrand.sum(axis=1)
-        node_w[a:z] = np.moveaxis(w[:2], 0, 1)
-        node_f[a:z] = np.moveaxis(f, 0, 1)
-        phi[a:z] = ph
     v_end = p.E2T @ contrib.sum(axis=0)
     C_end = p.E1T @ A_bound[-1]
 
@@ -226,4 +233,4 @@ def navigate(
         cum = np.vstack([np.zeros(3), np.cumsum(contrib, axis=0)])
         v = (earth_rotation(site, v_t, -2.0) @ cum[..., None])[..., 0]
         C = earth_rotation(site, v_t, -1.0) @ A_bound
-    return NavResult(C_end, v_end, A_bound, node_w, node_f, np.moveaxis(H, 0, 1), phi, v_t, v, C)
+    return NavResult(C_end, v_end, A_bound, v_t, v, C)

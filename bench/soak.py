@@ -169,8 +169,15 @@ class Soak:
             c.post(f"/api/datasets/{did}/actions", json={"action": "unlocked"})
             wait(lambda: not dev.moving or state(did)["state"] in FINAL, 120)
             time.sleep(1.0)  # let the stillness detector see the end rest (pipeline lag)
-            wait(lambda: state(did).get("live", {}).get("still")
-                 or state(did)["state"] in FINAL, 30)
+            still_polls = [0]
+
+            def settled() -> bool:  # still on 5 polls in a row (~0.5 s): a real end rest
+                d = state(did)
+                live = d.get("live") or {}
+                still_polls[0] = still_polls[0] + 1 if live.get("still") else 0
+                return still_polls[0] >= 5 or d["state"] in FINAL
+
+            wait(settled, 30)
             if state(did)["state"] == "motion":
                 c.post(f"/api/datasets/{did}/actions", json={"action": "locked"})
         if not wait(lambda: state(did)["state"] in FINAL, 60):

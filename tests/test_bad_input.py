@@ -8,6 +8,7 @@ import json
 import math
 import subprocess
 import sys
+import warnings
 import zipfile
 from pathlib import Path
 
@@ -67,7 +68,8 @@ def test_campaign_with_wrong_types_or_non_finite_numbers(api, mutate, field):
 
 def _zip(entries: list[tuple[str, bytes]]) -> bytes:
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w") as z:
+    with warnings.catch_warnings(), zipfile.ZipFile(buf, "w") as z:
+        warnings.simplefilter("ignore", UserWarning)  # duplicate names are the point
         for name, data in entries:
             z.writestr(zipfile.ZipInfo(name), data)
     return buf.getvalue()

@@ -113,6 +113,9 @@ class Rig:
 
         wait_for(settled, 20, 0.3)
         self.dev.raise_error()
+        # Sealed data never changes: every sealed file still matches its stored sha256.
+        checks = self.bench.storage.verify_sealed()
+        assert checks and all(v["ok"] for v in checks), checks
         return last
 
     # --- the technician -------------------------------------------------------------------
@@ -211,6 +214,7 @@ def test_unplug_replug_interrupts_with_the_reason(rig, when):
     assert rig.c.get("/api/device").json()["thread_errors"] == 0
 
 
+@pytest.mark.slow
 def test_crc_storm_for_5_s_rejects_the_dataset_with_the_count(rig):
     """10% corrupted frames for 5 s of wall time while recording."""
 
@@ -233,6 +237,7 @@ def test_crc_storm_for_5_s_rejects_the_dataset_with_the_count(rig):
     assert 0.07 < n_storm / (5.0 * RATE * SPEED) < 0.13  # ~10% of the storm's frames
 
 
+@pytest.mark.slow
 def test_crc_storm_counted_exactly_when_the_limits_allow_it(tmp_path):
     r = Rig(tmp_path, None, max_gaps=10**6, max_crc_errors=10**6)
     try:
@@ -292,3 +297,16 @@ def test_status_invalid_samples_reject_with_the_count(rig):
     assert "status-invalid samples inside the dataset exceed the limit of 0" in d["reason"]
     c = rig.finish_device()
     assert c == {**c, **expected_counters(rig.dev)}
+
+
+@pytest.mark.slow
+def test_sealed_datasets_survive_later_faults(rig):
+    good = rig.run()
+    before = rig.dataset(good)
+    assert before["state"] == "complete"
+    bad = rig.run({"motion": lambda: (rig.unplug(1.0, 0.3), rig.inject(flip=0.05))})
+    assert rig.dataset(bad)["state"] in ("interrupted", "rejected")
+    rig.finish_device()
+    after = rig.dataset(good)
+    assert after["checksum"] == before["checksum"] == sha256(after["sample_path"])
+    assert after["n_samples"] == before["n_samples"] and after["state"] == "complete"

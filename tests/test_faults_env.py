@@ -9,6 +9,7 @@ import subprocess
 import sys
 import time
 
+import pytest
 from fastapi.testclient import TestClient
 from test_api_flow import campaign_spec, wait_for
 from test_faults_daemon import AUTH, TOKEN, Rig, sha256
@@ -18,6 +19,7 @@ from benchd.settings import load_settings
 from drivers.sim_device import SimSerialDevice
 
 
+@pytest.mark.slow
 def test_device_clock_4_percent_fast_is_flagged(tmp_path):
     # The reported KVH sync fault, the other way round: 1040 Hz for a configured 1000 Hz.
     dev = SimSerialDevice("kvh1750", rate_hz=1000.0, speed=1.0, seed=4, rate_error_ppm=40000)
@@ -52,6 +54,7 @@ def test_unknown_plate_on_the_simulated_bench_is_refused_cleanly(tmp_path):
         r.close()
 
 
+@pytest.mark.slow
 def test_database_locked_by_another_process(tmp_path):
     r = Rig(tmp_path)
     holder = None
@@ -89,6 +92,7 @@ sys.exit(main(sys.argv[2:]))
 """
 
 
+@pytest.mark.slow
 def test_disk_full_while_recording(tmp_path):
     import httpx
 

@@ -18,6 +18,7 @@ import sys
 import time
 
 import numpy as np
+import pytest
 
 from drivers.sim_device import SimSerialDevice
 
@@ -59,6 +60,7 @@ def _freeze(pid: int, seconds: float) -> None:
         os.kill(pid, signal.SIGCONT)
 
 
+@pytest.mark.slow
 def test_stalled_reader_counts_no_lost_samples():
     dev = SimSerialDevice("kvh1750", rate_hz=RATE, speed=1.0, seed=3, duration_s=6.0)
     proc = None

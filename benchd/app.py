@@ -101,7 +101,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         settings.data_dir.mkdir(parents=True, exist_ok=True)
-        storage = Storage(settings.resolved_database_url, data_dir=settings.data_dir)
+        storage = Storage(settings.resolved_database_url, data_dir=settings.data_dir,
+                          busy_timeout_s=settings.db_busy_timeout_s)
         app.state.recovered = storage.recover_after_crash()
         hub = EventHub(settings.sse_queue)
         jobs = JobManager(settings.solve_workers, on_update=_solve_listener(storage, hub))

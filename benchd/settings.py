@@ -41,6 +41,9 @@ class Settings(BaseSettings):
     # --- storage -------------------------------------------------------------------------
     data_dir: Path = Path("var")
     database_url: str | None = Field(None, description="None = sqlite file under data_dir")
+    db_busy_timeout_s: float = Field(
+        30.0, gt=0, le=3600, description="SQLite: how long a write waits for another "
+        "process's lock before the API answers 503 (the recorder keeps retrying)")
     # --- server --------------------------------------------------------------------------
     host: str = "127.0.0.1"
     port: int = Field(8765, ge=0, le=65535)

@@ -86,13 +86,16 @@ def resolve_url(url: str | None = None, data_dir: str | os.PathLike[str] = "var"
     return normalize_url(url)
 
 
-def _sqlite_pragmas(dbapi_conn: Any, _record: Any) -> None:
-    cur = dbapi_conn.cursor()
-    cur.execute("PRAGMA journal_mode=WAL")
-    cur.execute("PRAGMA synchronous=FULL")
-    cur.execute("PRAGMA foreign_keys=ON")
-    cur.execute("PRAGMA busy_timeout=30000")
-    cur.close()
+def _sqlite_pragmas(busy_timeout_s: float) -> Any:
+    def on_connect(dbapi_conn: Any, _record: Any) -> None:
+        cur = dbapi_conn.cursor()
+        cur.execute("PRAGMA journal_mode=WAL")
+        cur.execute("PRAGMA synchronous=FULL")
+        cur.execute("PRAGMA foreign_keys=ON")
+        cur.execute(f"PRAGMA busy_timeout={int(busy_timeout_s * 1000)}")
+        cur.close()
+
+    return on_connect
 
 
 def _now(now: float | None) -> float:
@@ -105,7 +108,8 @@ def _row(r: Any) -> dict[str, Any]:
 
 class Storage:
     def __init__(
-        self, url: str | None = None, data_dir: str | os.PathLike[str] = "var", echo: bool = False
+        self, url: str | None = None, data_dir: str | os.PathLike[str] = "var", echo: bool = False,
+        busy_timeout_s: float = 30.0,
     ) -> None:
         self.url = resolve_url(url, data_dir)
         self.data_dir = Path(data_dir)  # sample files of imported campaigns go under it
@@ -113,12 +117,13 @@ class Storage:
         self.dialect = u.get_backend_name()
         kwargs: dict[str, Any] = {"echo": echo, "future": True}
         if self.dialect == "sqlite":
-            kwargs["connect_args"] = {"check_same_thread": False, "timeout": 30}
+            # How long a write waits for a lock held by another process (SQLite busy timeout).
+            kwargs["connect_args"] = {"check_same_thread": False, "timeout": busy_timeout_s}
         else:
             kwargs["pool_pre_ping"] = True
         self.engine: Engine = create_engine(self.url, **kwargs)
         if self.dialect == "sqlite":
-            event.listen(self.engine, "connect", _sqlite_pragmas)
+            event.listen(self.engine, "connect", _sqlite_pragmas(busy_timeout_s))
         # SQLite has one writer at a time; serializing in-process avoids "database is locked".
         self._wlock: threading.RLock | None = (
             threading.RLock() if self.dialect == "sqlite" else None

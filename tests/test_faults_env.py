@@ -129,3 +129,44 @@ def test_disk_full_while_recording(tmp_path):
     finally:
         proc.terminate()
         proc.wait(20)
+
+
+@pytest.mark.slow
+def test_database_locked_beyond_the_busy_timeout(tmp_path):
+    """The lock outlasts SQLite's busy timeout (0.5 s here): API writes get 503 and change
+    nothing; the recorder retries its writes, so the dataset still ends complete with every
+    sample, and memory and storage agree."""
+    r = Rig(tmp_path, None, db_busy_timeout_s=0.5)
+    holder = None
+    seen: dict[str, object] = {}
+    try:
+        db = tmp_path / "benchd.sqlite"
+        hold = ("import sqlite3,sys,time; c=sqlite3.connect(sys.argv[1], isolation_level=None);"
+                "c.execute('BEGIN EXCLUSIVE'); print('locked', flush=True); time.sleep(4);"
+                "c.execute('COMMIT')")
+        n_campaigns = len(r.c.get("/api/campaigns").json())
+
+        def lock() -> None:
+            nonlocal holder
+            holder = subprocess.Popen([sys.executable, "-c", hold, str(db)],
+                                      stdout=subprocess.PIPE, text=True)
+            assert holder.stdout.readline().strip() == "locked"
+            x = r.c.post("/api/campaigns", json=campaign_spec(r.dev.imu, 200.0), headers=AUTH)
+            seen["status"], seen["body"], seen["retry"] = (
+                x.status_code, x.json(), x.headers.get("retry-after"))
+
+        did = r.run({"plate_start": lock})
+        assert seen["status"] == 503 and "database unavailable" in seen["body"]["detail"]
+        assert seen["retry"]
+        d, k = r.check_sealed(did)
+        assert d["state"] == "complete", d["reason"]
+        assert (k[1:] - k[:-1] == 1).all()
+        states = [t["to_state"] for t in d["transitions"]]
+        assert states == ["plate_start", "ready", "motion", "plate_stop", "complete"]
+        assert len(r.c.get("/api/campaigns").json()) == n_campaigns  # the 503 stored nothing
+        st = r.c.get("/api/device").json()
+        assert st["storage_errors"] > 0 and st["thread_errors"] == 0
+    finally:
+        if holder is not None:
+            holder.wait(10)
+        r.close()

@@ -153,6 +153,9 @@ class Bench:
                 self._link(False, f"cannot open {self.url}: {type(err).__name__}: {err}")
                 return False
         self._sim = _find_sim(self.driver)
+        # The driver knows its sample kind (e.g. sim:// over CAN delivers increments); the
+        # URL guess is only the answer while no device is open.
+        self.kind = str(getattr(self.driver, "kind", self.kind))
         rate = float(self.driver.rate_hz)
         self.ring = RingBuffer(max(1024, int(rate * self.settings.ring_seconds)))
         self._reader_rec = self.ring.reader("recorder")

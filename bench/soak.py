@@ -63,20 +63,7 @@ def compact_record(rec: Any) -> None:
 
 
 def campaign(imu: Any, rate: float) -> dict[str, Any]:
-    from solver.model import Calibration
-
-    s = imu.site
-    return {
-        "imu": {"serial": "SOAK-1", "model": "simulated KVH"},
-        "site": {"latitude_deg": s.latitude_deg, "longitude_deg": s.longitude_deg,
-                 "height_m": s.height_m},
-        "sample_kind": imu.kind, "sample_rate_hz": rate,
-        "plates": {n: {"roll_deg": p.roll_deg, "pitch_deg": p.pitch_deg, "yaw_deg": p.yaw_deg}
-                   for n, p in imu.plates.items()},
-        "noise": {"arw_deg_per_sqrt_h": 0.01, "vrw_m_per_s_per_sqrt_h": 0.05,
-                  "plate_repeatability_arcsec": 1.0},
-        "initial_calibration": Calibration.nominal().to_dict(),
-    }
+    return imu.campaign_fields(rate, serial="SOAK-1", model="simulated KVH")
 
 
 class Soak:

@@ -426,6 +426,24 @@ class SimulatedImu:
         """Name of the current (or last, until the next sit) motion; None at plain rest."""
         return self._motion
 
+    def campaign_fields(self, rate_hz: float | None = None, serial: str = "SIM-1",
+                        model: str = "simulated FOG/Q-Flex") -> dict:
+        """campaign.json fields (without ``datasets``) describing this simulated IMU: its
+        site, plates, sample kind and rate, Table-1 noise and a nominal initial calibration
+        (what a bench script posts to ``/api/campaigns``)."""
+        s = self.site
+        return {
+            "imu": {"serial": serial, "model": model},
+            "site": {"latitude_deg": s.latitude_deg, "longitude_deg": s.longitude_deg,
+                     "height_m": s.height_m},
+            "sample_kind": self.kind,
+            "sample_rate_hz": float(self.rate_hz if rate_hz is None else rate_hz),
+            "plates": {n: {"roll_deg": p.roll_deg, "pitch_deg": p.pitch_deg,
+                           "yaw_deg": p.yaw_deg} for n, p in self.plates.items()},
+            "noise": TABLE1_NOISE.to_human(),
+            "initial_calibration": Calibration.nominal().to_dict(),
+        }
+
     def expected_next(self) -> tuple[str, str]:
         """(plate, motion name) of the next dataset the plan wants."""
         i = self._next_index()

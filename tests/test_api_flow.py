@@ -13,7 +13,6 @@ from fastapi.testclient import TestClient
 from benchd.app import create_app
 from benchd.settings import load_settings
 from drivers.sim_device import SimSerialDevice
-from solver.model import Calibration
 
 TOKEN = "flow-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
@@ -21,18 +20,7 @@ RATE = 200.0
 
 
 def campaign_spec(imu, rate=RATE) -> dict:
-    site = imu.site
-    return {
-        "imu": {"serial": "SIM-1", "model": "simulated FOG/Q-Flex"},
-        "site": {"latitude_deg": site.latitude_deg, "longitude_deg": site.longitude_deg,
-                 "height_m": site.height_m},
-        "sample_kind": imu.kind, "sample_rate_hz": rate,
-        "plates": {n: {"roll_deg": p.roll_deg, "pitch_deg": p.pitch_deg, "yaw_deg": p.yaw_deg}
-                   for n, p in imu.plates.items()},
-        "noise": {"arw_deg_per_sqrt_h": 0.01, "vrw_m_per_s_per_sqrt_h": 0.05,
-                  "plate_repeatability_arcsec": 1.0},
-        "initial_calibration": Calibration.nominal().to_dict(),
-    }
+    return imu.campaign_fields(rate)
 
 
 def wait_for(fn, timeout=60.0, step=0.02):

@@ -565,8 +565,16 @@ class Bench:
                 gaps += 1 if lost else 0  # the recorder lost samples: a gap in the file
                 invalid = int(np.count_nonzero(~batch["valid"]))
                 crc = self._take_crc(p.t_record_start, t_end)
-                if gaps or invalid or crc:
-                    self._apply(a, p.handle(Faults(t_end, gaps, crc, invalid), now), True)
+                # Only a real-time device has a clock to hold against host time; a
+                # time-accelerated simulation (speed != 1) is not judged by it.
+                drift = None
+                if float(getattr(self.driver, "speed", 1.0)) == 1.0:
+                    drift = getattr(self.driver, "drift_ppm", None)
+                if drift is not None and abs(drift) <= self.limits.max_clock_drift_ppm:
+                    drift = None  # within the limit: nothing to report
+                if gaps or invalid or crc or drift is not None:
+                    self._apply(a, p.handle(Faults(t_end, gaps, crc, invalid, drift), now),
+                                True)
             elif not p.terminal:
                 self._take_crc(np.inf, t_end)  # faults before "locked" do not count
             if not p.terminal:

@@ -52,6 +52,7 @@ run, so a rest that began before "locked" does not count.
 
 from __future__ import annotations
 
+import math
 import numbers
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
@@ -100,9 +101,13 @@ class ProtocolConfig:
     max_gaps: int = 0
     max_crc_errors: int = 0
     max_invalid: int = 0
+    # Device clock against host time: a clock off by d ppm scales every rate and increment's
+    # time base by d ppm (a KVH unit ran 962 Hz for 1000 Hz: -38000 ppm).
+    max_clock_drift_ppm: float = 2000.0
 
     def __post_init__(self) -> None:
-        for name in ("min_rest_s", "rest_timeout_s", "motion_start_timeout_s", "max_motion_s"):
+        for name in ("min_rest_s", "rest_timeout_s", "motion_start_timeout_s", "max_motion_s",
+                     "max_clock_drift_ppm"):
             v = getattr(self, name)
             if not v > 0:
                 raise ValueError(f"protocol.{name} must be > 0 seconds, got {v!r}")
@@ -157,6 +162,7 @@ class Faults:
     gaps: int = 0
     crc_errors: int = 0
     invalid: int = 0
+    clock_drift_ppm: float | None = None  # measured device-vs-host clock drift, if known
     kind: str = field(default="faults", init=False)
 
     def __post_init__(self) -> None:
@@ -165,6 +171,11 @@ class Faults:
             if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 0:
                 raise ValueError(f"faults.{key} must be an integer >= 0, got {v!r}")
             object.__setattr__(self, key, int(v))  # numpy counts become plain ints
+        d = self.clock_drift_ppm
+        if d is not None:
+            if isinstance(d, bool) or not isinstance(d, numbers.Real) or not math.isfinite(d):
+                raise ValueError(f"faults.clock_drift_ppm must be a finite number, got {d!r}")
+            object.__setattr__(self, "clock_drift_ppm", float(d))
 
 
 @dataclass(frozen=True)
@@ -464,6 +475,12 @@ class DatasetProtocol:
                 return REJECTED, (
                     f"{self.counts[key]} {words} inside the dataset exceed the limit of {limit}"
                 )
+        d, dmax = ev.clock_drift_ppm, self.config.max_clock_drift_ppm
+        if d is not None and abs(d) > dmax:
+            return REJECTED, (
+                f"device clock runs {d:+.0f} ppm against host time (limit {dmax:g} ppm): its "
+                "device time, and every rate and increment on it, cannot be trusted"
+            )
         return None
 
     def _h_lost(self, ev: DeviceLost) -> Outcome:

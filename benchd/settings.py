@@ -57,6 +57,8 @@ class Settings(BaseSettings):
     max_gaps: int = Field(0, ge=0)
     max_crc_errors: int = Field(0, ge=0)
     max_invalid: int = Field(0, ge=0)
+    max_clock_drift_ppm: float = Field(
+        2000.0, gt=0, description="reject a dataset whose device clock drifts more (ppm)")
     # --- live stream ---------------------------------------------------------------------
     live_rate_hz: float = Field(20.0, gt=0, le=200)
     sse_queue: int = Field(256, ge=8, description="events buffered per client before dropping")
@@ -120,6 +122,7 @@ class Settings(BaseSettings):
             "max_gaps": self.max_gaps,
             "max_crc_errors": self.max_crc_errors,
             "max_invalid": self.max_invalid,
+            "max_clock_drift_ppm": self.max_clock_drift_ppm,
         }
 
 

@@ -37,7 +37,9 @@ def wait_for(fn, timeout=60.0, step=0.02):
 def bench(tmp_path):
     dev = SimSerialDevice("kvh1750", rate_hz=RATE, speed=10.0, seed=5)
     dev.start()
-    s = load_settings(None, data_dir=tmp_path, token=TOKEN,
+    # A 10x-accelerated device on a plain serial:// port has a clock 10x fast by design:
+    # the clock-drift rule would (rightly) reject its datasets, so it is relaxed here.
+    s = load_settings(None, data_dir=tmp_path, token=TOKEN, max_clock_drift_ppm=1e9,
                       device_url=f"serial://{dev.path}?format=kvh1750&rate={RATE:g}")
     with TestClient(create_app(s)) as c:
         wait_for(lambda: c.get("/api/device").json()["samples"] > 0, 20)

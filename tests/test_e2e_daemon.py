@@ -31,7 +31,10 @@ def test_standard_plan_solve_matches_truth(tmp_path):
     dev.start()
     # The plan's motions run ~56 s after "unlocked" and the test's HTTP polling adds device
     # seconds at this clock: a 90 s motion limit keeps the rule from firing on timing alone.
+    # The 30x-accelerated device's clock is fast by design on a plain serial:// port, so the
+    # clock-drift rule is relaxed for this bench.
     s = load_settings(None, data_dir=tmp_path, token=TOKEN, max_motion_s=90.0,
+                      max_clock_drift_ppm=1e9,
                       device_url=f"serial://{dev.path}?format=kvh1750&rate={RATE:g}")
     try:
         with TestClient(create_app(s)) as c:

@@ -34,6 +34,16 @@ def test_device_clock_4_percent_fast_is_flagged(tmp_path):
             assert abs(st["drift_ppm"] - 40000) < 2000, st["drift_ppm"]
             assert abs(st["measured_rate_hz"] - 1040) < 2
             assert st["counters"]["lost"] == 0  # a fast clock is not a loss
+            # A dataset recorded on that clock is rejected, with the reason.
+            cid = c.post("/api/campaigns", json=campaign_spec(dev.imu, 1000.0),
+                         headers=AUTH).json()["id"]
+            did = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": "level"},
+                         headers=AUTH).json()["id"]
+            r = c.post(f"/api/datasets/{did}/actions", json={"action": "locked"}, headers=AUTH)
+            assert r.status_code == 200, r.text
+            ds = wait_for(lambda: (lambda j: j if j["state"] == "rejected" else None)(
+                c.get(f"/api/datasets/{did}").json()), 20, 0.2)
+            assert "device clock runs +" in ds["reason"] and "ppm" in ds["reason"], ds["reason"]
     finally:
         dev.close()
 

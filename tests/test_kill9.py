@@ -25,7 +25,10 @@ BENCHD = str(Path(sys.executable).with_name("benchd"))
 def start_daemon(tmp_path: Path, dev: SimSerialDevice) -> tuple[subprocess.Popen, str]:
     cmd = [BENCHD, "serve", "--port", "0", "--data-dir", str(tmp_path / "var"),
            "--token", TOKEN, "--device", f"serial://{dev.path}?format=kvh1750&rate={RATE:g}"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    # The 20x-accelerated device's clock is fast by design: relax the clock-drift rule.
+    env = dict(os.environ, BENCHD_MAX_CLOCK_DRIFT_PPM="1e9")
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env)
     deadline = time.monotonic() + 60
     assert proc.stdout is not None
     while time.monotonic() < deadline:

@@ -354,3 +354,18 @@ def test_random_event_sequences_keep_invariants(steps):
     states = ["armed"] + [tr.to_state for tr in p.transitions]
     assert [tr.from_state for tr in p.transitions] == states[:-1] and states[-1] == p.state
     assert p.recording == (p.state in ("plate_start", "ready", "motion", "plate_stop"))
+
+
+def test_clock_drift_beyond_the_limit_rejects_a_recording_dataset():
+    from benchd.protocol import PLATE_START, REJECTED
+
+    p = DatasetProtocol("A", ProtocolConfig(max_clock_drift_ppm=2000.0))
+    p.action("locked", 0.0, "tech")
+    assert p.state == PLATE_START
+    p.handle(Faults(1.0, clock_drift_ppm=1500.0), 1.0)  # within the limit: keeps recording
+    assert p.state == PLATE_START
+    out = p.handle(Faults(2.0, clock_drift_ppm=-38000.0), 2.0)
+    assert p.state == REJECTED and out[-1].to_state == REJECTED
+    assert "device clock runs -38000 ppm" in out[-1].reason
+    with pytest.raises(ValueError, match="clock_drift_ppm"):
+        Faults(3.0, clock_drift_ppm=float("nan"))

@@ -37,6 +37,7 @@ from numpy.lib.format import descr_to_dtype, dtype_to_descr
 
 from drivers.frames import SAMPLE_DTYPE
 from solver.campaign import SAMPLE_KINDS, Dataset
+from solver.campaign_io import fsync_dir
 
 MAGIC = b"BENCHSMP"
 FORMAT = "benchd-samples/1"
@@ -65,14 +66,6 @@ def _header_bytes(meta: Mapping[str, Any], dtype: np.dtype) -> bytes:
     doc.update(format=FORMAT, dtype=dtype_to_descr(dtype), itemsize=dtype.itemsize)
     body = json.dumps(doc, allow_nan=False, sort_keys=True).encode("utf-8")
     return MAGIC + _LEN.pack(len(body)) + body
-
-
-def _fsync_dir(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
 
 
 @dataclass(frozen=True)
@@ -122,7 +115,7 @@ class SampleWriter:
         self._size = 0
         self._write(_header_bytes(meta, self.dtype))
         os.fsync(self._fd)
-        _fsync_dir(self.path.parent)
+        fsync_dir(self.path.parent)
         self._last_sync = clock()
 
     @property

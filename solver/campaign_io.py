@@ -424,7 +424,8 @@ def _fsync_write(path: Path, data: bytes) -> None:
         os.fsync(fh.fileno())
 
 
-def _fsync_dir(path: Path) -> None:
+def fsync_dir(path: Path) -> None:
+    """fsync a directory, so a rename or a new file in it survives a crash."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)
@@ -491,7 +492,7 @@ def write_campaign(
             _fsync_write(tmp / name, data)
         _fsync_write(tmp / CAMPAIGN_FILE, json_bytes(campaign_to_dict(campaign, files)))
         for d in {(tmp / f).parent for f in [*files, *extras]} | {tmp}:
-            _fsync_dir(d)
+            fsync_dir(d)
         os.chmod(tmp, 0o755)  # mkdtemp makes it 0700; a campaign is an ordinary directory
         if target.exists():
             if any(target.iterdir()):
@@ -500,7 +501,7 @@ def write_campaign(
             else:
                 target.rmdir()
         os.rename(tmp, target)
-        _fsync_dir(parent)
+        fsync_dir(parent)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         if trash is not None and not target.exists() and (trash / "old").exists():
@@ -523,7 +524,7 @@ def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
             os.fsync(fh.fileno())
         os.chmod(tmp_name, 0o644)
         os.replace(tmp_name, path)
-        _fsync_dir(path.parent)
+        fsync_dir(path.parent)
     except BaseException:
         try:
             os.unlink(tmp_name)

@@ -24,7 +24,7 @@ import time
 def make(directory: str, rate: float) -> None:
     """Simulate the campaign (and its truth) into ``directory``: its own process, so the
     solve process's peak memory is the solve's (reading the files included)."""
-    from solver.campaign_io import write_campaign
+    from solver.io.campaign import write_campaign
     from solver.simulator import simulate_campaign
 
     sc = simulate_campaign(plan="standard", seed=1, rate_hz=rate, kind="rate")
@@ -37,8 +37,8 @@ def one(directory: str, rate: float, repeats: int, paper_runs: int) -> dict:
 
     import numpy as np
 
-    from solver.campaign_io import read_campaign
     from solver.estimator import SolveOptions, solve
+    from solver.io.campaign import read_campaign
     from solver.model import HUMAN_UNIT, Calibration
     from solver.simulator import simulate_campaign
 

@@ -1,9 +1,9 @@
 """Campaign zips: import a zip of a campaign directory, export a stored campaign as one.
 
 The zip holds a campaign directory of the ``benchd-campaign/1`` contract
-(:mod:`solver.campaign_io`): ``campaign.json`` and the dataset CSVs, either at the top level
+(:mod:`solver.io.campaign`): ``campaign.json`` and the dataset CSVs, either at the top level
 or inside one top-level folder.  Import extracts into a private temporary directory with
-strict checks, validates with :func:`solver.campaign_io.read_campaign`, writes one sample
+strict checks, validates with :func:`solver.io.campaign.read_campaign`, writes one sample
 file per dataset and stores campaign and datasets in one transaction; on any error nothing
 is left behind (temporary directory and sample files removed, no rows).
 
@@ -14,7 +14,7 @@ above ``max_total_bytes`` (declared *and* actually inflated sizes are checked), 
 compression ratio above ``max_ratio`` for entries over 1 MiB (zip bombs).
 
 Export writes the campaign's ``complete`` datasets (checksums verified first) with
-:func:`solver.campaign_io.write_campaign`, the same writer the offline tools use, and zips
+:func:`solver.io.campaign.write_campaign`, the same writer the offline tools use, and zips
 the directory with fixed timestamps, so the same data always give the same bytes.
 :func:`campaign_from_storage` returns the very :class:`solver.campaign.Campaign` the zip
 holds: a solve of it in the daemon and ``benchd solve`` of the unzipped directory see
@@ -50,16 +50,16 @@ from benchd.samplefile import (
 )
 from benchd.storage import Storage
 from solver.campaign import Campaign, Dataset
-from solver.campaign_io import (
+from solver.io.campaign import (
     CAMPAIGN_FILE,
     CampaignError,
     campaign_to_dict,
     dataset_file_names,
-    json_bytes,
     load_json,
     read_campaign,
     write_campaign,
 )
+from solver.io.files import json_bytes
 
 MiB = 1 << 20
 ZIP_DATE = (1980, 1, 1, 0, 0, 0)
@@ -244,7 +244,7 @@ def campaign_from_storage(
 ) -> tuple[Campaign, list[dict[str, Any]]]:
     """The solver campaign of the stored ``complete`` datasets (checksums verified), and the
     dataset rows used, in id order.  Dataset names are ``dsNNNN.csv`` (NNNN = dataset id)."""
-    from solver.campaign_io import parse_campaign_json
+    from solver.io.campaign import parse_campaign_json
 
     row = storage.get_campaign(campaign_id)
     rows = storage.list_datasets(campaign_id, states=list(states))

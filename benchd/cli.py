@@ -12,8 +12,8 @@ import sys
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "simulate": ("solver.cli_simulate", "simulate a calibration campaign directory"),
-    "solve": ("solver.cli_solve", "solve a campaign directory, write a result file"),
+    "simulate": ("solver.cli.simulate", "simulate a calibration campaign directory"),
+    "solve": ("solver.cli.solve", "solve a campaign directory, write a result file"),
     "decode": ("drivers.cli_decode", "decode a raw capture to JSON lines"),
     "capture": ("drivers.cli_capture", "record raw bytes or CAN frames from a device"),
     "serve": ("benchd.serve", "run the bench daemon (simulated IMU by default)"),

@@ -25,9 +25,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from solver.campaign import TABLE1_NOISE
-    from solver.campaign_io import CampaignError, read_campaign, write_campaign
     from solver.estimator import solve
-    from solver.report import format_table, format_truth_comparison, write_result
+    from solver.io.campaign import CampaignError, read_campaign, write_campaign
+    from solver.io.result import write_result
+    from solver.io.tables import format_table, format_truth_comparison
     from solver.simulator import simulate_campaign
 
     def say(msg: str) -> None:

@@ -281,9 +281,9 @@ def solve_campaign_job(spec: dict[str, Any], progress: Callable[[float, str], No
     """
     from benchd.samplefile import file_sha256, read_samples, to_dataset
     from solver.campaign import Campaign
-    from solver.campaign_io import FORMAT, parse_campaign_json
     from solver.estimator import SolveOptions, solve
-    from solver.report import result_to_dict
+    from solver.io.campaign import FORMAT, parse_campaign_json
+    from solver.io.result import result_to_dict
 
     entries = spec["datasets"]
     if not entries:

@@ -37,7 +37,7 @@ from numpy.lib.format import descr_to_dtype, dtype_to_descr
 
 from drivers.frames import SAMPLE_DTYPE
 from solver.campaign import SAMPLE_KINDS, Dataset
-from solver.campaign_io import fsync_dir
+from solver.io.files import fsync_dir
 
 MAGIC = b"BENCHSMP"
 FORMAT = "benchd-samples/1"
@@ -275,8 +275,8 @@ def to_dataset(sf: SampleFile, name: str, plate: str) -> Dataset:
 
 
 def to_csv_bytes(sf: SampleFile, name: str = "dataset", plate: str = "") -> bytes:
-    """The campaign CSV (``t,gx,gy,gz,ax,ay,az``) of the file, as solver.campaign_io writes."""
-    from solver.campaign_io import dataset_csv_bytes
+    """The campaign CSV (``t,gx,gy,gz,ax,ay,az``) of the file, as solver.io.campaign writes."""
+    from solver.io.campaign import dataset_csv_bytes
 
     return dataset_csv_bytes(to_dataset(sf, name, plate))
 

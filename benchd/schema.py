@@ -3,7 +3,7 @@
 Times are unix seconds (float, host clock) in ``*_at`` columns and device seconds in
 ``*_device_t`` columns.  Structured values (site, plates, noise model, calibration, counts,
 quality figures, options, results) are JSON columns: the campaign.json field names of
-:mod:`solver.campaign_io` are kept as they are, so export is a straight copy.
+:mod:`solver.io.campaign` are kept as they are, so export is a straight copy.
 
 Tables
 ------

@@ -183,7 +183,7 @@ class Storage:
     @staticmethod
     def _validate_spec(spec: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any], str]:
         """The campaign.json document without ``datasets``, checked by the solver's parser."""
-        from solver.campaign_io import FORMAT, CampaignError, parse_campaign_json
+        from solver.io.campaign import FORMAT, CampaignError, parse_campaign_json
 
         if not isinstance(spec, Mapping):
             raise InvalidInput("campaign: expected a JSON object")

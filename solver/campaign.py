@@ -1,7 +1,7 @@
 """In-memory campaign: site, plates, noise model, initial calibration and datasets.
 
 These are the solver's inputs.  Reading and writing the campaign *directory* (the
-``benchd-campaign/1`` contract) lives in :mod:`solver.campaign_io`; this module has no I/O.
+``benchd-campaign/1`` contract) lives in :mod:`solver.io.campaign`; this module has no I/O.
 
 Sample timing (both kinds uniformly spaced by h = 1/rate_hz, t = 0 at the dataset start):
 ``rate``: row j (0-based) is the sample at t = j*h, so N rows span (N-1)*h seconds.

@@ -11,14 +11,14 @@ import numpy as np
 import pytest
 
 from solver.campaign import TABLE1_NOISE, Campaign, Dataset, Plate
-from solver.campaign_io import (
+from solver.earth import Site
+from solver.io.campaign import (
     FORMAT,
     CampaignError,
     read_campaign,
-    write_bytes_atomic,
     write_campaign,
 )
-from solver.earth import Site
+from solver.io.files import write_bytes_atomic
 from solver.model import Calibration
 
 RATE = 100.0

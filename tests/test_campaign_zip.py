@@ -23,7 +23,7 @@ from benchd.campaign_zip import (
 from benchd.protocol import Action, DatasetProtocol, Stillness
 from benchd.samplefile import SampleWriter, records_from_dataset
 from benchd.storage import Storage
-from solver.campaign_io import campaign_to_dict, read_campaign, write_campaign
+from solver.io.campaign import campaign_to_dict, read_campaign, write_campaign
 from solver.simulator import simulate_campaign
 
 

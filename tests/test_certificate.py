@@ -8,8 +8,8 @@ from datetime import UTC, datetime
 import numpy as np
 
 from benchd.certificate import cal_vector, certificate_id, parameter_rows, render_certificate
+from solver.io.result import vector_to_cal_dict
 from solver.model import PARAM_NAMES, Calibration
-from solver.report import vector_to_cal_dict
 from solver.simulator import default_truth
 
 

@@ -12,18 +12,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver.campaign_io import read_campaign
-from solver.cli_simulate import read_truth
-from solver.model import HUMAN_UNIT, PARAM_NAMES, Calibration
-from solver.report import (
+from solver.cli.simulate import read_truth
+from solver.io.campaign import read_campaign
+from solver.io.result import (
     RESULT_FORMAT,
-    format_table,
     human,
     read_result,
     result_to_dict,
-    truth_z,
     write_result,
 )
+from solver.io.tables import format_table, truth_z
+from solver.model import HUMAN_UNIT, PARAM_NAMES, Calibration
 
 BENCHD = Path(sys.executable).with_name("benchd")
 if not BENCHD.exists():  # pragma: no cover - a venv without the console script
@@ -114,7 +113,7 @@ def test_result_file_round_trip(simulated: Path, solved, tmp_path: Path) -> None
 def test_truth_as_initial_closes_before(tmp_path: Path, kind: str) -> None:
     """A campaign whose initial calibration is the truth: residuals before are within the
     closure bar (1e-3 arcsec, 1e-3 mm/s) on noise-free data."""
-    from solver.campaign_io import write_campaign
+    from solver.io.campaign import write_campaign
     from solver.simulator import simulate_campaign
 
     truth = simulate_campaign(seed=2, noise=None).truth
@@ -207,7 +206,7 @@ def test_result_to_dict_writes_null_for_non_finite(simulated: Path, solved) -> N
 
 
 def read_result_doc(doc: dict):
-    from solver.report import result_from_dict
+    from solver.io.result import result_from_dict
 
     return result_from_dict(doc)
 
@@ -263,7 +262,7 @@ def test_single_plate_warnings_reach_table_and_file(tmp_path: Path) -> None:
 def test_progress_lines_are_throttled() -> None:
     import io
 
-    from solver.cli_solve import ProgressLine
+    from solver.cli.solve import ProgressLine
 
     buf = io.StringIO()
     prog = ProgressLine(buf, interval=3600.0)

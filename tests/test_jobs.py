@@ -77,7 +77,7 @@ def _write_sealed(tmp_path, sim):
 
 
 def _campaign_fields(c):
-    from solver.campaign_io import campaign_to_dict
+    from solver.io.campaign import campaign_to_dict
 
     doc = campaign_to_dict(c, [ds.name for ds in c.datasets])
     doc.pop("datasets")

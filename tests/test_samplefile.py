@@ -24,7 +24,7 @@ from benchd.samplefile import (
 )
 from drivers.frames import SAMPLE_DTYPE, empty_samples
 from solver.campaign import Dataset
-from solver.campaign_io import read_dataset_csv
+from solver.io.campaign import read_dataset_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -57,7 +57,7 @@ def test_static_checks_see_gravity_and_earth_rate():
 
 
 def test_result_file_carries_the_validation_section():
-    from solver.report import result_to_dict
+    from solver.io.result import result_to_dict
 
     sc = simulate_campaign(plan="standard", seed=24, rate_hz=50.0, kind="rate")
     r = solve(sc.campaign)

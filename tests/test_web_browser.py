@@ -316,7 +316,7 @@ def test_live_plot_keeps_up(page: Page) -> None:
 
 
 def _campaign_zip(tmp: Path) -> bytes:
-    from solver.campaign_io import write_campaign
+    from solver.io.campaign import write_campaign
     from solver.simulator import simulate_campaign
 
     sim = simulate_campaign(plan="standard", seed=7, rate_hz=50.0)

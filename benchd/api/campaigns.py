@@ -13,7 +13,7 @@ from fastapi import APIRouter, HTTPException, Response, UploadFile, status
 from pydantic import BaseModel, ConfigDict, Field
 
 from benchd.deps import Actor, Id, StorageDep
-from solver.campaign_io import FORMAT
+from solver.io.campaign import FORMAT
 
 router = APIRouter(tags=["campaigns"])
 

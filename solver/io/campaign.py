@@ -31,6 +31,7 @@ import numpy as np
 
 from solver.campaign import SAMPLE_KINDS, Campaign, Dataset, NoiseModel, Plate
 from solver.earth import Site
+from solver.io.files import fsync_dir, fsync_write, json_bytes
 from solver.model import Calibration
 
 FORMAT = "benchd-campaign/1"
@@ -416,32 +417,11 @@ def _validate_for_writing(campaign: Campaign, files: list[str]) -> None:
                                 f"{MIN_DURATION_S:g} s is required")
 
 
-def _fsync_write(path: Path, data: bytes) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    with path.open("wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-
-
-def fsync_dir(path: Path) -> None:
-    """fsync a directory, so a rename or a new file in it survives a crash."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
 def dataset_csv_bytes(ds: Dataset) -> bytes:
     """CSV text of a dataset; repr() is the shortest string that round-trips a float64."""
     rows = np.column_stack([ds.times(), ds.gyro, ds.accel]).tolist()
     body = "\n".join(",".join(map(repr, r)) for r in rows)
     return (HEADER + "\n" + body + "\n").encode("ascii")
-
-
-def json_bytes(doc: Any) -> bytes:
-    return (json.dumps(doc, indent=1, allow_nan=False) + "\n").encode("utf-8")
 
 
 def _extra_bytes(content: Any) -> bytes:
@@ -487,10 +467,10 @@ def write_campaign(
     trash: Path | None = None
     try:
         for f, ds in zip(files, campaign.datasets, strict=True):
-            _fsync_write(tmp / f, dataset_csv_bytes(ds))
+            fsync_write(tmp / f, dataset_csv_bytes(ds))
         for name, data in extras.items():
-            _fsync_write(tmp / name, data)
-        _fsync_write(tmp / CAMPAIGN_FILE, json_bytes(campaign_to_dict(campaign, files)))
+            fsync_write(tmp / name, data)
+        fsync_write(tmp / CAMPAIGN_FILE, json_bytes(campaign_to_dict(campaign, files)))
         for d in {(tmp / f).parent for f in [*files, *extras]} | {tmp}:
             fsync_dir(d)
         os.chmod(tmp, 0o755)  # mkdtemp makes it 0700; a campaign is an ordinary directory
@@ -511,38 +491,3 @@ def write_campaign(
         if trash is not None:
             shutil.rmtree(trash, ignore_errors=True)
     return target
-
-
-def write_bytes_atomic(path: str | os.PathLike[str], data: bytes) -> Path:
-    """Write one file atomically: temp file beside it, fsync, rename."""
-    path = Path(path)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.tmp-", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp_name, 0o644)
-        os.replace(tmp_name, path)
-        fsync_dir(path.parent)
-    except BaseException:
-        try:
-            os.unlink(tmp_name)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
-
-
-# Result files live in solver.report (they need the estimator's types); re-exported here
-# lazily so ``from solver.campaign_io import write_result`` works without an import cycle.
-_RESULT_API = ("write_result", "read_result", "result_to_dict", "result_from_dict",
-               "RESULT_FORMAT", "StoredResult")
-
-
-def __getattr__(name: str) -> Any:
-    if name in _RESULT_API:
-        from solver import report
-
-        return getattr(report, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import TextIO
 
-from solver.campaign_io import CampaignError, campaign_digests, read_campaign
+from solver.io.campaign import CampaignError, campaign_digests, read_campaign
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -69,7 +69,8 @@ def _fail(msg: str) -> int:
 
 def run(args: argparse.Namespace) -> int:
     from solver.estimator import SolveOptions, solve
-    from solver.report import format_table, write_result
+    from solver.io.result import write_result
+    from solver.io.tables import format_table
 
     out = Path(args.out)
     if not out.parent.is_dir():

@@ -17,7 +17,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 from solver.campaign import TABLE1_NOISE
-from solver.campaign_io import CampaignError, load_json, parse_calibration, write_campaign
+from solver.io.campaign import CampaignError, load_json, parse_calibration, write_campaign
 from solver.model import Calibration
 
 TRUTH_FILE = "truth.json"

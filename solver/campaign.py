@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -19,6 +20,9 @@ from solver.earth import Site
 from solver.model import Calibration
 from solver.rotation import plate_dcm
 from solver.units import ARCSEC, DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H
+
+if TYPE_CHECKING:
+    from solver.plans import Plan
 
 SAMPLE_KINDS = ("rate", "increment")
 
@@ -118,6 +122,7 @@ class Campaign:
     noise: NoiseModel
     initial_calibration: Calibration
     datasets: tuple[Dataset, ...] = field(default_factory=tuple)
+    plan: Plan | None = None  # the plan the campaign follows (optional)
 
     def plate_of(self, ds: Dataset) -> Plate:
         try:

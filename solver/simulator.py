@@ -25,7 +25,7 @@ from solver.campaign import SAMPLE_KINDS, TABLE1_NOISE, Campaign, Dataset, Noise
 from solver.earth import Site
 from solver.model import Calibration
 from solver.motion import Rest, Rotate, Segment, Trajectory
-from solver.plans import PLATES, REST_S, DatasetPlan, get_plan, plan_plates
+from solver.plans import PLATES, REST_S, DatasetPlan, Plan, builtin_plan, get_plan, plan_plates
 from solver.rotation import exp_so3
 from solver.units import ARCSEC, DEG_PER_H, MM, PPM, UG
 
@@ -255,15 +255,18 @@ def simulate_dataset(
     bias_instability: BiasInstability | None = None,
     quantization: Quantization | None = None,
     motion_name: str = "",
+    rest_end_s: float | None = None,
 ) -> tuple[Dataset, DatasetInfo]:
-    """One dataset: rest ``rest_s``, ``motion``, rest ``rest_s``, starting on ``plate`` with a
-    plate repeatability error eps ~ N(0, plate_sigma^2 I) shared by start and end."""
+    """One dataset: rest ``rest_s``, ``motion``, rest ``rest_end_s`` (default ``rest_s``),
+    starting on ``plate`` with a plate repeatability error eps ~ N(0, plate_sigma^2 I) shared by
+    start and end."""
     check_kind_rate(kind, rate_hz)
     rng_plate, rng_sensor = rng.spawn(2)
     sigma_p = 0.0 if noise is None else noise.plate_sigma
     eps = rng_plate.standard_normal(3) * sigma_p
     C0 = exp_so3(eps) @ plate.C_nb
-    traj = Trajectory(C0, (Rest(rest_s), *motion, Rest(rest_s)))
+    traj = Trajectory(C0, (Rest(rest_s), *motion, Rest(rest_s if rest_end_s is None else
+                                                          rest_end_s)))
     n = n_samples(traj.duration, kind, rate_hz)
     g_true, a_true = true_samples(traj, site, kind, rate_hz, n)
     errs = SensorErrors(truth, kind, rate_hz, noise, rng_sensor, bias_instability, quantization)
@@ -310,7 +313,7 @@ class SimulatedCampaign:
 
 
 def simulate_campaign(
-    plan: str = "standard",
+    plan: str | Plan = "standard",
     seed: int = 0,
     rate_hz: float = 100.0,
     kind: str = "rate",
@@ -320,19 +323,22 @@ def simulate_campaign(
     site: Site | None = None,
     imu_serial: str = "SIM-0001",
     imu_model: str = "benchd-sim FOG/Q-Flex",
-    rest_s: float = REST_S,
+    rest_s: float | None = None,
     bias_instability: BiasInstability | None = None,
     quantization: Quantization | None = None,
     declared_noise: NoiseModel | None = None,
 ) -> SimulatedCampaign:
-    """A whole simulated campaign, deterministic for ``seed``.
+    """A whole simulated campaign of ``plan`` (a :class:`Plan` or a built-in plan's name),
+    deterministic for ``seed``.  Each dataset rests as its plan says unless ``rest_s`` is
+    given (then both rests of every dataset).
 
     ``noise=None`` gives noise-free data (and no plate error).  The campaign's declared noise
     model (what the estimator weights with) is ``declared_noise``, else ``noise``, else Table 1
     so that default weights stay finite on noise-free data.
     """
     check_kind_rate(kind, rate_hz)
-    datasets_plan = get_plan(plan)
+    plan_obj = plan if isinstance(plan, Plan) else builtin_plan(plan)
+    datasets_plan = get_plan(plan_obj)
     site = DEFAULT_SITE if site is None else site
     ss = np.random.SeedSequence(int(seed))
     ss_truth, *ss_ds = ss.spawn(1 + len(datasets_plan))
@@ -342,7 +348,9 @@ def simulate_campaign(
     for i, (dp, s) in enumerate(zip(datasets_plan, ss_ds, strict=True)):
         ds, info = simulate_dataset(
             f"ds{i + 1:02d}.csv", dp.plate, dp.motion, site, truth, kind, rate_hz, noise,
-            np.random.default_rng(s), rest_s, bias_instability, quantization, dp.name,
+            np.random.default_rng(s), dp.rest_start_s if rest_s is None else rest_s,
+            bias_instability, quantization, dp.name,
+            rest_end_s=dp.rest_end_s if rest_s is None else rest_s,
         )
         datasets.append(ds)
         infos.append(info)
@@ -350,11 +358,13 @@ def simulate_campaign(
         declared_noise = noise if noise is not None else TABLE1_NOISE
     camp = Campaign(
         imu_serial=imu_serial, imu_model=imu_model, site=site, sample_kind=kind,
-        sample_rate_hz=float(rate_hz), plates=plan_plates(datasets_plan), noise=declared_noise,
+        sample_rate_hz=float(rate_hz), plates={**plan_plates(datasets_plan), **plan_obj.plates},
+        noise=declared_noise,
         initial_calibration=Calibration.nominal() if initial is None else initial,
-        datasets=tuple(datasets),
+        datasets=tuple(datasets), plan=plan_obj,
     )
-    return SimulatedCampaign(camp, truth, tuple(infos), plan)
+    return SimulatedCampaign(camp, truth, tuple(infos), plan if isinstance(plan, str)
+                             else plan.name)
 
 
 # --- streaming device -----------------------------------------------------------------------
@@ -380,7 +390,7 @@ class SimulatedImu:
         rate_hz: float = 1000.0,
         noise: NoiseModel | None = TABLE1_NOISE,
         seed: int = 0,
-        plan: str = "standard",
+        plan: str | Plan = "standard",
         bias_instability: BiasInstability | None = None,
         quantization: Quantization | None = None,
     ) -> None:

@@ -1,7 +1,10 @@
 """`benchd simulate`: write a simulated campaign directory plus ``truth.json``.
 
     benchd simulate --out DIR [--seed N] [--rate HZ] [--kind rate|increment]
-                    [--plan standard] [--noise table1|none] [--truth FILE] [--overwrite]
+                    [--plan NAME|FILE] [--noise table1|none] [--truth FILE] [--overwrite]
+
+``--plan`` takes a built-in plan's name (``benchd plan list``) or a ``benchd-plan/1`` file;
+the campaign written carries the plan in campaign.json's ``plan`` field.
 
 ``truth.json`` is the simulator's true calibration as a bare CAL object, so it can be fed
 back with ``--truth``.  ``--truth`` also accepts a result file (its ``calibration``).
@@ -40,7 +43,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="sample rate in Hz (default 100)")
     p.add_argument("--kind", choices=("rate", "increment"), default="rate",
                    help="sample kind (default rate)")
-    p.add_argument("--plan", default="standard", help="dataset plan (default standard)")
+    p.add_argument("--plan", default="standard", metavar="NAME|FILE",
+                   help="built-in plan name or benchd-plan/1 file (default standard)")
     p.add_argument("--noise", choices=tuple(NOISE_CHOICES), default="table1",
                    help="sensor noise: paper Table 1 with a 1 arcsec plate, or none")
     p.add_argument("--truth", metavar="FILE", help="true calibration (CAL JSON) to simulate")
@@ -53,16 +57,18 @@ def _fail(msg: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
+    from solver.io.plan import resolve_plan
     from solver.simulator import simulate_campaign  # heavy import only when running
 
     out = Path(args.out)
     try:
+        plan = resolve_plan(args.plan)
         truth = read_truth(args.truth) if args.truth else None
         if out.exists() and (not out.is_dir() or any(out.iterdir())) and not args.overwrite:
             raise CampaignError(f"{out}: exists and is not an empty directory "
                                 "(use --overwrite to replace it)")
         t0 = time.perf_counter()
-        sim = simulate_campaign(plan=args.plan, seed=args.seed, rate_hz=args.rate,
+        sim = simulate_campaign(plan=plan, seed=args.seed, rate_hz=args.rate,
                                 kind=args.kind, noise=NOISE_CHOICES[args.noise], truth=truth)
         t1 = time.perf_counter()
         write_campaign(out, sim.campaign, extra_files={TRUTH_FILE: sim.truth.to_dict()},
@@ -73,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     seconds = sum(ds.duration for ds in camp.datasets)
     print(f"wrote {out}: {len(camp.datasets)} datasets ({seconds:.0f} s of {camp.sample_kind} "
           f"samples at {camp.sample_rate_hz:g} Hz) over plates {sorted(camp.plates)}, "
-          f"plan {args.plan}, seed {args.seed}, noise {args.noise}; truth in {TRUTH_FILE} "
+          f"plan {plan.name}, seed {args.seed}, noise {args.noise}; truth in {TRUTH_FILE} "
           f"[simulated {t1 - t0:.1f} s, written {time.perf_counter() - t1:.1f} s]",
           file=sys.stderr)
     return 0

@@ -195,12 +195,35 @@ def parse_campaign_json(doc: Any, where: str = CAMPAIGN_FILE) -> tuple[dict[str,
                                 f"{sorted(plates)}")
         datasets.append((file, plate))
     header = dict(
+        plan=parse_campaign_plan(doc["plan"], plates, f"{where}.plan") if "plan" in doc else None,
         imu_serial=_string(imu, "serial", f"{where}.imu"),
         imu_model=_string(imu, "model", f"{where}.imu"),
         site=site, sample_kind=kind, sample_rate_hz=rate, plates=plates, noise=noise,
         initial_calibration=initial,
     )
     return header, datasets
+
+
+def parse_campaign_plan(doc: Any, plates: Mapping[str, Plate], where: str):
+    """The optional ``plan`` field: a ``benchd-plan/1`` document whose plates are campaign
+    plates with the same poses."""
+    from solver.io.plan import parse_plan
+
+    try:
+        plan = parse_plan(doc, where)
+    except ValueError as err:
+        raise CampaignError(str(err)) from None
+    for name, p in plan.plates.items():
+        c = plates.get(name)
+        if c is None:
+            raise CampaignError(f"{where}.plates.{name}: the plan's plate is not a campaign "
+                                f"plate; campaign plates are {sorted(plates)}")
+        if (c.roll_deg, c.pitch_deg, c.yaw_deg) != (p.roll_deg, p.pitch_deg, p.yaw_deg):
+            raise CampaignError(f"{where}.plates.{name}: the plan's pose (roll {p.roll_deg:g}, "
+                                f"pitch {p.pitch_deg:g}, yaw {p.yaw_deg:g} deg) differs from the "
+                                f"campaign's (roll {c.roll_deg:g}, pitch {c.pitch_deg:g}, yaw "
+                                f"{c.yaw_deg:g} deg)")
+    return plan
 
 
 # --- CSV datasets -------------------------------------------------------------------------
@@ -371,7 +394,16 @@ def campaign_to_dict(campaign: Campaign, files: list[str]) -> dict[str, Any]:
         "initial_calibration": campaign.initial_calibration.to_dict(),
         "datasets": [{"file": f, "plate": ds.plate}
                      for f, ds in zip(files, campaign.datasets, strict=True)],
+        **_plan_field(campaign),
     }
+
+
+def _plan_field(campaign: Campaign) -> dict[str, Any]:
+    if campaign.plan is None:
+        return {}
+    from solver.io.plan import plan_to_dict
+
+    return {"plan": plan_to_dict(campaign.plan)}
 
 
 def dataset_file_names(campaign: Campaign) -> list[str]:

@@ -1,0 +1,566 @@
+"""Predicted precision of a plan, and a plan designed to a specification (no data needed).
+
+The estimator's 1 sigma is fixed before any data exist: each dataset's end errors are linear
+in the 30 corrections (sensitivity J, 6x30) with a noise covariance S (6x6) that depends
+only on the dataset's trajectory and the campaign's noise model (:mod:`solver.sensitivity`).
+So the information of a plan is the sum over its datasets of J^T S^-1 J, and its inverse is
+the covariance the estimator will report.  Both come from the public
+:func:`solver.sensitivity.linearize` on the noise-free trajectory (simulated at
+``rate_hz``: for white noise the result does not depend on the rate to ~1e-6), and the
+observability rule is the estimator's (:func:`solver.observability.analyse`).
+
+The designer draws candidate datasets from a library (plate poses x motions x start-rest
+lengths; the end rest is the protocol's short seal) and chooses, greedily by the drop of a
+soft maximum of log(sigma/spec) per second of bench time, then prunes and exchanges
+datasets for shorter ones while the specification holds.  Within a time budget that cannot
+reach the specification it minimizes the worst sigma/spec ratio instead and says what
+would reach it (more time, another pose, a faster motion).
+
+Everything is a pure function of plans, poses, noise and spec; :mod:`solver.cli.plan` does
+the files and the printing.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from solver.campaign import NoiseModel, Plate
+from solver.earth import Site
+from solver.model import HUMAN_LABEL, HUMAN_UNIT, N_PARAMS, PARAM_NAMES, Calibration
+from solver.observability import analyse
+from solver.plans import (
+    REST_S,
+    CompoundStep,
+    DatasetPlan,
+    FlipStep,
+    HoldStep,
+    Plan,
+    PlanDataset,
+    SeaStep,
+    Step,
+    TurnsStep,
+)
+from solver.sensitivity import linearize
+from solver.simulator import DEFAULT_SITE, simulate_dataset
+from solver.strapdown import navigate, prepare
+
+Progress = Callable[[float, str], None]
+LIBRARY_RATE_HZ = 10.0
+START_RESTS_S = (8.0, 30.0, 60.0, 120.0, 300.0)
+END_REST_S = REST_S
+UNDETERMINED = 1e-6  # null-space weight above which a parameter is not determined
+
+# Groups a spec key may name besides a parameter name or a dotted prefix of one.
+_GROUP_KEYS = {"scale", "misalignment", "bias", "quadratic", "lever_arm"}
+
+
+# --- specification -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Spec:
+    """Per-parameter 1-sigma limits in human units (NaN: not specified)."""
+
+    limits: np.ndarray  # (30,)
+    source: Mapping[str, float] = field(default_factory=dict)
+
+    @property
+    def specified(self) -> np.ndarray:
+        return np.isfinite(self.limits)
+
+
+def _key_matches(key: str, name: str) -> bool:
+    """``gyro.bias.x`` (a name), ``gyro.bias`` / ``gyro`` (prefixes), ``misalignment`` or
+    ``bias.x`` (the name without its triad)."""
+    parts, kp = name.split("."), key.split(".")
+    return parts[: len(kp)] == kp or parts[1 : 1 + len(kp)] == kp
+
+
+def parse_spec(doc: object, where: str = "spec") -> Spec:
+    """A spec object: keys are parameter names (``gyro.bias.x``) or groups (``gyro.bias``,
+    ``accel.scale``, ``misalignment``, ``gyro``...), values 1-sigma limits in the parameter
+    table's human units.  A more specific key overrides a more general one."""
+    if not isinstance(doc, Mapping) or not doc:
+        raise ValueError(f"{where}: expected a non-empty object of parameter names or groups "
+                         'to 1-sigma limits, e.g. {"gyro.bias": 0.01, "misalignment": 2}')
+    limits = np.full(N_PARAMS, np.nan)
+    depth = np.full(N_PARAMS, -1)
+    src: dict[str, float] = {}
+    for key, value in doc.items():
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
+                math.isfinite(value) and value > 0):
+            raise ValueError(f"{where}.{key}: expected a 1-sigma limit > 0 in human units, "
+                             f"got {value!r}")
+        hits = [i for i, n in enumerate(PARAM_NAMES) if isinstance(key, str)
+                and _key_matches(key, n)]
+        if not hits:
+            raise ValueError(
+                f"{where}.{key}: not a parameter name or group; use a name such as "
+                f"'gyro.bias.x', a group such as 'gyro.bias', 'accel.scale', 'gyro', or one of "
+                f"{sorted(_GROUP_KEYS)}")
+        d = key.count(".") + (0 if key.split(".")[0] in ("gyro", "accel") else 0.5)
+        for i in hits:
+            if d > depth[i]:
+                limits[i], depth[i] = float(value), d
+        src[key] = float(value)
+    return Spec(limits, src)
+
+
+# --- the analytic error model of one dataset -----------------------------------------------
+def whitened_sensitivity(
+    dp: DatasetPlan, site: Site, noise: NoiseModel, rate_hz: float = LIBRARY_RATE_HZ,
+    cal: Calibration | None = None,
+) -> np.ndarray:
+    """(6, 30) sensitivity of one dataset whitened by its noise covariance, columns in human
+    units: its information is ``A.T @ A``."""
+    cal = Calibration.nominal() if cal is None else cal
+    ds, _ = simulate_dataset(dp.name, dp.plate, dp.motion, site, cal, "rate", rate_hz, None,
+                             np.random.default_rng(0), dp.rest_start_s, rest_end_s=dp.rest_end_s)
+    p = prepare(ds, site)
+    nav = navigate(ds, cal, dp.plate.C_nb, site, prepared=p)
+    lin = linearize(p, cal, nav, noise)
+    L = np.linalg.cholesky(lin.covariance)
+    return np.linalg.solve(L, lin.jacobian) * HUMAN_UNIT
+
+
+@dataclass(frozen=True)
+class Prediction:
+    """Predicted 1 sigma of a plan (what the estimator will report for its data)."""
+
+    bench_time_s: float
+    sigma: np.ndarray  # (30,) SI; inf where the plan does not determine the parameter
+    ratio: np.ndarray  # (30,) sigma / spec; NaN where no limit
+    meets_spec: bool | None
+    worst: tuple[str, float] | None  # (parameter, ratio) of the largest ratio
+    warnings: tuple[str, ...]  # observability messages, datasets not predicted
+    n_datasets: int
+
+    @property
+    def sigma_human(self) -> np.ndarray:
+        return self.sigma / HUMAN_UNIT
+
+
+def _sigma_from_rows(A: np.ndarray, plates: Sequence[Plate]) -> tuple[np.ndarray, tuple[str, ...]]:
+    """Per-parameter 1 sigma (human units, inf if not determined) and observability words."""
+    if A.shape[0] == 0:
+        return np.full(N_PARAMS, np.inf), ("no predictable datasets",)
+    obs, _, _, _ = analyse(A, list(plates))
+    _, _, Vt = np.linalg.svd(A, full_matrices=True)
+    null = Vt[obs.rank:]
+    sig = np.array(obs.sigma_human, dtype=float)
+    if null.size:
+        sig[np.sum(null**2, axis=0) > UNDETERMINED] = np.inf
+    return sig, obs.messages
+
+
+def _assess(sig_h: np.ndarray, spec: Spec | None) -> tuple[np.ndarray, bool | None,
+                                                            tuple[str, float] | None]:
+    if spec is None:
+        return np.full(N_PARAMS, np.nan), None, None
+    ratio = np.where(spec.specified, sig_h / np.where(spec.specified, spec.limits, 1.0), np.nan)
+    k = int(np.nanargmax(ratio))
+    return ratio, bool(np.nanmax(ratio) <= 1.0), (PARAM_NAMES[k], float(ratio[k]))
+
+
+def _prediction(rows: list[np.ndarray], plates, spec, time_s, n, extra=()) -> Prediction:
+    A = np.vstack(rows) if rows else np.zeros((0, N_PARAMS))
+    sig_h, msgs = _sigma_from_rows(A, plates)
+    ratio, meets, worst = _assess(sig_h, spec)
+    return Prediction(float(time_s), sig_h * HUMAN_UNIT, ratio, meets, worst,
+                      tuple(extra) + tuple(msgs), n)
+
+
+def predict(
+    plan: Plan, site: Site = DEFAULT_SITE, noise: NoiseModel | None = None,
+    spec: Spec | None = None, rate_hz: float = LIBRARY_RATE_HZ, progress: Progress | None = None,
+) -> Prediction:
+    """The 1 sigma the estimator will report for a campaign recorded to ``plan``.  Datasets
+    with a motion done by hand cannot be predicted: they are left out (said in warnings), so
+    the prediction is conservative."""
+    from solver.campaign import TABLE1_NOISE
+
+    noise = TABLE1_NOISE if noise is None else noise
+    rows, skipped = [], []
+    for i, d in enumerate(plan.datasets):
+        if not d.simulatable:
+            skipped.append(f"datasets[{i}] ({d.name}): motion done by hand, left out of the "
+                           "prediction")
+            continue
+        dp = DatasetPlan(d.name, plan.plate_of(d), d.motion_segments(), d.rest_start_s,
+                         d.rest_end_s)
+        rows.append(whitened_sensitivity(dp, site, noise, rate_hz))
+        if progress is not None:
+            progress((i + 1) / len(plan.datasets), f"dataset {i + 1}/{len(plan.datasets)}")
+    plates = [plan.plate_of(d) for d in plan.datasets]
+    return _prediction(rows, plates, spec, plan.bench_time_s, len(plan.datasets), skipped)
+
+
+# --- the candidate library -----------------------------------------------------------------
+def _free_axes(plate: Plate, limit: float = 0.9) -> list[str]:
+    """Body axes not (nearly) vertical on this plate: flipping about them moves gravity."""
+    down_b = plate.C_nb.T @ np.array([0.0, 0.0, 1.0])
+    return [a for i, a in enumerate("xyz") if abs(down_b[i]) < limit]
+
+
+def library_motions(plate: Plate, fast_turns: float = 3.0) -> list[tuple[str, tuple[Step, ...]]]:
+    """Candidate motions from one plate: the standard plan's kinds (slow and fast turns each
+    way, flip-and-holds with a short and a long hold, compounds, a sea motion); every motion
+    stays <= 50 s, within the protocol's 60 s with time to re-lock."""
+    out: list[tuple[str, tuple[Step, ...]]] = []
+    for a in "xyz":
+        out.append((f"turns-{a}", (TurnsStep(a, 1, 18.0), HoldStep(4.0), TurnsStep(f"-{a}", 1,
+                                                                                18.0))))
+    for a in "xyz":
+        n = fast_turns
+        tag = "fast" if n == 3.0 else f"fast{n:g}"
+        out.append((f"{tag}-{a}", (TurnsStep(a, n, 16.0), HoldStep(8.0),
+                                   TurnsStep(f"-{a}", n, 16.0))))
+    free = _free_axes(plate)
+    for a in free:
+        out.append((f"flip-{a}", (FlipStep(a, 8.0, 24.0),)))
+        out.append((f"flip-{a}-long", (FlipStep(a, 8.0, 34.0),)))
+    for i, a1 in enumerate(free):
+        for a2 in free[i + 1:]:
+            out.append((f"compound-{a1}{a2}", (CompoundStep((a1, a2), 6.0, 16.0),)))
+    out.append(("sea", (SeaStep(40.0, scale=3.0),)))
+    return out
+
+
+@dataclass(frozen=True)
+class Candidate:
+    dataset: PlanDataset
+    rows: np.ndarray  # (6, 30) whitened, human units
+    time_s: float
+
+
+def build_library(
+    plates: Mapping[str, Plate], site: Site, noise: NoiseModel,
+    rests: Sequence[float] = START_RESTS_S, rate_hz: float = LIBRARY_RATE_HZ,
+    fast_turns: float = 3.0, progress: Progress | None = None,
+) -> list[Candidate]:
+    """Candidate datasets: every plate x motion x start rest.  The sensitivity of a dataset
+    with a longer start rest is computed anew (the rest changes every later attitude error's
+    coupling to Earth rate and gravity)."""
+    specs = [(p, m, steps, r) for p in plates.values() for m, steps in
+             library_motions(p, fast_turns) for r in rests]
+    out = []
+    for k, (p, m, steps, r) in enumerate(specs):
+        d = PlanDataset(f"{p.name}/{m}" + ("" if r == REST_S else f"-rest{r:g}"), p.name, steps,
+                        rest_start_s=r, rest_end_s=END_REST_S)
+        dp = DatasetPlan(d.name, p, d.motion_segments(), r, END_REST_S)
+        out.append(Candidate(d, whitened_sensitivity(dp, site, noise, rate_hz), d.duration_s))
+        if progress is not None:
+            progress((k + 1) / len(specs), f"candidate datasets {k + 1}/{len(specs)}")
+    return out
+
+
+# --- the designer --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Design:
+    plan: Plan
+    prediction: Prediction
+    met: bool  # the spec is met within the budget
+    needed_s: float | None  # bench time the spec needs with these poses (None: out of reach)
+    advice: tuple[str, ...]  # what would reach an unreached spec, in words
+
+
+class _Greedy:
+    """Information bookkeeping for greedy choice among candidates (human-unit scaling)."""
+
+    PRIOR_SIGMA = 1e5  # weak prior (human units): every design has a finite covariance
+
+    def __init__(self, cands: list[Candidate], limits: np.ndarray, q: float = 4.0) -> None:
+        self.c = cands
+        self.Q = q  # soft-maximum sharpness over log ratios
+        self.R = np.stack([c.rows for c in cands])  # (C, 6, 30)
+        self.T = np.array([c.time_s for c in cands])
+        self.M = np.stack([c.rows.T @ c.rows for c in cands])  # (C, 30, 30)
+        self.sel = np.flatnonzero(np.isfinite(limits))
+        self.lim2 = limits[self.sel] ** 2
+        self.prior = np.eye(N_PARAMS) / self.PRIOR_SIGMA**2
+
+    def info(self, counts: np.ndarray) -> np.ndarray:
+        return np.tensordot(counts, self.M, axes=1) + self.prior
+
+    def ratios2(self, infos: np.ndarray) -> np.ndarray:
+        """(sigma/limit)^2 of the specified parameters for one or a batch of informations."""
+        P = np.linalg.inv(infos)
+        return np.diagonal(P, axis1=-2, axis2=-1)[..., self.sel] / self.lim2
+
+    def worst(self, counts: np.ndarray) -> float:
+        return float(np.sqrt(self.ratios2(self.info(counts)).max()))
+
+    def score(self, r2: np.ndarray) -> np.ndarray:
+        """Soft maximum of log(ratio^2) over the specified parameters (last axis)."""
+        x = self.Q * np.log(np.maximum(r2, 1.0))
+        m = x.max(axis=-1, keepdims=True)
+        return (m[..., 0] + np.log(np.exp(x - m).sum(axis=-1))) / self.Q
+
+    def ratios2_adding(self, P: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        """(sigma/limit)^2 after adding each candidate ``idx`` to the design whose covariance
+        is P: rank-6 (Woodbury) updates, no 30x30 inverse per candidate."""
+        R = self.R[idx]
+        G = R @ P  # (n, 6, 30)
+        S = np.eye(6) + G @ R.transpose(0, 2, 1)
+        X = np.linalg.solve(np.linalg.cholesky(S), G[:, :, self.sel])  # (n, 6, k)
+        return (np.diag(P)[self.sel][None, :] - np.sum(X**2, axis=1)) / self.lim2
+
+    def gains(self, info: np.ndarray, allowed: np.ndarray) -> np.ndarray:
+        """Score drop per second for adding each candidate."""
+        P = np.linalg.inv(info)
+        r2 = self.ratios2_adding(P, np.arange(len(self.c)))
+        base = self.score(np.diag(P)[self.sel] / self.lim2)
+        g = (base - self.score(r2)) / self.T
+        return np.where(allowed, g, -np.inf)
+
+
+def _greedy(g: _Greedy, counts: np.ndarray, budget_s: float, cap: int = 400) -> np.ndarray:
+    """Add candidates until the spec holds, the budget is spent or nothing helps."""
+    counts = counts.copy()
+    for _ in range(cap):
+        info = g.info(counts)
+        if g.ratios2(info).max() <= 1.0:
+            break
+        left = budget_s - float(counts @ g.T)
+        gains = g.gains(info, g.T <= left + 1e-9)
+        k = int(np.argmax(gains))
+        if not np.isfinite(gains[k]) or gains[k] <= 1e-12:
+            break
+        counts[k] += 1
+    return counts
+
+
+def _prune_and_exchange(g: _Greedy, counts: np.ndarray, rounds: int = 6) -> np.ndarray:
+    """Shorten a design that meets the spec: drop the longest dataset it can spare, or swap
+    one for the shortest candidate that keeps every specified sigma within its limit."""
+    counts = counts.copy()
+    for _ in range(rounds * max(1, int(counts.sum()))):
+        info = g.info(counts)
+        chosen = np.flatnonzero(counts)
+        # Drop one: all removals at once, the longest that keeps the spec.
+        drop = info[None] - g.M[chosen]
+        ok = g.ratios2(drop).max(axis=1) <= 1.0
+        if ok.any():
+            k = chosen[ok][np.argmax(g.T[chosen[ok]])]
+            counts[k] -= 1
+            continue
+        # Swap one for a shorter one: the largest time saving that keeps the spec.
+        best = (0.0, -1, -1)
+        for k in chosen:
+            shorter = np.flatnonzero(g.T < g.T[k] - 1e-9)
+            if shorter.size == 0:
+                continue
+            Pk = np.linalg.inv(info - g.M[k])
+            ok = g.ratios2_adding(Pk, shorter).max(axis=1) <= 1.0
+            if ok.any():
+                j = shorter[ok][np.argmin(g.T[shorter[ok]])]
+                saving = g.T[k] - g.T[j]
+                if saving > best[0]:
+                    best = (saving, int(k), int(j))
+        if best[1] < 0:
+            break
+        counts[best[1]] -= 1
+        counts[best[2]] += 1
+    return counts
+
+
+def _minimax_exchange(g: _Greedy, counts: np.ndarray, budget_s: float, rounds: int = 40
+                      ) -> np.ndarray:
+    """Within the budget, swap datasets while the worst sigma/spec ratio drops."""
+    counts = counts.copy()
+    best = g.worst(counts)
+    for _ in range(rounds):
+        info = g.info(counts)
+        move = (best, -1, -1)
+        for k in np.flatnonzero(counts):
+            left = budget_s - float(counts @ g.T) + g.T[k]
+            fit = np.flatnonzero(g.T <= left + 1e-9)
+            Pk = np.linalg.inv(info - g.M[k])
+            w = np.sqrt(g.ratios2_adding(Pk, fit).max(axis=1))
+            j = int(np.argmin(w))
+            if w[j] < move[0] - 1e-9:
+                move = (float(w[j]), int(k), int(fit[j]))
+        if move[1] < 0:
+            break
+        best = move[0]
+        counts[move[1]] -= 1
+        counts[move[2]] += 1
+    return counts
+
+
+def _plan_from_counts(g: _Greedy, counts: np.ndarray, plates: Mapping[str, Plate],
+                      name: str, description: str) -> Plan:
+    order = list(plates)
+    chosen = [(order.index(g.c[k].dataset.plate), k) for k in np.flatnonzero(counts)]
+    datasets: list[PlanDataset] = []
+    for _, k in sorted(chosen):
+        d = g.c[k].dataset
+        for rep in range(int(counts[k])):
+            nm = d.name if rep == 0 else f"{d.name}#{rep + 1}"
+            datasets.append(PlanDataset(nm, d.plate, d.steps, d.rest_start_s, d.rest_end_s))
+    used = {d.plate for d in datasets}
+    return Plan(name, description, {n: p for n, p in plates.items() if n in used},
+                tuple(datasets))
+
+
+# Poses suggested when the given ones cannot reach a spec: the standard three, and one whose
+# vertical lies along the body diagonal (not parallel to any of them).
+EXTRA_POSES: dict[str, Plate] = {
+    "level": Plate("level", 0.0, 0.0, 0.0),
+    "side": Plate("side", 90.0, 0.0, 0.0),
+    "nose": Plate("nose", 0.0, 90.0, 0.0),
+    "diagonal": Plate("diagonal", 45.0, -35.26438968, 0.0),
+}
+
+
+def _new_poses(plates: Mapping[str, Plate]) -> list[Plate]:
+    """Poses to add: standard ones until the verticals span 3 directions, else the diagonal."""
+    ups = [p.C_nb[2, :] for p in plates.values()]
+    out: list[Plate] = []
+    for p in EXTRA_POSES.values():
+        if np.linalg.matrix_rank(np.array(ups), tol=0.3) >= 3:
+            break
+        if p.name not in plates and all(abs(float(p.C_nb[2, :] @ u)) < 0.95 for u in ups):
+            out.append(p)
+            ups.append(p.C_nb[2, :])
+    if not out and "diagonal" not in plates:
+        out.append(EXTRA_POSES["diagonal"])
+    return out
+
+
+SHARPNESS = (1.0, 2.0, 4.0, 8.0)  # greedy restarts: the soft maximum's sharpness
+
+
+def design(
+    plates: Mapping[str, Plate], spec: Spec, budget_s: float | None = None,
+    site: Site = DEFAULT_SITE, noise: NoiseModel | None = None,
+    rate_hz: float = LIBRARY_RATE_HZ, name: str = "designed", max_time_s: float = 8 * 3600.0,
+    progress: Progress | None = None, advise: bool = True,
+    library: Sequence[Candidate] | None = None, sharpness: Sequence[float] = SHARPNESS,
+    rests: Sequence[float] = START_RESTS_S,
+) -> Design:
+    """The shortest plan from ``plates`` whose predicted 1 sigma meets ``spec``; if that takes
+    more than ``budget_s``, the plan within the budget with the smallest worst sigma/spec
+    ratio, and advice on what would reach the spec.  ``library`` reuses candidates built by
+    :func:`build_library` for these plates."""
+    from solver.campaign import TABLE1_NOISE
+
+    noise = TABLE1_NOISE if noise is None else noise
+    if not spec.specified.any():
+        raise ValueError("spec: no parameter has a limit")
+    if budget_s is not None and not budget_s > 0:
+        raise ValueError(f"budget must be > 0 s, got {budget_s!r}")
+
+    def sub(p0: float, p1: float) -> Progress | None:
+        if progress is None:
+            return None
+        return lambda f, m: progress(p0 + (p1 - p0) * f, m)
+
+    cands = list(library) if library is not None else build_library(
+        plates, site, noise, rests, rate_hz=rate_hz, progress=sub(0.0, 0.6))
+    zero = np.zeros(len(cands))
+    if progress is not None:
+        progress(0.6, "choosing datasets")
+    # Shortest design meeting the spec, over a few greedy restarts.
+    full, g = None, _Greedy(cands, spec.limits)
+    for q in sharpness:
+        gq = _Greedy(cands, spec.limits, q)
+        c = _prune_and_exchange(gq, _greedy(gq, zero, max_time_s))
+        if gq.worst(c) <= 1.0 and (full is None or c @ g.T < full @ g.T):
+            full = c
+    needed = None if full is None else float(full @ g.T)
+    if full is not None and (budget_s is None or needed <= budget_s):
+        counts, met = full, True
+    else:
+        limit = max_time_s if budget_s is None else budget_s
+        counts, best = zero, np.inf
+        for q in sharpness:
+            gq = _Greedy(cands, spec.limits, q)
+            c = _minimax_exchange(gq, _greedy(gq, zero, limit), limit)
+            if gq.worst(c) < best:
+                counts, best = c, gq.worst(c)
+        met = best <= 1.0
+    if progress is not None:
+        progress(0.8, "checking the designed plan")
+    desc = _description(spec, budget_s, met, float(counts @ g.T))
+    plan = _plan_from_counts(g, counts, plates, name, desc)
+    rows = [g.c[k].rows for k in np.flatnonzero(counts) for _ in range(int(counts[k]))]
+    pred = _prediction(rows, [plan.plate_of(d) for d in plan.datasets], spec,
+                       plan.bench_time_s, len(plan.datasets))
+    advice: list[str] = []
+    if not met and advise:
+        advice = _advice(plates, spec, budget_s, site, noise, rate_hz, needed, pred, cands,
+                         counts, max_time_s, rests)
+    if progress is not None:
+        progress(1.0, "done")
+    return Design(plan, pred, met, needed, tuple(advice))
+
+
+def _description(spec: Spec, budget_s: float | None, met: bool, time_s: float) -> str:
+    lim = ", ".join(f"{k} <= {v:g}" for k, v in spec.source.items())
+    what = "meets" if met else "does not meet"
+    bud = "" if budget_s is None else f" within a budget of {budget_s / 60:.0f} min"
+    return (f"Designed by benchd plan design{bud}: {what} the 1-sigma spec ({lim}) in "
+            f"{time_s / 60:.1f} min of bench time.")
+
+
+def _advice(plates, spec, budget_s, site, noise, rate_hz, needed, pred, cands, counts,
+            max_time_s, rests) -> list[str]:
+    out = []
+    w = pred.worst
+    if w is not None:
+        where = "" if budget_s is None else f" within {budget_s / 60:g} min"
+        out.append(f"the spec is out of reach{where} with these poses and this noise: worst "
+                   f"{w[0]} at {w[1]:.2f} x its limit")
+    if needed is not None:
+        out.append(f"more time: these poses reach the spec in {needed / 60:.0f} min of bench "
+                   "time")
+    else:
+        out.append(f"more time: not even {max_time_s / 3600:g} h of these poses and motions "
+                   "reach the spec")
+    poses = _new_poses(plates)
+    if poses:
+        more = dict(plates)
+        more.update({p.name: p for p in poses})
+        extra = build_library({p.name: p for p in poses}, site, noise, rests, rate_hz=rate_hz)
+        d = design(more, spec, budget_s, site, noise, rate_hz, max_time_s=max_time_s,
+                   advise=False, library=[*cands, *extra], sharpness=(4.0,), rests=rests)
+        if d.met:
+            verdict = f"meets it in {d.plan.bench_time_s / 60:.0f} min"
+        elif d.needed_s is not None:
+            verdict = f"reaches it in {d.needed_s / 60:.0f} min"
+        else:
+            verdict = f"still misses it (worst ratio {d.prediction.worst[1]:.2f})"
+        names = " and ".join(f"{p.name!r} (roll {p.roll_deg:g}, pitch {p.pitch_deg:.4g}, yaw "
+                             f"{p.yaw_deg:g} deg)" for p in poses)
+        out.append(f"another pose: adding {names} {verdict}")
+    fast = [c for c in build_library(plates, site, noise, rests=(REST_S,), rate_hz=rate_hz,
+                                     fast_turns=5.0) if "fast5" in c.dataset.name]
+    g2 = _Greedy([*cands, *fast], spec.limits)
+    c2 = np.concatenate([counts, np.zeros(len(fast))])
+    limit = max_time_s if budget_s is None else budget_s
+    c2 = _minimax_exchange(g2, c2, limit)
+    w2 = g2.worst(c2)
+    out.append(f"a faster motion: fast turns of 5 turns in 16 s each way (peak 3.9 rad/s) "
+               f"instead of 3 give a worst ratio of {w2:.2f}"
+               + (": meets the spec" if w2 <= 1.0 else ""))
+    return out
+
+
+def spec_table(pred: Prediction, spec: Spec | None) -> list[str]:
+    """Lines: parameter, unit, predicted 1 sigma, limit, ratio."""
+    head = f"{'parameter':<24} {'unit':<14} {'1 sigma':>10} {'limit':>10} {'ratio':>7}"
+    lines = [head, "-" * len(head)]
+    sh = pred.sigma_human
+    for i, n in enumerate(PARAM_NAMES):
+        s = "not det." if not np.isfinite(sh[i]) else f"{sh[i]:10.4g}"
+        if spec is not None and spec.specified[i]:
+            r = pred.ratio[i]
+            flag = "" if r <= 1.0 else "  <- over"
+            lines.append(f"{n:<24} {HUMAN_LABEL[i]:<14} {s:>10} {spec.limits[i]:10.4g} "
+                         f"{r:7.2f}{flag}")
+        else:
+            lines.append(f"{n:<24} {HUMAN_LABEL[i]:<14} {s:>10} {'-':>10} {'-':>7}")
+    return lines

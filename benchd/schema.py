@@ -17,6 +17,12 @@ Tables
 ``solves``       status, progress, options, inputs (dataset ids + checksums), software
                  version, result JSON, error.
 ``audit``        every mutating action: time, actor, action, target, detail.
+``certificates`` one row per certificate of a solve: number, lifecycle (draft -> reviewed ->
+                 issued, who and when), validity from the result's verdict, the certificate
+                 it supersedes; an issued one keeps its frozen HTML and its sha256.
+
+The schema is created at start with ``create_all``, which adds missing tables to a database
+of an earlier schema (no column of an existing table changes).
 """
 
 from __future__ import annotations
@@ -131,5 +137,31 @@ audit = Table(
     Column("target", String(200), nullable=False, default=""),
     Column("detail", JSON, nullable=False),
 )
+
+certificates = Table(
+    "certificates",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    Column("number", String(100), nullable=False, unique=True),
+    Column("solve_id", Integer, ForeignKey("solves.id"), nullable=False),
+    Column("campaign_id", Integer, ForeignKey("campaigns.id"), nullable=False),
+    Column("status", String(20), nullable=False),
+    Column("valid", Integer, nullable=False),  # 1: the result's verdict is "ok"
+    Column("verdict", String(40), nullable=False),
+    Column("reasons", JSON, nullable=False),
+    Column("supersedes_id", Integer, ForeignKey("certificates.id"), nullable=True),
+    Column("superseded_by_id", Integer, nullable=True),
+    Column("created_at", Float, nullable=False),
+    Column("created_by", String(200), nullable=False),
+    Column("reviewed_at", Float, nullable=True),
+    Column("reviewed_by", String(200), nullable=True),
+    Column("issued_at", Float, nullable=True),
+    Column("issued_by", String(200), nullable=True),
+    Column("html", Text, nullable=True),  # frozen at issue
+    Column("sha256", String(64), nullable=True),  # of the frozen HTML (UTF-8)
+    Index("ix_certificates_solve", "solve_id"),
+)
+
+CERTIFICATE_STATUSES = ("draft", "reviewed", "issued", "superseded")
 
 SOLVE_STATUSES = ("queued", "running", "done", "failed", "cancelled")

@@ -12,7 +12,7 @@ import secrets
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 from pydantic_settings import (
     BaseSettings,
     PydanticBaseSettingsSource,
@@ -24,6 +24,21 @@ from pydantic_settings import (
 _TOML_FILE: contextvars.ContextVar[Path | None] = contextvars.ContextVar(
     "benchd_toml", default=None
 )
+
+
+class LabSettings(BaseModel):
+    """The ``[lab]`` section: who calibrates, for whom, against what (certificate identities,
+    ISO/IEC 17025 section 7.8.2.1 b, c, e).  A campaign may name its own ``customer`` and
+    ``plate_certificates``; those win over these defaults."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    name: str = ""
+    address: str = ""
+    accreditation: str = Field("", description="accreditation body and number, or empty")
+    customer: str = Field("", description="default customer when the campaign names none")
+    authorised_by: str = Field("", description="name and function printed on the sign line")
+    plate_certificates: dict[str, str] = Field(
+        default_factory=dict, description="plate name -> the plate's own certificate id")
 
 
 class Settings(BaseSettings):
@@ -66,10 +81,15 @@ class Settings(BaseSettings):
     # --- solve jobs ----------------------------------------------------------------------
     solve_workers: int = Field(1, ge=1, le=16)
     # --- certificate (ISO/IEC 17025 section 7.8) -----------------------------------------
+    lab: LabSettings = Field(default_factory=LabSettings)
+    # The flat keys of earlier configuration files; a [lab] value wins when both are set.
     lab_name: str = "IMU calibration laboratory"
     lab_address: str = ""
     customer: str = ""
     authorised_by: str = ""
+    chromium_path: Path = Field(
+        Path("/usr/bin/chromium"),
+        description="headless Chromium that renders certificate PDFs (--print-to-pdf)")
 
     @field_validator("token")
     @classmethod
@@ -112,6 +132,18 @@ class Settings(BaseSettings):
     @property
     def simulated(self) -> bool:
         return self.resolved_device_url.startswith("sim://")
+
+    def lab_identity(self) -> dict[str, Any]:
+        """The laboratory block of the certificate: the [lab] section over the flat keys."""
+        lab = self.lab
+        return {
+            "name": lab.name or self.lab_name,
+            "address": lab.address or self.lab_address,
+            "accreditation": lab.accreditation,
+            "customer": lab.customer or self.customer,
+            "authorised_by": lab.authorised_by or self.authorised_by,
+            "plate_certificates": dict(lab.plate_certificates),
+        }
 
     def protocol_limits(self) -> dict[str, float]:
         return {

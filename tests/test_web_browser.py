@@ -341,14 +341,15 @@ def test_solve_imported_campaign(page: Page, tmp_path: Path) -> None:
     assert p.is_enabled("#solve-start")
     p.click("#solve-start")
     p.wait_for_selector("#results:not([hidden])", timeout=120000)
-    rows = p.locator("#params-table tbody tr")
+    rows = p.locator("#params-table tbody tr:not(.group)")
     assert rows.count() == 30
     # Every row has an estimate and a finite 1 sigma in human units.
     sig = p.eval_on_selector_all(
-        "#params-table tbody tr td:nth-child(6)", "els => els.map(e => e.textContent)"
+        "#params-table tbody tr:not(.group) td:nth-child(5)", "els => els.map(e => e.textContent)"
     )
     assert all(s not in ("", "—", "NaN") for s in sig), sig
-    assert p.locator("#params-table tbody tr td:nth-child(2)", has_text="ppm").count() >= 6
+    # Grouped by sensor and kind, units in the group headers.
+    assert p.locator("#params-table tbody tr.group", has_text="ppm").count() >= 2
     # Plots rendered by uPlot: one convergence chart per parameter group and both residuals.
     assert p.locator("#conv-plots canvas").count() == 8
     assert p.locator("#plot-res-att canvas").count() == 1

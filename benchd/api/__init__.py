@@ -1,13 +1,25 @@
 """REST routers, one module per resource; :func:`benchd.app.create_app` includes them all."""
 
-from benchd.api import campaigns, datasets, device, events, health, metrics, solves
+from benchd.api import (
+    campaigns,
+    certificates,
+    datasets,
+    device,
+    events,
+    health,
+    history,
+    metrics,
+    solves,
+)
 
 ROUTERS = (
     health.router,
     device.router,
     campaigns.router,
     datasets.router,
+    history.router,  # before solves: /api/solves (list) next to /api/solves/{id}
     solves.router,
+    certificates.router,
     events.router,
     metrics.router,
 )

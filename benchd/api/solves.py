@@ -1,4 +1,5 @@
-"""Solves: start (202), status with progress and result, cancel, certificate.
+"""Solves: start (202), status with progress and result, cancel (certificates and lists:
+:mod:`benchd.api.certificates`, :mod:`benchd.api.history`).
 
 A solve is tied to its exact inputs: the ids and sha256 checksums of the campaign's complete
 datasets at submission time, the options and the software version (stored with the solve;
@@ -9,13 +10,13 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from fastapi import APIRouter, HTTPException, Response, status
-from fastapi.responses import HTMLResponse
+from fastapi import APIRouter, HTTPException, status
 from pydantic import BaseModel, ConfigDict
 
-from benchd.certificate import render_certificate, software_version
-from benchd.deps import Actor, Id, JobsDep, SettingsDep, StorageDep
+from benchd.certificate import software_version
+from benchd.deps import Actor, Id, JobsDep, StorageDep
 from benchd.jobs import FINAL, solve_campaign_job
+from benchd.names import dataset_name
 
 router = APIRouter(tags=["solves"])
 
@@ -31,7 +32,7 @@ def _solve_or_404(storage: Any, solve_id: int) -> dict[str, Any]:
 
 
 def dataset_file_name(d: dict[str, Any]) -> str:
-    return f"ds{d['id']:04d}.csv"
+    return f"{dataset_name(d['id'])}.csv"
 
 
 @router.post("/api/campaigns/{campaign_id}/solves", status_code=status.HTTP_202_ACCEPTED)
@@ -95,35 +96,3 @@ def cancel_solve(solve_id: Id, storage: StorageDep, jobs: JobsDep, actor: Actor)
         raise HTTPException(status.HTTP_409_CONFLICT, detail=str(err)) from None
     storage.audit(actor, "cancel_solve", f"solve:{solve_id}", {})
     return {"id": solve_id, "status": st.status, "message": st.message}
-
-
-@router.get("/api/solves/{solve_id}/certificate.html", response_class=HTMLResponse)
-def certificate(solve_id: Id, storage: StorageDep, settings: SettingsDep) -> Response:
-    s = _solve_or_404(storage, solve_id)
-    if s["status"] != "done":
-        raise HTTPException(
-            status.HTTP_409_CONFLICT,
-            detail=f"solve {solve_id} is {s['status']}; a certificate exists only for a done "
-            "solve",
-        )
-    camp = storage.get_campaign(s["campaign_id"])
-    by_id = {d["id"]: d for d in storage.list_datasets(s["campaign_id"])}
-    datasets = []
-    for inp in s["inputs"]:
-        d = by_id.get(inp["id"], {})
-        datasets.append({
-            "name": inp["file"], "plate": inp["plate"], "state": d.get("state", "?"),
-            "n_samples": d.get("n_samples", ""), "sha256": inp["sha256"],
-            "recorded": d.get("sealed_at"),
-        })
-    html = render_certificate(
-        solve={"id": solve_id, "options": s["options"], "inputs": s["inputs"],
-               "software": s["result"].get("software"), "created": s.get("created_at"),
-               "finished": s.get("finished_at")},
-        campaign={**camp["spec"], "id": camp["id"]},
-        datasets=datasets,
-        result=s["result"],
-        lab={"name": settings.lab_name, "address": settings.lab_address,
-             "customer": settings.customer, "authorised_by": settings.authorised_by},
-    )
-    return HTMLResponse(html)

@@ -1,13 +1,20 @@
-// The technician's page: wires the sections together over one shared store.
+// The technician's page: wires the sections together over one shared store and one event bus.
+//
+// Live events (/api/events) are dispatched on `bus` (an EventTarget) as CustomEvents named by
+// their class ("sample", "dataset", "solve", ...); each section subscribes to what it needs.
+// Linkable views are hash routes: #/campaign/3, #/solve/7 (results), #/certificate/5.
 
-import { initToken } from "./api.js";
+import { getJSON, initToken } from "./api.js";
 import { Bench } from "./bench.js";
 import { Campaigns } from "./campaign.js";
+import { History } from "./history.js";
+import { connectEvents } from "./live.js";
 import { Solves } from "./results.js";
 
 const $ = (id) => document.getElementById(id);
 
-const store = { campaign: null, campaigns: [], dataset: null };
+const store = { campaign: null, campaigns: [], dataset: null, config: null };
+const bus = new EventTarget();
 
 let infoTimer = null;
 function showMessage(text, kind) {
@@ -26,39 +33,69 @@ function refreshCampaignSoon() {
   if (refreshTimer || !store.campaign) return;
   refreshTimer = setTimeout(async () => {
     refreshTimer = null;
-    if (store.campaign) await campaigns.select(store.campaign.id);
+    if (store.campaign) await campaigns.reload();
   }, 300);
 }
 
 let campaigns = null;
 let solves = null;
 let bench = null;
+let history = null;
 
 const ui = {
   error: (msg) => showMessage(msg, "warn"),
   info: (msg) => showMessage(msg, "info"),
   onCampaign: () => {
-    bench?.renderButtons();
-    solves?.renderControls();
+    bench?.onCampaign();
+    solves?.onCampaign();
+    history?.render();
   },
   onDatasetChange: () => refreshCampaignSoon(),
-  onActiveCampaign: (id) => {
-    if (id != null && String(store.campaign?.id) !== String(id)) campaigns?.refreshList(id).catch(() => {});
+  onActiveCampaign: (id) => campaigns?.want(id, "active"),
+  showCampaign: (id) => campaigns?.want(id, "route"),
+  onReconnect: () => campaigns?.sync().catch(() => {}),
+  onSolveDone: () => campaigns?.reload(),
+  route: (hash) => {
+    if (window.location.hash !== hash) window.history.replaceState(null, "", hash);
   },
-  onReconnect: () => campaigns?.refreshList().catch(() => {}),
 };
 
 campaigns = new Campaigns(store, ui);
-solves = new Solves(store, ui);
-bench = new Bench(store, ui);
-
-// Solve events go to the solve section as well.
-const onEvent = bench.onEvent.bind(bench);
-bench.onEvent = (cls, d) => {
-  if (cls === "solve") solves.onEvent(d);
-  onEvent(cls, d);
-};
+solves = new Solves(store, ui, bus);
+bench = new Bench(store, ui, bus);
+history = new History(store, ui, solves);
 
 if (!initToken()) $("banner-token").hidden = false;
+connectEvents(
+  (cls, d) => bus.dispatchEvent(new CustomEvent(cls, { detail: d })),
+  (up) => bench.setDaemon(up),
+);
 bench.start();
-campaigns.refreshList().catch((err) => ui.error(`campaigns: ${err.message}`));
+
+// Routes: the campaign (and solve) named in the address bar win over the default choice.
+function applyRoute() {
+  const m = window.location.hash.match(/^#\/(campaign|solve|certificate)\/(\d+)/);
+  if (!m) return false;
+  const id = Number(m[2]);
+  if (m[1] === "campaign") campaigns.want(id, "route");
+  else if (m[1] === "solve") solves.open(id).then((s) => s && campaigns.want(s.campaign_id, "route"));
+  else history.openCertificate(id);
+  return true;
+}
+window.addEventListener("hashchange", applyRoute);
+
+// The device opens a moment after the daemon starts: ask again until it reports its rate.
+async function loadConfig(tries = 30) {
+  try {
+    const cfg = await getJSON("/api/bench/config");
+    store.config = cfg;
+    bench.onConfig(cfg);
+    campaigns.onConfig(cfg);
+    if (!Number.isFinite(cfg.device?.rate_hz) && tries > 1) setTimeout(() => loadConfig(tries - 1), 1000);
+  } catch (err) {
+    ui.error(`bench configuration: ${err.message}`);
+  }
+}
+loadConfig();
+applyRoute();
+campaigns.sync().catch((err) => ui.error(`campaigns: ${err.message}`));

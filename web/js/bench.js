@@ -2,16 +2,20 @@
 // stillness and its countdown, device counters, the live traces and the lost-device banner.
 
 import { formatDetail, getJSON, postJSON } from "./api.js";
-import { connectEvents, normalizeSamples, pollDevice } from "./live.js";
+import { normalizeSamples, pollDevice } from "./live.js";
 import { LiveTraces } from "./plots.js";
-import { STATE_WORDS, TERMINAL, actionLabels, allowedActions, nextAction } from "./protocol.js";
+import { STATE_WORDS, TERMINAL, actionLabels, allowedActions, humanDuration, nextAction } from "./protocol.js";
+import { campaignLabel, dsName } from "./names.js";
+
+const LIVE_CLASSES = ["sample", "stillness", "counters", "device", "dataset", "transition", "hello"];
 
 const $ = (id) => document.getElementById(id);
 
 export class Bench {
-  constructor(store, ui) {
-    this.store = store; // shared page state: campaign, dataset, ...
-    this.ui = ui; // {error(msg), onDatasetChange(ds)}
+  constructor(store, ui, bus) {
+    this.store = store; // shared page state: campaign, dataset, config, ...
+    this.ui = ui; // {error(msg), onDatasetChange(ds), onActiveCampaign(id), ...}
+    for (const cls of LIVE_CLASSES) bus.addEventListener(cls, (ev) => this.onEvent(cls, ev.detail));
     this.still = null;
     this.device = null;
     this.minRest = 5;
@@ -21,8 +25,9 @@ export class Bench {
     // For the browser test and for the curious: live redraw statistics.
     window.benchdLive = { gyro: this.gyro, accel: this.accel, events: 0, samples: 0 };
 
+    this.abortArmedUntil = 0;
     for (const btn of document.querySelectorAll(".actions button")) {
-      btn.addEventListener("click", () => this.act(btn.dataset.action));
+      btn.addEventListener("click", () => this.press(btn));
     }
     $("arm-form").addEventListener("submit", (ev) => {
       ev.preventDefault();
@@ -32,10 +37,6 @@ export class Bench {
   }
 
   start() {
-    connectEvents(
-      (cls, d) => this.onEvent(cls, d),
-      (up) => this.setDaemon(up),
-    );
     pollDevice((dev) => this.onDevice(dev));
     // Fallback when no event arrives: refresh an active dataset once a second.
     setInterval(() => {
@@ -45,6 +46,21 @@ export class Bench {
   }
 
   // --- inputs --------------------------------------------------------------------------
+  // The protocol limits come with the bench configuration (GET /api/bench/config) and with
+  // every stillness event; nothing else carries them.
+  onConfig(cfg) {
+    if (Number.isFinite(cfg?.limits?.min_rest_s)) this.minRest = cfg.limits.min_rest_s;
+    this.renderStill();
+  }
+
+  // A campaign switch (or import) leaves no finished dataset of another campaign on the card.
+  onCampaign() {
+    const ds = this.store.dataset;
+    const c = this.store.campaign;
+    if (ds && TERMINAL.has(ds.state) && String(ds.campaign_id) !== String(c?.id)) this.setDataset(null);
+    else this.render();
+  }
+
   onEvent(cls, d) {
     window.benchdLive.events++;
     switch (cls) {
@@ -119,9 +135,8 @@ export class Bench {
     }
     const rate = dev.measured_rate_hz ?? dev.rate_hz ?? dev.rate;
     if (Number.isFinite(rate)) $("c-rate").textContent = `${rate.toFixed(1)} Hz`;
-    $("device-url").textContent = dev.url ?? "";
-    if (Number.isFinite(dev.min_rest_s)) this.minRest = dev.min_rest_s;
-    if (dev.dataset && dev.dataset.id != null && !this.store.dataset) this.refreshDataset(dev.dataset.id);
+    pill.title = dev.url ?? "";
+    document.body.dataset.device = connected ? "ok" : "lost";
     this.renderButtons();
   }
 
@@ -153,6 +168,30 @@ export class Bench {
   }
 
   // --- actions -------------------------------------------------------------------------
+  // Abort asks once more on the same button (no modal: works with a finger and the keyboard).
+  press(btn) {
+    const action = btn.dataset.action;
+    if (action === "abort" && performance.now() > this.abortArmedUntil) {
+      this.abortArmedUntil = performance.now() + 5000;
+      btn.textContent = "Confirm abort";
+      btn.dataset.confirm = "true";
+      setTimeout(() => this.renderButtons(), 5100);
+      return;
+    }
+    this.abortArmedUntil = 0;
+    this.act(action);
+  }
+
+  // After an action the focus goes to the next enabled action, never to the page body.
+  keepFocus() {
+    const a = document.activeElement;
+    if (a && a !== document.body && !a.disabled) return;
+    const next = [...document.querySelectorAll(".actions button")].find((b) => !b.disabled);
+    if (next) next.focus();
+    else if (!$("arm-btn").disabled) $("arm-btn").focus();
+    else $("arm-plate").focus();
+  }
+
   async act(action) {
     const ds = this.store.dataset;
     if (!ds) return;
@@ -160,8 +199,9 @@ export class Bench {
       this.setDataset(await postJSON(`/api/datasets/${ds.id}/actions`, { action }));
     } catch (err) {
       this.ui.error(`${action}: ${formatDetail(err.detail) || err.message}`);
-      this.refreshDataset(ds.id);
+      await this.refreshDataset(ds.id);
     }
+    this.keepFocus();
   }
 
   async arm() {
@@ -173,6 +213,22 @@ export class Bench {
     } catch (err) {
       this.ui.error(`arm on plate ${plate}: ${formatDetail(err.detail) || err.message}`);
     }
+    this.keepFocus();
+  }
+
+  // Why the selected campaign cannot record on the connected device (null when it can).
+  mismatch() {
+    const c = this.store.campaign;
+    const dev = this.device;
+    if (!c || !dev) return null;
+    const rate = Number(dev.rate_hz);
+    if (Number.isFinite(rate) && Math.abs(Number(c.sample_rate_hz) - rate) > 1e-9 * rate) {
+      return `${campaignLabel(c)} is for ${c.sample_rate_hz} Hz samples but the device delivers ${rate} Hz: create a campaign for this device (New campaign fills it in).`;
+    }
+    if (dev.sample_kind && c.sample_kind !== dev.sample_kind) {
+      return `${campaignLabel(c)} is for ${c.sample_kind} samples but the device delivers ${dev.sample_kind}: create a campaign for this device.`;
+    }
+    return null;
   }
 
   // --- rendering -----------------------------------------------------------------------
@@ -187,8 +243,15 @@ export class Bench {
     const el = $("state");
     el.dataset.state = state;
     el.textContent = STATE_WORDS[state] ?? state;
-    $("ds-id").textContent = ds ? String(ds.number ?? ds.id) : "—";
+    $("ds-id").textContent = ds ? dsName(ds.id) : "—";
     $("ds-plate").textContent = ds?.plate ?? "—";
+    // The campaign this card records into: the active dataset's, else the selected one.
+    const c = this.store.campaign;
+    const into = ds && !TERMINAL.has(ds.state) ? ds.campaign_id : c?.id;
+    const known = this.store.campaigns.find((x) => String(x.id) === String(into));
+    $("bench-campaign").textContent = into == null ? "no campaign chosen"
+      : campaignLabel(String(c?.id) === String(into) ? c : known ?? { id: into });
+    $("bench-campaign-other").hidden = !(ds && !TERMINAL.has(ds.state) && c && String(c.id) !== String(ds.campaign_id));
     // The daemon's words win; during a rest a fresher countdown from the stillness stream
     // (when it carries the protocol's remaining time) replaces them between dataset polls.
     const resting = ["plate_start", "plate_stop"].includes(state);
@@ -213,9 +276,15 @@ export class Bench {
       btn.disabled = !allowed.has(a);
       btn.textContent = labels[a];
     }
+    if (performance.now() < this.abortArmedUntil && allowed.has("abort")) $("act-abort").textContent = "Confirm abort";
+    else delete $("act-abort").dataset.confirm;
     const idle = !ds || TERMINAL.has(ds.state);
     const deviceOk = this.device?.connected !== false;
-    $("arm-btn").disabled = !(up && idle && deviceOk && this.store.campaign && $("arm-plate").value);
+    const why = this.mismatch();
+    const reason = $("arm-reason");
+    reason.hidden = !why;
+    reason.textContent = why ?? "";
+    $("arm-btn").disabled = !(up && idle && deviceOk && !why && this.store.campaign && $("arm-plate").value);
   }
 
   renderStill() {
@@ -233,8 +302,11 @@ export class Bench {
     $("still-count").textContent = !Number.isFinite(sf)
       ? "—"
       : resting && left != null
-        ? `${sf.toFixed(1)} s of ${min} s · ${Math.ceil(left)} s left`
-        : `still for ${sf.toFixed(1)} s (rest needs ${min} s)`;
+        ? `${Math.ceil(left)} s left`
+        : `still for ${humanDuration(sf)}`;
+    $("still-need").textContent = resting && left != null
+      ? `${sf.toFixed(0)} s of ${min} s rest`
+      : `a rest needs ${min} s`;
     $("still-progress").value = Number.isFinite(sf) ? Math.min(1, sf / min) : 0;
   }
 

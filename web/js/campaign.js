@@ -2,7 +2,10 @@
 // directory as a zip, and the datasets table.
 
 import { formatDetail, getJSON, postFile, postJSON } from "./api.js";
+import { campaignLabel, campaignTitle, dsName } from "./names.js";
 import { checkCal, nominalCal } from "./params.js";
+
+const LAST_KEY = "benchd.campaign";
 
 const $ = (id) => document.getElementById(id);
 
@@ -29,9 +32,12 @@ export class Campaigns {
     this.store = store;
     this.ui = ui; // {error(msg), info(msg), onCampaign()}
     this.calFromFile = null;
+    this.seq = 0; // the latest selection wins; an older answer arriving late is dropped
+    this.wanted = null; // {id, why}: why = "user" | "route" | "active"
+    this.template = null;
     DEFAULT_PLATES.forEach((p) => this.addPlateRow(...p));
-    $("add-plate").addEventListener("click", () => this.addPlateRow("", 0, 0, 0, true));
-    $("campaign-select").addEventListener("change", (ev) => this.select(ev.target.value));
+    $("add-plate").addEventListener("click", () => this.addPlateRow("", 0, 0, 0, "", true));
+    $("campaign-select").addEventListener("change", (ev) => this.want(ev.target.value, "user"));
     $("campaign-form").addEventListener("submit", (ev) => {
       ev.preventDefault();
       this.create();
@@ -44,7 +50,39 @@ export class Campaigns {
     $("arm-plate").addEventListener("change", () => this.ui.onCampaign?.());
   }
 
-  addPlateRow(name, roll, pitch, yaw, focus = false) {
+  // The connected device's campaign template (GET /api/bench/config): rate, kind and, for the
+  // simulated IMU, its serial, site, plates and noise, so a first campaign records as it is.
+  onConfig(cfg) {
+    const t = cfg?.campaign_template;
+    if (!t) return;
+    this.template = t;
+    const f = $("campaign-form").elements;
+    const put = (n, v) => {
+      if (v != null && f[n]) f[n].value = String(v);
+    };
+    put("imu.serial", t.imu?.serial);
+    put("imu.model", t.imu?.model);
+    put("site.latitude_deg", t.site?.latitude_deg);
+    put("site.longitude_deg", t.site?.longitude_deg);
+    put("site.height_m", t.site?.height_m);
+    put("sample_kind", t.sample_kind);
+    put("sample_rate_hz", t.sample_rate_hz);
+    put("customer", t.customer);
+    for (const k of ["arw_deg_per_sqrt_h", "vrw_m_per_s_per_sqrt_h", "plate_repeatability_arcsec"]) {
+      put(`noise.${k}`, t.noise?.[k]);
+    }
+    if (t.plates && Object.keys(t.plates).length) {
+      $("plates-body").replaceChildren();
+      for (const [n, p] of Object.entries(t.plates)) {
+        this.addPlateRow(n, p.roll_deg, p.pitch_deg, p.yaw_deg, t.plate_certificates?.[n] ?? "");
+      }
+    }
+    $("form-source").textContent = cfg.device?.simulated
+      ? "Filled in from the connected simulated IMU."
+      : `Rate and sample kind from the connected device (${t.sample_rate_hz} Hz, ${t.sample_kind}); type the IMU serial.`;
+  }
+
+  addPlateRow(name, roll, pitch, yaw, cert = "", focus = false) {
     const row = el("tr");
     const cell = (n, v, type) => {
       const inp = el("input", { name: n, value: String(v), "aria-label": `plate ${n}` });
@@ -57,41 +95,75 @@ export class Campaigns {
     };
     const rm = el("button", { type: "button", class: "link", text: "Remove" });
     rm.addEventListener("click", () => row.remove());
-    row.append(cell("name", name), cell("roll", roll, 1), cell("pitch", pitch, 1), cell("yaw", yaw, 1), el("td", {}, rm));
+    const certCell = cell("certificate", cert);
+    certCell.querySelector("input").required = false;
+    row.append(cell("name", name), cell("roll", roll, 1), cell("pitch", pitch, 1), cell("yaw", yaw, 1), certCell, el("td", {}, rm));
     $("plates-body").append(row);
     if (focus) row.querySelector("input").focus();
   }
 
-  async refreshList(selectId) {
-    const list = await getJSON("/api/campaigns");
-    const items = Array.isArray(list) ? list : (list.campaigns ?? list.items ?? []);
-    this.store.campaigns = items;
-    const sel = $("campaign-select");
-    const keep = selectId ?? this.store.campaign?.id ?? items.at(-1)?.id;
-    sel.replaceChildren(el("option", { value: "", text: "— none —" }));
-    for (const c of items) {
-      const label = `${c.id} · ${c.imu?.serial ?? c.imu_serial ?? "?"} ${c.imu?.model ?? c.imu_model ?? ""}`;
-      sel.append(el("option", { value: String(c.id), text: label }));
+  // Which campaign to show: the user's choice > the address bar > the active dataset's >
+  // the last one used in this browser > the newest.  One place decides, so the dropdown, the
+  // summary, the datasets table, Arm and Solve always name the same campaign.
+  want(id, why) {
+    if (id === "" || id == null) {
+      this.wanted = { id: null, why };
+      return this.select(null);
     }
-    if (keep != null && items.some((c) => String(c.id) === String(keep))) {
-      sel.value = String(keep);
-      await this.select(keep);
-    }
+    const rank = { user: 3, route: 2, active: 1 };
+    if (why === "active" && this.wanted && rank[this.wanted.why] > 1) return Promise.resolve();
+    this.wanted = { id: String(id), why };
+    return this.select(id);
   }
 
-  async select(id) {
+  async sync() {
+    const list = await getJSON("/api/campaigns");
+    this.store.campaigns = Array.isArray(list) ? list : (list.campaigns ?? list.items ?? []);
+    const ids = this.store.campaigns.map((c) => String(c.id));
+    const last = localStorage.getItem(LAST_KEY);
+    const pick = [this.wanted?.id, this.store.campaign?.id, last, ids.at(-1)]
+      .map((x) => (x == null ? null : String(x)))
+      .find((x) => x && ids.includes(x));
+    this.renderOptions();
+    if (pick && String(this.store.campaign?.id) !== pick) await this.select(pick);
+    else this.render();
+  }
+
+  async reload() {
+    if (this.store.campaign) await this.select(this.store.campaign.id, true);
+  }
+
+  async select(id, quiet = false) {
+    const seq = ++this.seq;
     if (!id) {
       this.store.campaign = null;
       this.render();
       return;
     }
+    let c;
     try {
-      this.store.campaign = await getJSON(`/api/campaigns/${id}`);
+      c = await getJSON(`/api/campaigns/${id}`);
     } catch (err) {
-      this.ui.error(err.message);
+      if (seq === this.seq) this.ui.error(err.message);
       return;
     }
+    if (seq !== this.seq) return; // a later selection was made meanwhile
+    const changed = String(this.store.campaign?.id) !== String(c.id);
+    this.store.campaign = c;
+    if (!this.store.campaigns.some((x) => String(x.id) === String(c.id))) {
+      this.store.campaigns = [...this.store.campaigns, c];
+      this.renderOptions();
+    }
+    localStorage.setItem(LAST_KEY, String(c.id));
+    if (changed && !quiet && !/^#\/(solve|certificate)\//.test(window.location.hash)) this.ui.route(`#/campaign/${c.id}`);
     this.render();
+  }
+
+  renderOptions() {
+    const sel = $("campaign-select");
+    sel.replaceChildren(el("option", { value: "", text: "— none —" }));
+    for (const c of this.store.campaigns) sel.append(el("option", { value: String(c.id), text: campaignTitle(c) }));
+    sel.value = String(this.store.campaign?.id ?? "");
   }
 
   // The campaign detail may list its datasets; else ask for them.
@@ -106,6 +178,7 @@ export class Campaigns {
     const plateSel = $("arm-plate");
     const prevPlate = plateSel.value;
     plateSel.replaceChildren();
+    $("campaign-select").value = String(c?.id ?? "");
     if (c) {
       exp.href = `/api/campaigns/${c.id}/export`;
       exp.removeAttribute("aria-disabled");
@@ -119,9 +192,11 @@ export class Campaigns {
       const s = $("campaign-summary");
       s.hidden = false;
       const site = c.site ?? {};
+      s.dataset.campaignId = String(c.id);
       s.textContent =
-        `IMU ${c.imu?.serial ?? c.imu_serial ?? "?"} (${c.imu?.model ?? c.imu_model ?? "?"}) · site ${site.latitude_deg}°, ${site.longitude_deg}°, ${site.height_m} m · ` +
-        `${c.sample_kind} at ${c.sample_rate_hz} Hz · plates ${plates.join(", ")}`;
+        `${campaignLabel(c)}: IMU ${c.imu?.serial ?? c.imu_serial ?? "?"} (${c.imu?.model ?? c.imu_model ?? "?"}) · site ${site.latitude_deg}°, ${site.longitude_deg}°, ${site.height_m} m · ` +
+        `${c.sample_kind} at ${c.sample_rate_hz} Hz · plates ${plates.join(", ")}` +
+        (c.spec?.customer ? ` · customer ${c.spec.customer}` : "");
     } else {
       exp.href = "#";
       exp.setAttribute("aria-disabled", "true");
@@ -146,11 +221,11 @@ export class Campaigns {
             ? d.n_samples / this.store.campaign.sample_rate_hz // imported: no device times
             : null);
       const q = [counts.gaps ?? d.gaps, counts.crc_errors ?? d.crc_errors, counts.invalid ?? d.invalid];
-      const link = el("a", { href: `/api/datasets/${d.id}/samples.csv`, download: `dataset-${d.id}.csv`, text: "CSV" });
+      const link = el("a", { href: `/api/datasets/${d.id}/samples.csv`, download: `${dsName(d.id)}.csv`, text: "CSV" });
       const tr = el(
         "tr",
         { "data-state": d.state },
-        el("td", { text: String(d.number ?? k + 1) }),
+        el("td", { text: dsName(d.id), title: `row ${k + 1}` }),
         el("td", { text: d.plate ?? "" }),
         el("td", { text: Number.isFinite(dur) ? dur.toFixed(1) : "—" }),
         el("td", { class: "st", text: d.state ?? "" }),
@@ -185,18 +260,24 @@ export class Campaigns {
     const v = (n) => form.elements[n].value;
     const num = (n) => Number(form.elements[n].value);
     const plates = {};
+    const plateCerts = {};
     for (const row of $("plates-body").rows) {
       const get = (n) => row.querySelector(`input[name="${n}"]`).value;
       const name = get("name").trim();
       if (!name) throw new Error("plates: every plate needs a name");
       if (name in plates) throw new Error(`plates: duplicate name ${name}`);
       plates[name] = { roll_deg: Number(get("roll")), pitch_deg: Number(get("pitch")), yaw_deg: Number(get("yaw")) };
+      const cert = get("certificate").trim();
+      if (cert) plateCerts[name] = cert;
     }
     if (!Object.keys(plates).length) throw new Error("plates: at least one plate pose is needed");
     const source = form.querySelector('input[name="cal-source"]:checked').value;
     if (source === "file" && !this.calFromFile) throw new Error("initial calibration: choose a valid JSON file or Nominal");
+    const customer = v("customer").trim();
     return {
       format: "benchd-campaign/1",
+      ...(customer ? { customer } : {}),
+      ...(Object.keys(plateCerts).length ? { plate_certificates: plateCerts } : {}),
       imu: { serial: v("imu.serial").trim(), model: v("imu.model").trim() },
       site: { latitude_deg: num("site.latitude_deg"), longitude_deg: num("site.longitude_deg"), height_m: num("site.height_m") },
       sample_kind: v("sample_kind"),
@@ -216,7 +297,8 @@ export class Campaigns {
       const c = await postJSON("/api/campaigns", this.formBody());
       this.ui.info(`Campaign ${c.id} created.`);
       $("new-campaign").open = false;
-      await this.refreshList(c.id);
+      await this.sync();
+      await this.want(c.id, "user");
     } catch (err) {
       this.ui.error(`new campaign: ${formatDetail(err.detail) || err.message}`);
     }
@@ -227,8 +309,9 @@ export class Campaigns {
     if (!f) return;
     try {
       const c = await postFile("/api/campaigns/import", f);
-      this.ui.info(`Imported ${f.name} as campaign ${c.id}.`);
-      await this.refreshList(c.id);
+      this.ui.info(`Imported ${f.name} as ${campaignLabel(c)}.`);
+      await this.sync();
+      await this.want(c.id, "user");
     } catch (err) {
       this.ui.error(`import ${f.name}: ${formatDetail(err.detail) || err.message}`);
     }

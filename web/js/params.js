@@ -14,8 +14,25 @@ export const GROUPS = {
   accel_scale: { label: "Accel scale factor", unit: "ppm", si: 1e-6 },
   accel_misalignment: { label: "Accel misalignment", unit: "arcsec", si: ARCSEC },
   accel_bias: { label: "Accel bias", unit: "µg", si: 9.80665e-6 },
-  accel_lever_arm: { label: "Lever arm", unit: "mm", si: 1e-3 },
+  accel_lever_arm: { label: "Accel size effect (lever arm)", unit: "mm", si: 1e-3 },
 };
+// Labels by sensor and kind, in words (the certificate uses the same, benchd/certificate.py).
+GROUPS.gyro_scale.label = "Gyroscopes — scale factor error (S − 1)";
+GROUPS.gyro_misalignment.label = "Gyroscopes — misalignment";
+GROUPS.gyro_bias.label = "Gyroscopes — bias";
+GROUPS.gyro_quadratic.label = "Gyroscopes — quadratic coefficient";
+GROUPS.accel_scale.label = "Accelerometers — scale factor error (S − 1)";
+GROUPS.accel_misalignment.label = "Accelerometers — misalignment";
+GROUPS.accel_bias.label = "Accelerometers — bias";
+GROUPS.accel_lever_arm.label = "Accelerometers — size effect (lever arm)";
+const GROUP_ORDER = Object.keys(GROUPS);
+const UNIT_WORDS = { ug: "µg", "deg/h": "°/h" };
+
+// "gyro.misalignment.xy" -> "x axis, y input"; "gyro.bias.z" -> "z axis".
+export function paramWords(name) {
+  const tail = String(name).split(".").at(-1);
+  return tail.length === 2 ? `${tail[0]} axis, ${tail[1]} input` : `${tail} axis`;
+}
 
 // [{name, group, triad, key, row, col}] in vector order.
 export const PARAMS = (() => {
@@ -64,7 +81,8 @@ export function checkCal(cal, where = "calibration") {
 export function calVector(cal) {
   return PARAMS.map((p) => {
     const t = cal[p.triad];
-    return p.key === "misalignment" ? t.misalignment[p.mis] : t[p.key][p.i];
+    const v = p.key === "misalignment" ? t.misalignment[p.mis] : t[p.key][p.i];
+    return v == null ? NaN : v;
   });
 }
 
@@ -76,9 +94,26 @@ export function human(p, si, isSigma = false) {
 
 // Rows {name, group, unit, initial, estimate, correction, sigma} in human units, from the
 // result's own `parameters` table when present, else computed from its CAL objects.
+// Rows come grouped by sensor and kind; `determined: false` rows (sigma null) are kept at
+// their initial value and have no uncertainty.
 export function parameterRows(result) {
-  if (Array.isArray(result.parameters) && result.parameters.length) {
-    return result.parameters.map((r) => {
+  return rawRows(result)
+    .map((r) => ({
+      ...r,
+      words: paramWords(r.name),
+      unit: UNIT_WORDS[r.unit] ?? r.unit,
+      determined: r.determined !== false && r.sigma != null,
+    }))
+    .sort((a, b) => GROUP_ORDER.indexOf(a.group) - GROUP_ORDER.indexOf(b.group));
+}
+
+function rawRows(result) {
+  let params = result.parameters;
+  if (params && !Array.isArray(params) && typeof params === "object") {
+    params = Object.entries(params).map(([name, v]) => ({ name, ...v }));
+  }
+  if (Array.isArray(params) && params.length) {
+    return params.map((r) => {
       const p = PARAMS.find((q) => q.name === r.name);
       return { group: p ? p.group : "", ...r };
     });
@@ -93,7 +128,7 @@ export function parameterRows(result) {
     initial: ini ? human(p, ini[k]) : null,
     estimate: human(p, est[k]),
     correction: ini ? (est[k] - ini[k]) / GROUPS[p.group].si : null,
-    sigma: sig ? human(p, sig[k], true) : null,
+    sigma: sig && Number.isFinite(sig[k]) ? human(p, sig[k], true) : null,
   }));
 }
 
@@ -113,9 +148,23 @@ export function historyByGroup(history) {
   return [...out.values()];
 }
 
-export function fmt(x, digits = 3) {
+// Significant digits, not fixed decimals: 1234.5678 -> "1235", 0.012345 -> "0.0123".
+export function fmt(x, digits = 4) {
   if (x == null || !Number.isFinite(x)) return "—";
+  if (x === 0) return "0";
   const a = Math.abs(x);
-  if (a !== 0 && (a >= 1e6 || a < 1e-3)) return x.toExponential(2);
-  return x.toFixed(digits);
+  if (a >= 1e6 || a < 1e-4) return x.toExponential(2);
+  const decimals = Math.max(0, digits - 1 - Math.floor(Math.log10(a)));
+  return x.toFixed(Math.min(decimals, 6));
+}
+
+// Axis tick labels that stay distinct for small values (not a single "0").
+export function tickLabels(u, splits) {
+  const span = Math.max(...splits.filter(Number.isFinite).map(Math.abs)) || 1;
+  return splits.map((v) => {
+    if (v == null || !Number.isFinite(v)) return "";
+    if (v === 0) return "0";
+    if (span < 1e-3 || span >= 1e6) return v.toExponential(1);
+    return String(Number(v.toPrecision(3)));
+  });
 }

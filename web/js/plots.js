@@ -3,6 +3,8 @@
 // LiveTraces keeps the last `windowS` seconds of three traces and redraws at most once per
 // animation frame, however fast events arrive, so the page never falls behind the stream.
 
+import { tickLabels } from "./params.js";
+
 const COLORS = ["#d62728", "#2a9d3a", "#1f5fbf", "#9467bd", "#ff7f0e", "#17becf"];
 
 function widthOf(el) {
@@ -34,7 +36,7 @@ export class LiveTraces {
       legend: { live: false },
       cursor: { show: false },
       series: [{ label: "t [s]" }, ...names.map((n, i) => ({ label: n, stroke: COLORS[i], width: 1.5, points: { show: false } }))],
-      axes: [{ label: "device time [s]", size: 40 }, { size: 60 }],
+      axes: [{ label: "device time [s]", size: 40 }, { size: 70, values: tickLabels }],
     };
     this.plot = new window.uPlot(opts, [this.t, ...this.y], el);
     autoSize(this.plot, el, height);
@@ -88,8 +90,9 @@ export function lineChart(el, x, series, { xLabel = "", yLabel = "", height = 20
       width: widthOf(el),
       height,
       scales: { x: { time: false } },
+      legend: { live: false },
       series: [{ label: xLabel }, ...series.map((s, i) => ({ label: s.label, stroke: COLORS[i % COLORS.length], width: 1.5 }))],
-      axes: [{ label: xLabel, size: 40 }, { label: yLabel, size: 70 }],
+      axes: [{ label: xLabel, size: 40 }, { label: yLabel, size: 80, values: tickLabels }],
     },
     [x, ...series.map((s) => s.values)],
     el,
@@ -98,22 +101,33 @@ export function lineChart(el, x, series, { xLabel = "", yLabel = "", height = 20
   return plot;
 }
 
-// Paired bars (before / after) per dataset index.
-export function pairedBars(el, labels, before, after, { yLabel = "", height = 220 } = {}) {
+// Paired bars (before / after) per dataset index; `log` draws a log10 axis so "after" bars
+// a thousand times smaller than "before" stay visible.
+export function pairedBars(el, labels, before, after, { yLabel = "", height = 220, log = false } = {}) {
   el.replaceChildren();
   const x = labels.map((_, i) => i + 1);
   const bars = window.uPlot.paths.bars;
+  const pos = (v) => (Number.isFinite(v) && v > 0 ? v : null);
+  if (log) {
+    before = before.map(pos);
+    after = after.map(pos);
+  }
+  const base = log ? { fillTo: (u) => u.scales.y.min } : {};
   const plot = new window.uPlot(
     {
       width: widthOf(el),
       height,
-      scales: { x: { time: false, range: [0.5, labels.length + 0.5] } },
+      scales: { x: { time: false, range: [0.5, labels.length + 0.5] }, ...(log ? { y: { distr: 3 } } : {}) },
+      legend: { live: false },
       series: [
-        { label: "dataset", value: (u, v) => (v == null ? "—" : labels[v - 1] ?? v) },
-        { label: "before", stroke: "#b5651d", fill: "#e8a86a", paths: bars({ size: [0.4, 40], align: -1 }), points: { show: false } },
-        { label: "after", stroke: "#1f5fbf", fill: "#7fa8e8", paths: bars({ size: [0.4, 40], align: 1 }), points: { show: false } },
+        { label: "dataset" },
+        { label: "before", stroke: "#b5651d", fill: "#e8a86a", paths: bars({ size: [0.4, 40], align: -1 }), points: { show: false }, ...base },
+        { label: "after", stroke: "#1f5fbf", fill: "#7fa8e8", paths: bars({ size: [0.4, 40], align: 1 }), points: { show: false }, ...base },
       ],
-      axes: [{ label: "dataset", size: 40, incrs: [1, 2, 5, 10] }, { label: yLabel, size: 70 }],
+      axes: [
+        { label: "dataset", size: 60, incrs: [1, 2, 5, 10], values: (u, splits) => splits.map((v) => labels[v - 1] ?? ""), rotate: -60 },
+        { label: yLabel, size: 80, values: tickLabels },
+      ],
     },
     [x, before, after],
     el,

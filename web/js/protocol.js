@@ -85,3 +85,13 @@ export function actionLabels(ds) {
     abort: "Abort",
   };
 }
+
+// 2714.9 -> "45 min 15 s"; 17.6 -> "17.6 s"; 7300 -> "2 h 1 min".
+export function humanDuration(s) {
+  if (!Number.isFinite(s)) return "—";
+  if (s < 60) return `${s.toFixed(1)} s`;
+  const h = Math.floor(s / 3600);
+  const m = Math.floor((s % 3600) / 60);
+  const sec = Math.floor(s % 60);
+  return h ? `${h} h ${m} min` : `${m} min ${sec} s`;
+}

@@ -11,16 +11,18 @@ the device injects CRC errors, garbage bursts, duplicated and lost frames.  Prin
   samples received / recorded / lost (lost = missing without being accounted for: driver
   losses beyond the injected ones, ring-reader overruns, holes in recorded files),
   faults injected / detected (device record vs the driver counters, per kind),
-  memory growth (RSS after the first minute's warm-up to the end) and CPU share.
+  memory: RSS sampled every 10 s; the growth and the least-squares slope from the end of
+  the warm-up (the first 5 minutes, or a quarter of a shorter run) to the end, and CPU share.
 
-Goals: 0 lost, every fault detected, RSS growth <= 5 MB over 10 minutes.  Exit status 0 when
-all goals hold.
+The RSS is the whole process as `make run` has it: the simulated device's own record is
+bounded (drivers/sim_device.Record keeps runs and sparse indices), so nothing is compacted
+or subtracted.  Goals: 0 lost, every fault detected, RSS growth <= 5 MB after the warm-up.
+Exit status 0 when all goals hold.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import sys
@@ -45,21 +47,13 @@ def rss_bytes() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
-def record_bytes(rec: Any) -> int:
-    """Memory held by the simulated device's per-sample record (test instrumentation)."""
-    return sum(sys.getsizeof(a) + 8 for parts in rec._parts.values()  # noqa: SLF001
-               for a in parts)
-
-
-def compact_record(rec: Any) -> None:
-    """Merge the record's per-tick pieces (4 small arrays every 2 ms would otherwise cost
-    ~100 MB of object overhead in 10 minutes).  Safe against the emitter thread: it only
-    appends, and a slice assignment is one atomic list operation under the GIL."""
-    for parts in rec._parts.values():  # noqa: SLF001
-        n = len(parts)
-        if n > 1:
-            merged = np.concatenate(parts[:n])
-            parts[:n] = [merged]
+def slope_mb_per_min(samples: list[tuple[float, int]]) -> float:
+    """Least-squares RSS slope [MB/min] of (monotonic time, RSS bytes) samples."""
+    if len(samples) < 3:
+        return float("nan")
+    t = np.array([s[0] for s in samples]) / 60.0
+    m = np.array([s[1] for s in samples]) / 2**20
+    return float(np.polyfit(t - t[0], m, 1)[0])
 
 
 def campaign(imu: Any, rate: float) -> dict[str, Any]:
@@ -118,11 +112,9 @@ class Soak:
     def _inject_between(self, dev: Any) -> None:
         """A short fault burst while nothing records (faults while recording would reject
         the dataset, by design; this soak measures the daemon, not the rule)."""
-        dev.faults = dataclasses.replace(dev.faults, flip=0.02, garbage=0.05, duplicate=0.02,
-                                         lose=0.01, garbage_max=24)
+        dev.inject(flip=0.02, garbage=0.05, duplicate=0.02, lose=0.01, garbage_max=24)
         time.sleep(0.5)
-        dev.faults = dataclasses.replace(dev.faults, flip=0.0, garbage=0.0, duplicate=0.0,
-                                         lose=0.0)
+        dev.inject(flip=0.0, garbage=0.0, duplicate=0.0, lose=0.0)
         self.injections += 1
         time.sleep(0.3)
 
@@ -196,27 +188,27 @@ class Soak:
             t.start()
         tech = threading.Thread(target=self._technician, args=(c, cid, dev), daemon=True)
 
-        def compactor() -> None:
-            while not self.stop.wait(5.0):
-                compact_record(dev.record)
-
-        threading.Thread(target=compactor, name="soak-compact", daemon=True).start()
         wall0, cpu0 = time.monotonic(), time.process_time()
         tech.start()
-        warm = min(60.0, self.seconds / 4)
-        time.sleep(warm)
-        rss0 = rss_bytes()
-        compact_record(dev.record)
-        rec_mb0 = record_bytes(dev.record) / 2**20
-        time.sleep(max(0.0, self.seconds - warm))
+        warm = min(300.0, self.seconds / 4)
+        series: list[tuple[float, int]] = []  # (seconds since start, RSS) every 10 s
+        t_end = wall0 + self.seconds
+        next_at = wall0
+        while True:
+            now = time.monotonic()
+            if now >= next_at:
+                series.append((now - wall0, rss_bytes()))
+                next_at += min(10.0, self.seconds / 20)
+            if now >= t_end:
+                break
+            time.sleep(max(0.0, min(next_at, t_end) - now))
         self.stop.set()
         tech.join(120)
         wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
-        rss1 = rss_bytes()
-        compact_record(dev.record)
-        rec_mb1 = record_bytes(dev.record) / 2**20
+        after = [s for s in series if s[0] >= warm]
+        rss0, rss1 = after[0][1], series[-1][1]
         # Stop the device cleanly, let the daemon drain, then account.
-        dev.n_total = dev._k + int(self.rate)  # noqa: SLF001 - end one second from now
+        dev.finish_after(1.0)
         dev.finished.wait(30)
         time.sleep(1.0)
         counters = bench.driver.counters.as_dict()
@@ -236,9 +228,6 @@ class Soak:
             "duplicates": counters["duplicates"],
             "garbage_bytes": counters["bytes_skipped"] - (rec.junk_bytes - int(rec.garbage.sum())),
         }
-        # The simulated device's own per-sample record lives in this process too (test
-        # instrumentation, not the daemon): its growth is taken out of the RSS figure.
-        rec_mb = record_bytes(rec) / 2**20
         ring_lost = sum(bench.stats()["ring_lost"].get(k, 0) for k in ("recorder",))
         recorded, holes, states = 0, 0, {}
         for did in self.datasets:
@@ -260,9 +249,13 @@ class Soak:
             "datasets": states, "fault_bursts": self.injections,
             "faults_injected": injected, "faults_detected": detected,
             "all_faults_detected": injected == detected,
-            "rss_growth_mb": round((rss1 - rss0) / 2**20 - (rec_mb1 - rec_mb0), 2),
-            "rss_growth_raw_mb": round((rss1 - rss0) / 2**20, 2),
-            "sim_record_mb": round(rec_mb, 1),
+            "warmup_s": round(warm, 1),
+            "rss_growth_mb": round((rss1 - rss0) / 2**20, 2),
+            "rss_slope_mb_per_min": round(slope_mb_per_min(after), 4),
+            "rss_start_mb": round(series[0][1] / 2**20, 1),
+            "rss_after_warmup_mb": round(rss0 / 2**20, 1),
+            "sim_record_kb": round(rec.nbytes() / 1024, 1),
+            "rss_series_mb": [[round(t), round(m / 2**20, 1)] for t, m in series],
             "reasons": sorted({bench.storage.get_dataset(d, with_transitions=False)["reason"]
                                for d in self.datasets})[:5],
             "rss_mb": round(rss1 / 2**20, 1),
@@ -309,10 +302,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  datasets {r['datasets']}  fault bursts {r['fault_bursts']}")
         print(f"  faults injected {r['faults_injected']}")
         print(f"  faults detected {r['faults_detected']}")
-        print(f"  RSS growth {r['rss_growth_mb']} MB (RSS {r['rss_mb']} MB)  "
-              f"CPU share {r['cpu_share']:.1%}")
-        print(f"  RSS raw growth {r['rss_growth_raw_mb']} MB, of which the simulator's record "
-              f"(test instrumentation) {r['sim_record_mb']} MB in all; reasons {r['reasons']}")
+        print(f"  RSS growth after the first {r['warmup_s']:g} s: {r['rss_growth_mb']} MB, "
+              f"slope {r['rss_slope_mb_per_min']} MB/min (RSS {r['rss_start_mb']} -> "
+              f"{r['rss_after_warmup_mb']} -> {r['rss_mb']} MB)  CPU share {r['cpu_share']:.1%}")
+        print(f"  simulator's record {r['sim_record_kb']} kB; reasons {r['reasons']}")
         print("  goals: " + ("all met" if not bad else "; ".join(bad)))
     return 0 if not bad else 1
 

@@ -80,12 +80,30 @@ class Faults:
 
 class Record:
     """What the device did, per sample index (0-based, in emission order): ``fate`` (one of
-    FATES), ``duplicated``, ``invalid`` (status bit cleared), ``garbage`` (bytes before it)."""
+    FATES), ``duplicated``, ``invalid`` (status bit cleared), ``garbage`` (bytes before it).
+
+    Kept in bounded memory: fates as runs (start index, code) and the flags as the sparse
+    indices where they are set, so a device emitting without faults holds a constant few
+    hundred bytes however long it runs (``benchd serve`` on the simulated bench runs for
+    days); memory grows only with the number of injected faults.  The per-sample arrays are
+    rebuilt on demand (tests, the soak's final accounting).  Thread-safe: the emission
+    thread adds while a test reads.
+    """
 
     _COLUMNS = {"fate": np.int8, "duplicated": bool, "invalid": bool, "garbage": np.int64}
 
     def __init__(self) -> None:
-        self._parts: dict[str, list[np.ndarray]] = {k: [] for k in self._COLUMNS}
+        self._lock = threading.Lock()
+        self.n = 0  # samples recorded
+        self._run_start: list[int] = []  # fate runs: [start, next start) has _run_code
+        self._run_code: list[int] = []
+        self._sparse: dict[str, list[np.ndarray]] = {"duplicated": [], "invalid": []}
+        self._garbage_at: list[np.ndarray] = []
+        self._garbage_n: list[np.ndarray] = []
+        self._counts = np.zeros(len(FATES), np.int64)
+        self._dup_sent = 0
+        self._invalid_sent = 0
+        self._garbage_total = 0
         self.junk_bytes = 0  # bytes written that belong to no valid frame (garbage, corrupt)
         self.dup_messages = 0
         self.disconnects = 0
@@ -93,16 +111,70 @@ class Record:
 
     def add(self, fate: np.ndarray, dup: np.ndarray, invalid: np.ndarray,
             garbage: np.ndarray) -> None:
-        for (k, dt), v in zip(self._COLUMNS.items(), (fate, dup, invalid, garbage), strict=True):
-            self._parts[k].append(np.asarray(v, dt))
+        fate = np.asarray(fate, np.int8).ravel()
+        n = int(fate.size)
+        if n == 0:
+            return
+        dup = np.broadcast_to(np.asarray(dup, bool), (n,))
+        invalid = np.broadcast_to(np.asarray(invalid, bool), (n,))
+        garbage = np.broadcast_to(np.asarray(garbage, np.int64), (n,))
+        with self._lock:
+            k0 = self.n
+            change = np.flatnonzero(np.diff(fate)) + 1
+            starts = np.concatenate(([0], change))
+            for s in starts:
+                code = int(fate[s])
+                if self._run_code and self._run_code[-1] == code:
+                    continue  # the previous run goes on
+                self._run_start.append(k0 + int(s))
+                self._run_code.append(code)
+            self._counts += np.bincount(fate, minlength=len(FATES))[: len(FATES)]
+            sent = fate == SENT
+            for name, flags in (("duplicated", dup), ("invalid", invalid)):
+                idx = np.flatnonzero(flags)
+                if idx.size:
+                    self._sparse[name].append(idx + k0)
+            self._dup_sent += int(np.count_nonzero(dup & sent))
+            self._invalid_sent += int(np.count_nonzero(invalid & sent))
+            gi = np.flatnonzero(garbage)
+            if gi.size:
+                self._garbage_at.append(gi + k0)
+                self._garbage_n.append(garbage[gi].copy())
+                self._garbage_total += int(garbage[gi].sum())
+            self.n = k0 + n
 
     def add_down(self, n: int) -> None:
         z = np.zeros(n, bool)
         self.add(np.full(n, DOWN), z, z, np.zeros(n, np.int64))
 
     def column(self, name: str) -> np.ndarray:
-        parts = self._parts[name]
-        return np.concatenate(parts) if parts else np.zeros(0, self._COLUMNS[name])
+        with self._lock:
+            n = self.n
+            if name == "fate":
+                out = np.zeros(n, np.int8)
+                bounds = [*self._run_start[1:], n]
+                for s, e, c in zip(self._run_start, bounds, self._run_code, strict=True):
+                    out[s:e] = c
+                return out
+            if name == "garbage":
+                out = np.zeros(n, np.int64)
+                for i, v in zip(self._garbage_at, self._garbage_n, strict=True):
+                    out[i] = v
+                return out
+            if name not in self._sparse:
+                raise KeyError(f"Record has no column {name!r}; columns {list(self._COLUMNS)}")
+            out = np.zeros(n, bool)
+            for i in self._sparse[name]:
+                out[i] = True
+            return out
+
+    def nbytes(self) -> int:
+        """Memory the record holds (its runs and sparse indices), for the soak."""
+        with self._lock:
+            arrays = [*self._garbage_at, *self._garbage_n,
+                      *(a for v in self._sparse.values() for a in v)]
+            return (sum(a.nbytes + 112 for a in arrays)
+                    + 2 * 36 * len(self._run_start))
 
     fate = property(lambda self: self.column("fate"))
     duplicated = property(lambda self: self.column("duplicated"))
@@ -110,17 +182,17 @@ class Record:
     garbage = property(lambda self: self.column("garbage"))
 
     def summary(self) -> dict[str, int]:
-        f = self.fate
-        return {
-            "samples": int(f.size),
-            **{name: int(np.count_nonzero(f == code)) for code, name in enumerate(FATES)},
-            "duplicated": int(np.count_nonzero(self.duplicated)),
-            "invalid_sent": int(np.count_nonzero(self.invalid & (f == SENT))),
-            "garbage_bytes": int(self.garbage.sum()),
-            "junk_bytes": self.junk_bytes,
-            "dup_messages": self.dup_messages,
-            "disconnects": self.disconnects,
-        }
+        with self._lock:
+            return {
+                "samples": int(self.n),
+                **{name: int(self._counts[code]) for code, name in enumerate(FATES)},
+                "duplicated": int(sum(a.size for a in self._sparse["duplicated"])),
+                "invalid_sent": int(self._invalid_sent),
+                "garbage_bytes": int(self._garbage_total),
+                "junk_bytes": self.junk_bytes,
+                "dup_messages": self.dup_messages,
+                "disconnects": self.disconnects,
+            }
 
 
 class _PacedDevice:
@@ -151,6 +223,12 @@ class _PacedDevice:
         self.speed = float(speed)
         self.true_rate_hz = self.rate_hz * (1.0 + rate_error_ppm * 1e-6)
         self.faults = faults or Faults()
+        self._f = self.faults  # the faults of the batch being emitted (read once per batch)
+        # Fault decisions and the emitted frontier change together under this lock, so a
+        # fault scheduled "from now" (schedule_disconnect, inject, finish_after) is never
+        # placed behind samples the emission thread has already decided.
+        self._decide = threading.Lock()
+        self._frontier = 0  # first sample index not yet decided by the emission thread
         self.duration_s = duration_s
         self.n_total = None if duration_s is None else int(round(duration_s * self.rate_hz))
         self.tick_s = tick_s
@@ -197,6 +275,36 @@ class _PacedDevice:
     def expected_next(self) -> tuple[str, str]:
         return self.imu.expected_next()
 
+    # ---- fault control (atomic with respect to the emission thread) ------------------------
+    def inject(self, **changes: Any) -> Faults:
+        """Change fault settings (fields of :class:`Faults`); they apply from the next
+        batch the emission thread decides, never half-way through one."""
+        import dataclasses
+
+        with self._decide:
+            self.faults = dataclasses.replace(self.faults, **changes)
+            return self.faults
+
+    def schedule_disconnect(self, after_s: float, duration_s: float) -> tuple[int, int]:
+        """Pull the cable ``after_s`` device seconds after the last sample the device has
+        decided (so never in its past, however late the caller runs); returns the sample
+        index range [a, b) produced while it is out."""
+        import dataclasses
+
+        with self._decide:
+            a = self._frontier + max(1, int(round(after_s * self.rate_hz)))
+            b = a + max(1, int(round(duration_s * self.rate_hz)))
+            self.faults = dataclasses.replace(
+                self.faults, disconnects=((a / self.rate_hz, duration_s),))
+            return a, b
+
+    def finish_after(self, seconds: float) -> int:
+        """End the emission ``seconds`` of device time after the decided frontier; returns
+        the total number of samples the device will have produced."""
+        with self._decide:
+            self.n_total = self._frontier + max(1, int(round(seconds * self.rate_hz)))
+            return self.n_total
+
     # ---- emission loop -------------------------------------------------------------------
     def start(self) -> None:
         if self._thread is not None:
@@ -207,7 +315,7 @@ class _PacedDevice:
 
     def _emit_time(self, k: np.ndarray) -> np.ndarray:
         """Wall time (relative to start) at which samples k are emitted."""
-        j = self.faults.jitter
+        j = self._f.jitter
         period = 1.0 / self.true_rate_hz
         jit = self._rng.random(k.size) * j if j else 0.0
         return (k + 1 + jit) * period / self.speed
@@ -233,15 +341,24 @@ class _PacedDevice:
     def _step(self, n: int) -> None:
         """Emit samples k..k+n, splitting at disconnect boundaries."""
         k0 = self._k
-        for t_dev, dur in self.faults.disconnects:
-            a = int(round(t_dev * self.rate_hz))
-            b = a + max(1, int(round(dur * self.rate_hz)))
-            if k0 < a < k0 + n:
-                n = a - k0  # stop right before the outage; it starts next step
-                break
-            if a <= k0 < b:
-                self._outage(k0, b)
-                return
+        with self._decide:  # decide the batch and its faults in one step
+            f = self._f = self.faults
+            if self.n_total is not None:
+                n = min(n, self.n_total - k0)
+            outage = None
+            for t_dev, dur in f.disconnects:
+                a = int(round(t_dev * self.rate_hz))
+                b = a + max(1, int(round(dur * self.rate_hz)))
+                if k0 < a < k0 + n:
+                    n = a - k0  # stop right before the outage; it starts next step
+                    break
+                if a <= k0 < b:
+                    outage = b
+                    break
+            self._frontier = outage if outage is not None else k0 + max(n, 0)
+        if outage is not None:
+            self._outage(k0, outage)
+            return
         if n <= 0:
             return
         with self._lock:
@@ -271,7 +388,7 @@ class _PacedDevice:
 
     def _fates(self, k0: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(fate, duplicated, invalid) decisions for samples k0..k0+n-1."""
-        f = self.faults
+        f = self._f
         u = self._rng.random((n, 4))
         fate = np.full(n, SENT, np.int8)
         fate[u[:, 0] < f.lose] = LOST
@@ -286,7 +403,7 @@ class _PacedDevice:
         return fate, dup, invalid
 
     def _is_end(self, k: int) -> bool:
-        ends = {int(round(t * self.rate_hz)) - 1 for t, _ in self.faults.disconnects}
+        ends = {int(round(t * self.rate_hz)) - 1 for t, _ in self._f.disconnects}
         if self.n_total is not None:
             ends.add(self.n_total - 1)
         return k in ends
@@ -459,7 +576,7 @@ class SimSerialDevice(_PacedDevice):
         seq = np.arange(k0, k0 + n, dtype=np.int64)
         raw = self.codec.encode(seq, gyro, accel, self.temperature, status)
         frames = np.frombuffer(raw, np.uint8).reshape(n, F)
-        f = self.faults
+        f = self._f
         rng = self._rng
         garbage = np.where(rng.random(n) < f.garbage, rng.integers(1, f.garbage_max + 1, n), 0)
         flip = rng.random(n) * (f.flip + f.drop_byte) < f.flip  # flip vs drop among corrupt
@@ -528,7 +645,7 @@ class SimCanDevice(_PacedDevice):
     def _emit_samples(self, k0: int, gyro: np.ndarray, accel: np.ndarray) -> None:
         n = gyro.shape[0]
         fate, dup, invalid = self._fates(k0, n)
-        f, rng = self.faults, self._rng
+        f, rng = self._f, self._rng
         drop = (fate == SENT) & (rng.random(n) < f.drop_message)
         fate[drop] = INCOMPLETE
         if self._is_end(k0 + n - 1) and drop[-1]:

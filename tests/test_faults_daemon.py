@@ -13,7 +13,6 @@ The helpers here (:class:`Rig`, :func:`expected_counters`) are shared by the oth
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import time
 from pathlib import Path
@@ -86,22 +85,20 @@ class Rig:
 
     # --- the device -----------------------------------------------------------------------
     def inject(self, **changes: Any) -> None:
-        self.dev.faults = dataclasses.replace(self.dev.faults, **changes)
+        self.dev.inject(**changes)  # atomic: applies from the device's next batch
 
     def unplug(self, after_s: float, duration_s: float) -> tuple[int, int]:
-        """Pull the cable ``after_s`` device seconds from now; returns the sample index
+        """Pull the cable ``after_s`` device seconds after the last sample the device has
+        decided (never in its past, however late this runs); returns the sample index
         range [a, b) the device produces while it is out."""
-        t = self.dev.device_time + after_s
-        self.inject(disconnects=((t, duration_s),))
-        a = int(round(t * RATE))
-        return a, a + max(1, int(round(duration_s * RATE)))
+        return self.dev.schedule_disconnect(after_s, duration_s)
 
     def finish_device(self) -> dict[str, int]:
         """Stop the device after a short tail, wait until the daemon has read everything,
         and return the daemon's driver counters."""
         self.inject(flip=0.0, drop_byte=0.0, lose=0.0, duplicate=0.0, garbage=0.0,
                     invalid=0.0)
-        self.dev.n_total = self.dev._k + int(RATE)  # noqa: SLF001 - end one second from now
+        self.dev.finish_after(1.0)
         assert self.dev.finished.wait(30)
         last: dict[str, int] = {}
 

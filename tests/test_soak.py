@@ -26,3 +26,4 @@ def test_soak_60_s_meets_the_goals():
     assert r["samples_received"] > 0.9 * 60 * r["rate_hz"]
     assert r["samples_recorded"] > 0 and sum(r["datasets"].values()) >= 1
     assert r["rss_growth_mb"] <= 5.0 and min(r["sse_events"]) > 0
+    assert r["sim_record_kb"] < 1024  # the device record is bounded (runs, sparse flags)

@@ -34,6 +34,7 @@ from benchd.samplefile import SampleFileError, read_samples
 router = APIRouter(tags=["certificates"])
 
 PDF_TIMEOUT_S = 60.0
+RECORDING_STATES = ("plate_start", "ready", "motion", "plate_stop")
 
 
 class CertificateIn(BaseModel):
@@ -75,7 +76,11 @@ def certificate_datasets(storage: Any, solve: dict[str, Any]) -> list[dict[str, 
             d = storage.get_dataset(inp["id"])
         except LookupError:
             d = {}
-        hosts = [tr["host_t"] for tr in d.get("transitions") or []]
+        # Measured on this bench: the protocol went through its rests.  An imported dataset has
+        # one armed -> complete transition at the import instant, which is no measurement date.
+        trs = d.get("transitions") or []
+        recorded = any(tr["to_state"] in RECORDING_STATES for tr in trs)
+        hosts = [tr["host_t"] for tr in trs] if recorded else []
         out.append({
             "name": dataset_name(inp["id"]), "plate": inp["plate"],
             "state": d.get("state", "?"), "n_samples": d.get("n_samples", ""),

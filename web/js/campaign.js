@@ -38,6 +38,8 @@ export class Campaigns {
     DEFAULT_PLATES.forEach((p) => this.addPlateRow(...p));
     $("add-plate").addEventListener("click", () => this.addPlateRow("", 0, 0, 0, "", true));
     $("campaign-select").addEventListener("change", (ev) => this.want(ev.target.value, "user"));
+    // Campaigns created elsewhere (another tab, a script) appear when the list is opened.
+    $("campaign-select").addEventListener("focus", () => this.sync().catch(() => {}));
     $("campaign-form").addEventListener("submit", (ev) => {
       ev.preventDefault();
       this.create();

@@ -7,6 +7,19 @@ import { tickLabels } from "./params.js";
 
 const COLORS = ["#d62728", "#2a9d3a", "#1f5fbf", "#9467bd", "#ff7f0e", "#17becf"];
 
+// A y range that never collapses (a trace at rest spans micro-units: pad it so the axis
+// shows several labelled ticks, not a single "0").
+function paddedRange(u, min, max) {
+  if (!Number.isFinite(min) || !Number.isFinite(max)) return [-1, 1];
+  const pad = Math.max((max - min) * 0.15, Math.abs(max + min) * 0.02, 1e-6);
+  return [min - pad, max + pad];
+}
+
+// Tick increments from 1e-9 to 1e9 (uPlot's defaults stop short of the micro-units at rest).
+const INCRS = [];
+for (let k = -9; k <= 9; k++) for (const m of [1, 2, 2.5, 5]) INCRS.push(Number((m * 10 ** k).toPrecision(3)));
+const Y_AXIS = { incrs: INCRS, space: 24 };
+
 function widthOf(el) {
   return Math.max(240, Math.floor(el.clientWidth || el.parentElement?.clientWidth || 320));
 }
@@ -32,11 +45,11 @@ export class LiveTraces {
     const opts = {
       width: widthOf(el),
       height,
-      scales: { x: { time: false } },
+      scales: { x: { time: false }, y: { range: paddedRange } },
       legend: { live: false },
       cursor: { show: false },
       series: [{ label: "t [s]" }, ...names.map((n, i) => ({ label: n, stroke: COLORS[i], width: 1.5, points: { show: false } }))],
-      axes: [{ label: "device time [s]", size: 40 }, { size: 70, values: tickLabels }],
+      axes: [{ label: "device time [s]", size: 40 }, { size: 70, values: tickLabels, ...Y_AXIS }],
     };
     this.plot = new window.uPlot(opts, [this.t, ...this.y], el);
     autoSize(this.plot, el, height);
@@ -89,10 +102,10 @@ export function lineChart(el, x, series, { xLabel = "", yLabel = "", height = 20
       title,
       width: widthOf(el),
       height,
-      scales: { x: { time: false } },
+      scales: { x: { time: false }, y: { range: paddedRange } },
       legend: { live: false },
       series: [{ label: xLabel }, ...series.map((s, i) => ({ label: s.label, stroke: COLORS[i % COLORS.length], width: 1.5 }))],
-      axes: [{ label: xLabel, size: 40 }, { label: yLabel, size: 80, values: tickLabels }],
+      axes: [{ label: xLabel, size: 40 }, { label: yLabel, size: 80, values: tickLabels, ...Y_AXIS }],
     },
     [x, ...series.map((s) => s.values)],
     el,
@@ -132,6 +145,7 @@ export function pairedBars(el, labels, before, after, { yLabel = "", height = 22
     [x, before, after],
     el,
   );
+  el._uplot = plot; // for the browser tests and the curious
   autoSize(plot, el, height);
   return plot;
 }

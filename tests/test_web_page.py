@@ -1,0 +1,471 @@
+"""The technician's page against issue 12's eight problems, in Debian's Chromium via Playwright
+against a real `benchd serve` on the simulated IMU (50 Hz, so a form left at an old default of
+100 Hz could not record).  One daemon, one browser and one imported, solved campaign serve
+the whole module; a NOT VALID solve (16 unobservable directions, one parameter not
+determined) is written into the daemon's database the way the solve worker writes one.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import re
+import time
+import urllib.request
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+from test_web_browser import CHROME_ARGS, CHROMIUM, Daemon, Page, _campaign_zip, sync_api
+
+from solver.io.result import vector_to_cal_dict
+from solver.model import PARAM_NAMES, Calibration
+
+pypdf = pytest.importorskip("pypdf", reason="pip install pypdf")
+
+ROOT = Path(__file__).resolve().parents[1]
+ARTIFACTS = ROOT / "test-artifacts"
+RATE = "50"
+
+
+class Api:
+    def __init__(self, d: Daemon) -> None:
+        self.d = d
+
+    def get(self, path: str) -> object:
+        return self.d.get(path)
+
+    def raw(self, path: str) -> tuple[int, bytes, dict]:
+        try:
+            with urllib.request.urlopen(self.d.base + path, timeout=120) as r:
+                return r.status, r.read(), {k.lower(): v for k, v in r.headers.items()}
+        except urllib.error.HTTPError as err:
+            return err.code, err.read(), {k.lower(): v for k, v in err.headers.items()}
+
+    def post(self, path: str, body: object = None, data: bytes | None = None,
+             ctype: str = "application/json") -> object:
+        req = urllib.request.Request(
+            self.d.base + path, method="POST",
+            data=data if data is not None else json.dumps(body or {}).encode(),
+            headers={"Authorization": f"Bearer {self.d.token}", "Content-Type": ctype})
+        with urllib.request.urlopen(req, timeout=30) as r:
+            return json.loads(r.read())
+
+
+@pytest.fixture(scope="module")
+def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
+    d = Daemon(tmp_path_factory.mktemp("benchd-page"), "--sim-speed", "8", "--sim-rate", RATE)
+    d.data_dir = Path(d.proc.args[d.proc.args.index("--data-dir") + 1])
+    deadline = time.monotonic() + 30
+    while not d.get("/api/device")["connected"] and time.monotonic() < deadline:
+        time.sleep(0.1)
+    yield d
+    d.stop()
+
+
+@pytest.fixture(scope="module")
+def api(daemon: Daemon) -> Api:
+    return Api(daemon)
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[object]:
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROME_ARGS)
+        yield b
+        b.close()
+
+
+def _open(browser: object, daemon: Daemon, hash_: str = "", **ctx: object) -> Page:
+    ctx.setdefault("viewport", {"width": 1366, "height": 900})
+    pg = Page(browser, daemon, **ctx)
+    if hash_:
+        pg.page.goto(daemon.url + hash_)
+        pg.page.wait_for_function("window.benchdLive !== undefined")
+    return pg
+
+
+@pytest.fixture()
+def page(browser: object, daemon: Daemon) -> Iterator[Page]:
+    pg = _open(browser, daemon)
+    yield pg
+    errors = list(pg.errors)
+    pg.close()
+    assert errors == [], f"console errors on the page: {errors}"
+
+
+def _template_campaign(api: Api, **extra: object) -> int:
+    t = dict(api.get("/api/bench/config")["campaign_template"])
+    spec = {**t, "initial_calibration": Calibration.nominal().to_dict(), **extra}
+    return int(api.post("/api/campaigns", spec)["id"])
+
+
+def _multipart(name: str, data: bytes) -> tuple[bytes, str]:
+    b = "----benchdtest"
+    body = (f"--{b}\r\nContent-Disposition: form-data; name=\"file\"; filename=\"{name}\"\r\n"
+            "Content-Type: application/zip\r\n\r\n").encode() + data + f"\r\n--{b}--\r\n".encode()
+    return body, f"multipart/form-data; boundary={b}"
+
+
+@pytest.fixture(scope="module")
+def solved(api: Api, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """An imported standard campaign, solved (Gauss-Newton), and its ids."""
+    body, ctype = _multipart("campaign.zip", _campaign_zip(tmp_path_factory.mktemp("zip")))
+    cid = api.post("/api/campaigns/import", data=body, ctype=ctype)["id"]
+    sid = api.post(f"/api/campaigns/{cid}/solves", {"mode": "gauss-newton"})["id"]
+    deadline = time.monotonic() + 180
+    while api.get(f"/api/solves/{sid}")["status"] not in ("done", "failed", "cancelled"):
+        assert time.monotonic() < deadline, "solve did not finish in 180 s"
+        time.sleep(0.5)
+    assert api.get(f"/api/solves/{sid}")["status"] == "done"
+    return {"cid": cid, "sid": sid}
+
+
+@pytest.fixture(scope="module")
+def invalid(api: Api, daemon: Daemon, solved: dict) -> dict:
+    """A done solve whose verdict is "not determined": 16 unobservable directions and one
+    parameter not determined (sigma null), stored as the worker stores a result."""
+    from benchd.storage import Storage
+
+    r = dict(api.get(f"/api/solves/{solved['sid']}")["result"])
+    r["unobservable"] = [f"direction {k}: gyro.quadratic.x - accel.bias.z" for k in range(16)]
+    r["quality"] = {"verdict": "not determined", "chi2_p_value": 0.5,
+                    "reasons": ["16 parameter combinations are not observable"]}
+    sig = [1e-6] * 30
+    sig[PARAM_NAMES.index("gyro.quadratic.x")] = 0.0
+    r["sigma"] = vector_to_cal_dict(sig)
+    r["sigma"]["gyro"]["quadratic"][0] = None
+    r["parameters"] = [{**p, "determined": p["name"] != "gyro.quadratic.x",
+                        "sigma": None if p["name"] == "gyro.quadratic.x" else p["sigma"]}
+                       for p in r["parameters"]]
+    st = Storage(f"sqlite:///{daemon.data_dir / 'benchd.sqlite'}", data_dir=daemon.data_dir)
+    try:
+        src = st.get_solve(solved["sid"])
+        sid = st.create_solve(solved["cid"], options=src["options"], inputs=src["inputs"],
+                              software_version="test")["id"]
+        st.update_solve(sid, status="done", result=r, finished_at=time.time())
+    finally:
+        st.close()
+    return {"cid": solved["cid"], "sid": sid}
+
+
+def _pdf_pages(data: bytes) -> list[str]:
+    return [p.extract_text() or "" for p in pypdf.PdfReader(io.BytesIO(data)).pages]
+
+
+def _snap(p: object) -> dict:
+    return p.evaluate("""() => ({
+        sel: document.getElementById('campaign-select').value,
+        sum: document.getElementById('campaign-summary').dataset.campaignId ?? null,
+        shown: !document.getElementById('campaign-summary').hidden,
+        bench: document.getElementById('bench-campaign').textContent,
+        ds: document.getElementById('ds-id').textContent})""")
+
+
+# --- 1. wrong campaign ------------------------------------------------------------------------
+
+
+def test_1_fresh_loads_never_disagree_and_switch_clears_the_card(
+        browser: object, daemon: Daemon, api: Api) -> None:
+    a = _template_campaign(api)
+    plate = next(iter(api.get(f"/api/campaigns/{a}")["plates"]))
+    did = api.post(f"/api/campaigns/{a}/datasets", {"plate": plate})["id"]
+    b = _template_campaign(api)  # the newest: an old page's default, racing the active one
+    # 30 fresh loads: new tabs, nothing remembered (localStorage cleared before any script).
+    ctx = browser.new_context(viewport={"width": 1366, "height": 900})
+    ctx.add_init_script("localStorage.clear()")
+    errors: list[str] = []
+    took: list[float] = []
+    try:
+        for k in range(30):
+            p = ctx.new_page()
+            p.on("pageerror", lambda e: errors.append(str(e)))
+            t0 = time.monotonic()
+            p.goto(daemon.url, wait_until="commit")
+            # Watch every frame from the start: the dropdown never disagrees with the summary.
+            p.evaluate("""() => { window.__bad = []; const tick = () => {
+                const s = document.getElementById('campaign-summary');
+                const v = document.getElementById('campaign-select');
+                if (s && v && !s.hidden && s.dataset.campaignId !== v.value)
+                  window.__bad.push([v.value, s.dataset.campaignId]);
+                requestAnimationFrame(tick); }; tick(); }""")
+            p.wait_for_function(
+                "id => document.getElementById('campaign-summary')?.dataset.campaignId === id"
+                " && document.getElementById('ds-id').textContent !== '—'",
+                arg=str(a), timeout=10000)
+            s = _snap(p)
+            assert p.evaluate("window.__bad") == [], f"load {k}"
+            # The active dataset's campaign wins; the card names it and the dataset.
+            assert s["sel"] == str(a) and s["bench"] == f"Campaign {a}", s
+            assert s["ds"] == f"ds{did:04d}", s
+            p.close()
+            took.append(time.monotonic() - t0)
+        print(f"\n30 fresh loads: median {sorted(took)[15]:.2f} s to the settled campaign")
+        assert errors == []
+    finally:
+        ctx.close()
+    try:
+        # Switching to B while A's dataset is active: the card keeps naming A, Arm stays off.
+        pg = _open(browser, daemon)
+        try:
+            p = pg.page
+            p.wait_for_function(f"document.getElementById('campaign-select').value === '{a}'")
+            p.select_option("#campaign-select", str(b))
+            p.wait_for_function(
+                f"document.getElementById('campaign-summary').dataset.campaignId === '{b}'")
+            assert _snap(p)["bench"] == f"Campaign {a}"
+            assert p.is_visible("#bench-campaign-other") and p.is_disabled("#arm-btn")
+            api.post(f"/api/datasets/{did}/actions", {"action": "abort"})
+            # Once it ended, a campaign switch leaves no dataset of another campaign on the card.
+            p.select_option("#campaign-select", str(a))
+            p.wait_for_selector("#state[data-state='aborted']", timeout=10000)
+            p.select_option("#campaign-select", str(b))
+            p.wait_for_function("document.getElementById('ds-id').textContent === '—'",
+                                timeout=5000)
+            assert _snap(p)["bench"] == f"Campaign {b}"
+            p.wait_for_selector("#arm-btn:enabled", timeout=5000)
+            assert pg.errors == []
+        finally:
+            pg.close()
+    finally:
+        if api.get(f"/api/datasets/{did}")["state"] == "armed":
+            api.post(f"/api/datasets/{did}/actions", {"action": "abort"})
+
+
+# --- 2. a first campaign that records; 4. one name; 7. focus and Abort confirmation ------------
+
+
+def test_2_4_7_campaign_from_the_form_records_without_edits(page: Page, api: Api) -> None:
+    p = page.page
+    p.wait_for_function(
+        "document.querySelector('input[name=\"imu.serial\"]').value !== ''", timeout=15000)
+    before = {c["id"] for c in api.get("/api/campaigns")}
+    p.click("#new-campaign summary")
+    assert p.input_value('input[name="sample_rate_hz"]') == str(float(RATE)).rstrip("0").rstrip(".")
+    p.click("#create-campaign")  # no edit at all
+    p.wait_for_function(
+        "ids => { const v = document.getElementById('campaign-select').value;"
+        " return v !== '' && !ids.includes(Number(v)); }", arg=sorted(before), timeout=10000)
+    cid = int(p.input_value("#campaign-select"))
+    assert api.get(f"/api/campaigns/{cid}")["sample_rate_hz"] == float(RATE)
+    # The info banner floats: it does not push the bench down.
+    assert p.evaluate("getComputedStyle(document.getElementById('banner-error')).position") \
+        == "fixed"
+    assert p.is_hidden("#arm-reason")
+    p.focus("#arm-btn")
+    p.keyboard.press("Enter")  # 7: by keyboard
+    p.wait_for_selector("#state[data-state='armed']", timeout=10000)
+    ds = api.get(f"/api/campaigns/{cid}")["datasets"][-1]
+    name = f"ds{ds['id']:04d}"
+    # 7: the focus moved to the next action, not to the page body.
+    assert p.evaluate("document.activeElement.id") == "act-locked"
+    # 4: one name on the card, in the table and in the download.
+    assert p.text_content("#ds-id") == name
+    p.wait_for_function(
+        "n => [...document.querySelectorAll('#datasets-table tbody tr td:first-child')]"
+        ".some(td => td.textContent === n)", arg=name, timeout=5000)
+    link = p.locator("#datasets-table tbody tr", has_text=name).locator("a")
+    assert link.get_attribute("download") == f"{name}.csv"
+    # 7: Abort asks for a confirmation on the same button.
+    p.click("#act-abort")
+    assert p.inner_text("#act-abort") == "Confirm abort"
+    p.wait_for_timeout(300)
+    assert api.get(f"/api/datasets/{ds['id']}")["state"] == "armed"
+    p.click("#act-abort")
+    p.wait_for_selector("#state[data-state='aborted']", timeout=10000)
+    # 2: a campaign for another rate shows the mismatch before Arm, and Arm is disabled.
+    other = _template_campaign(api, sample_rate_hz=100.0)
+    p.focus("#campaign-select")  # the list refreshes when the technician goes to it
+    p.select_option("#campaign-select", str(other))
+    p.wait_for_selector("#arm-reason:not([hidden])", timeout=5000)
+    assert "100 Hz" in p.inner_text("#arm-reason") and f"{RATE} Hz" in p.inner_text("#arm-reason")
+    assert p.is_disabled("#arm-btn")
+
+
+# --- 3. history; 4. names in the certificate ---------------------------------------------------
+
+
+def test_3_4_results_and_certificate_survive_a_reload(
+        browser: object, daemon: Daemon, api: Api, solved: dict) -> None:
+    cid, sid = solved["cid"], solved["sid"]
+    pg = _open(browser, daemon, f"#/solve/{sid}")
+    try:
+        p = pg.page
+        p.wait_for_selector(f"#results[data-solve-id='{sid}']:not([hidden])", timeout=15000)
+        p.click("#cert-draft")
+        p.wait_for_selector("#cert-list tr[data-status='draft']", timeout=10000)
+        number = p.inner_text("#cert-list tr td:first-child")
+        p.reload()
+        p.wait_for_selector(f"#results[data-solve-id='{sid}']:not([hidden])", timeout=15000)
+        p.wait_for_selector("#cert-list tr[data-status='draft']", timeout=10000)
+        assert p.inner_text("#cert-list tr td:first-child") == number
+        assert "#/solve/" in p.url
+        # The history lists the solve with its result download and certificate.
+        row = p.locator("#history-solves tbody tr", has_text=f"Solve {sid}")
+        row.wait_for(timeout=10000)
+        assert number in row.inner_text()
+        href = row.locator("a", has_text="result.json").get_attribute("href")
+        status, body, _ = api.raw(href)
+        assert status == 200 and json.loads(body)["format"] == "benchd-result/1"
+        # 4: the datasets table and the certificate name the datasets alike.
+        names = p.eval_on_selector_all("#datasets-table tbody tr td:first-child",
+                                       "els => els.map(e => e.textContent)")
+        _, cert, _ = api.raw(f"/api/solves/{sid}/certificate.html")
+        assert sorted(set(re.findall(r"ds\d{4}", cert.decode()))) == sorted(names)
+        page_shot(pg, "results")
+        assert pg.errors == []
+    finally:
+        pg.close()
+    # A fresh browser on the campaign's link shows its latest done solve without a click.
+    pg = _open(browser, daemon, f"#/campaign/{cid}")
+    try:
+        pg.page.wait_for_selector("#results:not([hidden])", timeout=15000)
+        assert int(pg.page.get_attribute("#results", "data-solve-id")) >= sid
+        assert pg.errors == []
+    finally:
+        pg.close()
+    assert {s["id"] for s in api.get("/api/solves")} >= {sid}
+    assert {c["id"] for c in api.get("/api/campaigns")} >= {cid}
+    assert len(api.get(f"/api/datasets?campaign_id={cid}")) == len(names)
+
+
+def page_shot(pg: Page, name: str, full_page: bool = True) -> None:
+    ARTIFACTS.mkdir(exist_ok=True)
+    pg.page.screenshot(path=str(ARTIFACTS / f"{name}.png"), full_page=full_page)
+
+
+# --- 5. plots; 6. readability ------------------------------------------------------------------
+
+
+def test_5_6_plots_and_readability(browser: object, daemon: Daemon, solved: dict,
+                                   invalid: dict) -> None:
+    pg = _open(browser, daemon, f"#/solve/{solved['sid']}")
+    try:
+        p = pg.page
+        p.wait_for_selector("#results:not([hidden])", timeout=15000)
+        p.wait_for_function("window.benchdLive.gyro.updates > 3", timeout=15000)
+        # 5: the live gyro axis has several distinct tick labels, not a single "0".
+        # (The first redraws hold a point or two: wait for a 20 s window's worth of data.)
+        p.wait_for_function("benchdLive.gyro.t.length > 20", timeout=15000)
+        p.wait_for_function(
+            "new Set(benchdLive.gyro.plot.axes[1]._values.filter(Boolean)).size >= 2",
+            timeout=5000)
+        ticks = p.evaluate("benchdLive.gyro.plot.axes[1]._values")
+        assert len({t for t in ticks if t}) >= 2, ticks
+        assert "--" not in p.inner_text("#results") and "--" not in p.inner_text("#bench")
+        # 5: velocity residuals on a log axis, every "after" bar drawn (positive).
+        distr = p.evaluate("document.getElementById('plot-res-vel')._uplot.scales.y.distr")
+        assert distr == 3
+        after = p.evaluate("document.getElementById('plot-res-vel')._uplot.data[2]")
+        assert all(v is not None and v > 0 for v in after)
+        assert "in-sample" in p.inner_text("#validation-title")
+        # 6: names in words, grouped, µg, U (k=2), the header kept visible, digits sensible.
+        cells = p.eval_on_selector_all("#params-table tbody td",
+                                       "els => els.map(e => e.textContent)")
+        assert not [c for c in cells if re.fullmatch(r"\w+\.\w+\.\w+", c)]
+        assert any("µg" in c for c in cells) and not any(re.search(r"\bug\b", c) for c in cells)
+        # At most 4 significant digits (the old table printed 0.000 and 1234.567).
+        nums = [c for c in cells if re.fullmatch(r"-?\d+(\.\d+)?", c)]
+        assert nums and all(len(c.lstrip("-").replace(".", "").lstrip("0")) <= 4 for c in nums)
+        assert "U (k=2)" in p.inner_text("#params-table thead")
+        assert p.evaluate(
+            "getComputedStyle(document.querySelector('#params-table thead th')).position"
+        ) == "sticky"
+        # 6: readable from 2 m: a big countdown, no device URL in the stillness card.
+        assert p.evaluate(
+            "parseFloat(getComputedStyle(document.querySelector('.countdown')).fontSize)") >= 32
+        assert "://" not in p.inner_text(".still")
+        words = p.evaluate("import('/js/protocol.js').then(m => m.humanDuration(2714.9))")
+        assert words == "45 min 14 s"
+        p.set_viewport_size({"width": 800, "height": 1280})
+        p.evaluate("document.getElementById('state').textContent = 'PLATE START'")
+        h = p.evaluate("(() => { const e = document.getElementById('state');"
+                       " return e.getBoundingClientRect().height /"
+                       " parseFloat(getComputedStyle(e).fontSize); })()")
+        assert h < 1.8, f"'PLATE START' wraps ({h:.2f} lines of font size)"
+        page_shot(pg, "bench-tablet", full_page=False)
+        # 6: the NOT VALID solve: verdict first, "not determined", one observability sentence.
+        p.goto(daemon.base + f"/#/solve/{invalid['sid']}")
+        p.wait_for_selector(f"#results[data-solve-id='{invalid['sid']}']:not([hidden])",
+                            timeout=15000)
+        assert p.get_attribute("#res-verdict", "data-verdict") == "not determined"
+        assert "NOT DETERMINED" in p.inner_text("#res-verdict")
+        assert "16 parameter combinations" in p.inner_text("#res-reasons")
+        assert p.locator("#params-table tr[data-determined='false']").count() == 1
+        assert "not determined" in p.inner_text("#params-table tr[data-determined='false']")
+        sentence = p.inner_text("#res-obs-sentence")
+        assert sentence.startswith("16 combination(s)") and sentence.count(".") <= 3
+        assert p.evaluate("document.querySelector('#res-obs details').open") is False
+        assert p.locator("#res-obs-list li").count() == 16
+        assert pg.errors == []
+    finally:
+        pg.close()
+
+
+# --- 7. flow: tablet columns, dark mode --------------------------------------------------------
+
+
+def test_7_tablet_columns_and_dark_mode(browser: object, daemon: Daemon, solved: dict) -> None:
+    pg = _open(browser, daemon, f"#/campaign/{solved['cid']}",
+               viewport={"width": 800, "height": 1280}, has_touch=True, color_scheme="dark")
+    try:
+        p = pg.page
+        p.wait_for_selector("#datasets-table tbody tr", timeout=15000)
+        clip = p.evaluate("""(() => { const t = document.getElementById('datasets-table');
+            return t.scrollWidth - t.parentElement.clientWidth; })()""")
+        assert clip <= 0, f"datasets table clipped by {clip} px on the tablet"
+        bg = p.evaluate("getComputedStyle(document.body).backgroundColor")
+        rgb = [int(x) for x in re.findall(r"\d+", bg)[:3]]
+        assert sum(rgb) < 150, f"dark preference ignored: {bg}"
+        assert pg.errors == []
+    finally:
+        pg.close()
+
+
+# --- 8. the certificate ------------------------------------------------------------------------
+
+
+def _issue(api: Api, sid: int) -> dict:
+    c = api.post(f"/api/solves/{sid}/certificates")
+    api.post(f"/api/certificates/{c['id']}/review")
+    return api.post(f"/api/certificates/{c['id']}/issue")
+
+
+def test_8_printed_certificate_has_its_id_and_page_n_of_N_on_every_page(
+        browser: object, daemon: Daemon, api: Api, solved: dict, invalid: dict) -> None:
+    cert = _issue(api, solved["sid"])
+    assert cert["status"] == "issued" and cert["valid"]
+    pg = _open(browser, daemon)
+    try:
+        p = pg.page
+        p.goto(daemon.base + f"/api/certificates/{cert['id']}/certificate.html")
+        page_shot(pg, "certificate")
+        html = p.content()
+        # Imported datasets carry no measurement date: said so, not the import instant.
+        assert "imported from a campaign file without measurement dates" in html
+        assert "Temperature</td><td>not recorded" in html
+        pages = _pdf_pages(p.pdf(format="A4"))
+        assert len(pages) >= 2
+        for i, text in enumerate(pages, 1):
+            assert cert["number"] in text, f"page {i} lacks the certificate number"
+            assert f"page {i} of {len(pages)}" in text, f"page {i}: {text[:200]}"
+            assert "NOT VALID" not in text
+        # The server's PDF (headless Chromium --print-to-pdf) carries the same.
+        status, body, headers = api.raw(f"/api/certificates/{cert['id']}/certificate.pdf")
+        assert status == 200 and headers["content-type"] == "application/pdf"
+        server_pages = _pdf_pages(body)
+        for i, text in enumerate(server_pages, 1):
+            assert cert["number"] in text and f"page {i} of {len(server_pages)}" in text
+        # A NOT VALID solve yields only a draft, marked with its reasons on every page.
+        bad = api.post(f"/api/solves/{invalid['sid']}/certificates")
+        assert bad["valid"] is False
+        p.goto(daemon.base + f"/api/certificates/{bad['id']}/certificate.html")
+        bad_pages = _pdf_pages(p.pdf(format="A4"))
+        for i, text in enumerate(bad_pages, 1):
+            flat = " ".join(text.split())
+            assert "NOT VALID AS A CALIBRATION" in flat, f"page {i} lacks the marking"
+            assert "16 parameter combinations" in flat, f"page {i} lacks the reason"
+            assert f"page {i} of {len(bad_pages)}" in flat
+        page_shot(pg, "certificate-not-valid", full_page=False)
+    finally:
+        pg.close()

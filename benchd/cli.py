@@ -14,6 +14,7 @@ import sys
 COMMANDS: dict[str, tuple[str, str]] = {
     "simulate": ("solver.cli.simulate", "simulate a calibration campaign directory"),
     "solve": ("solver.cli.solve", "solve a campaign directory, write a result file"),
+    "noise": ("solver.cli.noise", "Allan deviation and noise terms of a static record"),
     "decode": ("drivers.cli_decode", "decode a raw capture to JSON lines"),
     "capture": ("drivers.cli_capture", "record raw bytes or CAN frames from a device"),
     "serve": ("benchd.serve", "run the bench daemon (simulated IMU by default)"),

@@ -12,6 +12,7 @@ the peak resident memory of the process, and the ARW/VRW recovered.  Goal: <= 60
 from __future__ import annotations
 
 import argparse
+import os
 import resource
 import statistics
 import threading
@@ -27,7 +28,7 @@ ARW = 1e-4  # rad/sqrt(s)
 VRW = 1e-3  # m/s/sqrt(s)
 
 
-def run_once(hours: float, rate: float, pool: list[np.ndarray]) -> tuple[float, dict]:
+def run_once(hours: float, rate: float, pool: list[np.ndarray]) -> tuple[float, float, dict]:
     n_total = int(round(hours * 3600.0 * rate))
     h = 1.0 / rate
     accs = [AllanAccumulator(rate, 3, np.zeros(3)), AllanAccumulator(rate, 3, np.zeros(3))]
@@ -48,14 +49,16 @@ def run_once(hours: float, rate: float, pool: list[np.ndarray]) -> tuple[float, 
         elapsed[k] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
+    c0 = time.process_time()
     threads = [threading.Thread(target=work, args=(k,)) for k in (0, 1)]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    wall = time.perf_counter() - t0
     doc = analyse(accs[0].result(), accs[1].result())
-    return wall, doc
+    wall = time.perf_counter() - t0
+    cpu = time.process_time() - c0
+    return wall, cpu, doc
 
 
 def main() -> None:
@@ -67,18 +70,24 @@ def main() -> None:
     rng = np.random.default_rng(0)
     pool = [rng.standard_normal((3, CHUNK)) for _ in range(7)]
     n = int(round(args.hours * 3600 * args.rate))
-    walls = []
+    walls, cpus = [], []
     doc: dict = {}
+    load0 = os.getloadavg()[0]
     for _ in range(args.repeat):
-        wall, doc = run_once(args.hours, args.rate, pool)
+        wall, cpu, doc = run_once(args.hours, args.rate, pool)
         walls.append(wall)
+        cpus.append(cpu)
+    load1 = os.getloadavg()[0]
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     data_gib = n * 6 * 8 / 2**30
     print(f"noise_bench: {args.hours:g} h at {args.rate:g} Hz = {n / 1e6:.1f} M samples per "
           f"axis x 6 axes ({data_gib:.1f} GiB as float64, never held)")
-    print(f"  overlapping Allan (octave taus, {len(doc['allan']['tau_s'])} taus) + fit: "
-          f"median {statistics.median(walls):.1f} s over {len(walls)} run(s) "
-          f"(goal <= 60 s){'' if statistics.median(walls) <= 60 else '  GOAL MISSED'}")
+    wall, cpu = statistics.median(walls), statistics.median(cpus)
+    print(f"  overlapping Allan (octave taus, {len(doc['allan']['tau_s'])} taus) + fit, 2 "
+          f"threads: wall median {wall:.1f} s over {len(walls)} run(s) (goal <= 60 s)"
+          f"{'' if wall <= 60 else '  GOAL MISSED'}; CPU {cpu:.1f} s (all threads)")
+    print(f"  machine load average {load0:.1f} -> {load1:.1f} on {os.cpu_count()} cores "
+          "(wall time on a shared machine; CPU time is what the work costs)")
     print(f"  peak resident memory {peak_mib:.0f} MiB (includes the {len(pool)}-chunk sample "
           f"pool, {len(pool) * 3 * CHUNK * 8 / 2**20:.0f} MiB)")
     print(f"  ARW recovered {doc['gyro']['arw_deg_per_sqrt_h'][0]:.5f} deg/sqrt(h) "

@@ -271,11 +271,17 @@ def to_dataset(sf: SampleFile, name: str, plate: str) -> Dataset:
                 f"{sf.path}: device counter jumps from {rec['seq'][k]} to {rec['seq'][k + 1]} "
                 "(sample gap); the campaign format needs uniformly spaced samples"
             )
-    return Dataset(name, plate, sf.kind, sf.rate_hz, rec["gyro"], rec["accel"])
+    temp = None
+    if "temperature" in (rec.dtype.names or ()):
+        tc = np.asarray(rec["temperature"], dtype=float)
+        if np.all(np.isfinite(tc)):  # kept (campaign CSV column temp_c) when every sample has it
+            temp = tc
+    return Dataset(name, plate, sf.kind, sf.rate_hz, rec["gyro"], rec["accel"], temp)
 
 
 def to_csv_bytes(sf: SampleFile, name: str = "dataset", plate: str = "") -> bytes:
-    """The campaign CSV (``t,gx,gy,gz,ax,ay,az``) of the file, as solver.io.campaign writes."""
+    """The campaign CSV (``t,gx,gy,gz,ax,ay,az[,temp_c]``) of the file, as
+    solver.io.campaign writes."""
     from solver.io.campaign import dataset_csv_bytes
 
     return dataset_csv_bytes(to_dataset(sf, name, plate))
@@ -289,7 +295,7 @@ def records_from_dataset(ds: Dataset, t0: float = 0.0) -> np.ndarray:
     rec["t_host"] = np.nan
     rec["gyro"] = ds.gyro
     rec["accel"] = ds.accel
-    rec["temperature"] = np.nan
+    rec["temperature"] = np.nan if ds.temperature is None else ds.temperature
     rec["temperature_accel"] = np.nan
     rec["valid"] = True
     return rec

@@ -156,7 +156,7 @@ class _PacedDevice:
         self.tick_s = tick_s
         self.temperature = temperature
         self.imu = imu if imu is not None else SimulatedImu(
-            kind=kind, rate_hz=rate_hz, seed=seed, plan=plan
+            kind=kind, rate_hz=rate_hz, seed=seed, plan=plan, temperature_c=temperature
         )
         self.record = Record()
         self._rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xFA17]))
@@ -293,6 +293,11 @@ class _PacedDevice:
 
     def _emit_samples(self, k0: int, gyro: np.ndarray, accel: np.ndarray) -> None:
         raise NotImplementedError
+
+    def _temperatures(self, k0: int, n: int) -> np.ndarray | float:
+        """The IMU model's temperature for samples k0..k0+n (constant without a model)."""
+        at = getattr(self.imu, "temperature_at", None)
+        return self.temperature if at is None else at(np.arange(k0, k0 + n))
 
     def _wait_until(self, t_rel: float) -> None:
         d = t_rel - (time.monotonic() - self._t0)
@@ -457,7 +462,7 @@ class SimSerialDevice(_PacedDevice):
         fate, dup, invalid = self._fates(k0, n)
         status = np.where(invalid, self.status_ok & ~1, self.status_ok)
         seq = np.arange(k0, k0 + n, dtype=np.int64)
-        raw = self.codec.encode(seq, gyro, accel, self.temperature, status)
+        raw = self.codec.encode(seq, gyro, accel, self._temperatures(k0, n), status)
         frames = np.frombuffer(raw, np.uint8).reshape(n, F)
         f = self.faults
         rng = self._rng
@@ -539,7 +544,8 @@ class SimCanDevice(_PacedDevice):
         bit = rng.integers(0, 8, n)
         status = np.where(invalid, self.status_ok & ~1, self.status_ok)
         seq = np.arange(k0, k0 + n, dtype=np.int64)
-        msgs = self.encoder.encode(seq, gyro, accel, self.temperature, self.temperature, status)
+        temp = float(np.mean(self._temperatures(k0, n)))  # the CAN encoder takes one per call
+        msgs = self.encoder.encode(seq, gyro, accel, temp, temp, status)
         self.record.add(fate, dup, invalid, np.zeros(n, np.int64))
         self._wait_until(float(self._emit_time(np.array([k0 + n - 1]))[0]))
         ext = self.encoder.layout.extended

@@ -78,6 +78,7 @@ class Dataset:
     rate_hz: float
     gyro: np.ndarray  # (N, 3) rad/s or rad
     accel: np.ndarray  # (N, 3) m/s^2 or m/s
+    temperature: np.ndarray | None = None  # (N,) deg C per sample (the IMU's), if recorded
 
     def __post_init__(self) -> None:
         if self.kind not in SAMPLE_KINDS:
@@ -88,6 +89,11 @@ class Dataset:
             raise ValueError(f"{self.name}: gyro and accel must both have shape (N, 3)")
         object.__setattr__(self, "gyro", g)
         object.__setattr__(self, "accel", a)
+        if self.temperature is not None:
+            tc = np.ascontiguousarray(self.temperature, dtype=float)
+            if tc.shape != (g.shape[0],):
+                raise ValueError(f"{self.name}: temperature must have shape ({g.shape[0]},)")
+            object.__setattr__(self, "temperature", tc)
 
     @property
     def dt(self) -> float:

@@ -383,8 +383,13 @@ class SimulatedImu:
         plan: str = "standard",
         bias_instability: BiasInstability | None = None,
         quantization: Quantization | None = None,
+        temperature_c: float = 40.0,
+        temperature_ramp_c_per_h: float = 0.0,
     ) -> None:
         check_kind_rate(kind, rate_hz)
+        # the IMU's temperature: temperature_c at device time 0, ramping linearly
+        self.temperature_c = float(temperature_c)
+        self.temperature_ramp_c_per_h = float(temperature_ramp_c_per_h)
         self.site = DEFAULT_SITE if site is None else site
         self.kind, self.rate_hz, self.noise = kind, float(rate_hz), noise
         self.plan: tuple[DatasetPlan, ...] = get_plan(plan)
@@ -507,6 +512,11 @@ class SimulatedImu:
 
     def _start(self, traj: Trajectory, name: str | None) -> None:
         self._traj, self._k0, self._motion = traj, self._k, name
+
+    def temperature_at(self, k: np.ndarray) -> np.ndarray:
+        """IMU temperature [deg C] at sample indices ``k`` (device time k / rate_hz)."""
+        t = np.asarray(k, dtype=float) / self.rate_hz
+        return self.temperature_c + self.temperature_ramp_c_per_h * t / 3600.0
 
     def generate(self, n: int) -> tuple[np.ndarray, np.ndarray]:
         """Next n raw samples (gyro (n,3), accel (n,3)) of the IMU's kind, SI units."""

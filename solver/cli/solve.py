@@ -26,6 +26,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="Gauss-Newton relinearization (default) or the paper's 1%% x 600 runs")
     p.add_argument("--velocity-only", action="store_true",
                    help="use end velocities only (DCM weight 0: plate attitude not trusted)")
+    p.add_argument("--max-temperature-span", type=float, default=None, metavar="DEG_C",
+                   help="warn when the datasets' temperatures span more (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -89,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
             if progress is not None:
                 progress.done()
         elapsed = time.perf_counter() - t0
-        write_result(out, result, campaign, inputs=inputs)
+        write_result(out, result, campaign, inputs=inputs,
+                     max_temperature_span_c=args.max_temperature_span)
     except (CampaignError, ValueError, OSError) as err:
         text = str(err).splitlines()[0] if str(err) else type(err).__name__
         return _fail(text)

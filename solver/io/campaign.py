@@ -4,7 +4,8 @@ Layout of a campaign directory::
 
     campaign.json      format tag, IMU, site, sample kind and rate, plates, noise model,
                        initial calibration, datasets [{"file": "ds01.csv", "plate": "<name>"}]
-    ds01.csv ...       header ``t,gx,gy,gz,ax,ay,az``; t in s from the dataset start
+    ds01.csv ...       header ``t,gx,gy,gz,ax,ay,az``; t in s from the dataset start;
+                       optionally a last column ``temp_c`` (IMU temperature, deg C)
 
 Extension files (e.g. the simulator's ``truth.json``) may sit beside campaign.json; unknown
 JSON keys are accepted so that the contract can be extended without breaking readers.
@@ -38,6 +39,7 @@ FORMAT = "benchd-campaign/1"
 CAMPAIGN_FILE = "campaign.json"
 COLUMNS = ("t", "gx", "gy", "gz", "ax", "ay", "az")
 HEADER = ",".join(COLUMNS)
+TEMP_COLUMN = "temp_c"  # optional 8th column (extension): IMU temperature in deg C
 MIN_DURATION_S = 10.0
 # Allowed deviation of a time stamp from the uniform grid, as a fraction of h.  1% admits
 # float32 time stamps up to ~1 min at 2 kHz; over N samples it pins the rate to ~0.01/N.
@@ -217,19 +219,21 @@ def _line_of_row(path: Path, row: int) -> int:
     return row + 2
 
 
-def _diagnose_rows(path: Path, label: str) -> CampaignError:
+def _diagnose_rows(path: Path, label: str, columns: tuple[str, ...] = COLUMNS
+                   ) -> CampaignError:
     """Slow scan, used only after the fast parser failed, to name the first bad line."""
+    header = ",".join(columns)
     with path.open(encoding="utf-8", errors="replace") as fh:
         next(fh, None)
         for lineno, line in enumerate(fh, start=2):
             if not line.strip():
                 continue
             cells = line.rstrip("\r\n").split(",")
-            if len(cells) != len(COLUMNS):
-                what = "missing" if len(cells) < len(COLUMNS) else "extra"
+            if len(cells) != len(columns):
+                what = "missing" if len(cells) < len(columns) else "extra"
                 return CampaignError(f"{label} line {lineno}: {len(cells)} values, expected "
-                                     f"{len(COLUMNS)} ({HEADER}); {what} column(s)")
-            for col, cell in zip(COLUMNS, cells, strict=True):
+                                     f"{len(columns)} ({header}); {what} column(s)")
+            for col, cell in zip(columns, cells, strict=True):
                 try:
                     float(cell)
                 except ValueError:
@@ -239,7 +243,8 @@ def _diagnose_rows(path: Path, label: str) -> CampaignError:
 
 
 def read_dataset_csv(path: Path, label: str, kind: str, rate_hz: float) -> np.ndarray:
-    """Parse and check one dataset file; returns the (N, 7) array including t."""
+    """Parse and check one dataset file; returns the (N, 7) array including t, or (N, 8)
+    when the file has the optional ``temp_c`` column."""
     try:
         with path.open(encoding="utf-8") as fh:
             first = fh.readline()
@@ -248,30 +253,31 @@ def read_dataset_csv(path: Path, label: str, kind: str, rate_hz: float) -> np.nd
     except (OSError, UnicodeDecodeError) as err:
         raise CampaignError(f"{label}: cannot read: {err}") from None
     names = [c.strip() for c in first.strip().lstrip("\ufeff").split(",")]
-    if names != list(COLUMNS):
+    columns = COLUMNS + (TEMP_COLUMN,) if names == [*COLUMNS, TEMP_COLUMN] else COLUMNS
+    if names != list(columns):
         missing = [c for c in COLUMNS if c not in names]
-        extra = [c for c in names if c not in COLUMNS]
+        extra = [c for c in names if c not in (*COLUMNS, TEMP_COLUMN)]
         detail = "; ".join(
             s for s in (f"missing {missing}" if missing else "",
                         f"extra {extra}" if extra else "") if s
         ) or "wrong order"
-        raise CampaignError(f"{label} line 1: header must be {HEADER!r}, got "
-                            f"{first.strip()!r} ({detail})")
+        raise CampaignError(f"{label} line 1: header must be {HEADER!r} (optionally "
+                            f"',{TEMP_COLUMN}'), got {first.strip()!r} ({detail})")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # "input contained no data": below
             data = np.loadtxt(path, delimiter=",", skiprows=1, comments=None, ndmin=2,
                               dtype=np.float64, encoding="utf-8")
     except ValueError:
-        raise _diagnose_rows(path, label) from None
+        raise _diagnose_rows(path, label, columns) from None
     if data.shape[0] == 0:
         raise CampaignError(f"{label}: no samples after the header")
-    if data.shape[1] != len(COLUMNS):
-        raise _diagnose_rows(path, label)
+    if data.shape[1] != len(columns):
+        raise _diagnose_rows(path, label, columns)
     bad = ~np.isfinite(data)
     if bad.any():
         r, c = np.argwhere(bad)[0]
-        raise CampaignError(f"{label} line {_line_of_row(path, int(r))} column {COLUMNS[c]}: "
+        raise CampaignError(f"{label} line {_line_of_row(path, int(r))} column {columns[c]}: "
                             f"{data[r, c]!r} is not finite (NaN and inf are not allowed)")
     _check_time(data[:, 0], path, label, kind, rate_hz)
     return data
@@ -337,7 +343,8 @@ def read_campaign(directory: str | os.PathLike[str]) -> Campaign:
         label = str(path)
         data = read_dataset_csv(path, label, header["sample_kind"], header["sample_rate_hz"])
         datasets.append(Dataset(file, plate, header["sample_kind"], header["sample_rate_hz"],
-                                data[:, 1:4], data[:, 4:7]))
+                                data[:, 1:4], data[:, 4:7],
+                                data[:, 7] if data.shape[1] > 7 else None))
     return Campaign(datasets=tuple(datasets), **header)
 
 
@@ -412,16 +419,24 @@ def _validate_for_writing(campaign: Campaign, files: list[str]) -> None:
                                 f"campaign is {campaign.sample_kind} at {rate} Hz")
         if not (np.all(np.isfinite(ds.gyro)) and np.all(np.isfinite(ds.accel))):
             raise CampaignError(f"{f}: samples must be finite")
+        if ds.temperature is not None and not np.all(np.isfinite(ds.temperature)):
+            raise CampaignError(f"{f}: temperatures must be finite")
         if ds.duration < MIN_DURATION_S:
             raise CampaignError(f"{f}: dataset lasts {ds.duration:.6g} s, at least "
                                 f"{MIN_DURATION_S:g} s is required")
 
 
 def dataset_csv_bytes(ds: Dataset) -> bytes:
-    """CSV text of a dataset; repr() is the shortest string that round-trips a float64."""
-    rows = np.column_stack([ds.times(), ds.gyro, ds.accel]).tolist()
+    """CSV text of a dataset; repr() is the shortest string that round-trips a float64.
+    A dataset with temperatures gets the ``temp_c`` column."""
+    cols = [ds.times(), ds.gyro, ds.accel]
+    header = HEADER
+    if ds.temperature is not None:
+        cols.append(ds.temperature)
+        header = f"{HEADER},{TEMP_COLUMN}"
+    rows = np.column_stack(cols).tolist()
     body = "\n".join(",".join(map(repr, r)) for r in rows)
-    return (HEADER + "\n" + body + "\n").encode("ascii")
+    return (header + "\n" + body + "\n").encode("ascii")
 
 
 def _extra_bytes(content: Any) -> bytes:

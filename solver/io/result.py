@@ -130,7 +130,8 @@ def _residuals(rs: Sequence[Residual]) -> list[dict[str, Any]]:
 
 def result_to_dict(result: Any, campaign: Campaign,
                    inputs: Sequence[Mapping[str, str]] | None = None,
-                   validation: bool = True) -> dict[str, Any]:
+                   validation: bool = True,
+                   max_temperature_span_c: float | None = None) -> dict[str, Any]:
     """The ``benchd-result/1`` document of a solve (see the module docstring)."""
     k0 = np.asarray(result.initial.vector)
     k1 = np.asarray(result.calibration.vector)
@@ -171,6 +172,12 @@ def result_to_dict(result: Any, campaign: Campaign,
         doc["inputs"] = [dict(x) for x in inputs]
     if validation and campaign.datasets:
         doc["validation"] = validation_section(result, campaign)
+    # conditions: the IMU temperature per dataset (solver.temperature), when recorded
+    from solver.temperature import DEFAULT_MAX_SPAN_C, temperature_section
+
+    temp = temperature_section(campaign.datasets, max_temperature_span_c or DEFAULT_MAX_SPAN_C)
+    if temp is not None:
+        doc["temperature"] = temp
     return _finite_or_none(doc)
 
 
@@ -199,14 +206,17 @@ def validation_section(result: Any, campaign: Campaign, max_points: int = 500) -
 
 
 def write_result(path: str | os.PathLike[str], result: Any, campaign: Campaign,
-                 inputs: Sequence[Mapping[str, str]] | None = None) -> Path:
+                 inputs: Sequence[Mapping[str, str]] | None = None,
+                 max_temperature_span_c: float | None = None) -> Path:
     """Write the result file atomically (temp file beside it, fsync, rename)."""
     path = Path(path)
     if not path.parent.is_dir():
         raise CampaignError(f"{path}: directory {path.parent} does not exist")
     if path.is_dir():
         raise CampaignError(f"{path}: is a directory, expected a result file name")
-    return write_bytes_atomic(path, json_bytes(result_to_dict(result, campaign, inputs)))
+    doc = result_to_dict(result, campaign, inputs,
+                         max_temperature_span_c=max_temperature_span_c)
+    return write_bytes_atomic(path, json_bytes(doc))
 
 
 # --- reading back ---------------------------------------------------------------------------

@@ -3,8 +3,10 @@
 Threads (each owns its loop; all stop in :meth:`Bench.stop`):
 
 ``acquire``   ``driver.read()`` -> ring buffer.  Nothing else: it never waits on disk, the
-              database or a client.  Device errors mark the link down and reach the protocol
-              as ``device_lost``; CRC error counts are queued for the protocol.
+              database or a client.  The batch's link events (:mod:`drivers.link`) are
+              placed in device time where they fell among the rows: a lost link becomes an
+              outage (``device_lost`` once the pipeline reaches it), CRC errors, clock
+              warnings and CAN bus errors are queued for the protocol's fault rules.
 ``pipeline``  ring reader ``recorder``: stillness detector -> protocol verdicts, sample gaps
               and status-invalid samples -> protocol faults, device-time ticks -> protocol
               timeouts, then the samples inside the recording window -> the dataset's
@@ -27,6 +29,7 @@ import threading
 import time
 import traceback
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -42,7 +45,6 @@ from benchd.protocol import (
     DeviceLost,
     Faults,
     NotAllowed,
-    ProtocolConfig,
     Stillness,
     Tick,
     Transition,
@@ -51,8 +53,11 @@ from benchd.samplefile import SampleFileError, SampleWriter, read_samples, to_cs
 from benchd.settings import Settings
 from benchd.stillness import StillnessDetector
 from benchd.storage import InvalidInput, Storage
+from drivers.base import DeviceError, Driver, DriverClosed
 from drivers.frames import SAMPLE_DTYPE
+from drivers.link import Batch, BusErrors, ClockWarning, CrcErrors, LinkLost, LinkRestored
 from drivers.ringbuffer import RingBuffer
+from drivers.sim_control import SimControl
 from solver.earth import OMEGA_IE, STANDARD_G, Site
 
 
@@ -83,33 +88,26 @@ class _Active:
     t_min: float = -np.inf  # simulated bench: first device time on the plate
 
 
-def _find_sim(driver: Any) -> Any:
-    """The operator-following simulated IMU behind a ``sim://`` driver, if any."""
-    for obj in (driver, getattr(driver, "device", None), getattr(driver, "sim", None)):
-        for cand in (obj, getattr(obj, "imu", None)):
-            if cand is not None and hasattr(cand, "sit") and hasattr(cand, "start_motion"):
-                return cand
-    return None
+@dataclass
+class _LinkFaults:
+    """Fault events of the link up to some device time, summed for one protocol report."""
 
-
-def _device_kind(url: str) -> str:
-    """Sample kind a driver URL delivers: fogq and KVH delta output are increments."""
-    if "format=fogq" in url or "gyro=delta" in url or "kind=increment" in url:
-        return "increment"
-    return "rate"
+    crc_errors: int = 0
+    clock_drift_ppm: float | None = None  # the latest clock warning
+    bus_errors: int = 0
 
 
 class Bench:
     def __init__(
-        self, settings: Settings, storage: Storage, hub: EventHub, driver: Any = None
+        self, settings: Settings, storage: Storage, hub: EventHub, driver: Driver | None = None
     ) -> None:
         self.settings = settings
         self.storage = storage
         self.hub = hub
         self.driver = driver  # opened in start() unless given (tests, benchmarks)
         self.url = settings.resolved_device_url
-        self.kind = _device_kind(self.url)
-        self.limits = ProtocolConfig(**settings.protocol_limits())
+        self.kind: str | None = None  # sample kind, reported by the driver once open
+        self.limits = settings.protocol_config()
         self.ring: RingBuffer | None = None
         self.connected = False
         self.device_error = ""
@@ -118,20 +116,16 @@ class Bench:
         self._lock = threading.RLock()  # serializes the protocol, the writer and storage
         self._active: _Active | None = None
         self._detector: StillnessDetector | None = None
-        self._crc_queue: deque[tuple[float, int]] = deque()
-        self._crc_seen = 0
+        # Fault events of the link (CRC errors, clock warnings, bus errors) in device time.
+        self._fault_queue: deque[tuple[float, CrcErrors | ClockWarning | BusErrors]] = deque()
         # Link outages in device time: samples before t_boundary belong before the outage.
         self._outages: deque[tuple[float, str]] = deque()
-        self._reconnects_seen = 0
-        self._reconnect_pending: str | None = None
         self.storage_errors = 0
-        self._reconnect_batches = 0
         self._processed_t = -np.inf
         self._stop = threading.Event()
         self._threads: list[threading.Thread] = []
         self.thread_errors: list[str] = []
-        self._sim: Any = None
-        self._sim_t0: float | None = None
+        self._sim: SimControl | None = None
         self.sample_dir = settings.data_dir / "samples"
 
     # --- lifecycle ------------------------------------------------------------------------
@@ -152,18 +146,17 @@ class Bench:
             except Exception as err:  # absent device, bad URL: say so, keep serving
                 self._link(False, f"cannot open {self.url}: {type(err).__name__}: {err}")
                 return False
-        self._sim = _find_sim(self.driver)
-        # The driver knows its sample kind (e.g. sim:// over CAN delivers increments); the
-        # URL guess is only the answer while no device is open.
-        self.kind = str(getattr(self.driver, "kind", self.kind))
-        rate = float(self.driver.rate_hz)
+        drv = self.driver
+        self._sim = drv if isinstance(drv, SimControl) else None
+        self.kind = kind = drv.kind  # e.g. sim:// over CAN delivers increments
+        rate = float(drv.rate_hz)
         self.ring = RingBuffer(max(1024, int(rate * self.settings.ring_seconds)))
         self._reader_rec = self.ring.reader("recorder")
         self._reader_live = self.ring.reader("live")
         with self._lock:
             if self._detector is None:
-                self._detector = StillnessDetector(rate, self.kind, STANDARD_G, OMEGA_IE)
-        self.connected = bool(getattr(self.driver, "connected", True))
+                self._detector = StillnessDetector(rate, kind, STANDARD_G, OMEGA_IE)
+        self.connected = drv.connected
         self.device_error = ""
         self.hub.publish("device", {"connected": self.connected, "error": None})
         for name, fn in (("pipeline", self._pipeline), ("live", self._live)):
@@ -190,7 +183,7 @@ class Bench:
         if self.ring is not None:
             self.ring.close()
 
-    def _guard(self, fn: Any) -> Any:
+    def _guard(self, fn: Callable[[], None]) -> Callable[[], None]:
         def run() -> None:
             try:
                 fn()
@@ -209,8 +202,7 @@ class Bench:
         return a.id if a is not None and not a.protocol.terminal else None
 
     def _counters(self) -> dict[str, int]:
-        c = getattr(self.driver, "counters", None)
-        return c.as_dict() if c is not None else {}
+        return self.driver.counters.as_dict() if self.driver is not None else {}
 
     def stats(self) -> dict[str, Any]:
         ring_lost = {}
@@ -221,7 +213,7 @@ class Bench:
             "samples": self.samples,
             "counters": self._counters(),
             "ring_lost": ring_lost,
-            "rate_hz": getattr(self.driver, "rate_hz", None),
+            "rate_hz": self.driver.rate_hz if self.driver is not None else None,
         }
 
     def stillness(self) -> dict[str, Any] | None:
@@ -236,10 +228,10 @@ class Bench:
             "simulated": self.settings.simulated,
             "connected": self.connected,
             "error": self.device_error or None,
-            "rate_hz": getattr(drv, "rate_hz", None),
-            "measured_rate_hz": getattr(drv, "measured_rate_hz", None),
-            "drift_ppm": getattr(drv, "drift_ppm", None),
-            "drift_flag": getattr(drv, "drift_flag", None),
+            "rate_hz": drv.rate_hz if drv is not None else None,
+            "measured_rate_hz": drv.measured_rate_hz if drv is not None else None,
+            "drift_ppm": drv.drift_ppm if drv is not None else None,
+            "drift_flag": drv.drift_flag if drv is not None else None,
             "sample_kind": self.kind,
             "samples": self.samples,
             "counters": self._counters(),
@@ -252,8 +244,7 @@ class Bench:
             "thread_errors": len(self.thread_errors),
             "storage_errors": self.storage_errors,
             # Message-level accounting of a CAN link (incomplete samples, error frames...).
-            "can": (lambda c: c.as_dict() if c is not None else None)(
-                getattr(drv, "can_counters", None)),
+            "can": drv.message_counters() if drv is not None else None,
         }
 
     def snapshot(self) -> dict[str, Any]:
@@ -261,7 +252,7 @@ class Bench:
         a = self._active
         return {
             "device": {"url": self.url, "connected": self.connected, "kind": self.kind,
-                       "rate_hz": getattr(self.driver, "rate_hz", None)},
+                       "rate_hz": self.driver.rate_hz if self.driver is not None else None},
             "active": None if a is None else {"id": a.id, "campaign_id": a.campaign_id,
                                               **self._proto_view(a)},
         }
@@ -334,21 +325,9 @@ class Bench:
             self._active = _Active(d["id"], campaign_id, plate, camp["sample_kind"], rate,
                                    path, proto)
             site = Site(**camp["site"])
-            self._detector = StillnessDetector.for_site(site, rate, self.kind)
+            self._detector = StillnessDetector.for_site(site, rate, self._active.kind)
             self._publish_dataset(self._active)
         return self.dataset_view(d["id"])
-
-    def _sim_offset(self) -> float:
-        """Device time of the simulated IMU at the driver's first sample: the driver counts
-        device time from the first sample it received, the simulator from its own start
-        (samples sent before the port was opened never reached the driver)."""
-        if self._sim_t0 is None:
-            rec = getattr(self._sim, "record", None)
-            sent = np.flatnonzero(rec.fate == 0) if rec is not None else np.zeros(0)
-            if not sent.size:
-                return 0.0
-            self._sim_t0 = float(sent[0]) / float(self._sim.rate_hz)
-        return self._sim_t0
 
     def _check_sim_plate(self, plate: str) -> None:
         """A simulated IMU can only sit on plates it knows: refuse others at arm time (422),
@@ -356,8 +335,8 @@ class Bench:
         transition (memory and storage would then disagree)."""
         if self._sim is None:
             return
-        known = getattr(getattr(self._sim, "imu", self._sim), "plates", None)
-        if known is not None and plate not in known:
+        known = self._sim.plates
+        if plate not in known:
             raise InvalidInput(
                 f"plate: the simulated IMU has no plate {plate!r}; its plates are "
                 f"{sorted(known)}")
@@ -386,7 +365,7 @@ class Bench:
                     # The simulated IMU generates ahead of what the pipeline has processed:
                     # samples before this device time are still off the plate.
                     self._sim.sit(a.plate)
-                    a.t_min = float(self._sim.device_time) - self._sim_offset()
+                    a.t_min = self._sim.generated_until()
             if tr.to_state == "motion" and self._sim is not None:
                 self._sim.start_motion()
             if tr.to_state in TERMINAL_STATES and a.writer is not None:
@@ -415,7 +394,7 @@ class Bench:
                 f"cannot create the sample file {a.path}: {err.strerror or err}; "
                 "free disk space, then lock again") from None
 
-    def _store(self, fn: Any, *args: Any, **kw: Any) -> Any:
+    def _store(self, fn: Callable[..., Any], *args: Any, **kw: Any) -> Any:
         """A storage write the protocol has already decided: retried while the database is
         locked or unreachable (a lock held by another process outlasting SQLite's busy
         timeout), so memory and storage never disagree; the acquisition thread is not
@@ -447,44 +426,41 @@ class Bench:
 
     # --- threads --------------------------------------------------------------------------
     def _acquire(self) -> None:
-        from drivers.base import DeviceError, DriverClosed
-
         while not self._open():
             if self._stop.wait(2.0):
                 return
         drv, ring = self.driver, self.ring
-        assert ring is not None
+        assert drv is not None and ring is not None
         while not self._stop.is_set():
             try:
                 batch = drv.read(timeout=0.2)
             except DriverClosed:
                 return
-            except DeviceError as err:
-                self._link(False, f"{type(err).__name__}: {err}")
+            except DeviceError as err:  # the driver gave up on the link (no reconnect)
+                if self.connected:
+                    self._link(False, f"{type(err).__name__}: {err}")
                 time.sleep(0.2)
                 continue
-            if batch is None or batch.size == 0:
-                up = bool(getattr(drv, "connected", True))
-                if up != self.connected:
-                    self._link(up, "" if up else "device not delivering")
+            self._take(batch, ring)
+
+    def _take(self, batch: Batch, ring: RingBuffer) -> None:
+        """Rows into the ring; each link event at the device time where it fell: after the
+        last row before it."""
+        for piece in batch.pieces():
+            if isinstance(piece, np.ndarray):
+                ring.write(piece)
+                self.samples += int(piece.size)
+                self.last_sample = piece[-1]
                 continue
-            if not self.connected:
-                self._link(True, "")
-            c = getattr(drv, "counters", None)
-            crc = int(getattr(c, "crc_errors", 0))
-            if crc != self._crc_seen:
-                self._crc_queue.append((float(batch["t_device"][-1]), crc - self._crc_seen))
-                self._crc_seen = crc
-            rc = int(getattr(c, "reconnects", 0))
-            if rc != self._reconnects_seen:
-                self._reconnects_seen = rc
-                self._reconnect_pending = f"device lost: the link was re-opened (reconnect {rc})"
-                self._reconnect_batches = 0
-            if self._reconnect_pending is not None:
-                self._place_reconnect(batch)
-            ring.write(batch)
-            self.samples += int(batch.size)
-            self.last_sample = batch[-1]
+            last = self.last_sample
+            t = -np.inf if last is None else float(last["t_device"])
+            match piece:
+                case LinkLost(reason=reason):
+                    self._link(False, reason)
+                case LinkRestored():
+                    self._link(True, "")
+                case CrcErrors() | ClockWarning() | BusErrors():
+                    self._fault_queue.append((t, piece))
 
     def _link(self, up: bool, error: str) -> None:
         self.connected, self.device_error = up, error
@@ -495,19 +471,6 @@ class Bench:
             last = self.last_sample
             t_b = -np.inf if last is None else float(last["t_device"]) + 1e-9
             self._outages.append((t_b, f"device lost: {error}"))
-
-    def _place_reconnect(self, batch: np.ndarray) -> None:
-        """After a reconnect, the outage sits at the first counter jump (the samples sent
-        while the cable was out are missing); the reconnect count may change a batch before
-        the driver delivers the post-outage samples, so look a few batches ahead."""
-        seq = batch["seq"]
-        prev = int(self.last_sample["seq"]) if self.last_sample is not None else int(seq[0]) - 1
-        jumps = np.flatnonzero(np.diff(seq, prepend=prev) != 1)
-        self._reconnect_batches += 1
-        if jumps.size or self._reconnect_batches >= 3:
-            i = int(jumps[0]) if jumps.size else 0
-            self._outages.append((float(batch["t_device"][i]), self._reconnect_pending or ""))
-            self._reconnect_pending = None
 
     def _device_lost(self, detail: str) -> None:
         with self._lock:
@@ -547,7 +510,7 @@ class Bench:
             a = self._active
             t_end = float(batch["t_device"][-1])
             if a is None or a.protocol.terminal:
-                self._take_crc(np.inf, t_end)  # CRC errors while idle belong to no dataset
+                self._take_faults(np.inf, t_end)  # link faults while idle belong to no dataset
                 return
             p, now = a.protocol, time.time()
             # Device time must not go back: verdicts (window ends inside this batch) first,
@@ -564,36 +527,40 @@ class Bench:
                     gaps += 1
                 gaps += 1 if lost else 0  # the recorder lost samples: a gap in the file
                 invalid = int(np.count_nonzero(~batch["valid"]))
-                crc = self._take_crc(p.t_record_start, t_end)
-                # Only a real-time device has a clock to hold against host time; a
-                # time-accelerated simulation (speed != 1) is not judged by it.
-                drift = None
-                if float(getattr(self.driver, "speed", 1.0)) == 1.0:
-                    drift = getattr(self.driver, "drift_ppm", None)
+                lf = self._take_faults(p.t_record_start, t_end)
+                # Clock warnings come from real-time devices only (the driver knows).
+                drift = lf.clock_drift_ppm
                 if drift is not None and abs(drift) <= self.limits.max_clock_drift_ppm:
                     drift = None  # within the limit: nothing to report
-                if gaps or invalid or crc or drift is not None:
-                    self._apply(a, p.handle(Faults(t_end, gaps, crc, invalid, drift), now),
-                                True)
+                if gaps or invalid or lf.crc_errors or drift is not None:
+                    self._apply(a, p.handle(
+                        Faults(t_end, gaps, lf.crc_errors, invalid, drift), now), True)
             elif not p.terminal:
-                self._take_crc(np.inf, t_end)  # faults before "locked" do not count
+                self._take_faults(np.inf, t_end)  # faults before "locked" do not count
             if not p.terminal:
                 self._apply(a, p.handle(Tick(t_end), now), True)
             self._record(a, batch)
             if a.pending_seal is not None:
                 self._seal(a, a.pending_seal)
 
-    def _take_crc(self, t_from: float | None, t_end: float) -> int:
-        """CRC errors the acquisition noticed in samples up to ``t_end``, counting those
-        after ``t_from`` (the recording start); earlier ones are dropped (they happened
+    def _take_faults(self, t_from: float | None, t_end: float) -> _LinkFaults:
+        """Link fault events the acquisition placed at device times up to ``t_end``, summing
+        those after ``t_from`` (the recording start); earlier ones are dropped (they happened
         while idle or armed, even when "locked" came before the pipeline saw them)."""
-        n = 0
+        out = _LinkFaults()
         lo = -np.inf if t_from is None else t_from
-        while self._crc_queue and self._crc_queue[0][0] <= t_end:
-            t, k = self._crc_queue.popleft()
-            if t > lo:
-                n += k
-        return n
+        while self._fault_queue and self._fault_queue[0][0] <= t_end:
+            t, ev = self._fault_queue.popleft()
+            if t <= lo:
+                continue
+            match ev:
+                case CrcErrors(count=n):
+                    out.crc_errors += n
+                case ClockWarning(drift_ppm=d):
+                    out.clock_drift_ppm = d
+                case BusErrors():
+                    out.bus_errors += ev.total
+        return out
 
     def _record(self, a: _Active, batch: np.ndarray) -> None:
         """Write the part of ``batch`` inside the recording window (t_record_start, t_end]."""

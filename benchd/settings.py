@@ -8,17 +8,25 @@ Defaults give a fresh clone a simulated bench with SQLite under ``./var``.
 from __future__ import annotations
 
 import contextvars
+import dataclasses
 import secrets
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 from pydantic_settings import (
     BaseSettings,
     PydanticBaseSettingsSource,
     SettingsConfigDict,
     TomlConfigSettingsSource,
 )
+
+from benchd.protocol import ProtocolConfig
+from benchd.storage import SQLITE_NAME
+
+# Protocol limits: names, defaults and rules are ProtocolConfig's (written once, there); the
+# settings fields below only expose them to the environment and the TOML file.
+_LIMITS = ProtocolConfig()
 
 # The TOML file of the current load_settings() call (a class-level source needs it).
 _TOML_FILE: contextvars.ContextVar[Path | None] = contextvars.ContextVar(
@@ -49,16 +57,17 @@ class Settings(BaseSettings):
     port: int = Field(8765, ge=0, le=65535)
     token: str | None = Field(None, description="bearer token for POSTs; None = random")
     cors_origins: list[str] = Field(default_factory=list)
-    # --- protocol limits (device time, seconds; counts) -----------------------------------
-    min_rest_s: float = Field(5.0, gt=0)
-    max_motion_s: float = Field(60.0, gt=0)
-    motion_start_timeout_s: float = Field(30.0, gt=0)
-    rest_timeout_s: float = Field(60.0, gt=0)
-    max_gaps: int = Field(0, ge=0)
-    max_crc_errors: int = Field(0, ge=0)
-    max_invalid: int = Field(0, ge=0)
+    # --- protocol limits (device time, seconds; counts): ProtocolConfig's fields ---------
+    min_rest_s: float = _LIMITS.min_rest_s
+    max_motion_s: float = _LIMITS.max_motion_s
+    motion_start_timeout_s: float = _LIMITS.motion_start_timeout_s
+    rest_timeout_s: float = _LIMITS.rest_timeout_s
+    max_gaps: int = _LIMITS.max_gaps
+    max_crc_errors: int = _LIMITS.max_crc_errors
+    max_invalid: int = _LIMITS.max_invalid
     max_clock_drift_ppm: float = Field(
-        2000.0, gt=0, description="reject a dataset whose device clock drifts more (ppm)")
+        _LIMITS.max_clock_drift_ppm,
+        description="reject a dataset whose device clock drifts more (ppm)")
     # --- live stream ---------------------------------------------------------------------
     live_rate_hz: float = Field(20.0, gt=0, le=200)
     sse_queue: int = Field(256, ge=8, description="events buffered per client before dropping")
@@ -77,6 +86,11 @@ class Settings(BaseSettings):
         if v is not None and len(v) < 8:
             raise ValueError("token must have at least 8 characters")
         return v
+
+    @model_validator(mode="after")
+    def _limits(self) -> Settings:
+        self.protocol_config()  # ProtocolConfig's own rules, with its messages
+        return self
 
     @classmethod
     def settings_customise_sources(
@@ -98,7 +112,7 @@ class Settings(BaseSettings):
     def resolved_database_url(self) -> str:
         if self.database_url:
             return self.database_url
-        return f"sqlite:///{(self.data_dir / 'benchd.sqlite').resolve()}"
+        return f"sqlite:///{(self.data_dir / SQLITE_NAME).resolve()}"
 
     @property
     def resolved_device_url(self) -> str:
@@ -113,17 +127,10 @@ class Settings(BaseSettings):
     def simulated(self) -> bool:
         return self.resolved_device_url.startswith("sim://")
 
-    def protocol_limits(self) -> dict[str, float]:
-        return {
-            "min_rest_s": self.min_rest_s,
-            "max_motion_s": self.max_motion_s,
-            "motion_start_timeout_s": self.motion_start_timeout_s,
-            "rest_timeout_s": self.rest_timeout_s,
-            "max_gaps": self.max_gaps,
-            "max_crc_errors": self.max_crc_errors,
-            "max_invalid": self.max_invalid,
-            "max_clock_drift_ppm": self.max_clock_drift_ppm,
-        }
+    def protocol_config(self) -> ProtocolConfig:
+        """The protocol limits of these settings (every ProtocolConfig field)."""
+        return ProtocolConfig(
+            **{f.name: getattr(self, f.name) for f in dataclasses.fields(ProtocolConfig)})
 
 
 def load_settings(config: Path | str | None = None, **overrides: Any) -> Settings:

@@ -2,7 +2,7 @@
 
 URL: ``BENCHD_DATABASE_URL`` (or the ``url`` argument).  ``postgresql://`` and ``postgres://``
 are normalized to the psycopg 3 driver (``postgresql+psycopg://``).  Without a URL the
-database is ``<data_dir>/benchd.sqlite3`` (WAL journal, synchronous=FULL, foreign keys on).
+database is ``<data_dir>/benchd.sqlite`` (WAL journal, synchronous=FULL, foreign keys on).
 
 Every public method is one transaction and returns plain dicts (JSON-ready), so the API and
 the daemon's threads can call them concurrently: the engine pools connections, and SQLite
@@ -48,7 +48,7 @@ from sqlalchemy.engine import Engine, make_url
 from benchd import schema as S
 from benchd.protocol import ACTIVE_STATES, INTERRUPTED, STATES, TERMINAL_STATES, Transition
 
-SQLITE_NAME = "benchd.sqlite3"
+SQLITE_NAME = "benchd.sqlite"  # the one default database file name (settings uses it too)
 
 
 class StorageError(Exception):

@@ -1,10 +1,14 @@
-"""The one driver interface: ``Driver.read(timeout) -> SAMPLE_DTYPE rows``.
+"""The one driver interface: ``Driver.read(timeout) -> Batch`` (rows and link events).
 
 Shaped like python-can's ``BusABC``: the base class owns the timeout loop, the sequence
 accounting (unwrapped ``seq``, ``t_device``, gaps/lost/duplicates/invalid), the host-vs-device
 clock check and the receive-thread plumbing; a backend implements ``_read_internal`` (decode
-whatever is available within a timeout) and, if it has a receive thread, pushes raw items
-with :meth:`Driver._push` from ``_receive_step``.
+whatever is available within a timeout, as a list of row blocks and link events in stream
+order) and, if it has a receive thread, pushes raw items with :meth:`Driver._push` from
+``_receive_step``.  :class:`drivers.link.Batch` carries the rows and the events
+(:mod:`drivers.link`: link lost/restored, CRC errors, clock warnings, CAN bus errors), each
+placed among the rows where it happened, so a consumer never reconstructs events from
+counters.
 
 Errors: everything a driver raises is a :class:`DriverError`; an exception in a receive thread
 is stored and re-raised from :meth:`Driver.read` (``from`` the original), never swallowed
@@ -24,11 +28,24 @@ import queue
 import threading
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable, Sequence
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
 from drivers.frames import SAMPLE_DTYPE, CodecCounters, DriverCounters, SequenceTracker
+from drivers.link import Batch, ClockWarning, CrcErrors, LinkEvent, LinkLost, LinkRestored
+
+Piece = np.ndarray | LinkEvent  # what a backend's _read_internal returns, in stream order
+
+
+def decoded(rows: np.ndarray, crc_before: int, crc_after: int) -> list[Piece]:
+    """A decoded block as pieces: its rows, then the CRC errors found in it (if any)."""
+    out: list[Piece] = [rows] if rows.size else []
+    if crc_after > crc_before:
+        out.append(CrcErrors(count=crc_after - crc_before))
+    return out
 
 
 class DriverError(Exception):
@@ -70,9 +87,11 @@ class ClockCheck:
         self._win_min = math.inf
         self._win_t = 0.0
 
-    def update(self, t_host: np.ndarray, seq: np.ndarray) -> None:
+    def update(self, t_host: np.ndarray, seq: np.ndarray) -> bool:
+        """Add a block; True when a window closed (the estimate may have changed)."""
         if t_host.size == 0:
-            return
+            return False
+        closed = False
         off = t_host - seq / self.host_rate_hz
         i = int(np.argmin(off))
         t0 = float(t_host[0])
@@ -81,11 +100,13 @@ class ClockCheck:
         if float(t_host[-1]) - self._win_start >= self.window_s:
             if math.isfinite(self._win_min):
                 self._minima.append((self._win_t, self._win_min))
+                closed = True
             self._win_start = float(t_host[-1])
             self._win_min = math.inf
         if off[i] < self._win_min:
             self._win_min = float(off[i])
             self._win_t = float(t_host[i])
+        return closed
 
     def slope(self) -> float | None:
         if len(self._minima) < 3:
@@ -119,6 +140,8 @@ class Driver(ABC):
     ----------
     kind : solver sample kind of ``gyro``/``accel``: "rate" (rad/s, m/s^2) or "increment"
         (rad, m/s over each sample interval); set by the backend from its format.
+    realtime : the device runs on its own clock (``speed`` 1): only then is its clock held
+        against host time and :class:`~drivers.link.ClockWarning` events emitted.
     """
 
     kind: str = "rate"
@@ -156,12 +179,15 @@ class Driver(ABC):
         self._vraw = 0
         self._outage = False
         self._offsets: collections.deque[tuple[float, float]] = collections.deque()
+        self._drift: float | None = None  # clock estimate, updated when a window closes
+        self._drift_new = False
 
     # ---- backend hooks ---------------------------------------------------------------
     @abstractmethod
-    def _read_internal(self, timeout: float | None) -> np.ndarray | None:
-        """Codec rows (raw counter in ``seq``, ``t_host`` filled) available within
-        ``timeout`` seconds (None: wait for data); None or empty on timeout."""
+    def _read_internal(self, timeout: float | None) -> Sequence[Piece] | None:
+        """What arrived within ``timeout`` seconds (None: wait for data), in stream order:
+        codec rows (raw counter in ``seq``, ``t_host`` filled) and link events (their ``at``
+        is filled in by :meth:`read`); None or empty on timeout."""
 
     @abstractmethod
     def _codec_counters(self) -> CodecCounters:
@@ -170,6 +196,10 @@ class Driver(ABC):
     def _close_internal(self) -> None:
         """Release the device; called once, after every receive thread has been joined."""
         return None
+
+    @property
+    def realtime(self) -> bool:
+        return self.speed == 1.0
 
     @property
     def connected(self) -> bool:
@@ -181,7 +211,7 @@ class Driver(ABC):
         return False
 
     # ---- receive thread ----------------------------------------------------------------
-    def _start_receiver(self, step: Any, name: str) -> None:
+    def _start_receiver(self, step: Callable[[], None], name: str) -> None:
         """Run ``step()`` repeatedly in a thread until close(); an exception ends the thread
         and is stored for read() to re-raise."""
 
@@ -225,30 +255,55 @@ class Driver(ABC):
             raise ReceiveThreadError(f"{self.url}: receive thread failed: {err!r}") from err
 
     # ---- the template method -------------------------------------------------------------
-    def read(self, timeout: float | None = None) -> np.ndarray:
-        """Samples received so far (possibly none).  Waits up to ``timeout`` seconds for at
-        least one sample (None: until one arrives or the driver is closed).  A timeout
-        returns an empty array; a device or receive-thread failure raises DriverError."""
+    def read(self, timeout: float | None = None) -> Batch:
+        """Samples and link events received so far (possibly none).  Waits up to ``timeout``
+        seconds for at least one sample or event (None: until one arrives or the driver is
+        closed).  A timeout returns an empty batch; a device or receive-thread failure
+        raises DriverError."""
         if self._closed:
             raise DriverClosed(f"{self.url}: driver is closed")
         deadline = None if timeout is None else time.monotonic() + max(0.0, timeout)
         while True:
             left = None if deadline is None else max(0.0, deadline - time.monotonic())
-            rows = self._read_internal(left)
-            if rows is not None and rows.size:
-                out = self._account(rows)
-                if out.size:
-                    return out
+            pieces = self._read_internal(left)
+            if pieces:
+                batch = self._assemble(pieces)
+                if batch.rows.size or batch.events:
+                    return batch
             if self._closed or self.exhausted:
-                return np.zeros(0, SAMPLE_DTYPE)
+                return Batch()
             self._raise_stored()
             if deadline is not None and time.monotonic() >= deadline:
-                return np.zeros(0, SAMPLE_DTYPE)
+                return Batch()
+
+    def _assemble(self, pieces: Sequence[Piece]) -> Batch:
+        """Account the row blocks in order and place each event after the rows before it."""
+        blocks: list[np.ndarray] = []
+        events: list[LinkEvent] = []
+        n = 0
+        for p in pieces:
+            if isinstance(p, LinkEvent):
+                if isinstance(p, LinkLost | LinkRestored):
+                    self._mark_outage()
+                events.append(replace(p, at=n))
+            elif p.size:
+                out = self._account(p)
+                if out.size:
+                    blocks.append(out)
+                    n += int(out.size)
+                    warning = self._clock_warning()
+                    if warning is not None:
+                        events.append(replace(warning, at=n))
+        if not blocks:
+            rows = np.zeros(0, SAMPLE_DTYPE)
+        else:
+            rows = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
+        return Batch(rows, tuple(events))
 
     def _mark_outage(self) -> None:
-        """Backends call this when the link was down (a reconnect): the next batch's counter
-        step is resolved against host time, since samples may have been missed by whole
-        counter wraps."""
+        """The link was down (a LinkLost/LinkRestored piece): the next block's counter step
+        is resolved against host time, since samples may have been missed by whole counter
+        wraps."""
         self._outage = True
 
     def _wrap_times(self, rows: np.ndarray) -> np.ndarray:
@@ -269,7 +324,7 @@ class Driver(ABC):
         steps = np.diff(raw, prepend=raw[0] if restart else self._vraw) % m
         cs = np.cumsum(steps)
         t_end = float(rows["t_host"][-1]) * self.speed
-        if not restart:
+        if self._vlast is not None and not restart:
             v0 = self._vlast
         elif self._vlast is None:
             v0 = t_end - cs[-1] / r
@@ -303,9 +358,21 @@ class Driver(ABC):
         c.lost += tr.lost - lo
         c.duplicates += tr.duplicates - d
         c.invalid += int(np.count_nonzero(~out["valid"]))
-        if self._use_host_time:
-            self._clock.update(out["t_host"], out["seq"])
+        if self._use_host_time and self._clock.update(out["t_host"], out["seq"]):
+            s = self._clock.slope()
+            self._drift = None if s is None else -s * 1e6
+            self._drift_new = True
         return out
+
+    def _clock_warning(self) -> ClockWarning | None:
+        """A warning for a new clock estimate beyond the limit (real-time devices only)."""
+        if not self._drift_new:
+            return None
+        self._drift_new = False
+        d = self._drift
+        if d is None or not self.realtime or abs(d) <= self.drift_limit_ppm:
+            return None
+        return ClockWarning(drift_ppm=d, limit_ppm=self.drift_limit_ppm)
 
     # ---- status ------------------------------------------------------------------------
     @property
@@ -319,8 +386,7 @@ class Driver(ABC):
     @property
     def drift_ppm(self) -> float | None:
         """(measured / configured rate - 1) * 1e6, None until a few seconds were seen."""
-        s = self._clock.slope()
-        return None if s is None else -s * 1e6
+        return self._drift
 
     @property
     def measured_rate_hz(self) -> float | None:
@@ -332,6 +398,11 @@ class Driver(ABC):
     def drift_flag(self) -> bool:
         d = self.drift_ppm
         return d is not None and abs(d) > self.drift_limit_ppm
+
+    def message_counters(self) -> dict[str, int] | None:
+        """Message-level accounting of a message-based link (CAN: incomplete samples,
+        repeated parts, error frames by class); None for a byte stream."""
+        return None
 
     def status(self) -> dict[str, Any]:
         return {

@@ -199,7 +199,7 @@ class CanAssembler:
         c = self.counters
         return CodecCounters(frames=c.samples, crc_errors=c.crc_errors, resyncs=c.incomplete)
 
-    def feed(self, messages: Iterable[tuple[int, bytes, float]]) -> np.ndarray:
+    def feed(self, messages: Iterable[tuple[int, bytes | bytearray, float]]) -> np.ndarray:
         """(arbitration id, data, host time) triples -> decoded rows."""
         L, c = self.layout, self.counters
         done: list[tuple[dict[int, tuple[bytes, dict]], float]] = []

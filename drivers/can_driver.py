@@ -13,25 +13,28 @@ from collections.abc import Callable
 from typing import Any
 
 import can
-import numpy as np
 
-from drivers.base import DeviceError, Driver
+from drivers.base import DeviceError, Driver, Piece, decoded
 from drivers.can_codec import COUNTER_BITS, CanAssembler, CanCounters, FogqCanLayout
 from drivers.frames import CodecCounters
+from drivers.url import Option, ParsedUrl, integer, number, text
 
 MessageSink = Callable[[float, list[can.Message]], None]
 
 
-def feed_messages(asm: CanAssembler, batch: list[can.Message], t: float | None) -> np.ndarray:
+def feed_messages(asm: CanAssembler, batch: list[can.Message], t: float | None) -> list[Piece]:
     """Data frames of ``batch`` into the assembler; error/remote frames are counted.
-    ``t``: host time of the block, or None to use each message's own timestamp."""
+    ``t``: host time of the block, or None to use each message's own timestamp.  Returns
+    the block's rows, then its CRC errors as an event (if any)."""
     triples = []
     for m in batch:
         if m.is_error_frame or m.is_remote_frame:
             asm.counters.unknown += 1
             continue
         triples.append((m.arbitration_id, m.data, m.timestamp if t is None else t))
-    return asm.feed(triples)
+    crc0 = asm.counters.crc_errors
+    rows = asm.feed(triples)
+    return decoded(rows, crc0, asm.counters.crc_errors)
 
 
 class CanDriver(Driver):
@@ -61,7 +64,8 @@ class CanDriver(Driver):
         speed: float = 1.0,
         drift_limit_ppm: float = 500.0,
         url: str | None = None,
-        **clock: float,
+        clock_window_s: float = 1.0,
+        clock_span_s: float = 4.0,
     ) -> None:
         self.assembler = CanAssembler(FogqCanLayout(dbc))
         super().__init__(
@@ -70,7 +74,8 @@ class CanDriver(Driver):
             counter_bits=COUNTER_BITS,
             speed=speed,
             drift_limit_ppm=drift_limit_ppm,
-            **clock,
+            clock_window_s=clock_window_s,
+            clock_span_s=clock_span_s,
         )
         self.interface, self.channel = interface, channel
         self.block_s = block_s
@@ -110,20 +115,16 @@ class CanDriver(Driver):
             raise DeviceError(f"{self.url}: CAN receive failed: {err}") from err
         self._push((time.monotonic(), batch))
 
-    def _read_internal(self, timeout: float | None) -> np.ndarray | None:
+    def _read_internal(self, timeout: float | None) -> list[Piece] | None:
         items = self._take(timeout)
         if not items:
             return None
-        out = []
+        out: list[Piece] = []
         for t, batch in items:
             for sink in self._sinks:
                 sink(t, batch)
-            rows = feed_messages(self.assembler, batch, t)
-            if rows.size:
-                out.append(rows)
-        if not out:
-            return None
-        return out[0] if len(out) == 1 else np.concatenate(out)
+            out += feed_messages(self.assembler, batch, t)
+        return out
 
     def _codec_counters(self) -> CodecCounters:
         return self.assembler.codec_counters()
@@ -135,23 +136,25 @@ class CanDriver(Driver):
         except can.CanError:
             pass  # already gone; close() must not raise for it
 
+    def message_counters(self) -> dict[str, int]:
+        return self.assembler.counters.as_dict()
+
     def status(self) -> dict[str, Any]:
-        return {**super().status(), "can": self.assembler.counters.as_dict()}
+        return {**super().status(), "can": self.message_counters()}
 
 
-def from_url(url: str, p: Any, **kw: Any) -> CanDriver:
+# URL options -> constructor keywords (the defaults are the constructor's).
+OPTIONS: dict[str, Option] = {
+    "rate": Option("rate_hz", number("rate")),
+    "dbc": Option("dbc", text),
+    "bitrate": Option("bitrate", integer("bitrate")),
+    "drift_limit_ppm": Option("drift_limit_ppm", number("drift_limit_ppm")),
+}
+
+
+def from_url(url: str, p: ParsedUrl, **kw: Any) -> CanDriver:
     """``can://socketcan/can0?dbc=PATH&rate=1000&bitrate=1000000``, ``can://virtual/NAME``"""
-    o = p.options
     channel = p.path.lstrip("/")
     if not p.host or not channel:
         raise ValueError(f"driver URL {url!r}: use can://INTERFACE/CHANNEL, e.g. can://socketcan/can0")
-    return CanDriver(
-        p.host,
-        channel,
-        dbc=o.get("dbc"),
-        rate_hz=o.get("rate", 1000.0),
-        bitrate=o.get("bitrate"),
-        drift_limit_ppm=o.get("drift_limit_ppm", 500.0),
-        url=url,
-        **kw,
-    )
+    return CanDriver(p.host, channel, url=url, **p.keywords, **kw)

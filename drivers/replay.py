@@ -19,13 +19,22 @@ from pathlib import Path
 from typing import Any
 
 import can
-import numpy as np
 
-from drivers.base import DeviceError, Driver
+from drivers.base import DeviceError, Driver, Piece, decoded
 from drivers.can_codec import COUNTER_BITS, CanAssembler, FogqCanLayout
 from drivers.can_driver import feed_messages
 from drivers.codecs import make_codec
 from drivers.frames import CodecCounters
+from drivers.url import (
+    FORMATS,
+    GYRO_OUTPUTS,
+    Option,
+    ParsedUrl,
+    choice,
+    number,
+    speed_or_max,
+    text,
+)
 
 CAN_LOG_SUFFIXES = (".asc", ".blf")
 
@@ -43,6 +52,7 @@ class ReplayDriver(Driver):
         gyro: str = "rate",
         dbc: str | None = None,
         block_s: float = 0.01,
+        drift_limit_ppm: float = 500.0,
         url: str | None = None,
     ) -> None:
         self.path = Path(path)
@@ -74,6 +84,7 @@ class ReplayDriver(Driver):
             rate_hz=rate_hz,
             counter_bits=bits,
             use_host_time=use_host,
+            drift_limit_ppm=drift_limit_ppm,
         )
         try:
             if format == "can":
@@ -100,14 +111,14 @@ class ReplayDriver(Driver):
         if d > 0:
             self._stop.wait(d)
 
-    def _read_internal(self, timeout: float | None) -> np.ndarray | None:
+    def _read_internal(self, timeout: float | None) -> list[Piece] | None:
         if self._eof or self._closed:
             return None
         if self.assembler is not None:
             return self._read_can()
         return self._read_raw()
 
-    def _read_raw(self) -> np.ndarray | None:
+    def _read_raw(self) -> list[Piece] | None:
         F = self.codec.frame_size
         block = 65536 if self.play_speed is None else max(F, int(self.rate_hz * F * self.block_s))
         pos = self._file.tell()
@@ -117,11 +128,12 @@ class ReplayDriver(Driver):
             self.codec.flush()
             return None
         self._pace(pos / (F * self.rate_hz))
+        crc0 = self.codec.counters.crc_errors
         rows = self.codec.feed(data)
         rows["t_host"] = time.monotonic()
-        return rows
+        return decoded(rows, crc0, self.codec.counters.crc_errors)
 
-    def _read_can(self) -> np.ndarray | None:
+    def _read_can(self) -> list[Piece] | None:
         assert self.assembler is not None
         batch: list[can.Message] = []
         limit = 4096 if self.play_speed is None else None
@@ -158,21 +170,22 @@ class ReplayDriver(Driver):
             self._file.close()
 
 
-def from_url(url: str, p: Any, **kw: Any) -> ReplayDriver:
+# URL options -> constructor keywords (the defaults are the constructor's).
+OPTIONS: dict[str, Option] = {
+    "format": Option("format", choice("format", (*FORMATS, "can"))),
+    "speed": Option("speed", speed_or_max),
+    "rate": Option("rate_hz", number("rate")),
+    "gyro": Option("gyro", choice("gyro", GYRO_OUTPUTS)),
+    "dbc": Option("dbc", text),
+    "block": Option("block_s", number("block")),
+    "drift_limit_ppm": Option("drift_limit_ppm", number("drift_limit_ppm")),
+}
+
+
+def from_url(url: str, p: ParsedUrl, **kw: Any) -> ReplayDriver:
     """``replay://PATH?format=kvh1750|fogq|can&speed=max|1``; PATH may be relative
     (``replay://captures/x.bin``) or absolute (``replay:///data/x.bin``)."""
-    o = p.options
     path = p.host + p.path
     if not path:
         raise ValueError(f"driver URL {url!r}: replay:// needs a file path")
-    return ReplayDriver(
-        path,
-        format=o.get("format"),
-        speed=o.get("speed"),
-        rate_hz=o.get("rate", 1000.0),
-        gyro=o.get("gyro", "rate"),
-        dbc=o.get("dbc"),
-        block_s=o.get("block", 0.01),
-        url=url,
-        **kw,
-    )
+    return ReplayDriver(path, url=url, **p.keywords, **kw)

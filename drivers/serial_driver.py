@@ -10,9 +10,11 @@ core, bench/driver_bench.py); ``block_s`` trades that for latency.
 pyserial's ``close()`` is not thread-safe against a blocked ``read()`` (issues #712/#713), so
 ``close()`` sets the stop flag, interrupts the read with ``cancel_read()`` (under the port
 lock, so it never targets a port being closed), joins the thread, and only then closes the
-port.  When the device vanishes (read error, EOF) the thread closes the port itself, retries
-the open with exponential backoff and counts ``reconnects``; the codec's torn tail is flushed
-and the stream continues (host time resolves counter wraps across the outage).
+port.  When the device vanishes (read error, EOF) the thread closes the port itself, queues a
+:class:`~drivers.link.LinkLost` after the last block it read, retries the open with
+exponential backoff, counts ``reconnects`` and queues a :class:`~drivers.link.LinkRestored`;
+the codec's torn tail is flushed and the stream continues (host time resolves counter wraps
+across the outage).  Both events reach the caller of :meth:`read` in the batch, in order.
 """
 
 from __future__ import annotations
@@ -22,14 +24,13 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-import numpy as np
 import serial
 
-from drivers.base import DeviceError, Driver
+from drivers.base import DeviceError, Driver, Piece, decoded
 from drivers.codecs import make_codec
 from drivers.frames import SAMPLE_DTYPE, CodecCounters
-
-_RECONNECTED = object()  # queue marker: the port was re-opened
+from drivers.link import LinkLost, LinkRestored
+from drivers.url import FORMATS, GYRO_OUTPUTS, Option, ParsedUrl, choice, flag, integer, number
 
 RawSink = Callable[[float, bytes], None]
 
@@ -63,7 +64,8 @@ class SerialDriver(Driver):
         speed: float = 1.0,
         drift_limit_ppm: float = 500.0,
         url: str | None = None,
-        **clock: float,
+        clock_window_s: float = 1.0,
+        clock_span_s: float = 4.0,
     ) -> None:
         opts = {"gyro": gyro} if format == "kvh1750" else {}
         self.codec = make_codec(format, **opts)
@@ -73,7 +75,8 @@ class SerialDriver(Driver):
             counter_bits=self.codec.counter_bits,
             speed=speed,
             drift_limit_ppm=drift_limit_ppm,
-            **clock,
+            clock_window_s=clock_window_s,
+            clock_span_s=clock_span_s,
         )
         self.port = port
         self.format = format
@@ -88,7 +91,6 @@ class SerialDriver(Driver):
         self._retired = CodecCounters()
         self._port_lock = threading.Lock()
         self._sinks: list[RawSink] = []
-        self._pending: list[Any] = []  # items after a reconnect marker, for the next read
         self._ser: serial.Serial | None = self._open()
         self._start_receiver(self._receive_step, "serial-rx")
 
@@ -136,7 +138,7 @@ class SerialDriver(Driver):
                 self._ser = new
             self._backoff = self.backoff_s
             self._reconnects += 1
-            self._push(_RECONNECTED)
+            self._push(LinkRestored(reconnects=self._reconnects))
             return
         try:
             first = ser.read(1)  # blocks in select until data, timeout or cancel_read()
@@ -148,15 +150,16 @@ class SerialDriver(Driver):
             # so that it is one block with one receive time (see Driver._wrap_times).
             while (n := ser.in_waiting) and len(data) < (1 << 22):
                 data += ser.read(n)
-            data = bytes(data)
+            block = bytes(data)
         except (serial.SerialException, OSError) as err:
             self._drop_port()
             if self._stop.is_set():
                 return
             if not self.reconnect:
                 raise DeviceError(f"{self.url}: read from {self.port} failed: {err}") from err
+            self._push(LinkLost(reason=f"read from {self.port} failed: {err}"))
             return
-        self._push((time.monotonic(), data))
+        self._push((time.monotonic(), block))
 
     def _wake_receiver(self) -> None:
         with self._port_lock:
@@ -177,30 +180,28 @@ class SerialDriver(Driver):
         r.resyncs += c.resyncs
         self.codec.reset()
 
-    def _read_internal(self, timeout: float | None) -> np.ndarray | None:
-        items = self._pending + self._take(0 if self._pending else timeout)
-        self._pending = []
+    def _read_internal(self, timeout: float | None) -> list[Piece] | None:
+        items = self._take(timeout)
         if not items:
             return None
-        out: list[np.ndarray] = []
-        for i, it in enumerate(items):
-            if it is _RECONNECTED:
-                if out:  # account the samples before the outage first
-                    self._pending = items[i:]
-                    break
-                self._retire_codec()
-                self._mark_outage()
+        out: list[Piece] = []
+        for it in items:
+            if isinstance(it, LinkLost):
+                self._retire_codec()  # the partial frame before the outage is dead
+                out.append(it)
+                continue
+            if isinstance(it, LinkRestored):
+                out.append(it)
                 continue
             t, data = it
             for sink in self._sinks:
                 sink(t, data)
+            crc0 = self.codec.counters.crc_errors
             rows = self.codec.feed(data)
             if rows.size:
                 rows["t_host"] = t
-                out.append(rows)
-        if not out:
-            return None
-        return out[0] if len(out) == 1 else np.concatenate(out)
+            out += decoded(rows, crc0, self.codec.counters.crc_errors)
+        return out
 
     def _codec_counters(self) -> CodecCounters:
         c, r = self.codec.counters, self._retired
@@ -219,24 +220,24 @@ class SerialDriver(Driver):
         return {**super().status(), "port": self.port, "format": self.format, "baud": self.baud}
 
 
-def from_url(url: str, p: Any, **kw: Any) -> SerialDriver:
+# URL options -> constructor keywords (the defaults are the constructor's).
+OPTIONS: dict[str, Option] = {
+    "format": Option("format", choice("format", FORMATS)),
+    "baud": Option("baud", integer("baud")),
+    "gyro": Option("gyro", choice("gyro", GYRO_OUTPUTS)),
+    "rate": Option("rate_hz", number("rate")),
+    "block": Option("block_s", number("block")),
+    "exclusive": Option("exclusive", flag("exclusive")),
+    "drift_limit_ppm": Option("drift_limit_ppm", number("drift_limit_ppm")),
+}
+
+
+def from_url(url: str, p: ParsedUrl, **kw: Any) -> SerialDriver:
     """``serial:///dev/ttyUSB0?format=kvh1750&baud=921600&gyro=rate&rate=1000``"""
-    o = p.options
     port = (p.host + p.path) if p.host else p.path
     if not port:
         raise ValueError(f"driver URL {url!r}: serial:// needs a device path")
-    return SerialDriver(
-        port,
-        format=o.get("format", "kvh1750"),
-        baud=o.get("baud", 921600),
-        gyro=o.get("gyro", "rate"),
-        rate_hz=o.get("rate", 1000.0),
-        block_s=o.get("block", 0.05),
-        exclusive=o.get("exclusive", "1") == "1",
-        drift_limit_ppm=o.get("drift_limit_ppm", 500.0),
-        url=url,
-        **kw,
-    )
+    return SerialDriver(port, url=url, **p.keywords, **kw)
 
 
-__all__ = ["SerialDriver", "from_url", "SAMPLE_DTYPE"]
+__all__ = ["OPTIONS", "SerialDriver", "from_url", "SAMPLE_DTYPE"]

@@ -3,9 +3,10 @@
 The serial transport opens :class:`drivers.sim_device.SimSerialDevice` (a pty) and reads it
 with :class:`drivers.serial_driver.SerialDriver`; the CAN transport puts a
 :class:`drivers.sim_device.SimCanDevice` on a private python-can virtual channel read by
-:class:`drivers.can_driver.CanDriver`.  The device is reachable as ``driver.device`` so the
-daemon's simulated bench can drive it (``sit``, ``start_motion``, ``move_now``); closing the
-driver stops the device too.
+:class:`drivers.can_driver.CanDriver`.  Both drivers implement
+:class:`drivers.sim_control.SimControl`, the daemon's way to move the simulated IMU (``sit``,
+``start_motion``); the device itself is ``driver.device`` (tests inject faults there).
+Closing the driver stops the device too.
 """
 
 from __future__ import annotations
@@ -13,14 +14,49 @@ from __future__ import annotations
 import itertools
 from typing import Any
 
+import numpy as np
+
 from drivers.can_driver import CanDriver
 from drivers.serial_driver import SerialDriver
-from drivers.sim_device import Faults, SimCanDevice, SimSerialDevice
+from drivers.sim_control import SimControl
+from drivers.sim_device import SENT, Faults, SimCanDevice, SimSerialDevice, _PacedDevice
+from drivers.url import FORMATS, GYRO_OUTPUTS, Option, ParsedUrl, choice, integer, number, text
 
 _channels = itertools.count()
 
 
-class SimSerialDriver(SerialDriver):
+class _SimDriverControl(SimControl):
+    """SimControl of a driver reading its own simulated device."""
+
+    device: _PacedDevice
+    _sim_t0: float | None = None
+
+    @property
+    def plates(self) -> frozenset[str]:
+        return frozenset(self.device.imu.plates)
+
+    def sit(self, plate: str) -> None:
+        self.device.sit(plate)
+
+    def start_motion(self) -> str:
+        return self.device.start_motion()
+
+    def generated_until(self) -> float:
+        return self.device.device_time - self._first_sample_time()
+
+    def _first_sample_time(self) -> float:
+        """Simulator time of the driver's first sample: the driver counts device time from
+        the first sample it received, the simulator from its own start (samples sent before
+        the port was opened never reached the driver)."""
+        if self._sim_t0 is None:
+            sent = np.flatnonzero(self.device.record.fate == SENT)
+            if not sent.size:
+                return 0.0
+            self._sim_t0 = float(sent[0]) / self.device.rate_hz
+        return self._sim_t0
+
+
+class SimSerialDriver(_SimDriverControl, SerialDriver):
     """SerialDriver on the pty of its own simulated device."""
 
     def __init__(self, device: SimSerialDevice, **kw: Any) -> None:
@@ -36,7 +72,7 @@ class SimSerialDriver(SerialDriver):
         self.device.close()
 
 
-class SimCanDriver(CanDriver):
+class SimCanDriver(_SimDriverControl, CanDriver):
     """CanDriver on the virtual channel of its own simulated device."""
 
     def __init__(self, device: SimCanDevice, **kw: Any) -> None:
@@ -90,25 +126,26 @@ def open_sim(
     return drv
 
 
-def from_url(url: str, p: Any, **kw: Any) -> SimSerialDriver | SimCanDriver:
+# URL options -> open_sim keywords (the defaults are open_sim's).
+OPTIONS: dict[str, Option] = {
+    "transport": Option("transport", choice("transport", ("serial", "can"))),
+    "format": Option("format", choice("format", FORMATS)),
+    "rate": Option("rate_hz", number("rate")),
+    "speed": Option("speed", number("speed")),
+    "plan": Option("plan", text),
+    "seed": Option("seed", integer("seed")),
+    "baud": Option("baud", integer("baud")),
+    "gyro": Option("gyro", choice("gyro", GYRO_OUTPUTS)),
+    "drift_limit_ppm": Option("driver_drift_limit_ppm", number("drift_limit_ppm")),
+}
+
+
+def from_url(url: str, p: ParsedUrl, **kw: Any) -> SimSerialDriver | SimCanDriver:
     """``sim://?format=kvh1750&rate=1000&plan=standard&speed=1&seed=N[&transport=can]``"""
-    o = p.options
     if p.host or p.path.strip("/"):
         raise ValueError(f"driver URL {url!r}: sim:// takes options only, e.g. sim://?rate=1000")
-    transport = o.get("transport", "serial")
-    if transport == "can" and o.get("format", "fogq") != "fogq":
-        raise ValueError(f"driver URL {url!r}: transport=can carries format=fogq only")
-    if "drift_limit_ppm" in o:
-        kw.setdefault("driver_drift_limit_ppm", o["drift_limit_ppm"])
-    return open_sim(
-        transport=transport,
-        format=o.get("format", "kvh1750"),
-        rate_hz=o.get("rate", 1000.0),
-        speed=o.get("speed", 1.0),
-        plan=o.get("plan", "standard"),
-        seed=o.get("seed", 0),
-        baud=o.get("baud", 921600),
-        gyro=o.get("gyro", "rate"),
-        url=url,
-        **kw,
-    )
+    opts = dict(p.keywords)
+    if opts.get("transport") == "can":
+        if opts.setdefault("format", "fogq") != "fogq":
+            raise ValueError(f"driver URL {url!r}: transport=can carries format=fogq only")
+    return open_sim(url=url, **{**opts, **kw})

@@ -5,10 +5,7 @@ from __future__ import annotations
 import copy
 
 import pytest
-from fastapi.testclient import TestClient
 
-from benchd.app import create_app
-from benchd.settings import load_settings
 from solver.model import Calibration
 
 TOKEN = "test-token-0123456789"
@@ -27,11 +24,9 @@ SPEC = {
 
 
 @pytest.fixture
-def client(tmp_path):
-    s = load_settings(None, data_dir=tmp_path, token=TOKEN,
-                      device_url=f"serial://{tmp_path}/no-such-tty?format=kvh1750&rate=200")
-    with TestClient(create_app(s)) as c:
-        yield c
+def client(make_client, tmp_path):
+    return make_client(token=TOKEN,
+                       device_url=f"serial://{tmp_path}/no-such-tty?format=kvh1750&rate=200")
 
 
 POSTS = [

@@ -8,10 +8,7 @@ import json
 import time
 
 import pytest
-from fastapi.testclient import TestClient
 
-from benchd.app import create_app
-from benchd.settings import load_settings
 from drivers.sim_device import SimSerialDevice
 
 TOKEN = "flow-token-0123456789"
@@ -34,18 +31,19 @@ def wait_for(fn, timeout=60.0, step=0.02):
 
 
 @pytest.fixture
-def bench(tmp_path):
+def bench(make_client):
     dev = SimSerialDevice("kvh1750", rate_hz=RATE, speed=10.0, seed=5)
     dev.start()
-    # A 10x-accelerated device on a plain serial:// port has a clock 10x fast by design:
-    # the clock-drift rule would (rightly) reject its datasets, so it is relaxed here.
-    s = load_settings(None, data_dir=tmp_path, token=TOKEN, max_clock_drift_ppm=1e9,
-                      device_url=f"serial://{dev.path}?format=kvh1750&rate={RATE:g}")
-    with TestClient(create_app(s)) as c:
+    try:
+        # A 10x-accelerated device on a plain serial:// port has a clock 10x fast by design:
+        # the clock-drift rule would (rightly) reject its datasets, so it is relaxed here.
+        c = make_client(token=TOKEN, max_clock_drift_ppm=1e9,
+                        device_url=f"serial://{dev.path}?format=kvh1750&rate={RATE:g}")
         wait_for(lambda: c.get("/api/device").json()["samples"] > 0, 20)
         cid = c.post("/api/campaigns", json=campaign_spec(dev.imu), headers=AUTH).json()["id"]
         yield c, dev, cid
-    dev.close()
+    finally:
+        dev.close()
 
 
 def state(c, did):

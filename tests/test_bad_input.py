@@ -13,11 +13,8 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from fastapi.testclient import TestClient
 from test_api_flow import campaign_spec
 
-from benchd.app import create_app
-from benchd.settings import load_settings
 from solver.simulator import SimulatedImu
 
 TOKEN = "bad-input-token-0123456789"
@@ -26,10 +23,8 @@ BENCHD = str(Path(sys.executable).with_name("benchd"))
 
 
 @pytest.fixture
-def api(tmp_path):
-    s = load_settings(None, data_dir=tmp_path, token=TOKEN, sim_rate_hz=100.0)
-    with TestClient(create_app(s)) as c:
-        yield c, tmp_path
+def api(make_client, tmp_path):
+    return make_client(token=TOKEN, sim_rate_hz=100.0), tmp_path
 
 
 def files_under(d: Path) -> set[str]:

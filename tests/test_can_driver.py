@@ -118,7 +118,7 @@ def test_virtual_bus_1khz_dropped_and_duplicated_messages_exact_accounting():
         dev.start()
         quiet, end = 0, time.monotonic() + 60
         while time.monotonic() < end and quiet < 3:
-            r = drv.read(timeout=0.1)
+            r = drv.read(timeout=0.1).rows
             dev.raise_error()
             out.append(r)
             quiet = quiet + 1 if (r.size == 0 and dev.finished.is_set()) else 0
@@ -163,7 +163,7 @@ def test_bus_error_in_receive_thread_is_raised_from_read():
 
 def test_timeout_empty_and_unknown_interface_error():
     with CanDriver("virtual", "test-can-idle") as drv:
-        r = drv.read(timeout=0.1)
+        r = drv.read(timeout=0.1).rows
         assert r.size == 0 and r.dtype == SAMPLE_DTYPE
     with pytest.raises(DeviceError, match="cannot open CAN bus"):
         CanDriver("no-such-interface", "x")

@@ -20,7 +20,7 @@ def first_samples(drv: Driver, n: int = 50, limit_s: float = 10.0) -> np.ndarray
     out, got = [], 0
     end = time.monotonic() + limit_s
     while got < n and time.monotonic() < end:
-        r = drv.read(timeout=0.1)
+        r = drv.read(timeout=0.1).rows
         out.append(r)
         got += r.size
     return np.concatenate(out)

@@ -201,10 +201,12 @@ def test_unplug_replug_interrupts_with_the_reason(rig, when):
     assert k.size, (d["transitions"], a, b, rig.bench._active.t_min)
     assert np.all(np.diff(k) == 1)
     assert k[-1] == a - 1
+    # The daemon is up, reconnected, and counted exactly what happened.  (The dataset ends
+    # as soon as the link is lost, possibly before the device is back: read its record once
+    # the device has finished.)
+    c = rig.finish_device()
     fate = rig.dev.record.fate
     assert np.all(fate[a:b] == DOWN) and rig.dev.record.disconnects == 1
-    # The daemon is up, reconnected, and counted exactly what happened.
-    c = rig.finish_device()
     assert c == {**c, **expected_counters(rig.dev)}
     # Lost: the outage plus what the device sent before the driver had re-opened the port.
     back = a + int(np.flatnonzero(fate[a:] == SENT)[0])

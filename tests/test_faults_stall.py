@@ -35,7 +35,7 @@ print("open", flush=True)
 seqs = []
 idle_since = time.monotonic()
 while True:
-    b = drv.read(timeout=0.2)
+    b = drv.read(timeout=0.2).rows
     if b.size:
         seqs.append(b["seq"].copy())
         idle_since = time.monotonic()

@@ -27,7 +27,7 @@ def read_all(drv, dev=None, limit_s=30.0) -> np.ndarray:
     out, quiet = [], 0
     end = time.monotonic() + limit_s
     while time.monotonic() < end and quiet < 3 and not drv.exhausted:
-        r = drv.read(timeout=0.1)
+        r = drv.read(timeout=0.1).rows
         out.append(r)
         done = dev is None or dev.finished.is_set()
         quiet = quiet + 1 if (r.size == 0 and done) else 0

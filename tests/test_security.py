@@ -8,9 +8,7 @@ import logging
 import secrets
 
 import pytest
-from fastapi.testclient import TestClient
 
-from benchd.app import create_app
 from benchd.settings import Settings, load_settings
 
 TOKEN = "sec-token-0123456789-abcdef"
@@ -18,10 +16,8 @@ MUTATING = {"post", "put", "patch", "delete"}
 
 
 @pytest.fixture
-def client(tmp_path):
-    s = load_settings(None, data_dir=tmp_path, token=TOKEN, sim_rate_hz=100.0)
-    with TestClient(create_app(s)) as c:
-        yield c
+def client(make_client):
+    return make_client(token=TOKEN, sim_rate_hz=100.0)
 
 
 def _concrete(path: str) -> str:
@@ -98,18 +94,16 @@ def test_default_bind_is_localhost(monkeypatch):
     assert load_settings(None).host == "127.0.0.1"
 
 
-def test_cors_off_unless_configured(tmp_path):
+def test_cors_off_unless_configured(make_client, tmp_path):
     origin = {"Origin": "http://evil.example", "Access-Control-Request-Method": "POST"}
-    s = load_settings(None, data_dir=tmp_path / "a", token=TOKEN, sim_rate_hz=100.0)
-    with TestClient(create_app(s)) as c:
-        assert "access-control-allow-origin" not in c.get("/api/health", headers=origin).headers
-        r = c.options("/api/campaigns", headers=origin)
-        assert "access-control-allow-origin" not in r.headers
-    s = load_settings(None, data_dir=tmp_path / "b", token=TOKEN, sim_rate_hz=100.0,
-                      cors_origins=["http://lab.example"])
-    with TestClient(create_app(s)) as c:
-        ok = {**origin, "Origin": "http://lab.example"}
-        r = c.options("/api/campaigns", headers=ok)
-        assert r.headers.get("access-control-allow-origin") == "http://lab.example"
-        r = c.options("/api/campaigns", headers=origin)
-        assert r.headers.get("access-control-allow-origin") != "http://evil.example"
+    c = make_client(data_dir=tmp_path / "a", token=TOKEN, sim_rate_hz=100.0)
+    assert "access-control-allow-origin" not in c.get("/api/health", headers=origin).headers
+    r = c.options("/api/campaigns", headers=origin)
+    assert "access-control-allow-origin" not in r.headers
+    c = make_client(data_dir=tmp_path / "b", token=TOKEN, sim_rate_hz=100.0,
+                    cors_origins=["http://lab.example"])
+    ok = {**origin, "Origin": "http://lab.example"}
+    r = c.options("/api/campaigns", headers=ok)
+    assert r.headers.get("access-control-allow-origin") == "http://lab.example"
+    r = c.options("/api/campaigns", headers=origin)
+    assert r.headers.get("access-control-allow-origin") != "http://evil.example"

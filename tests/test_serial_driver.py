@@ -11,6 +11,7 @@ import serial
 
 from drivers.base import DeviceError, DriverClosed
 from drivers.frames import SAMPLE_DTYPE
+from drivers.link import Batch, ClockWarning, CrcErrors, LinkEvent, LinkLost, LinkRestored
 from drivers.serial_driver import SerialDriver
 from drivers.sim_device import CORRUPT, SENT, Faults, SimSerialDevice
 from solver.simulator import SimulatedImu
@@ -22,7 +23,7 @@ def drain(drv, dev, limit_s: float = 120.0) -> np.ndarray:
     end = time.monotonic() + limit_s
     quiet = 0
     while time.monotonic() < end:
-        r = drv.read(timeout=0.1)
+        r = drv.read(timeout=0.1).rows
         dev.raise_error()
         if r.size:
             out.append(r)
@@ -32,6 +33,32 @@ def drain(drv, dev, limit_s: float = 120.0) -> np.ndarray:
             if quiet >= 3:
                 break
     return np.concatenate(out) if out else np.zeros(0, SAMPLE_DTYPE)
+
+
+def drain_pieces(drv, dev, limit_s: float = 60.0) -> list:
+    """Every row block and link event the driver delivered, in stream order."""
+    pieces: list = []
+    end = time.monotonic() + limit_s
+    quiet = 0
+    while time.monotonic() < end and quiet < 3:
+        b = drv.read(timeout=0.1)
+        dev.raise_error()
+        pieces += list(b.pieces())
+        quiet = quiet + 1 if (not b.size and not b.events and dev.finished.is_set()) else 0
+    return pieces
+
+
+def run_fogq(faults: Faults, collect, *, speed: float, duration_s: float, seed: int):
+    """A 1 kHz fogq device with ``faults`` read by the serial driver until it is done:
+    (what ``collect(drv, dev)`` returned, the driver's counters, the device)."""
+    dev = SimSerialDevice("fogq", rate_hz=1000.0, speed=speed, duration_s=duration_s,
+                          faults=faults, seed=seed)
+    with SerialDriver(dev.path, format="fogq", rate_hz=1000.0, speed=speed) as drv:
+        dev.start()
+        out = collect(drv, dev)
+        c = drv.counters
+    dev.close()
+    return out, c, dev
 
 
 def device_indices(rows: np.ndarray, fate: np.ndarray) -> np.ndarray:
@@ -95,16 +122,59 @@ def test_pty_kvh_60s_one_percent_corrupt_and_reconnect():
     assert not any(t.is_alive() for t in drv._threads)
 
 
+def test_outage_and_crc_errors_arrive_in_the_stream_where_they_happened():
+    faults = Faults(flip=0.01, disconnects=((1.5, 0.3),))
+    pieces, c, dev = run_fogq(faults, drain_pieces, speed=4.0, duration_s=4.0, seed=8)
+    fate = dev.record.fate
+    link = [p for p in pieces if isinstance(p, LinkLost | LinkRestored)]
+    assert [type(p) for p in link] == [LinkLost, LinkRestored]
+    lost, back = link
+    assert dev.path in lost.reason and "failed" in lost.reason and back.reconnects == 1
+    i, j = (next(k for k, p in enumerate(pieces) if p is ev) for ev in (lost, back))
+    assert j > i and all(isinstance(p, CrcErrors) for p in pieces[i + 1:j])
+    rows = [p for p in pieces if isinstance(p, np.ndarray)]
+    before = np.concatenate([p for p in pieces[:i] if isinstance(p, np.ndarray)])
+    after = np.concatenate([p for p in pieces[j:] if isinstance(p, np.ndarray)])
+    # fogq's 32-bit counter: seq is the device sample index.  The outage falls exactly
+    # between the last sample before the pull (1499) and the first one after the re-open.
+    assert before["seq"][-1] == 1499 and fate[1500] != SENT
+    assert after["seq"][0] == 1500 + np.flatnonzero(fate[1500:] == SENT)[0]
+    assert np.concatenate(rows).size == np.count_nonzero(fate == SENT)
+    # Every CRC error is reported once, in the stream, and matches the counter exactly.
+    crc = sum(p.count for p in pieces if isinstance(p, CrcErrors))
+    assert crc == c.crc_errors == np.count_nonzero(fate == CORRUPT) > 10
+    assert not any(isinstance(p, ClockWarning) for p in pieces)  # speed 4: not judged
+
+
+def test_batch_pieces_interleave_rows_and_events_in_order():
+    rows = np.zeros(5, SAMPLE_DTYPE)
+    rows["seq"] = np.arange(5)
+    b = Batch(rows, (LinkLost(at=0, reason="x"), CrcErrors(at=3, count=2),
+                     LinkRestored(at=3, reconnects=1), CrcErrors(at=5, count=1)))
+    out = list(b.pieces())
+    kinds = [type(p).__name__ if isinstance(p, LinkEvent) else p["seq"].tolist() for p in out]
+    assert kinds == ["LinkLost", [0, 1, 2], "CrcErrors", "LinkRestored", [3, 4], "CrcErrors"]
+    assert len(b) == b.size == 5 and list(Batch().pieces()) == []
+
+
+def test_a_real_time_clock_off_by_38000_ppm_warns_in_the_stream():
+    dev = SimSerialDevice("kvh1750", rate_hz=1000.0, speed=1.0, duration_s=3.0,
+                          rate_error_ppm=-38000.0, seed=2)
+    with SerialDriver(dev.path, rate_hz=1000.0, clock_window_s=0.25, clock_span_s=1.5) as drv:
+        dev.start()
+        pieces = drain_pieces(drv, dev)
+        drift = drv.drift_ppm
+    dev.close()
+    warnings = [p for p in pieces if isinstance(p, ClockWarning)]
+    assert warnings and drift is not None
+    assert all(abs(w.drift_ppm + 38000.0) < 5000.0 and w.limit_ppm == 500.0 for w in warnings)
+    assert warnings[-1].drift_ppm == drift
+
+
 def test_faults_exact_accounting_duplicates_garbage_invalid_lost():
     faults = Faults(lose=0.01, duplicate=0.01, invalid=0.02, garbage=0.02, flip=0.005,
                     jitter=0.5)
-    dev = SimSerialDevice("fogq", rate_hz=1000.0, speed=5.0, duration_s=8.0, faults=faults,
-                          seed=5)
-    with SerialDriver(dev.path, format="fogq", rate_hz=1000.0, speed=5.0) as drv:
-        dev.start()
-        rows = drain(drv, dev)
-        c = drv.counters
-    dev.close()
+    rows, c, dev = run_fogq(faults, drain, speed=5.0, duration_s=8.0, seed=5)
     rec = dev.record
     fate = rec.fate
     sent = np.flatnonzero(fate == SENT)
@@ -153,7 +223,7 @@ def test_close_never_races_a_blocked_read():
     drv.close()
     t.join(timeout=2.0)
     assert not t.is_alive() and time.monotonic() - t0 < 2.0
-    assert isinstance(result[0], np.ndarray) and result[0].size == 0
+    assert isinstance(result[0], Batch) and result[0].size == 0 and not result[0].events
     assert not any(th.is_alive() for th in drv._threads)
     drv.close()  # idempotent
     with pytest.raises(DriverClosed, match="closed"):
@@ -165,7 +235,7 @@ def test_timeout_returns_empty_without_raising():
     dev = SimSerialDevice("kvh1750")
     with SerialDriver(dev.path) as drv:
         t0 = time.monotonic()
-        r = drv.read(timeout=0.2)
+        r = drv.read(timeout=0.2).rows
         assert r.size == 0 and r.dtype == SAMPLE_DTYPE
         assert 0.15 < time.monotonic() - t0 < 1.0
     dev.close()

@@ -29,7 +29,7 @@ def test_operator_actions_are_forwarded_and_seen_through_the_driver():
         rest = []
         end = time.monotonic() + 1.5
         while time.monotonic() < end:
-            rest.append(drv.read(0.1))
+            rest.append(drv.read(0.1).rows)
         plate, motion = dev.expected_next()
         assert dev.plate == plate and not dev.moving
         name = dev.start_motion()
@@ -39,7 +39,7 @@ def test_operator_actions_are_forwarded_and_seen_through_the_driver():
         moving = []
         end = time.monotonic() + 1.5
         while time.monotonic() < end:
-            moving.append(drv.read(0.1))
+            moving.append(drv.read(0.1).rows)
     dev.close()
     rest_g = np.concatenate(rest)["gyro"]
     mov_g = np.concatenate(moving)["gyro"]
@@ -76,7 +76,7 @@ def test_record_summary_adds_up_and_device_time_is_unaffected_by_speed():
         dev.start()
         assert dev.finished.wait(10)
         parts = []
-        while (r := drv.read(0.3)).size:
+        while (r := drv.read(0.3).rows).size:
             parts.append(r)
         rows = np.concatenate(parts)
     dev.close()

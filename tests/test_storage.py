@@ -14,6 +14,7 @@ from benchd import schema as S
 from benchd.protocol import Action, DatasetProtocol, Stillness, Transition
 from benchd.samplefile import SampleWriter, file_sha256
 from benchd.storage import (
+    SQLITE_NAME,
     InvalidInput,
     NotFound,
     StateConflict,
@@ -274,7 +275,8 @@ def test_reopen_keeps_everything(tmp_path):
     s.close()
     s2 = Storage(data_dir=tmp_path)
     assert s2.get_dataset(ds["id"])["state"] == "complete"
-    assert s2.url.startswith("sqlite:///") and (tmp_path / "benchd.sqlite3").exists()
+    assert s2.url.startswith("sqlite:///") and (tmp_path / "benchd.sqlite").exists()
+    assert SQLITE_NAME == "benchd.sqlite"  # the daemon's file, one name everywhere
     with s2.engine.connect() as conn:
         assert conn.exec_driver_sql("PRAGMA journal_mode").scalar() == "wal"
     s2.close()
@@ -288,4 +290,4 @@ def test_urls(monkeypatch, tmp_path):
     monkeypatch.setenv("BENCHD_DATABASE_URL", "postgresql://lab/benchd")
     assert resolve_url(None, tmp_path) == "postgresql+psycopg://lab/benchd"
     monkeypatch.delenv("BENCHD_DATABASE_URL")
-    assert resolve_url(None, tmp_path) == f"sqlite:///{tmp_path / 'benchd.sqlite3'}"
+    assert resolve_url(None, tmp_path) == f"sqlite:///{tmp_path / SQLITE_NAME}"

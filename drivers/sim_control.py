@@ -1,0 +1,34 @@
+"""The control side of a simulated bench: what the daemon may ask of a ``sim://`` device.
+
+A real bench has a technician who moves the IMU; the simulated bench has a simulated IMU that
+follows the protocol's transitions instead.  Drivers that carry one implement
+:class:`SimControl` (checked with ``isinstance``, like OpenHTF's plug placeholders that require
+a subclass), so the daemon never probes attributes to find it.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+
+class SimControl(ABC):
+    """Operator actions and the time base of a simulated IMU behind a driver."""
+
+    @property
+    @abstractmethod
+    def plates(self) -> frozenset[str]:
+        """Names of the plates the simulated IMU can sit on."""
+
+    @abstractmethod
+    def sit(self, plate: str) -> None:
+        """Put the IMU on ``plate``, at rest, from the next sample it generates."""
+
+    @abstractmethod
+    def start_motion(self) -> str:
+        """Start the next motion of its plan; returns the motion's name."""
+
+    @abstractmethod
+    def generated_until(self) -> float:
+        """Device time, in the driver's time base (seconds since its first sample), up to
+        which the simulated IMU has already generated samples: a command takes effect after
+        it (the simulator runs ahead of what the daemon has processed)."""

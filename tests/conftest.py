@@ -1,0 +1,47 @@
+"""Shared fixtures: the real app (FastAPI lifespan entered, so the bench threads run) built
+from settings under the test's ``tmp_path``.
+
+``make_client(**settings)`` builds as many apps as a test needs (each closed at teardown);
+``client`` is one app on the simulated bench at 100 Hz with :data:`TOKEN`.  Modules that
+need their own device or token pass settings to ``make_client`` instead of declaring their
+own ``create_app`` fixture.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+from fastapi.testclient import TestClient
+
+from benchd.app import create_app
+from benchd.settings import load_settings
+
+TOKEN = "test-token-0123456789"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
+
+MakeClient = Callable[..., TestClient]
+
+
+@pytest.fixture
+def make_client(tmp_path) -> Iterator[MakeClient]:
+    """``make_client(**settings) -> TestClient``: the app with ``load_settings(None,
+    data_dir=tmp_path, token=TOKEN, **settings)``, started; every one is closed at teardown
+    (in reverse order)."""
+    with contextlib.ExitStack() as stack:
+
+        def make(**settings: Any) -> TestClient:
+            settings.setdefault("data_dir", tmp_path)
+            settings.setdefault("token", TOKEN)
+            client = TestClient(create_app(load_settings(None, **settings)))
+            return stack.enter_context(client)
+
+        yield make
+
+
+@pytest.fixture
+def client(make_client: MakeClient) -> TestClient:
+    """The app on the simulated bench (100 Hz), token :data:`TOKEN`."""
+    return make_client(sim_rate_hz=100.0)

@@ -1,0 +1,29 @@
+"""The driver/simulator seams and the bench orchestrator type-check (issue 18): mypy on the
+driver interface, every backend, the simulated bench's control interface and bench.py."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+SEAMS = [
+    "drivers/base.py", "drivers/link.py", "drivers/url.py", "drivers/registry.py",
+    "drivers/serial_driver.py", "drivers/can_driver.py", "drivers/replay.py",
+    "drivers/sim_driver.py", "drivers/sim_control.py", "benchd/bench.py",
+]
+
+
+def test_mypy_is_clean_on_the_driver_and_simulator_seams_and_bench():
+    r = subprocess.run([sys.executable, "-m", "mypy", *SEAMS], cwd=ROOT, capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "Success: no issues found in" in r.stdout
+
+
+def test_bench_has_no_duck_typing_on_the_driver():
+    src = (ROOT / "benchd" / "bench.py").read_text()
+    for banned in ("getattr(self.driver", "getattr(drv", "hasattr(", "_place_reconnect",
+                   "format=fogq", "reconnects_seen", "_crc_seen"):
+        assert banned not in src, banned

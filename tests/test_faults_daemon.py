@@ -199,8 +199,9 @@ def test_unplug_replug_interrupts_with_the_reason(rig, when):
     assert np.all(np.diff(k) == 1)
     assert k[-1] == a - 1
     # The daemon is up, reconnected, and counted exactly what happened.  (The dataset ends
-    # as soon as the link is lost, possibly before the device is back: read its record once
-    # the device has finished.)
+    # as soon as the link is lost, possibly before the device is back: wait until it sends
+    # again, and read its record once it has finished.)
+    wait_for(lambda: np.any(rig.dev.record.fate[b:] == SENT), 30)
     c = rig.finish_device()
     fate = rig.dev.record.fate
     assert np.all(fate[a:b] == DOWN) and rig.dev.record.disconnects == 1

@@ -197,6 +197,11 @@ class Bench:
 
     # --- queries --------------------------------------------------------------------------
     @property
+    def sim(self) -> SimControl | None:
+        """The simulated bench's control interface, when the device is ``sim://``."""
+        return self._sim
+
+    @property
     def active_dataset_id(self) -> int | None:
         a = self._active
         return a.id if a is not None and not a.protocol.terminal else None

@@ -9,6 +9,7 @@ a subclass), so the daemon never probes attributes to find it.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from typing import Any
 
 
 class SimControl(ABC):
@@ -26,6 +27,11 @@ class SimControl(ABC):
     @abstractmethod
     def start_motion(self) -> str:
         """Start the next motion of its plan; returns the motion's name."""
+
+    @abstractmethod
+    def campaign_fields(self, rate_hz: float | None = None) -> dict[str, Any]:
+        """campaign.json fields (no datasets) describing the simulated IMU: site, plates,
+        sample kind and rate, noise, a nominal initial calibration."""
 
     @abstractmethod
     def generated_until(self) -> float:

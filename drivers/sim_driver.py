@@ -41,6 +41,9 @@ class _SimDriverControl(SimControl):
     def start_motion(self) -> str:
         return self.device.start_motion()
 
+    def campaign_fields(self, rate_hz: float | None = None) -> dict[str, Any]:
+        return dict(self.device.imu.campaign_fields(rate_hz=rate_hz))
+
     def generated_until(self) -> float:
         return self.device.device_time - self._first_sample_time()
 

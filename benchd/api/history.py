@@ -14,6 +14,7 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, HTTPException, Query, Response, status
 
+from benchd.bench import Bench
 from benchd.deps import BenchDep, Id, SettingsDep, StorageDep
 from benchd.names import dataset_name, verdict_of
 
@@ -84,14 +85,10 @@ def solve_result_file(solve_id: Id, storage: StorageDep) -> Response:
         "Content-Disposition": f'attachment; filename="solve-{solve_id}-result.json"'})
 
 
-def _sim_template(bench: Any, rate_hz: float | None) -> dict[str, Any] | None:
+def _sim_template(bench: Bench, rate_hz: float | None) -> dict[str, Any] | None:
     """The simulated IMU describes its own campaign (site, plates, noise, serial)."""
-    sim = getattr(bench, "_sim", None)
-    for cand in (sim, getattr(sim, "imu", None)):
-        fields = getattr(cand, "campaign_fields", None)
-        if callable(fields):
-            return dict(fields(rate_hz=rate_hz))
-    return None
+    sim = bench.sim
+    return None if sim is None else sim.campaign_fields(rate_hz=rate_hz)
 
 
 @router.get("/api/bench/config")

@@ -238,6 +238,44 @@ def _diagnose_rows(path: Path, label: str) -> CampaignError:
     return CampaignError(f"{label}: cannot parse the samples")
 
 
+def parse_csv_fast(path: Path, ncols: int) -> np.ndarray | None:
+    """The data rows of a CSV file (header skipped) as an (N, ncols) float64 array, parsed by
+    pyarrow's C++ reader: multithreaded, correctly rounded (so bit-exact with the writer's
+    repr), ~4x numpy.loadtxt per core (bench/solver_bench.py prints both).
+
+    Returns None, never raises, when the file is anything but plain good CSV (a wrong number
+    of fields, a cell that is not a number, quotes, empty cells, no rows) or pyarrow is not
+    installed: the caller then takes the slow path, whose errors name the line and column.
+    Blank lines are skipped, as numpy.loadtxt does."""
+    try:
+        import pyarrow as pa
+        import pyarrow.csv as pacsv
+    except ImportError:  # pragma: no cover - pyarrow is a dependency; stay correct without
+        return None
+    names = [f"c{i}" for i in range(ncols)]
+    try:
+        table = pacsv.read_csv(
+            path,
+            read_options=pacsv.ReadOptions(skip_rows=1, column_names=names,
+                                           block_size=4 << 20),
+            parse_options=pacsv.ParseOptions(delimiter=",", quote_char=False,
+                                             escape_char=False, ignore_empty_lines=True),
+            # No null spellings: an empty cell or "NA" is an error (the slow path names it),
+            # never a silent NaN.
+            convert_options=pacsv.ConvertOptions(
+                column_types={n: pa.float64() for n in names}, null_values=[],
+                strings_can_be_null=False, quoted_strings_can_be_null=False),
+        )
+    except (pa.ArrowException, OSError):
+        return None
+    if table.num_rows == 0 or table.num_columns != ncols:
+        return None
+    out = np.empty((table.num_rows, ncols), np.float64)
+    for i in range(ncols):
+        out[:, i] = table.column(i).to_numpy()
+    return out
+
+
 def read_dataset_csv(path: Path, label: str, kind: str, rate_hz: float) -> np.ndarray:
     """Parse and check one dataset file; returns the (N, 7) array including t."""
     try:
@@ -257,13 +295,15 @@ def read_dataset_csv(path: Path, label: str, kind: str, rate_hz: float) -> np.nd
         ) or "wrong order"
         raise CampaignError(f"{label} line 1: header must be {HEADER!r}, got "
                             f"{first.strip()!r} ({detail})")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # "input contained no data": below
-            data = np.loadtxt(path, delimiter=",", skiprows=1, comments=None, ndmin=2,
-                              dtype=np.float64, encoding="utf-8")
-    except ValueError:
-        raise _diagnose_rows(path, label) from None
+    data = parse_csv_fast(path, len(COLUMNS))
+    if data is None:  # not plain good CSV (or no pyarrow): numpy's parser, then the diagnosis
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "input contained no data": below
+                data = np.loadtxt(path, delimiter=",", skiprows=1, comments=None, ndmin=2,
+                                  dtype=np.float64, encoding="utf-8")
+        except ValueError:
+            raise _diagnose_rows(path, label) from None
     if data.shape[0] == 0:
         raise CampaignError(f"{label}: no samples after the header")
     if data.shape[1] != len(COLUMNS):
@@ -272,7 +312,7 @@ def read_dataset_csv(path: Path, label: str, kind: str, rate_hz: float) -> np.nd
     if bad.any():
         r, c = np.argwhere(bad)[0]
         raise CampaignError(f"{label} line {_line_of_row(path, int(r))} column {COLUMNS[c]}: "
-                            f"{data[r, c]!r} is not finite (NaN and inf are not allowed)")
+                            f"{float(data[r, c])!r} is not finite (NaN and inf are not allowed)")
     _check_time(data[:, 0], path, label, kind, rate_hz)
     return data
 

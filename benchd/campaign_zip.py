@@ -14,7 +14,8 @@ above ``max_total_bytes`` (declared *and* actually inflated sizes are checked), 
 compression ratio above ``max_ratio`` for entries over 1 MiB (zip bombs).
 
 Export writes the campaign's ``complete`` datasets (checksums verified first) with
-:func:`solver.io.campaign.write_campaign`, the same writer the offline tools use, and zips
+:func:`solver.io.campaign.write_campaign`, the same writer the offline tools use (each CSV
+with its ``.npy`` binary copy, docs/formats.md), and zips
 the directory with fixed timestamps, so the same data always give the same bytes.
 :func:`campaign_from_storage` returns the very :class:`solver.campaign.Campaign` the zip
 holds: a solve of it in the daemon and ``benchd solve`` of the unzipped directory see
@@ -306,7 +307,7 @@ def export_campaign_zip(storage: Storage, campaign_id: int) -> bytes:
     tmp = Path(tempfile.mkdtemp(prefix="benchd-export-"))
     try:
         root = write_campaign(tmp / "campaign", campaign,
-                              extra_files={PROVENANCE_FILE: provenance})
+                              extra_files={PROVENANCE_FILE: provenance}, binary=True)
         if extras:  # keep the campaign's extra campaign.json keys (the contract allows them)
             doc = json.loads((root / CAMPAIGN_FILE).read_text(encoding="utf-8"))
             (root / CAMPAIGN_FILE).write_bytes(json_bytes({**doc, **extras}))

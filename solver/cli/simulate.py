@@ -2,9 +2,12 @@
 
     benchd simulate --out DIR [--seed N] [--rate HZ] [--kind rate|increment]
                     [--plan standard] [--noise table1|none] [--truth FILE] [--overwrite]
+                    [--binary]
 
 ``truth.json`` is the simulator's true calibration as a bare CAL object, so it can be fed
 back with ``--truth``.  ``--truth`` also accepts a result file (its ``calibration``).
+``--binary`` also writes each dataset's ``.npy`` copy (read instead of the CSV, much
+faster; docs/formats.md).
 Exit 0 on success, 2 with a one-line error on bad input (nothing is written then).
 """
 
@@ -45,6 +48,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="sensor noise: paper Table 1 with a 1 arcsec plate, or none")
     p.add_argument("--truth", metavar="FILE", help="true calibration (CAL JSON) to simulate")
     p.add_argument("--overwrite", action="store_true", help="replace a non-empty DIR")
+    p.add_argument("--binary", action="store_true",
+                   help="also write each dataset as .npy beside its CSV (faster to read)")
 
 
 def _fail(msg: str) -> int:
@@ -66,14 +71,15 @@ def run(args: argparse.Namespace) -> int:
                                 kind=args.kind, noise=NOISE_CHOICES[args.noise], truth=truth)
         t1 = time.perf_counter()
         write_campaign(out, sim.campaign, extra_files={TRUTH_FILE: sim.truth.to_dict()},
-                       overwrite=args.overwrite)
+                       overwrite=args.overwrite, binary=args.binary)
     except (ValueError, OSError) as err:  # CampaignError is a ValueError
         return _fail(str(err).splitlines()[0] if str(err) else type(err).__name__)
     camp = sim.campaign
     seconds = sum(ds.duration for ds in camp.datasets)
     print(f"wrote {out}: {len(camp.datasets)} datasets ({seconds:.0f} s of {camp.sample_kind} "
           f"samples at {camp.sample_rate_hz:g} Hz) over plates {sorted(camp.plates)}, "
-          f"plan {args.plan}, seed {args.seed}, noise {args.noise}; truth in {TRUTH_FILE} "
+          f"plan {args.plan}, seed {args.seed}, noise {args.noise}; truth in {TRUTH_FILE}"
+          f"{'; .npy copies' if args.binary else ''} "
           f"[simulated {t1 - t0:.1f} s, written {time.perf_counter() - t1:.1f} s]",
           file=sys.stderr)
     return 0

@@ -5,6 +5,9 @@ Layout of a campaign directory::
     campaign.json      format tag, IMU, site, sample kind and rate, plates, noise model,
                        initial calibration, datasets [{"file": "ds01.csv", "plate": "<name>"}]
     ds01.csv ...       header ``t,gx,gy,gz,ax,ay,az``; t in s from the dataset start
+    ds01.npy ...       optional binary copy of a CSV (same columns, structured float64),
+                       listed as the dataset's ``binary`` {file, sha256, csv_sha256}; read
+                       instead of the CSV only while the CSV still has ``csv_sha256``
 
 Extension files (e.g. the simulator's ``truth.json``) may sit beside campaign.json; unknown
 JSON keys are accepted so that the contract can be extended without breaking readers.
@@ -17,6 +20,7 @@ fsynced and renamed into place, so a failed write leaves nothing behind.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 import os
@@ -38,6 +42,7 @@ FORMAT = "benchd-campaign/1"
 CAMPAIGN_FILE = "campaign.json"
 COLUMNS = ("t", "gx", "gy", "gz", "ax", "ay", "az")
 HEADER = ",".join(COLUMNS)
+BINARY_SUFFIX = ".npy"
 MIN_DURATION_S = 10.0
 # Allowed deviation of a time stamp from the uniform grid, as a fraction of h.  1% admits
 # float32 time stamps up to ~1 min at 2 kHz; over N samples it pins the rate to ~0.01/N.
@@ -359,6 +364,120 @@ def _check_time(t: np.ndarray, path: Path, label: str, kind: str, rate_hz: float
                             f"{MIN_DURATION_S:g} s is required")
 
 
+# --- binary datasets (.npy) ------------------------------------------------------------------
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _is_hex64(v: Any) -> bool:
+    return isinstance(v, str) and len(v) == 64 and all(c in "0123456789abcdef" for c in v)
+
+
+def binary_entries(doc: Any, where: str, files: list[str]) -> list[dict[str, str] | None]:
+    """The validated ``binary`` object of each dataset entry (None where there is none).
+    Call after :func:`parse_campaign_json` accepted ``doc``."""
+    out: list[dict[str, str] | None] = []
+    used = {CAMPAIGN_FILE, *files}
+    for i, e in enumerate(doc["datasets"]):
+        b = e.get("binary")
+        if b is None:
+            out.append(None)
+            continue
+        bw = f"{where}.datasets[{i}].binary"
+        if not isinstance(b, Mapping):
+            raise CampaignError(f"{bw}: expected an object {{\"file\": \"dsNN{BINARY_SUFFIX}\", "
+                                '"sha256": ..., "csv_sha256": ...}')
+        name = safe_relative(_string(b, "file", bw), f"{bw}.file")
+        if not name.endswith(BINARY_SUFFIX):
+            raise CampaignError(f"{bw}.file: {name!r} must end with {BINARY_SUFFIX!r}")
+        if name in used:
+            raise CampaignError(f"{bw}.file: {name!r} is already used by another file")
+        used.add(name)
+        for key in ("sha256", "csv_sha256"):
+            if not _is_hex64(b.get(key)):
+                raise CampaignError(f"{bw}.{key}: expected 64 lowercase hex digits, got "
+                                    f"{b.get(key)!r}")
+        out.append({"file": name, "sha256": b["sha256"], "csv_sha256": b["csv_sha256"]})
+    return out
+
+
+def dataset_npy_bytes(ds: Dataset) -> bytes:
+    """The ``.npy`` of a dataset: a 1-D structured array, one float64 field per CSV column
+    (little-endian, C order), values bit-identical to the CSV's."""
+    arr = np.empty(ds.n, dtype=[(c, "<f8") for c in COLUMNS])
+    arr["t"] = ds.times()
+    for k, c in enumerate(COLUMNS[1:4]):
+        arr[c] = ds.gyro[:, k]
+    for k, c in enumerate(COLUMNS[4:7]):
+        arr[c] = ds.accel[:, k]
+    buf = io.BytesIO()
+    np.save(buf, arr, allow_pickle=False)
+    return buf.getvalue()
+
+
+def read_dataset_npy(path: Path, label: str, columns: tuple[str, ...] = COLUMNS) -> np.ndarray:
+    """The (N, len(columns)) float64 array of a dataset's ``.npy`` (no checks of the values:
+    the caller runs the same checks as for the CSV)."""
+    try:
+        with path.open("rb") as fh:
+            arr = np.lib.format.read_array(fh, allow_pickle=False)
+    except FileNotFoundError:
+        raise CampaignError(f"{label}: file not found (listed in {CAMPAIGN_FILE})") from None
+    except (OSError, ValueError) as err:
+        raise CampaignError(f"{label}: not a readable .npy file: {err}") from None
+    names = arr.dtype.names
+    if arr.ndim != 1 or names is None or list(names) != list(columns):
+        raise CampaignError(f"{label}: expected a 1-D structured array with fields "
+                            f"{list(columns)}, got shape {arr.shape} fields {names}")
+    bad = [n for n in names if arr.dtype[n] != np.dtype("<f8")]
+    if bad:
+        raise CampaignError(f"{label}: fields {bad} must be little-endian float64 ('<f8')")
+    out = np.empty((arr.shape[0], len(columns)), np.float64)
+    for k, n in enumerate(names):
+        out[:, k] = arr[n]
+    return out
+
+
+def read_dataset(path: Path, label: str, kind: str, rate_hz: float,
+                 binary: tuple[Path, str, str] | None = None) -> np.ndarray:
+    """One dataset's (N, 7) array, from its binary copy ``(npy path, its sha256, the CSV's
+    sha256)`` when the CSV still has that sha256, else from the CSV: the CSV stays the
+    authority, so a CSV edited by a tool that knows nothing of binaries is read as edited.
+    Bad values in a binary copy are reported with the CSV's line and column."""
+    if binary is not None:
+        bpath, b_sha, csv_sha = binary
+        try:
+            csv_now = _sha256(path)
+        except FileNotFoundError:
+            raise CampaignError(f"{label}: file not found (listed in {CAMPAIGN_FILE})") from None
+        except OSError as err:
+            raise CampaignError(f"{label}: cannot read: {err}") from None
+        if csv_now == csv_sha:
+            try:
+                b_now = _sha256(bpath)
+            except FileNotFoundError:
+                raise CampaignError(f"{bpath}: file not found (the binary copy of {label} "
+                                    f"listed in {CAMPAIGN_FILE})") from None
+            except OSError as err:
+                raise CampaignError(f"{bpath}: cannot read: {err}") from None
+            if b_now != b_sha:
+                raise CampaignError(f"{bpath}: sha256 {b_now} does not match {CAMPAIGN_FILE} "
+                                    f"({b_sha}): the binary copy was changed or damaged; "
+                                    "remove its 'binary' entry to read the CSV")
+            data = read_dataset_npy(bpath, str(bpath))
+            if data.shape[0] and np.all(np.isfinite(data)):
+                try:
+                    _check_time(data[:, 0], path, label, kind, rate_hz)
+                    return data
+                except CampaignError:
+                    pass  # the CSV holds the same values: reading it names the bad line
+    return read_dataset_csv(path, label, kind, rate_hz)
+
+
 def read_campaign(directory: str | os.PathLike[str]) -> Campaign:
     """Read and validate a campaign directory.  Dataset names are the file names of
     campaign.json (e.g. ``"ds01.csv"``)."""
@@ -366,16 +485,21 @@ def read_campaign(directory: str | os.PathLike[str]) -> Campaign:
     if not root.is_dir():
         raise CampaignError(f"{root}: not a campaign directory (no such directory)")
     jpath = root / CAMPAIGN_FILE
-    header, entries = parse_campaign_json(load_json(jpath), where=str(jpath))
+    doc = load_json(jpath)
+    header, entries = parse_campaign_json(doc, where=str(jpath))
+    binaries = binary_entries(doc, str(jpath), [f for f, _ in entries])
     real_root = root.resolve()
     datasets = []
-    for file, plate in entries:
+    for (file, plate), binary in zip(entries, binaries, strict=True):
         path = root / file
-        if real_root not in path.resolve().parents:
-            raise CampaignError(f"{jpath}: dataset file {file!r} resolves outside the campaign "
-                                "directory (symbolic link?)")
+        for name in [file] + ([binary["file"]] if binary else []):
+            if real_root not in (root / name).resolve().parents:
+                raise CampaignError(f"{jpath}: dataset file {name!r} resolves outside the "
+                                    "campaign directory (symbolic link?)")
         label = str(path)
-        data = read_dataset_csv(path, label, header["sample_kind"], header["sample_rate_hz"])
+        data = read_dataset(path, label, header["sample_kind"], header["sample_rate_hz"],
+                            None if binary is None else
+                            (root / binary["file"], binary["sha256"], binary["csv_sha256"]))
         datasets.append(Dataset(file, plate, header["sample_kind"], header["sample_rate_hz"],
                                 data[:, 1:4], data[:, 4:7]))
     return Campaign(datasets=tuple(datasets), **header)
@@ -396,7 +520,8 @@ def campaign_digests(directory: str | os.PathLike[str]) -> list[dict[str, str]]:
 
 
 # --- writing --------------------------------------------------------------------------------
-def campaign_to_dict(campaign: Campaign, files: list[str]) -> dict[str, Any]:
+def campaign_to_dict(campaign: Campaign, files: list[str],
+                     binaries: list[dict[str, str]] | None = None) -> dict[str, Any]:
     s = campaign.site
     return {
         "format": FORMAT,
@@ -409,9 +534,16 @@ def campaign_to_dict(campaign: Campaign, files: list[str]) -> dict[str, Any]:
                           "yaw_deg": float(p.yaw_deg)} for name, p in campaign.plates.items()},
         "noise": campaign.noise.to_human(),
         "initial_calibration": campaign.initial_calibration.to_dict(),
-        "datasets": [{"file": f, "plate": ds.plate}
-                     for f, ds in zip(files, campaign.datasets, strict=True)],
+        "datasets": [
+            {"file": f, "plate": ds.plate, **({"binary": binaries[i]} if binaries else {})}
+            for i, (f, ds) in enumerate(zip(files, campaign.datasets, strict=True))
+        ],
     }
+
+
+def binary_file_name(csv_name: str) -> str:
+    """``ds01.csv`` -> ``ds01.npy`` (dataset file names always end with ``.csv``)."""
+    return csv_name[: -len(".csv")] + BINARY_SUFFIX
 
 
 def dataset_file_names(campaign: Campaign) -> list[str]:
@@ -477,20 +609,23 @@ def write_campaign(
     campaign: Campaign,
     extra_files: Mapping[str, Any] | None = None,
     overwrite: bool = False,
+    binary: bool = False,
 ) -> Path:
     """Write ``campaign`` as a campaign directory, atomically.
 
     ``extra_files`` maps relative file names to bytes, text, or a JSON-serializable object
-    (e.g. ``{"truth.json": truth.to_dict()}``).  A non-empty target directory is refused
-    unless ``overwrite``; on any error nothing is left behind.
+    (e.g. ``{"truth.json": truth.to_dict()}``).  ``binary`` also writes each dataset's
+    ``.npy`` copy beside its CSV (listed as its ``binary`` entry).  A non-empty target
+    directory is refused unless ``overwrite``; on any error nothing is left behind.
     """
     target = Path(directory)
     files = dataset_file_names(campaign)
     _validate_for_writing(campaign, files)
+    npys = [binary_file_name(f) for f in files] if binary else []
     extras: dict[str, bytes] = {}
     for name, content in (extra_files or {}).items():
         safe = safe_relative(name, f"extra_files[{name!r}]")
-        if safe == CAMPAIGN_FILE or safe in files:
+        if safe == CAMPAIGN_FILE or safe in files or safe in npys:
             raise CampaignError(f"extra_files[{name!r}]: clashes with a campaign file")
         try:
             extras[safe] = _extra_bytes(content)
@@ -506,12 +641,21 @@ def write_campaign(
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=parent))
     trash: Path | None = None
     try:
-        for f, ds in zip(files, campaign.datasets, strict=True):
-            fsync_write(tmp / f, dataset_csv_bytes(ds))
+        binaries: list[dict[str, str]] = []
+        for i, (f, ds) in enumerate(zip(files, campaign.datasets, strict=True)):
+            text = dataset_csv_bytes(ds)
+            fsync_write(tmp / f, text)
+            if binary:
+                blob = dataset_npy_bytes(ds)
+                fsync_write(tmp / npys[i], blob)
+                binaries.append({"file": npys[i], "sha256": hashlib.sha256(blob).hexdigest(),
+                                 "csv_sha256": hashlib.sha256(text).hexdigest()})
+            del text
         for name, data in extras.items():
             fsync_write(tmp / name, data)
-        fsync_write(tmp / CAMPAIGN_FILE, json_bytes(campaign_to_dict(campaign, files)))
-        for d in {(tmp / f).parent for f in [*files, *extras]} | {tmp}:
+        fsync_write(tmp / CAMPAIGN_FILE,
+                    json_bytes(campaign_to_dict(campaign, files, binaries or None)))
+        for d in {(tmp / f).parent for f in [*files, *npys, *extras]} | {tmp}:
             fsync_dir(d)
         os.chmod(tmp, 0o755)  # mkdtemp makes it 0700; a campaign is an ordinary directory
         if target.exists():

@@ -135,3 +135,13 @@ def test_sample_file_keeps_temperature_into_the_csv(tmp_path, sim):
     with SampleWriter(p2, {"sample_kind": ds.kind, "sample_rate_hz": ds.rate_hz}) as w:
         w.append(plain)
     assert to_csv_bytes(read_samples(p2)).decode().splitlines()[0] == "t,gx,gy,gz,ax,ay,az"
+
+
+def test_binary_copy_keeps_temperature(tmp_path, sim):
+    camp = _with_ramps(_two(sim.campaign))
+    root = write_campaign(tmp_path / "bin", camp, binary=True)
+    assert (root / "ds01.npy").exists()
+    arr = np.load(root / "ds01.npy")
+    assert arr.dtype.names[-1] == "temp_c"
+    back = read_campaign(root)
+    np.testing.assert_array_equal(back.datasets[1].temperature, camp.datasets[1].temperature)

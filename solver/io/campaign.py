@@ -4,7 +4,11 @@ Layout of a campaign directory::
 
     campaign.json      format tag, IMU, site, sample kind and rate, plates, noise model,
                        initial calibration, datasets [{"file": "ds01.csv", "plate": "<name>"}]
-    ds01.csv ...       header ``t,gx,gy,gz,ax,ay,az``; t in s from the dataset start
+    ds01.csv ...       header ``t,gx,gy,gz,ax,ay,az``; t in s from the dataset start;
+                       optionally a last column ``temp_c`` (IMU temperature, deg C)
+    ds01.npy ...       optional binary copy of a CSV (same columns, structured float64),
+                       listed as the dataset's ``binary`` {file, sha256, csv_sha256}; read
+                       instead of the CSV only while the CSV still has ``csv_sha256``
 
 Extension files (e.g. the simulator's ``truth.json``) may sit beside campaign.json; unknown
 JSON keys are accepted so that the contract can be extended without breaking readers.
@@ -17,6 +21,7 @@ fsynced and renamed into place, so a failed write leaves nothing behind.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import math
 import os
@@ -38,6 +43,8 @@ FORMAT = "benchd-campaign/1"
 CAMPAIGN_FILE = "campaign.json"
 COLUMNS = ("t", "gx", "gy", "gz", "ax", "ay", "az")
 HEADER = ",".join(COLUMNS)
+TEMP_COLUMN = "temp_c"  # optional 8th column (extension): IMU temperature in deg C
+BINARY_SUFFIX = ".npy"
 MIN_DURATION_S = 10.0
 # Allowed deviation of a time stamp from the uniform grid, as a fraction of h.  1% admits
 # float32 time stamps up to ~1 min at 2 kHz; over N samples it pins the rate to ~0.01/N.
@@ -240,19 +247,21 @@ def _line_of_row(path: Path, row: int) -> int:
     return row + 2
 
 
-def _diagnose_rows(path: Path, label: str) -> CampaignError:
+def _diagnose_rows(path: Path, label: str, columns: tuple[str, ...] = COLUMNS
+                   ) -> CampaignError:
     """Slow scan, used only after the fast parser failed, to name the first bad line."""
+    header = ",".join(columns)
     with path.open(encoding="utf-8", errors="replace") as fh:
         next(fh, None)
         for lineno, line in enumerate(fh, start=2):
             if not line.strip():
                 continue
             cells = line.rstrip("\r\n").split(",")
-            if len(cells) != len(COLUMNS):
-                what = "missing" if len(cells) < len(COLUMNS) else "extra"
+            if len(cells) != len(columns):
+                what = "missing" if len(cells) < len(columns) else "extra"
                 return CampaignError(f"{label} line {lineno}: {len(cells)} values, expected "
-                                     f"{len(COLUMNS)} ({HEADER}); {what} column(s)")
-            for col, cell in zip(COLUMNS, cells, strict=True):
+                                     f"{len(columns)} ({header}); {what} column(s)")
+            for col, cell in zip(columns, cells, strict=True):
                 try:
                     float(cell)
                 except ValueError:
@@ -261,8 +270,47 @@ def _diagnose_rows(path: Path, label: str) -> CampaignError:
     return CampaignError(f"{label}: cannot parse the samples")
 
 
+def parse_csv_fast(path: Path, ncols: int) -> np.ndarray | None:
+    """The data rows of a CSV file (header skipped) as an (N, ncols) float64 array, parsed by
+    pyarrow's C++ reader: multithreaded, correctly rounded (so bit-exact with the writer's
+    repr), ~4x numpy.loadtxt per core (bench/solver_bench.py prints both).
+
+    Returns None, never raises, when the file is anything but plain good CSV (a wrong number
+    of fields, a cell that is not a number, quotes, empty cells, no rows) or pyarrow is not
+    installed: the caller then takes the slow path, whose errors name the line and column.
+    Blank lines are skipped, as numpy.loadtxt does."""
+    try:
+        import pyarrow as pa
+        import pyarrow.csv as pacsv
+    except ImportError:  # pragma: no cover - pyarrow is a dependency; stay correct without
+        return None
+    names = [f"c{i}" for i in range(ncols)]
+    try:
+        table = pacsv.read_csv(
+            path,
+            read_options=pacsv.ReadOptions(skip_rows=1, column_names=names,
+                                           block_size=4 << 20),
+            parse_options=pacsv.ParseOptions(delimiter=",", quote_char=False,
+                                             escape_char=False, ignore_empty_lines=True),
+            # No null spellings: an empty cell or "NA" is an error (the slow path names it),
+            # never a silent NaN.
+            convert_options=pacsv.ConvertOptions(
+                column_types={n: pa.float64() for n in names}, null_values=[],
+                strings_can_be_null=False, quoted_strings_can_be_null=False),
+        )
+    except (pa.ArrowException, OSError):
+        return None
+    if table.num_rows == 0 or table.num_columns != ncols:
+        return None
+    out = np.empty((table.num_rows, ncols), np.float64)
+    for i in range(ncols):
+        out[:, i] = table.column(i).to_numpy()
+    return out
+
+
 def read_dataset_csv(path: Path, label: str, kind: str, rate_hz: float) -> np.ndarray:
-    """Parse and check one dataset file; returns the (N, 7) array including t."""
+    """Parse and check one dataset file; returns the (N, 7) array including t, or (N, 8)
+    when the file has the optional ``temp_c`` column."""
     try:
         with path.open(encoding="utf-8") as fh:
             first = fh.readline()
@@ -271,31 +319,34 @@ def read_dataset_csv(path: Path, label: str, kind: str, rate_hz: float) -> np.nd
     except (OSError, UnicodeDecodeError) as err:
         raise CampaignError(f"{label}: cannot read: {err}") from None
     names = [c.strip() for c in first.strip().lstrip("\ufeff").split(",")]
-    if names != list(COLUMNS):
+    columns = COLUMNS + (TEMP_COLUMN,) if names == [*COLUMNS, TEMP_COLUMN] else COLUMNS
+    if names != list(columns):
         missing = [c for c in COLUMNS if c not in names]
-        extra = [c for c in names if c not in COLUMNS]
+        extra = [c for c in names if c not in (*COLUMNS, TEMP_COLUMN)]
         detail = "; ".join(
             s for s in (f"missing {missing}" if missing else "",
                         f"extra {extra}" if extra else "") if s
         ) or "wrong order"
-        raise CampaignError(f"{label} line 1: header must be {HEADER!r}, got "
-                            f"{first.strip()!r} ({detail})")
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # "input contained no data": below
-            data = np.loadtxt(path, delimiter=",", skiprows=1, comments=None, ndmin=2,
-                              dtype=np.float64, encoding="utf-8")
-    except ValueError:
-        raise _diagnose_rows(path, label) from None
+        raise CampaignError(f"{label} line 1: header must be {HEADER!r} (optionally "
+                            f"',{TEMP_COLUMN}'), got {first.strip()!r} ({detail})")
+    data = parse_csv_fast(path, len(columns))
+    if data is None:  # not plain good CSV (or no pyarrow): numpy's parser, then the diagnosis
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", UserWarning)  # "input contained no data": below
+                data = np.loadtxt(path, delimiter=",", skiprows=1, comments=None, ndmin=2,
+                                  dtype=np.float64, encoding="utf-8")
+        except ValueError:
+            raise _diagnose_rows(path, label, columns) from None
     if data.shape[0] == 0:
         raise CampaignError(f"{label}: no samples after the header")
-    if data.shape[1] != len(COLUMNS):
-        raise _diagnose_rows(path, label)
+    if data.shape[1] != len(columns):
+        raise _diagnose_rows(path, label, columns)
     bad = ~np.isfinite(data)
     if bad.any():
         r, c = np.argwhere(bad)[0]
-        raise CampaignError(f"{label} line {_line_of_row(path, int(r))} column {COLUMNS[c]}: "
-                            f"{data[r, c]!r} is not finite (NaN and inf are not allowed)")
+        raise CampaignError(f"{label} line {_line_of_row(path, int(r))} column {columns[c]}: "
+                            f"{float(data[r, c])!r} is not finite (NaN and inf are not allowed)")
     _check_time(data[:, 0], path, label, kind, rate_hz)
     return data
 
@@ -342,6 +393,127 @@ def _check_time(t: np.ndarray, path: Path, label: str, kind: str, rate_hz: float
                             f"{MIN_DURATION_S:g} s is required")
 
 
+# --- binary datasets (.npy) ------------------------------------------------------------------
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with path.open("rb") as fh:
+        for chunk in iter(lambda: fh.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def _is_hex64(v: Any) -> bool:
+    return isinstance(v, str) and len(v) == 64 and all(c in "0123456789abcdef" for c in v)
+
+
+def binary_entries(doc: Any, where: str, files: list[str]) -> list[dict[str, str] | None]:
+    """The validated ``binary`` object of each dataset entry (None where there is none).
+    Call after :func:`parse_campaign_json` accepted ``doc``."""
+    out: list[dict[str, str] | None] = []
+    used = {CAMPAIGN_FILE, *files}
+    for i, e in enumerate(doc["datasets"]):
+        b = e.get("binary")
+        if b is None:
+            out.append(None)
+            continue
+        bw = f"{where}.datasets[{i}].binary"
+        if not isinstance(b, Mapping):
+            raise CampaignError(f"{bw}: expected an object {{\"file\": \"dsNN{BINARY_SUFFIX}\", "
+                                '"sha256": ..., "csv_sha256": ...}')
+        name = safe_relative(_string(b, "file", bw), f"{bw}.file")
+        if not name.endswith(BINARY_SUFFIX):
+            raise CampaignError(f"{bw}.file: {name!r} must end with {BINARY_SUFFIX!r}")
+        if name in used:
+            raise CampaignError(f"{bw}.file: {name!r} is already used by another file")
+        used.add(name)
+        for key in ("sha256", "csv_sha256"):
+            if not _is_hex64(b.get(key)):
+                raise CampaignError(f"{bw}.{key}: expected 64 lowercase hex digits, got "
+                                    f"{b.get(key)!r}")
+        out.append({"file": name, "sha256": b["sha256"], "csv_sha256": b["csv_sha256"]})
+    return out
+
+
+def dataset_npy_bytes(ds: Dataset) -> bytes:
+    """The ``.npy`` of a dataset: a 1-D structured array, one float64 field per CSV column
+    (little-endian, C order), values bit-identical to the CSV's."""
+    columns = COLUMNS if ds.temperature is None else (*COLUMNS, TEMP_COLUMN)
+    arr = np.empty(ds.n, dtype=[(c, "<f8") for c in columns])
+    arr["t"] = ds.times()
+    for k, c in enumerate(COLUMNS[1:4]):
+        arr[c] = ds.gyro[:, k]
+    for k, c in enumerate(COLUMNS[4:7]):
+        arr[c] = ds.accel[:, k]
+    if ds.temperature is not None:
+        arr[TEMP_COLUMN] = ds.temperature
+    buf = io.BytesIO()
+    np.save(buf, arr, allow_pickle=False)
+    return buf.getvalue()
+
+
+def read_dataset_npy(path: Path, label: str, columns: tuple[str, ...] | None = None
+                     ) -> np.ndarray:
+    """The (N, len(columns)) float64 array of a dataset's ``.npy`` (no checks of the values:
+    the caller runs the same checks as for the CSV).  ``columns`` None: the CSV's columns,
+    with or without ``temp_c``."""
+    try:
+        with path.open("rb") as fh:
+            arr = np.lib.format.read_array(fh, allow_pickle=False)
+    except FileNotFoundError:
+        raise CampaignError(f"{label}: file not found (listed in {CAMPAIGN_FILE})") from None
+    except (OSError, ValueError) as err:
+        raise CampaignError(f"{label}: not a readable .npy file: {err}") from None
+    names = arr.dtype.names
+    if columns is None:
+        columns = (*COLUMNS, TEMP_COLUMN) if names and TEMP_COLUMN in names else COLUMNS
+    if arr.ndim != 1 or names is None or list(names) != list(columns):
+        raise CampaignError(f"{label}: expected a 1-D structured array with fields "
+                            f"{list(columns)}, got shape {arr.shape} fields {names}")
+    bad = [n for n in names if arr.dtype[n] != np.dtype("<f8")]
+    if bad:
+        raise CampaignError(f"{label}: fields {bad} must be little-endian float64 ('<f8')")
+    out = np.empty((arr.shape[0], len(columns)), np.float64)
+    for k, n in enumerate(names):
+        out[:, k] = arr[n]
+    return out
+
+
+def read_dataset(path: Path, label: str, kind: str, rate_hz: float,
+                 binary: tuple[Path, str, str] | None = None) -> np.ndarray:
+    """One dataset's (N, 7) array, from its binary copy ``(npy path, its sha256, the CSV's
+    sha256)`` when the CSV still has that sha256, else from the CSV: the CSV stays the
+    authority, so a CSV edited by a tool that knows nothing of binaries is read as edited.
+    Bad values in a binary copy are reported with the CSV's line and column."""
+    if binary is not None:
+        bpath, b_sha, csv_sha = binary
+        try:
+            csv_now = _sha256(path)
+        except FileNotFoundError:
+            raise CampaignError(f"{label}: file not found (listed in {CAMPAIGN_FILE})") from None
+        except OSError as err:
+            raise CampaignError(f"{label}: cannot read: {err}") from None
+        if csv_now == csv_sha:
+            try:
+                b_now = _sha256(bpath)
+            except FileNotFoundError:
+                raise CampaignError(f"{bpath}: file not found (the binary copy of {label} "
+                                    f"listed in {CAMPAIGN_FILE})") from None
+            except OSError as err:
+                raise CampaignError(f"{bpath}: cannot read: {err}") from None
+            if b_now != b_sha:
+                raise CampaignError(f"{bpath}: sha256 {b_now} does not match {CAMPAIGN_FILE} "
+                                    f"({b_sha}): the binary copy was changed or damaged; "
+                                    "remove its 'binary' entry to read the CSV")
+            data = read_dataset_npy(bpath, str(bpath))
+            if data.shape[0] and np.all(np.isfinite(data)):
+                try:
+                    _check_time(data[:, 0], path, label, kind, rate_hz)
+                    return data
+                except CampaignError:
+                    pass  # the CSV holds the same values: reading it names the bad line
+    return read_dataset_csv(path, label, kind, rate_hz)
+
+
 def read_campaign(directory: str | os.PathLike[str]) -> Campaign:
     """Read and validate a campaign directory.  Dataset names are the file names of
     campaign.json (e.g. ``"ds01.csv"``)."""
@@ -349,18 +521,24 @@ def read_campaign(directory: str | os.PathLike[str]) -> Campaign:
     if not root.is_dir():
         raise CampaignError(f"{root}: not a campaign directory (no such directory)")
     jpath = root / CAMPAIGN_FILE
-    header, entries = parse_campaign_json(load_json(jpath), where=str(jpath))
+    doc = load_json(jpath)
+    header, entries = parse_campaign_json(doc, where=str(jpath))
+    binaries = binary_entries(doc, str(jpath), [f for f, _ in entries])
     real_root = root.resolve()
     datasets = []
-    for file, plate in entries:
+    for (file, plate), binary in zip(entries, binaries, strict=True):
         path = root / file
-        if real_root not in path.resolve().parents:
-            raise CampaignError(f"{jpath}: dataset file {file!r} resolves outside the campaign "
-                                "directory (symbolic link?)")
+        for name in [file] + ([binary["file"]] if binary else []):
+            if real_root not in (root / name).resolve().parents:
+                raise CampaignError(f"{jpath}: dataset file {name!r} resolves outside the "
+                                    "campaign directory (symbolic link?)")
         label = str(path)
-        data = read_dataset_csv(path, label, header["sample_kind"], header["sample_rate_hz"])
+        data = read_dataset(path, label, header["sample_kind"], header["sample_rate_hz"],
+                            None if binary is None else
+                            (root / binary["file"], binary["sha256"], binary["csv_sha256"]))
         datasets.append(Dataset(file, plate, header["sample_kind"], header["sample_rate_hz"],
-                                data[:, 1:4], data[:, 4:7]))
+                                data[:, 1:4], data[:, 4:7],
+                                data[:, 7] if data.shape[1] > 7 else None))
     return Campaign(datasets=tuple(datasets), **header)
 
 
@@ -379,7 +557,8 @@ def campaign_digests(directory: str | os.PathLike[str]) -> list[dict[str, str]]:
 
 
 # --- writing --------------------------------------------------------------------------------
-def campaign_to_dict(campaign: Campaign, files: list[str]) -> dict[str, Any]:
+def campaign_to_dict(campaign: Campaign, files: list[str],
+                     binaries: list[dict[str, str]] | None = None) -> dict[str, Any]:
     s = campaign.site
     return {
         "format": FORMAT,
@@ -392,8 +571,10 @@ def campaign_to_dict(campaign: Campaign, files: list[str]) -> dict[str, Any]:
                           "yaw_deg": float(p.yaw_deg)} for name, p in campaign.plates.items()},
         "noise": campaign.noise.to_human(),
         "initial_calibration": campaign.initial_calibration.to_dict(),
-        "datasets": [{"file": f, "plate": ds.plate}
-                     for f, ds in zip(files, campaign.datasets, strict=True)],
+        "datasets": [
+            {"file": f, "plate": ds.plate, **({"binary": binaries[i]} if binaries else {})}
+            for i, (f, ds) in enumerate(zip(files, campaign.datasets, strict=True))
+        ],
         **_plan_field(campaign),
     }
 
@@ -404,6 +585,11 @@ def _plan_field(campaign: Campaign) -> dict[str, Any]:
     from solver.io.plan import plan_to_dict
 
     return {"plan": plan_to_dict(campaign.plan)}
+
+
+def binary_file_name(csv_name: str) -> str:
+    """``ds01.csv`` -> ``ds01.npy`` (dataset file names always end with ``.csv``)."""
+    return csv_name[: -len(".csv")] + BINARY_SUFFIX
 
 
 def dataset_file_names(campaign: Campaign) -> list[str]:
@@ -444,16 +630,24 @@ def _validate_for_writing(campaign: Campaign, files: list[str]) -> None:
                                 f"campaign is {campaign.sample_kind} at {rate} Hz")
         if not (np.all(np.isfinite(ds.gyro)) and np.all(np.isfinite(ds.accel))):
             raise CampaignError(f"{f}: samples must be finite")
+        if ds.temperature is not None and not np.all(np.isfinite(ds.temperature)):
+            raise CampaignError(f"{f}: temperatures must be finite")
         if ds.duration < MIN_DURATION_S:
             raise CampaignError(f"{f}: dataset lasts {ds.duration:.6g} s, at least "
                                 f"{MIN_DURATION_S:g} s is required")
 
 
 def dataset_csv_bytes(ds: Dataset) -> bytes:
-    """CSV text of a dataset; repr() is the shortest string that round-trips a float64."""
-    rows = np.column_stack([ds.times(), ds.gyro, ds.accel]).tolist()
+    """CSV text of a dataset; repr() is the shortest string that round-trips a float64.
+    A dataset with temperatures gets the ``temp_c`` column."""
+    cols = [ds.times(), ds.gyro, ds.accel]
+    header = HEADER
+    if ds.temperature is not None:
+        cols.append(ds.temperature)
+        header = f"{HEADER},{TEMP_COLUMN}"
+    rows = np.column_stack(cols).tolist()
     body = "\n".join(",".join(map(repr, r)) for r in rows)
-    return (HEADER + "\n" + body + "\n").encode("ascii")
+    return (header + "\n" + body + "\n").encode("ascii")
 
 
 def _extra_bytes(content: Any) -> bytes:
@@ -469,20 +663,23 @@ def write_campaign(
     campaign: Campaign,
     extra_files: Mapping[str, Any] | None = None,
     overwrite: bool = False,
+    binary: bool = False,
 ) -> Path:
     """Write ``campaign`` as a campaign directory, atomically.
 
     ``extra_files`` maps relative file names to bytes, text, or a JSON-serializable object
-    (e.g. ``{"truth.json": truth.to_dict()}``).  A non-empty target directory is refused
-    unless ``overwrite``; on any error nothing is left behind.
+    (e.g. ``{"truth.json": truth.to_dict()}``).  ``binary`` also writes each dataset's
+    ``.npy`` copy beside its CSV (listed as its ``binary`` entry).  A non-empty target
+    directory is refused unless ``overwrite``; on any error nothing is left behind.
     """
     target = Path(directory)
     files = dataset_file_names(campaign)
     _validate_for_writing(campaign, files)
+    npys = [binary_file_name(f) for f in files] if binary else []
     extras: dict[str, bytes] = {}
     for name, content in (extra_files or {}).items():
         safe = safe_relative(name, f"extra_files[{name!r}]")
-        if safe == CAMPAIGN_FILE or safe in files:
+        if safe == CAMPAIGN_FILE or safe in files or safe in npys:
             raise CampaignError(f"extra_files[{name!r}]: clashes with a campaign file")
         try:
             extras[safe] = _extra_bytes(content)
@@ -498,12 +695,21 @@ def write_campaign(
     tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.tmp-", dir=parent))
     trash: Path | None = None
     try:
-        for f, ds in zip(files, campaign.datasets, strict=True):
-            fsync_write(tmp / f, dataset_csv_bytes(ds))
+        binaries: list[dict[str, str]] = []
+        for i, (f, ds) in enumerate(zip(files, campaign.datasets, strict=True)):
+            text = dataset_csv_bytes(ds)
+            fsync_write(tmp / f, text)
+            if binary:
+                blob = dataset_npy_bytes(ds)
+                fsync_write(tmp / npys[i], blob)
+                binaries.append({"file": npys[i], "sha256": hashlib.sha256(blob).hexdigest(),
+                                 "csv_sha256": hashlib.sha256(text).hexdigest()})
+            del text
         for name, data in extras.items():
             fsync_write(tmp / name, data)
-        fsync_write(tmp / CAMPAIGN_FILE, json_bytes(campaign_to_dict(campaign, files)))
-        for d in {(tmp / f).parent for f in [*files, *extras]} | {tmp}:
+        fsync_write(tmp / CAMPAIGN_FILE,
+                    json_bytes(campaign_to_dict(campaign, files, binaries or None)))
+        for d in {(tmp / f).parent for f in [*files, *npys, *extras]} | {tmp}:
             fsync_dir(d)
         os.chmod(tmp, 0o755)  # mkdtemp makes it 0700; a campaign is an ordinary directory
         if target.exists():

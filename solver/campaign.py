@@ -31,20 +31,34 @@ class Plate:
     roll_deg: float
     pitch_deg: float
     yaw_deg: float
+    # 1 sigma of this pose's survey [roll, pitch, yaw] in arcsec, common to all its datasets;
+    # None: the pose is taken as exact (no nuisance parameters).
+    sigma_arcsec: tuple[float, float, float] | None = None
 
     @property
     def C_nb(self) -> np.ndarray:
         return plate_dcm(self.roll_deg, self.pitch_deg, self.yaw_deg)
 
+    def euler_to_rotvec(self) -> np.ndarray:
+        """(3, 3): nav-frame rotation vector of small [roll, pitch, yaw] increments (rad),
+        C_nb = Rz(yaw) Ry(pitch) Rx(roll): d C C^T = [(z dy + Rz y dp + Rz Ry x dr) x]."""
+        r, p, y = np.radians([self.roll_deg, self.pitch_deg, self.yaw_deg])
+        cy, sy, cp, sp = np.cos(y), np.sin(y), np.cos(p), np.sin(p)
+        x_axis = np.array([cy * cp, sy * cp, -sp])  # Rz Ry e_x
+        y_axis = np.array([-sy, cy, 0.0])  # Rz e_y
+        return np.column_stack([x_axis, y_axis, [0.0, 0.0, 1.0]])
+
 
 @dataclass(frozen=True)
 class NoiseModel:
     """White-noise model of the campaign, SI: ARW [rad/sqrt(s)], VRW [m/s/sqrt(s)],
-    plate repeatability [rad, 1 sigma per axis, constant over one dataset]."""
+    plate repeatability [rad, 1 sigma per axis, constant over one dataset] and the optional
+    re-lock repeatability [rad, independent at the start and at the end lock]."""
 
     arw: float
     vrw: float
     plate_sigma: float
+    relock_sigma: float = 0.0
 
     @classmethod
     def from_human(
@@ -57,11 +71,14 @@ class NoiseModel:
         )
 
     def to_human(self) -> dict[str, float]:
-        return {
+        out = {
             "arw_deg_per_sqrt_h": self.arw / DEG_PER_SQRT_H,
             "vrw_m_per_s_per_sqrt_h": self.vrw / M_PER_S_PER_SQRT_H,
             "plate_repeatability_arcsec": self.plate_sigma / ARCSEC,
         }
+        if self.relock_sigma > 0.0:
+            out["relock_repeatability_arcsec"] = self.relock_sigma / ARCSEC
+        return out
 
 
 # Paper Table 1 noise with a 1 arcsec plate.

@@ -8,9 +8,19 @@ every parameter's step is below ``step_tolerance`` of its 1 sigma.  The paper's 
 records the same history, to reproduce its convergence curves (Fig 7-9).
 
 Weights default to the inverse of each dataset's end-error covariance propagated from the
-campaign's noise model along its own trajectory (:mod:`solver.sensitivity`), which makes the
-formal sigma honest.  ``velocity_only`` drops the attitude rows: the paper's "DCM weight 0"
-for benches whose plate cannot be trusted.  Explicit weights may replace the default.
+noise model along its own trajectory (:mod:`solver.sensitivity`), which makes the formal
+sigma honest; the noise model is the one measured from the rest windows
+(:mod:`solver.rests`) unless ``noise="declared"``.  ``velocity_only`` drops the attitude
+rows: the paper's "DCM weight 0" for benches whose plate cannot be trusted.  Explicit
+weights may replace the default.
+
+A bench departs from the ideal; each departure is modelled or detected here:
+plate poses with a declared survey sigma get nuisance offsets with that prior
+(:mod:`solver.wls`), the gravity magnitude's uncertainty is carried into the covariance as
+a consider parameter, datasets that fail the data-snooping test are excluded one at a time
+and the problem re-solved (:mod:`solver.snooping`), and parameters the data do not
+determine are kept at their initial value with no sigma.  :mod:`solver.quality` turns it
+all into a verdict.
 
 Not converging is reported in the result (``converged``, ``message``); only malformed input
 raises.
@@ -23,15 +33,25 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from solver.campaign import Campaign
-from solver.model import HUMAN_UNIT, Calibration
+from solver.campaign import Campaign, NoiseModel
+from solver.earth import NORMAL_GRAVITY_FORMULA
+from solver.model import HUMAN_UNIT, N_PARAMS, PARAM_NAMES, Calibration
 from solver.observability import Observability, analyse
+from solver.quality import assess, noise_report, plate_estimates
+from solver.rests import measure_noise
+from solver.result import Outlier, Residual, SolveResult
 from solver.rotation import log_so3
 from solver.sensitivity import linearize
+from solver.snooping import BlockTest, block_tests, describe_cause, worst
 from solver.strapdown import navigate, prepare
 from solver.units import ARCSEC
+from solver.wls import Step, determined_basis, linear_solution_map, reduce, wls_step
+
+__all__ = ["MODES", "NOISE_SOURCES", "Residual", "SolveCancelled", "SolveOptions", "SolveResult",
+           "residual_table", "solve"]
 
 MODES = ("gauss-newton", "paper")
+NOISE_SOURCES = ("measured", "declared")
 Progress = Callable[[float, str], None]
 
 
@@ -46,52 +66,31 @@ class SolveOptions:
     relinearize_sigma: float = 1.0  # recompute the sensitivity after steps above this
     observability_factor: float = 10.0
     rcond: float = 1e-9
+    # A direction whose 1 sigma exceeds this times the median is not determined.
+    undetermined_factor: float = 1e3
     # Explicit weights: one (6, 6) matrix for every dataset, or one per dataset (m, 6, 6);
     # for velocity_only the (3, 3) velocity block is used.  None = inverse noise covariance.
     weights: np.ndarray | None = field(default=None, compare=False)
+    noise: str = "measured"  # weights from the rest-window noise, or campaign.json's
+    keep_outliers: bool = False
+    outlier_alpha: float = 1e-3  # family-wise, Bonferroni-corrected over the datasets
+    max_outliers: int = 3
+    chi2_alpha: float = 1e-3  # global chi-square test level for the verdict
+    assumed_gravity_sigma_mgal: float = 5.0  # normal gravity (not surveyed)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {self.mode!r}")
+        if self.noise not in NOISE_SOURCES:
+            raise ValueError(f"noise must be one of {NOISE_SOURCES}, got {self.noise!r}")
         if self.max_iterations < 1 or self.paper_runs < 1:
             raise ValueError("max_iterations and paper_runs must be >= 1")
         if not 0.0 < self.paper_fraction <= 1.0:
             raise ValueError("paper_fraction must be within (0, 1]")
-
-
-@dataclass(frozen=True)
-class Residual:
-    file: str
-    attitude_arcsec: np.ndarray  # (3,) nav-frame rotation vector of the end attitude error
-    velocity_m_s: np.ndarray  # (3,) end velocity, NED
-
-
-@dataclass(frozen=True)
-class SolveResult:
-    calibration: Calibration
-    initial: Calibration
-    sigma: np.ndarray  # (30,) 1 sigma, SI
-    covariance: np.ndarray  # (30, 30), SI
-    chi2_dof: float
-    dof: int
-    iterations: int
-    converged: bool
-    message: str
-    unobservable: tuple[str, ...]
-    observability: Observability
-    history: np.ndarray  # (iterations + 1, 30) parameter vectors, SI
-    residuals_before: tuple[Residual, ...]
-    residuals_after: tuple[Residual, ...]
-    mode: str
-    velocity_only: bool
-
-    @property
-    def sigma_human(self) -> np.ndarray:
-        return self.sigma / HUMAN_UNIT
-
-    @property
-    def correction(self) -> np.ndarray:
-        return self.calibration.vector - self.initial.vector
+        if not 0.0 < self.outlier_alpha < 1.0 or not 0.0 < self.chi2_alpha < 1.0:
+            raise ValueError("outlier_alpha and chi2_alpha must be within (0, 1)")
+        if self.max_outliers < 0 or not self.assumed_gravity_sigma_mgal >= 0.0:
+            raise ValueError("max_outliers and assumed_gravity_sigma_mgal must be >= 0")
 
 
 class SolveCancelled(Exception):
@@ -121,156 +120,333 @@ def _whitener(cov: np.ndarray | None, W: np.ndarray | None, name: str) -> np.nda
     return (evecs * np.sqrt(np.clip(evals, 0.0, None))).T
 
 
+@dataclass
+class _Lin:
+    """End errors and sensitivities of the active datasets at one calibration."""
+
+    E: np.ndarray  # (m, 6)
+    J: np.ndarray | None  # (m, 6, 30)
+    P: np.ndarray | None  # (m, 6, 3) plate-offset sensitivity (same offset at both locks)
+
+
 class _Problem:
     """The stacked least-squares problem of one campaign; raw-data work done once."""
 
-    def __init__(self, campaign: Campaign, options: SolveOptions):
+    def __init__(self, campaign: Campaign, options: SolveOptions, noise: NoiseModel):
         self.campaign = campaign
+        self.noise = noise
         self.sel = slice(3, 6) if options.velocity_only else slice(0, 6)
+        self.k = self.sel.stop - self.sel.start
         self.W = _weights(campaign, options)
-        self.plates = [campaign.plate_of(ds).C_nb for ds in campaign.datasets]
+        self.plate_objs = [campaign.plate_of(ds) for ds in campaign.datasets]
+        self.plates = [p.C_nb for p in self.plate_objs]
         self.prepared = [prepare(ds, campaign.site) for ds in campaign.datasets]
-        self.R: list[np.ndarray] | None = None  # whiteners, fixed after the first pass
+        self.R: dict[int, np.ndarray] = {}  # whiteners, fixed after the first pass
+        # Nuisance parameters: [roll, pitch, yaw] survey offsets of plates with a sigma.
+        names = [p.name for p in {p.name: p for p in self.plate_objs}.values()
+                 if p.sigma_arcsec is not None]
+        self.nu_plates = names
+        self.nu_col = {n: 3 * i for i, n in enumerate(names)}
+        self.q = 3 * len(names)
+        self.nu_sigma = np.concatenate(
+            [np.asarray(campaign.plates[n].sigma_arcsec, float) * ARCSEC for n in names]
+        ) if names else np.zeros(0)
+        self.nu_T = {n: campaign.plates[n].euler_to_rotvec() for n in names}
 
     def evaluate(
-        self, cal: Calibration, jacobian: bool, progress: Progress | None, p0: float, p1: float,
-        label: str,
-    ) -> tuple[np.ndarray, np.ndarray | None]:
-        """End errors (m, 6) and, if asked, sensitivities (m, 6, 30) at ``cal``."""
+        self, cal: Calibration, active: Sequence[int], jacobian: bool,
+        progress: Progress | None, p0: float, p1: float, label: str,
+    ) -> _Lin:
         c = self.campaign
-        m = len(c.datasets)
+        m = len(active)
         E = np.empty((m, 6))
         J = np.empty((m, 6, 30)) if jacobian else None
-        covs = []
-        for d, (ds, prep, C_plate) in enumerate(zip(c.datasets, self.prepared, self.plates,
-                                                    strict=True)):
+        P = np.empty((m, 6, 3)) if jacobian else None
+        for j, d in enumerate(active):
+            ds, prep, C_plate = c.datasets[d], self.prepared[d], self.plates[d]
             nav = navigate(ds, cal, C_plate, c.site, prepared=prep)
-            E[d, :3] = log_so3(nav.C_end @ C_plate.T)
-            E[d, 3:] = nav.v_end
+            E[j, :3] = log_so3(nav.C_end @ C_plate.T)
+            E[j, 3:] = nav.v_end
             if jacobian:
-                lin = linearize(prep, cal, nav, c.noise, covariance=self.R is None)
-                J[d] = lin.jacobian
-                covs.append(lin.covariance)
+                lin = linearize(prep, cal, nav, self.noise, covariance=d not in self.R)
+                J[j] = lin.jacobian
+                P[j] = lin.plate
+                if d not in self.R:
+                    # Weights from the noise covariance along the initial trajectories; the
+                    # trajectory barely changes with the calibration, so they are kept fixed.
+                    Wd = None if self.W is None else self.W[d][self.sel, self.sel]
+                    self.R[d] = _whitener(lin.covariance[self.sel, self.sel], Wd, ds.name)
             if progress is not None:
-                progress(p0 + (p1 - p0) * (d + 1) / m, f"{label}: dataset {d + 1}/{m}")
-        if self.R is None:
-            # Weights from the noise covariance along the initial trajectories; the
-            # trajectory barely changes with the calibration, so they are kept fixed.
-            self.R = [
-                _whitener(cov[self.sel, self.sel], None if self.W is None else
-                          self.W[d][self.sel, self.sel], c.datasets[d].name)
-                for d, cov in enumerate(covs)
-            ]
-        return E, J
+                progress(p0 + (p1 - p0) * (j + 1) / m, f"{label}: dataset {j + 1}/{m}")
+        return _Lin(E, J, P)
 
-    def whiten(self, E: np.ndarray, J: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        b = np.concatenate([R @ e[self.sel] for R, e in zip(self.R, E, strict=True)])
-        A = np.vstack([R @ j[self.sel] for R, j in zip(self.R, J, strict=True)])
-        return b, A
+    def nuisance_design(self, active: Sequence[int], P: np.ndarray) -> np.ndarray:
+        """(m, 6, q): end-error sensitivity to the plate survey offsets (roll, pitch, yaw)."""
+        D = np.zeros((len(active), 6, self.q))
+        for j, d in enumerate(active):
+            name = self.plate_objs[d].name
+            if name in self.nu_col:
+                c0 = self.nu_col[name]
+                D[j, :, c0:c0 + 3] = P[j] @ self.nu_T[name]
+        return D
+
+    def stack(self, active: Sequence[int], E: np.ndarray, J: np.ndarray, D: np.ndarray,
+              nu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Whitened (b, A, N); the plate offsets enter linearly (tens of arcsec at most), with
+        their prior rows nu / sigma at the end."""
+        s = self.sel
+        Rs = [self.R[d] for d in active]
+        Ec = E + np.einsum("mij,j->mi", D, nu) if self.q else E
+        b = np.concatenate([R @ e[s] for R, e in zip(Rs, Ec, strict=True)] + [nu / self.nu_sigma])
+        A = np.vstack([R @ x[s] for R, x in zip(Rs, J, strict=True)]
+                      + [np.zeros((self.q, N_PARAMS))])
+        N = np.vstack([R @ x[s] for R, x in zip(Rs, D, strict=True)]
+                      + [np.diag(1.0 / self.nu_sigma) if self.q else np.zeros((0, 0))])
+        return b, A, N.reshape(b.size, self.q)
 
 
-def _residuals(campaign: Campaign, E: np.ndarray) -> tuple[Residual, ...]:
-    return tuple(
-        Residual(ds.name, E[d, :3] / ARCSEC, E[d, 3:].copy())
-        for d, ds in enumerate(campaign.datasets)
-    )
+@dataclass
+class _Fit:
+    """State of one solve over a set of active datasets."""
+
+    active: list[int]
+    cal: Calibration
+    nu: np.ndarray
+    step: Step
+    b_after: np.ndarray
+    A: np.ndarray
+    N: np.ndarray
+    basis: np.ndarray
+    determined: np.ndarray
+    obs: Observability
+    E_first: np.ndarray
+    E_after: np.ndarray
+    history: list[np.ndarray]
+    iterations: int
+    converged: bool
+
+
+def _iterate(prob: _Problem, active: list[int], cal: Calibration, nu: np.ndarray,
+             options: SolveOptions, progress: Progress | None, p0: float, p1: float) -> _Fit:
+    """The schedule: Gauss-Newton (or the paper's fractional runs) until the step is below
+    ``step_tolerance`` sigma.  The sensitivity is recomputed whenever the previous step
+    exceeded ``relinearize_sigma`` for some parameter (always at the start); after a
+    smaller step its change is of second order in the step.  When converged, the final
+    residuals are the linear prediction at the final calibration (the last step is below
+    ``step_tolerance`` sigma, so the prediction error is of order step^2); otherwise they
+    are navigated anew."""
+    paper = options.mode == "paper"
+    n_steps = options.paper_runs if paper else options.max_iterations
+    span = (p1 - p0) / (n_steps + 1)
+    plates = list({prob.plate_objs[d].name: prob.plate_objs[d] for d in active}.values())
+    history = [cal.vector.copy()]
+    relinearize, converged = True, False
+    lin: _Lin | None = None
+    D = np.zeros((len(active), 6, prob.q))
+    basis = determined = obs = None
+    E_first = None
+    it = 0
+    for it in range(1, n_steps + 1):
+        new = prob.evaluate(cal, active, relinearize, progress, p0 + (it - 1) * span,
+                            p0 + it * span, f"iteration {it}")
+        if lin is None or new.J is not None:
+            lin = new
+            D = prob.nuisance_design(active, new.P)
+        else:
+            lin = _Lin(new.E, lin.J, lin.P)
+        if E_first is None:
+            E_first = new.E
+        b, A, N = prob.stack(active, lin.E, lin.J, D, nu)
+        if basis is None:
+            # The determined subspace of the first linearization; the other directions stay
+            # at the initial calibration for the whole solve (and are reported).
+            A_s = reduce(A, N).A * HUMAN_UNIT  # human units: directions compare like with like
+            obs = analyse(A_s, plates, options.observability_factor, options.rcond)[0]
+            basis, _, determined = determined_basis(A_s, options.rcond,
+                                                    options.undetermined_factor)
+        st = wls_step(A, b, N, basis, HUMAN_UNIT)
+        frac = options.paper_fraction if paper else 1.0
+        step, nu_step = frac * st.step, frac * st.nuisance_step
+        cal = cal + step
+        nu = nu + nu_step
+        history.append(cal.vector.copy())
+        relinearize = st.ratio * frac > options.relinearize_sigma
+        if st.ratio < options.step_tolerance:
+            converged = True
+            break
+    if converged:
+        E_after = lin.E + lin.J @ step + (np.einsum("mij,j->mi", D, nu) if prob.q else 0.0)
+        b_after = b + A @ step + N @ nu_step
+    else:
+        E_after = prob.evaluate(cal, active, False, progress, p1 - span, p1, "final residuals").E
+        b_after = prob.stack(active, E_after, lin.J, D, nu)[0]
+        if prob.q:
+            E_after = E_after + np.einsum("mij,j->mi", D, nu)
+    return _Fit(active, cal, nu, st, b_after, A, N, basis, determined, obs, E_first, E_after,
+                history, it, converged)
+
+
+def _residuals(names: Sequence[str], E: np.ndarray) -> tuple[Residual, ...]:
+    return tuple(Residual(n, E[d, :3] / ARCSEC, E[d, 3:].copy()) for d, n in enumerate(names))
+
+
+def _tests(prob: _Problem, fit: _Fit) -> list[BlockTest]:
+    k = prob.k
+    rows = [fit.step.hat_block(slice(j * k, (j + 1) * k)) for j in range(len(fit.active))]
+    return block_tests(fit.b_after, rows, [prob.R[d] for d in fit.active], fit.active,
+                       0 if prob.k == 3 else 3)
+
+
+def _outlier(prob: _Problem, t: BlockTest, excluded: bool, velocity_only: bool) -> Outlier:
+    ds = prob.campaign.datasets[t.index]
+    cause = describe_cause(t, prob.plates[t.index], ds.plate, velocity_only)
+    return Outlier(ds.name, ds.plate, t.statistic, t.p_value, excluded, cause, t.dof)
+
+
+def _gravity_covariance(prob: _Problem, fit: _Fit, sigma_g: float) -> np.ndarray:
+    """Covariance of the calibration from the gravity magnitude's uncertainty (a consider
+    parameter): a gravity error dg makes the end velocity grow by -dg T along the down axis
+    (to first order) in every dataset."""
+    if sigma_g <= 0.0:
+        return np.zeros((N_PARAMS, N_PARAMS))
+    de = []
+    for d in fit.active:
+        e = np.zeros(6)
+        e[5] = -prob.prepared[d].duration
+        de.append(prob.R[d] @ e[prob.sel])
+    dvec = np.concatenate(de + [np.zeros(prob.q)])
+    dx = linear_solution_map(fit.A, fit.N, fit.basis, HUMAN_UNIT, dvec)
+    return sigma_g**2 * np.outer(dx, dx)
 
 
 def solve(
     campaign: Campaign, options: SolveOptions | None = None, progress: Progress | None = None
 ) -> SolveResult:
-    """Estimate the calibration of ``campaign`` (see module docstring).
-
-    The sensitivity is recomputed whenever the previous step exceeded ``relinearize_sigma``
-    for some parameter (always at the start); after a smaller step its change is of second
-    order in the step.  When converged, the final residuals are the linear prediction at the
-    final calibration (the last step is below ``step_tolerance`` sigma, so the prediction
-    error is of order step^2); otherwise they are navigated anew."""
+    """Estimate the calibration of ``campaign`` (see module docstring)."""
     options = options or SolveOptions()
     if not campaign.datasets:
         raise ValueError("campaign has no datasets to solve")
-    prob = _Problem(campaign, options)
-    unique_plates = list({campaign.plate_of(ds).name: campaign.plate_of(ds)
-                          for ds in campaign.datasets}.values())
-    cal = campaign.initial_calibration
-    history = [cal.vector.copy()]
-    n_steps = options.max_iterations if options.mode == "gauss-newton" else options.paper_runs
-    span = 1.0 / (n_steps + 1)
-    converged = False
-    relinearize = True
-    J = None
-    B: np.ndarray | None = None
-    before: tuple[Residual, ...] = ()
-    it = 0
-    ratio = np.inf
-    for it in range(1, n_steps + 1):
-        E, J_new = prob.evaluate(cal, relinearize, progress, (it - 1) * span, it * span,
-                                 f"iteration {it}")
-        if J_new is not None:
-            J = J_new
-        if it == 1:
-            before = _residuals(campaign, E)
-        b, A = prob.whiten(E, J)
-        A_s = A * HUMAN_UNIT  # columns in human units, so directions compare like with like
-        obs, _, _, Vt = analyse(A_s, unique_plates, options.observability_factor, options.rcond)
-        if B is None:
-            # The observable subspace of the first linearization; unobservable directions stay
-            # at the initial calibration for the whole solve (constrained, and reported).
-            B = Vt.T
-            obs_first = obs
-        Ur, sr, Wt = np.linalg.svd(A_s @ B, full_matrices=False)
-        G = B @ Wt.T  # (30, rank)
-        # Gauss-Newton step in human-unit coordinates, only along observable directions.
-        step = (-G @ ((Ur.T @ b) / sr)) * HUMAN_UNIT
-        cov = (G / sr**2) @ G.T * np.outer(HUMAN_UNIT, HUMAN_UNIT)
-        sigma = np.sqrt(np.diag(cov))
-        ratio = float(np.max(np.abs(step) / np.where(sigma > 0, sigma, np.inf)))
-        if options.mode == "paper":
-            step = options.paper_fraction * step
-        cal = cal + step
-        history.append(cal.vector.copy())
-        relinearize = ratio * (options.paper_fraction if options.mode == "paper" else 1.0) > (
-            options.relinearize_sigma
-        )
-        if ratio < options.step_tolerance:
-            converged = True
+    measured = measure_noise(campaign.datasets)
+    noise_doc, used = noise_report(campaign.noise, measured, options.noise)
+    prob = _Problem(campaign, options, used)
+    m = len(campaign.datasets)
+    active = list(range(m))
+    fit = _iterate(prob, active, campaign.initial_calibration, np.zeros(prob.q), options,
+                   progress, 0.0, 0.9)
+    E_before = fit.E_first
+    outliers: list[Outlier] = []
+    iterations = fit.iterations
+    history = list(fit.history)
+    p0 = 0.9
+    # Outliers are tested on a converged fit only: before convergence the residuals hold the
+    # remaining correction, not the noise.
+    while fit.converged:
+        tests = _tests(prob, fit)
+        bad = worst(tests, options.outlier_alpha, len(fit.active))
+        if bad is None:
             break
-    if converged:
-        E_after = E + J @ step
-        b_after = b + A @ step
-    else:
-        E_after, _ = prob.evaluate(cal, False, progress, 1.0 - span, 1.0, "final residuals")
-        b_after = np.concatenate([R @ e[prob.sel] for R, e in zip(prob.R, E_after, strict=True)])
+        if options.keep_outliers:
+            limit = options.outlier_alpha / len(fit.active)
+            outliers += [_outlier(prob, t, False, options.velocity_only)
+                         for t in sorted(tests, key=lambda x: x.p_value) if t.p_value < limit]
+            break
+        if sum(o.excluded for o in outliers) >= options.max_outliers or len(fit.active) <= 2:
+            outliers.append(_outlier(prob, bad, False, options.velocity_only))
+            break
+        outliers.append(_outlier(prob, bad, True, options.velocity_only))
+        p1 = p0 + 0.5 * (1.0 - p0)
+        fit = _iterate(prob, [d for d in fit.active if d != bad.index], fit.cal, fit.nu,
+                       options, progress, p0, p1)
+        p0 = p1
+        iterations += fit.iterations
+        history += fit.history[1:]
+    excluded = [d for d in range(m) if d not in fit.active]
+    E_after = np.empty((m, 6))
+    E_after[fit.active] = fit.E_after
+    if excluded:
+        E_after[excluded] = prob.evaluate(fit.cal, excluded, False, None, 0, 0, "").E
     if progress is not None:
         progress(1.0, "done")
-    if obs_first.rank < 30:
-        obs = obs_first  # its null directions are the ones the solve kept constrained
-    dof = max(b_after.size - obs.rank, 1)
-    chi2_dof = float(b_after @ b_after) / dof
+    return _assemble(campaign, options, prob, fit, E_before, E_after, outliers, iterations,
+                     history, noise_doc)
+
+
+def _assemble(campaign: Campaign, options: SolveOptions, prob: _Problem, fit: _Fit,
+              E_before: np.ndarray, E_after: np.ndarray, outliers: list[Outlier],
+              iterations: int, history: list[np.ndarray], noise_doc: dict) -> SolveResult:
+    """The result: undetermined parameters back at the initial value with NaN sigma,
+    gravity's share in the covariance, plate estimates, messages and the verdict."""
+    site = campaign.site
+    sigma_g = site.gravity_sigma(options.assumed_gravity_sigma_mgal)
+    cov_g = _gravity_covariance(prob, fit, sigma_g)
+    cov = fit.step.covariance + cov_g
+    det = fit.determined
+    k0 = campaign.initial_calibration.vector
+    vec = np.where(det, fit.cal.vector, k0)
+    cov = cov.copy()
+    cov[~det, :] = np.nan
+    cov[:, ~det] = np.nan
+    sigma = np.sqrt(np.diag(cov))
+    rank = fit.basis.shape[1]
+    n_data = fit.b_after.size - prob.q
+    dof = max(n_data - rank, 1)
+    chi2_total = float(fit.b_after @ fit.b_after)
+    obs = fit.obs
     unit = "run" if options.mode == "paper" else "iteration"
-    if converged:
-        message = f"converged in {it} {unit}(s): every step below {options.step_tolerance} sigma"
+    if fit.converged:
+        message = (f"converged in {iterations} {unit}(s): every step below "
+                   f"{options.step_tolerance} sigma")
     else:
-        message = f"not converged after {it} {unit}(s): largest step {ratio:.3g} sigma"
-    if obs.rank < 30:
-        message += f"; {30 - obs.rank} direction(s) unobservable and constrained"
+        message = f"not converged after {iterations} {unit}(s)"
+    if obs.rank < N_PARAMS:
+        message += f"; {N_PARAMS - obs.rank} direction(s) unobservable and constrained"
+    plates = plate_estimates(campaign, prob.nu_plates, fit.nu, fit.step.nuisance_covariance)
+    i_scale = [PARAM_NAMES.index(f"accel.scale.{a}") for a in "xyz"]
+    g_ppm = float(np.sqrt(np.max(np.diag(cov_g)[i_scale]))) / 1e-6 if sigma_g > 0 else 0.0
+    gravity = {
+        "value_m_s2": site.gravity,
+        "source": "surveyed" if site.surveyed else "normal",
+        "formula": None if site.surveyed else NORMAL_GRAVITY_FORMULA,
+        "sigma_mgal": sigma_g / 1e-5,
+        "deflection_arcsec": None if site.deflection_arcsec is None else
+        [float(x) for x in site.deflection_arcsec],
+        "accel_scale_sigma_ppm": g_ppm,
+    }
+    notes = []
+    if site.surveyed:
+        notes.append(f"surveyed gravity {site.gravity:.6f} m/s^2 (1 sigma {sigma_g / 1e-5:.3g} "
+                     f"mGal): accel scale carries {g_ppm:.2g} ppm from it")
+    else:
+        notes.append(f"normal gravity, not surveyed ({gravity['formula']}): accel scale carries "
+                     f"{g_ppm:.2g} ppm from an assumed {sigma_g / 1e-5:.3g} mGal")
+    quality = assess(
+        campaign, det, chi2_total, dof, options, fit.converged, outliers, plates, noise_doc,
+        obs)
+    names = [ds.name for ds in campaign.datasets]
     return SolveResult(
-        calibration=cal,
+        calibration=Calibration(vec),
         initial=campaign.initial_calibration,
         sigma=sigma,
         covariance=cov,
-        chi2_dof=chi2_dof,
+        chi2_dof=chi2_total / dof,
         dof=dof,
-        iterations=it,
-        converged=converged,
+        iterations=iterations,
+        converged=fit.converged,
         message=message,
         unobservable=obs.messages,
-        observability=obs,
         history=np.array(history),
-        residuals_before=before,
-        residuals_after=_residuals(campaign, E_after),
+        residuals_before=_residuals(names, E_before),
+        residuals_after=_residuals(names, E_after),
         mode=options.mode,
         velocity_only=options.velocity_only,
+        observability=obs,
+        determined=det,
+        quality=quality,
+        outliers=tuple(outliers),
+        noise=noise_doc,
+        plates_estimated=plates,
+        gravity=gravity,
+        uncertainty_notes=tuple(notes),
     )
 
 

@@ -38,6 +38,16 @@ class Linearization:
 
     jacobian: np.ndarray
     covariance: np.ndarray  # identity when no noise model is given or it was not asked for
+    # (6, 3) of the start and the end lock: the IMU seated at exp([eps x]) C_plate at the
+    # start moves e by plate_start @ eps, at the end by plate_end @ eps (nav-frame eps).
+    plate_start: np.ndarray | None = None
+    plate_end: np.ndarray | None = None
+
+    @property
+    def plate(self) -> np.ndarray:
+        """(6, 3): the same offset at both locks (a plate pose surveyed wrongly)."""
+        assert self.plate_start is not None and self.plate_end is not None
+        return self.plate_start + self.plate_end
 
 
 def linearize(
@@ -105,9 +115,12 @@ def linearize(
     J = np.zeros((6, 30))
     J[:3, :15] = p.E1T @ S_psi
     J[3:] = p.E2T @ dv
+    K0 = skew((wn * Af).sum(0)) + Ku @ skew((ws * Af).sum(0))
+    B_start = np.vstack([-p.E1T, p.E2T @ K0])
+    B_end = np.vstack([np.eye(3), np.zeros((3, 3))])
     cov = None if noise is None or not covariance else _covariance(
-        t0, t1, Af, wn, ws, Ku, p.duration, p.E1T, p.E2T, noise)
-    return Linearization(J, np.eye(6) if cov is None else cov)
+        t0, t1, wn, Ku, p.duration, p.E1T, p.E2T, noise, B_start, B_end)
+    return Linearization(J, np.eye(6) if cov is None else cov, B_start, B_end)
 
 
 LIN_RATE_HZ = 200.0
@@ -143,7 +156,7 @@ def _tail(x: np.ndarray, w: np.ndarray, half_next: np.ndarray) -> np.ndarray:
     return np.cumsum(wx[::-1], axis=0)[::-1] - wx + half_next * x
 
 
-def _covariance(t0, t1, Af, wn, ws, Ku, T, E1T, E2T, noise: NoiseModel):
+def _covariance(t0, t1, wn, Ku, T, E1T, E2T, noise: NoiseModel, B_start, B_end):
     """6x6 covariance of [psi; dv] at the end from ARW, VRW and the plate offset.
 
     Gyro noise n(u) enters psi as E1(-T) A(u) n(u) du and dv as -E2(-T) K(u) A(u) n(u) du;
@@ -157,7 +170,6 @@ def _covariance(t0, t1, Af, wn, ws, Ku, T, E1T, E2T, noise: NoiseModel):
     X = (Kn * np.sqrt(wn)[:, :, None]).transpose(1, 0, 2).reshape(3, -1)
     KK_int = X @ X.T
     K_int = kmat((wn * t0).sum(0), (wn * t1).sum(0))
-    K0 = kmat((wn * Af).sum(0), (ws * Af).sum(0))
     arw2, vrw2, p2 = noise.arw**2, noise.vrw**2, noise.plate_sigma**2
     cov = np.zeros((6, 6))
     cov[:3, :3] = arw2 * T * np.eye(3)
@@ -165,7 +177,11 @@ def _covariance(t0, t1, Af, wn, ws, Ku, T, E1T, E2T, noise: NoiseModel):
     cross = -arw2 * E1T @ K_int.T @ E2T.T  # cov(psi, dv)
     cov[:3, 3:] = cross
     cov[3:, :3] = cross.T
-    # Plate offset eps: psi(0) = -eps; the end residual is psi(T) + eps.
-    B = np.vstack([np.eye(3) - E1T, E2T @ K0])
+    # Plate offset eps: psi(0) = -eps; the end residual is psi(T) + eps.  One offset per
+    # dataset (the same at both locks), plus independent seating errors of each lock.
+    B = B_start + B_end
     cov += p2 * B @ B.T
+    r2 = noise.relock_sigma**2
+    if r2 > 0.0:
+        cov += r2 * (B_start @ B_start.T + B_end @ B_end.T)
     return 0.5 * (cov + cov.T)

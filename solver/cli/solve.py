@@ -1,11 +1,14 @@
 """`benchd solve`: solve a campaign directory, print the table, write the result file.
 
-    benchd solve DIR --out FILE [--mode gauss-newton|paper] [--velocity-only] [--quiet]
+    benchd solve DIR --out FILE [--mode gauss-newton|paper] [--velocity-only]
+                 [--noise measured|declared] [--keep-outliers] [--gravity-sigma-mgal X]
+                 [--quiet]
 
 Progress goes to stderr (one updating line on a terminal, throttled lines otherwise), the
-table to stdout.  Exit 0 when the solve completed (convergence is reported in the table and
-the result file), 2 with a one-line error naming the file/field on bad input; the result
-file is written atomically, so it never exists half-written.
+verdict, its reasons and the table to stdout.  Exit 0 when the solve completed with the
+verdict "ok", 3 when it completed with another verdict ("suspect", "not determined"; the
+result file is still written), 2 with a one-line error naming the file/field on bad input;
+the result file is written atomically, so it never exists half-written.
 """
 
 from __future__ import annotations
@@ -26,6 +29,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="Gauss-Newton relinearization (default) or the paper's 1%% x 600 runs")
     p.add_argument("--velocity-only", action="store_true",
                    help="use end velocities only (DCM weight 0: plate attitude not trusted)")
+    p.add_argument("--noise", choices=("measured", "declared"), default="measured",
+                   help="weights from the noise measured in the rest windows (default) or "
+                        "from campaign.json's declared noise model")
+    p.add_argument("--keep-outliers", action="store_true",
+                   help="report datasets that fail the outlier test but keep them in the solve")
+    p.add_argument("--gravity-sigma-mgal", type=float, default=5.0, metavar="X",
+                   help="1 sigma assumed for normal gravity when the site has no surveyed "
+                        "gravity (default 5 mGal)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -81,7 +92,9 @@ def run(args: argparse.Namespace) -> int:
     try:
         campaign = read_campaign(args.directory)
         inputs = campaign_digests(args.directory)
-        options = SolveOptions(mode=args.mode, velocity_only=args.velocity_only)
+        options = SolveOptions(mode=args.mode, velocity_only=args.velocity_only,
+                               noise=args.noise, keep_outliers=args.keep_outliers,
+                               assumed_gravity_sigma_mgal=args.gravity_sigma_mgal)
         t0 = time.perf_counter()
         try:
             result = solve(campaign, options, progress=progress)
@@ -99,4 +112,8 @@ def run(args: argparse.Namespace) -> int:
           file=sys.stderr)
     if not result.converged:
         print(f"benchd solve: warning: {result.message}", file=sys.stderr)
+    if result.verdict != "ok":
+        print(f"benchd solve: verdict {result.verdict}: see the reasons above the table",
+              file=sys.stderr)
+        return 3
     return 0

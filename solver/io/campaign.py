@@ -88,6 +88,54 @@ def _object(obj: Mapping[str, Any], key: str, where: str) -> Mapping[str, Any]:
     return v
 
 
+def _optional_list(obj: Mapping[str, Any], key: str, where: str, n: int,
+                   nonnegative: bool = False) -> tuple[float, ...] | None:
+    """An optional list of ``n`` finite numbers; None when absent."""
+    if key not in obj or obj[key] is None:
+        return None
+    v = obj[key]
+    if (not isinstance(v, list) or len(v) != n or not all(_is_number(x) for x in v)
+            or not all(math.isfinite(x) for x in v)):
+        raise CampaignError(f"{where}.{key}: expected a list of {n} finite numbers, got {v!r}")
+    if nonnegative and any(x < 0 for x in v):
+        raise CampaignError(f"{where}.{key}: values must be >= 0, got {v!r}")
+    return tuple(float(x) for x in v)
+
+
+def _optional_number(obj: Mapping[str, Any], key: str, where: str, **kw: bool) -> float | None:
+    return None if obj.get(key) is None else _number(obj, key, where, **kw)
+
+
+def parse_site(site_d: Mapping[str, Any], where: str) -> Site:
+    """site: latitude_deg, longitude_deg, height_m; optional gravity_m_s2 (surveyed),
+    gravity_sigma_mgal, deflection_arcsec [xi, eta]."""
+    lat = _number(site_d, "latitude_deg", where)
+    if not -90.0 <= lat <= 90.0:
+        raise CampaignError(f"{where}.latitude_deg: must be within [-90, 90], got {lat}")
+    g = _optional_number(site_d, "gravity_m_s2", where, positive=True)
+    if g is not None and not 9.7 <= g <= 9.9:
+        raise CampaignError(f"{where}.gravity_m_s2: expected a surveyed gravity magnitude "
+                            f"within [9.7, 9.9] m/s^2, got {g}")
+    defl = _optional_list(site_d, "deflection_arcsec", where, 2)
+    return Site(lat, _number(site_d, "longitude_deg", where), _number(site_d, "height_m", where),
+                gravity_m_s2=g,
+                gravity_sigma_mgal=_optional_number(site_d, "gravity_sigma_mgal", where,
+                                                    nonnegative=True),
+                deflection_arcsec=None if defl is None else (defl[0], defl[1]))
+
+
+def site_to_dict(s: Site) -> dict[str, Any]:
+    out: dict[str, Any] = {"latitude_deg": float(s.latitude_deg),
+                           "longitude_deg": float(s.longitude_deg), "height_m": float(s.height_m)}
+    if s.gravity_m_s2 is not None:
+        out["gravity_m_s2"] = float(s.gravity_m_s2)
+    if s.gravity_sigma_mgal is not None:
+        out["gravity_sigma_mgal"] = float(s.gravity_sigma_mgal)
+    if s.deflection_arcsec is not None:
+        out["deflection_arcsec"] = [float(x) for x in s.deflection_arcsec]
+    return out
+
+
 def load_json(path: Path) -> Any:
     """Parse a JSON file; syntax errors name the file, line and column."""
     try:
@@ -138,12 +186,7 @@ def parse_campaign_json(doc: Any, where: str = CAMPAIGN_FILE) -> tuple[dict[str,
     if fmt != FORMAT:
         raise CampaignError(f"{where}.format: expected {FORMAT!r}, got {fmt!r}")
     imu = _object(doc, "imu", where)
-    site_d = _object(doc, "site", where)
-    lat = _number(site_d, "latitude_deg", f"{where}.site")
-    if not -90.0 <= lat <= 90.0:
-        raise CampaignError(f"{where}.site.latitude_deg: must be within [-90, 90], got {lat}")
-    site = Site(lat, _number(site_d, "longitude_deg", f"{where}.site"),
-                _number(site_d, "height_m", f"{where}.site"))
+    site = parse_site(_object(doc, "site", where), f"{where}.site")
     kind = doc.get("sample_kind")
     if kind not in SAMPLE_KINDS:
         raise CampaignError(f"{where}.sample_kind: expected one of {list(SAMPLE_KINDS)}, "
@@ -159,8 +202,13 @@ def parse_campaign_json(doc: Any, where: str = CAMPAIGN_FILE) -> tuple[dict[str,
             raise CampaignError(f"{where}.plates: plate names must be non-empty")
         if not isinstance(pose, Mapping):
             raise CampaignError(f"{pw}: expected an object with roll_deg, pitch_deg, yaw_deg")
+        sig = _optional_list(pose, "sigma_arcsec", pw, 3, nonnegative=True)
+        if sig is not None and min(sig) <= 0.0:
+            raise CampaignError(f"{pw}.sigma_arcsec: each 1 sigma must be > 0 (omit the field "
+                                f"for an exact pose), got {list(sig)}")
         plates[name] = Plate(name, _number(pose, "roll_deg", pw), _number(pose, "pitch_deg", pw),
-                             _number(pose, "yaw_deg", pw))
+                             _number(pose, "yaw_deg", pw),
+                             None if sig is None else (sig[0], sig[1], sig[2]))
     noise_d = _object(doc, "noise", where)
     nw = f"{where}.noise"
     # ARW and VRW must be > 0: the solver weights every dataset by this noise model, and a
@@ -170,6 +218,9 @@ def parse_campaign_json(doc: Any, where: str = CAMPAIGN_FILE) -> tuple[dict[str,
         _number(noise_d, "vrw_m_per_s_per_sqrt_h", nw, positive=True),
         _number(noise_d, "plate_repeatability_arcsec", nw, nonnegative=True),
     )
+    relock = _optional_number(noise_d, "relock_repeatability_arcsec", nw, nonnegative=True)
+    if relock:
+        noise = NoiseModel(noise.arw, noise.vrw, noise.plate_sigma, relock * np.pi / 648000.0)
     if "initial_calibration" not in doc:
         raise CampaignError(f"{where}.initial_calibration: missing (expected a CAL object)")
     initial = parse_calibration(doc["initial_calibration"], f"{where}.initial_calibration")
@@ -361,17 +412,23 @@ def campaign_to_dict(campaign: Campaign, files: list[str]) -> dict[str, Any]:
     return {
         "format": FORMAT,
         "imu": {"serial": campaign.imu_serial, "model": campaign.imu_model},
-        "site": {"latitude_deg": float(s.latitude_deg), "longitude_deg": float(s.longitude_deg),
-                 "height_m": float(s.height_m)},
+        "site": site_to_dict(s),
         "sample_kind": campaign.sample_kind,
         "sample_rate_hz": float(campaign.sample_rate_hz),
-        "plates": {name: {"roll_deg": float(p.roll_deg), "pitch_deg": float(p.pitch_deg),
-                          "yaw_deg": float(p.yaw_deg)} for name, p in campaign.plates.items()},
+        "plates": {name: _plate_dict(p) for name, p in campaign.plates.items()},
         "noise": campaign.noise.to_human(),
         "initial_calibration": campaign.initial_calibration.to_dict(),
         "datasets": [{"file": f, "plate": ds.plate}
                      for f, ds in zip(files, campaign.datasets, strict=True)],
     }
+
+
+def _plate_dict(p: Plate) -> dict[str, Any]:
+    out: dict[str, Any] = {"roll_deg": float(p.roll_deg), "pitch_deg": float(p.pitch_deg),
+                           "yaw_deg": float(p.yaw_deg)}
+    if p.sigma_arcsec is not None:
+        out["sigma_arcsec"] = [float(x) for x in p.sigma_arcsec]
+    return out
 
 
 def dataset_file_names(campaign: Campaign) -> list[str]:

@@ -10,13 +10,16 @@ Result file (contract, extend only)::
     R = {"file": str, "attitude_arcsec": [x, y, z], "velocity_m_s": [x, y, z]}
 
 Extensions written here: ``initial_calibration``, ``parameters`` (per parameter name, unit,
-initial, estimate, correction, sigma in human units), ``covariance`` ({names, values}, SI),
-``dof``, ``mode``, ``velocity_only``, ``message``, ``software`` {name, version},
-``campaign`` (IMU, sample kind and rate, dataset count) and ``inputs`` (files with sha256).
-Non-finite numbers are written as ``null`` (JSON has no NaN) and read back as NaN.
+initial, estimate, correction, sigma in human units, ``determined`` and, when not
+determined, ``note``), ``covariance`` ({names, values}, SI), ``dof``, ``mode``,
+``velocity_only``, ``message``, ``software`` {name, version}, ``campaign`` (IMU, sample kind
+and rate, dataset count), ``inputs`` (files with sha256), and the trust fields ``quality``,
+``outliers``, ``noise``, ``plates_estimated``, ``gravity``, ``uncertainty_notes`` (see
+docs/formats.md).  Non-finite numbers are written as ``null`` (JSON has no NaN) and read back
+as NaN.
 
-The report functions accept a :class:`solver.estimator.SolveResult` or a :class:`StoredResult`
-read back from a file: both have the same attribute names.
+:func:`read_result` gives back a :class:`solver.result.SolveResult`, the type the estimator
+returns: the reports take only that type.
 """
 
 from __future__ import annotations
@@ -24,7 +27,6 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -32,7 +34,6 @@ from typing import Any
 import numpy as np
 
 from solver.campaign import Campaign
-from solver.estimator import Residual
 from solver.io.campaign import CampaignError, load_json
 from solver.io.files import json_bytes, write_bytes_atomic
 from solver.model import (
@@ -45,6 +46,7 @@ from solver.model import (
     SCALE_INDEX,
     Calibration,
 )
+from solver.result import Outlier, PlateEstimate, Quality, Residual, SolveResult
 
 RESULT_FORMAT = "benchd-result/1"
 
@@ -128,7 +130,7 @@ def _residuals(rs: Sequence[Residual]) -> list[dict[str, Any]]:
              "velocity_m_s": [float(x) for x in r.velocity_m_s]} for r in rs]
 
 
-def result_to_dict(result: Any, campaign: Campaign,
+def result_to_dict(result: SolveResult, campaign: Campaign,
                    inputs: Sequence[Mapping[str, str]] | None = None,
                    validation: bool = True) -> dict[str, Any]:
     """The ``benchd-result/1`` document of a solve (see the module docstring)."""
@@ -149,15 +151,11 @@ def result_to_dict(result: Any, campaign: Campaign,
         "history": {"names": list(PARAM_NAMES),
                     "values": np.asarray(result.history, dtype=float).tolist()},
         "initial_calibration": result.initial.to_dict(),
-        "parameters": [
-            {"name": PARAM_NAMES[i], "unit": HUMAN_LABEL[i], "initial": float(h0[i]),
-             "estimate": float(h1[i]), "correction": float(h1[i] - h0[i]),
-             "sigma": float(hs[i])}
-            for i in range(N_PARAMS)
-        ],
+        "parameters": [_parameter(i, h0, h1, hs, bool(result.determined[i]))
+                       for i in range(N_PARAMS)],
         "covariance": {"names": list(PARAM_NAMES),
                        "values": np.asarray(result.covariance, dtype=float).tolist()},
-        "dof": int(getattr(result, "dof", 0)),
+        "dof": int(result.dof),
         "mode": str(result.mode),
         "velocity_only": bool(result.velocity_only),
         "message": str(result.message),
@@ -167,6 +165,15 @@ def result_to_dict(result: Any, campaign: Campaign,
                      "sample_rate_hz": float(campaign.sample_rate_hz),
                      "datasets": len(campaign.datasets)},
     }
+    if result.quality is not None:
+        doc["quality"] = result.quality.to_dict()
+    doc["outliers"] = [o.to_dict() for o in result.outliers]
+    if result.noise is not None:
+        doc["noise"] = dict(result.noise)
+    doc["plates_estimated"] = {k: v.to_dict() for k, v in result.plates_estimated.items()}
+    if result.gravity is not None:
+        doc["gravity"] = dict(result.gravity)
+    doc["uncertainty_notes"] = list(result.uncertainty_notes)
     if inputs is not None:
         doc["inputs"] = [dict(x) for x in inputs]
     if validation and campaign.datasets:
@@ -174,7 +181,18 @@ def result_to_dict(result: Any, campaign: Campaign,
     return _finite_or_none(doc)
 
 
-def validation_section(result: Any, campaign: Campaign, max_points: int = 500) -> dict[str, Any]:
+def _parameter(i: int, h0: np.ndarray, h1: np.ndarray, hs: np.ndarray,
+               determined: bool) -> dict[str, Any]:
+    out = {"name": PARAM_NAMES[i], "unit": HUMAN_LABEL[i], "initial": float(h0[i]),
+           "estimate": float(h1[i]), "correction": float(h1[i] - h0[i]),
+           "sigma": float(hs[i]) if determined else None, "determined": determined}
+    if not determined:
+        out["note"] = "kept at the initial value"
+    return out
+
+
+def validation_section(result: SolveResult, campaign: Campaign,
+                       max_points: int = 500) -> dict[str, Any]:
     """Paper Fig 10-11 on the campaign's longest dataset: its velocity-error curve navigated
     with the initial and with the estimated calibration, and the static checks of its rests
     (mean |f| - g in ug, mean |w| - Earth rate in deg/h)."""
@@ -198,7 +216,7 @@ def validation_section(result: Any, campaign: Campaign, max_points: int = 500) -
     }
 
 
-def write_result(path: str | os.PathLike[str], result: Any, campaign: Campaign,
+def write_result(path: str | os.PathLike[str], result: SolveResult, campaign: Campaign,
                  inputs: Sequence[Mapping[str, str]] | None = None) -> Path:
     """Write the result file atomically (temp file beside it, fsync, rename)."""
     path = Path(path)
@@ -210,32 +228,6 @@ def write_result(path: str | os.PathLike[str], result: Any, campaign: Campaign,
 
 
 # --- reading back ---------------------------------------------------------------------------
-@dataclass(frozen=True)
-class StoredResult:
-    """A result file read back; attribute names as :class:`solver.estimator.SolveResult`."""
-
-    calibration: Calibration
-    initial: Calibration | None
-    sigma: np.ndarray
-    covariance: np.ndarray | None
-    chi2_dof: float
-    iterations: int
-    converged: bool
-    unobservable: tuple[str, ...]
-    history: np.ndarray
-    residuals_before: tuple[Residual, ...]
-    residuals_after: tuple[Residual, ...]
-    mode: str = "gauss-newton"
-    velocity_only: bool = False
-    message: str = ""
-    dof: int = 0
-    document: Mapping[str, Any] = field(default_factory=dict, repr=False, compare=False)
-
-    @property
-    def sigma_human(self) -> np.ndarray:
-        return self.sigma / HUMAN_UNIT
-
-
 def _read_residuals(x: Any, where: str) -> tuple[Residual, ...]:
     if not isinstance(x, list):
         raise CampaignError(f"{where}: expected a list of residuals")
@@ -268,7 +260,57 @@ def _matrix(x: Any, where: str, shape1: int) -> np.ndarray:
     return arr
 
 
-def result_from_dict(doc: Any, where: str = "result") -> StoredResult:
+def _read_trust(doc: Mapping[str, Any], where: str) -> dict[str, Any]:
+    """The optional trust fields (old files lack them)."""
+    out: dict[str, Any] = {}
+    params = doc.get("parameters")
+    det = np.ones(N_PARAMS, dtype=bool)
+    if isinstance(params, list) and len(params) == N_PARAMS:
+        for i, p in enumerate(params):
+            if isinstance(p, Mapping) and p.get("determined") is False:
+                det[i] = False
+    out["determined"] = det
+    q = doc.get("quality")
+    if q is not None:
+        if not isinstance(q, Mapping) or not isinstance(q.get("reasons", []), list):
+            raise CampaignError(f"{where}.quality: expected an object with verdict, reasons")
+        try:
+            out["quality"] = Quality(str(q.get("verdict")), tuple(str(r) for r in q["reasons"]),
+                                     _num(q.get("chi2_p_value"), f"{where}.quality.chi2_p_value"))
+        except (KeyError, ValueError) as err:
+            raise CampaignError(f"{where}.quality: {err}") from None
+    outs = doc.get("outliers", [])
+    if not isinstance(outs, list):
+        raise CampaignError(f"{where}.outliers: expected a list")
+    try:
+        out["outliers"] = tuple(
+            Outlier(str(o["file"]), str(o["plate"]), _num(o["statistic"], f"{where}.outliers"),
+                    _num(o["p_value"], f"{where}.outliers"), bool(o["excluded"]),
+                    str(o["cause"])) for o in outs)
+    except (KeyError, TypeError):
+        raise CampaignError(f"{where}.outliers: expected objects with file, plate, statistic, "
+                            "p_value, excluded, cause") from None
+    if isinstance(doc.get("noise"), Mapping):
+        out["noise"] = doc["noise"]
+    if isinstance(doc.get("gravity"), Mapping):
+        out["gravity"] = doc["gravity"]
+    plates = doc.get("plates_estimated", {})
+    if isinstance(plates, Mapping):
+        try:
+            out["plates_estimated"] = {
+                k: PlateEstimate(np.array(v["offset_arcsec"], float),
+                                 np.array(v["sigma_arcsec"], float),
+                                 np.array(v["declared_sigma_arcsec"], float), v.get("warning"))
+                for k, v in plates.items()}
+        except (KeyError, TypeError, ValueError):
+            raise CampaignError(f"{where}.plates_estimated: expected offset_arcsec, "
+                                "sigma_arcsec, declared_sigma_arcsec per plate") from None
+    notes = doc.get("uncertainty_notes", [])
+    out["uncertainty_notes"] = tuple(str(n) for n in notes) if isinstance(notes, list) else ()
+    return out
+
+
+def result_from_dict(doc: Any, where: str = "result") -> SolveResult:
     if not isinstance(doc, Mapping):
         raise CampaignError(f"{where}: expected a JSON object")
     if doc.get("format") != RESULT_FORMAT:
@@ -295,7 +337,7 @@ def result_from_dict(doc: Any, where: str = "result") -> StoredResult:
         raise CampaignError(f"{where}.residuals: expected an object with 'before' and 'after'")
     cov = (_matrix(doc["covariance"], f"{where}.covariance", N_PARAMS)
            if "covariance" in doc else None)
-    return StoredResult(
+    return SolveResult(
         calibration=cal,
         initial=init,
         sigma=cal_dict_to_vector(doc["sigma"], f"{where}.sigma"),
@@ -311,10 +353,10 @@ def result_from_dict(doc: Any, where: str = "result") -> StoredResult:
         velocity_only=bool(doc.get("velocity_only", False)),
         message=str(doc.get("message", "")),
         dof=int(doc.get("dof", 0) or 0),
-        document=doc,
+        **_read_trust(doc, where),
     )
 
 
-def read_result(path: str | os.PathLike[str]) -> StoredResult:
+def read_result(path: str | os.PathLike[str]) -> SolveResult:
     path = Path(path)
     return result_from_dict(load_json(path), where=str(path))

@@ -1,20 +1,19 @@
 """Readable reports of a solve: the parameter table, residuals, truth comparison.
 
-They accept a :class:`solver.estimator.SolveResult` or a :class:`solver.io.result.StoredResult`
-read back from a file: both have the same attribute names.
+They take a :class:`solver.result.SolveResult`, from a solve or read back from a file.
+Parameters the data do not determine show "not determined" instead of a sigma.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
-from solver.estimator import Residual
 from solver.io.result import human
 from solver.model import HUMAN_LABEL, HUMAN_UNIT, N_PARAMS, PARAM_NAMES, Calibration
+from solver.result import Residual, SolveResult
 from solver.units import MM
 
 
@@ -30,19 +29,44 @@ def _fmt(x: float, d: int, width: int) -> str:
     return f"{x:>{width}.{d}f}" if math.isfinite(x) else f"{'n/a':>{width}}"
 
 
-def format_table(result: Any) -> str:
-    """Parameter table in human units, then warnings, residuals, chi2/dof and convergence."""
+def format_quality(result: SolveResult) -> list[str]:
+    """The verdict and its reasons (printed above the table)."""
+    q = result.quality
+    if q is None:
+        return []
+    lines = [f"verdict: {q.verdict.upper()} (chi2 p-value {q.chi2_p_value:.3g})"]
+    lines += [f"  - {r}" for r in q.reasons]
+    for o in result.outliers:
+        state = "excluded" if o.excluded else "kept"
+        lines.append(f"  outlier {o.file} ({state}): statistic {o.statistic:.1f}, "
+                     f"p = {o.p_value:.2g}")
+    for w in (result.noise or {}).get("warnings", []):
+        lines.append(f"  noise: {w}")
+    lines += [f"  note: {n}" for n in result.uncertainty_notes]
+    return lines + [""]
+
+
+def format_table(result: SolveResult) -> str:
+    """Verdict and reasons, parameter table in human units, then warnings, residuals,
+    chi2/dof and convergence."""
     k1 = human(result.calibration.vector)
-    initial = getattr(result, "initial", None)
+    initial = result.initial
     k0 = human(initial.vector) if initial is not None else np.full(N_PARAMS, math.nan)
     hs = np.asarray(result.sigma, dtype=float) / HUMAN_UNIT
+    det = np.asarray(result.determined, dtype=bool)
     head = (f"{'parameter':<24} {'unit':<14} {'initial':>12} {'estimate':>12} "
             f"{'correction':>12} {'1 sigma':>10}")
-    lines = [head, "-" * len(head)]
+    lines = format_quality(result) + [head, "-" * len(head)]
     for i in range(N_PARAMS):
         d = _decimals(hs[i])
+        sig = _fmt(hs[i], d, 10) if det[i] else "not determined (kept at the initial value)"
         lines.append(f"{PARAM_NAMES[i]:<24} {HUMAN_LABEL[i]:<14} {_fmt(k0[i], d, 12)} "
-                     f"{_fmt(k1[i], d, 12)} {_fmt(k1[i] - k0[i], d, 12)} {_fmt(hs[i], d, 10)}")
+                     f"{_fmt(k1[i], d, 12)} {_fmt(k1[i] - k0[i], d, 12)} {sig}")
+    for name, pe in result.plates_estimated.items():
+        off = ", ".join(f"{o:+.2f} ± {s:.2f}" for o, s in zip(pe.offset_arcsec,
+                                                                pe.sigma_arcsec, strict=True))
+        lines.append(f"plate {name} survey offset [roll, pitch, yaw]: [{off}] arcsec"
+                     + (f" - {pe.warning}" if pe.warning else ""))
     lines.append("")
     if result.unobservable:
         lines.append("observability warnings:")
@@ -50,12 +74,12 @@ def format_table(result: Any) -> str:
     else:
         lines.append("observability: every parameter observable")
     lines += format_residuals(result)
-    dof = getattr(result, "dof", 0)
+    dof = result.dof
     lines.append(f"chi2/dof: {result.chi2_dof:.3f}" + (f" (dof {dof})" if dof else ""))
     mode = f"{result.mode}{', velocity only' if result.velocity_only else ''}"
     lines.append(f"iterations: {result.iterations} ({mode})")
     lines.append(f"converged: {'yes' if result.converged else 'NO'}"
-                 + (f" - {result.message}" if getattr(result, "message", "") else ""))
+                 + (f" - {result.message}" if result.message else ""))
     return "\n".join(lines) + "\n"
 
 
@@ -67,7 +91,7 @@ def _rms(rs: Sequence[Residual]) -> tuple[float, float]:
     return float(np.sqrt(np.mean(att**2))), float(np.sqrt(np.mean(vel**2)) / MM)
 
 
-def format_residuals(result: Any) -> list[str]:
+def format_residuals(result: SolveResult) -> list[str]:
     """End residual RMS (per axis over all datasets) before and after calibration."""
     a0, v0 = _rms(result.residuals_before)
     a1, v1 = _rms(result.residuals_after)
@@ -75,14 +99,14 @@ def format_residuals(result: Any) -> list[str]:
             f"velocity {v0:.4g} -> {v1:.4g} mm/s ({len(result.residuals_after)} datasets)"]
 
 
-def truth_z(result: Any, truth: Calibration) -> np.ndarray:
+def truth_z(result: SolveResult, truth: Calibration) -> np.ndarray:
     """(estimate - truth) / sigma per parameter."""
     sigma = np.asarray(result.sigma, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
         return (result.calibration.vector - truth.vector) / sigma
 
 
-def format_truth_comparison(result: Any, truth: Calibration) -> str:
+def format_truth_comparison(result: SolveResult, truth: Calibration) -> str:
     """Estimate against a known truth (simulations): error in human units and in sigma."""
     t, e = human(truth.vector), human(result.calibration.vector)
     hs = np.asarray(result.sigma, dtype=float) / HUMAN_UNIT

@@ -1,0 +1,98 @@
+"""White-noise densities measured from the datasets' own rest windows (issue 10 item 5).
+
+Every dataset starts and ends at rest on its plate.  In a rest the raw outputs are a constant
+(Earth rate and gravity in body axes, plus biases) plus white noise, so per window and axis a
+straight-line fit removes Earth rate, gravity and any slow drift, and the residual variance
+is chi-square with (samples - 2) degrees of freedom.  Pooled over all windows this gives
+ARW = sigma_rate * sqrt(h) (rate samples) or sigma_increment / sqrt(h) (increments), and the
+same for VRW, per axis, with an exact 95 % interval.
+
+Rest windows are found from the gyro: the longest prefix/suffix whose raw rate stays within
+``threshold`` of the window's own first/last second, minus a margin next to the motion.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.stats import chi2
+
+from solver.campaign import Dataset, NoiseModel
+from solver.units import DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H
+
+RATE_THRESHOLD = 2e-3  # rad/s: far above FOG noise, far below any motion of the plans
+MARGIN_S = 0.5  # dropped next to the motion (its smooth start is below the threshold)
+MIN_REST_S = 2.0
+
+
+@dataclass(frozen=True)
+class MeasuredNoise:
+    arw: np.ndarray  # (3,) rad/sqrt(s)
+    vrw: np.ndarray  # (3,) m/s/sqrt(s)
+    arw_interval: np.ndarray  # (3, 2) 95 %
+    vrw_interval: np.ndarray  # (3, 2)
+    samples: int  # per axis, after detrending
+    windows: int
+
+    def to_human(self) -> dict:
+        a, v = DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H
+        return {
+            "arw_deg_per_sqrt_h": (self.arw / a).tolist(),
+            "vrw_m_per_s_per_sqrt_h": (self.vrw / v).tolist(),
+            "intervals": {"arw_deg_per_sqrt_h": (self.arw_interval / a).tolist(),
+                          "vrw_m_per_s_per_sqrt_h": (self.vrw_interval / v).tolist()},
+            "samples_per_axis": int(self.samples), "rest_windows": int(self.windows),
+        }
+
+    def model(self, declared: NoiseModel) -> NoiseModel:
+        """Isotropic model for the weights (RMS over axes), plate terms as declared."""
+        return NoiseModel(float(np.sqrt(np.mean(self.arw**2))),
+                          float(np.sqrt(np.mean(self.vrw**2))),
+                          declared.plate_sigma, declared.relock_sigma)
+
+
+def rest_windows(ds: Dataset) -> list[slice]:
+    """The start and end rest windows (row slices) of a dataset; empty when too short."""
+    scale = ds.dt if ds.kind == "increment" else 1.0
+    w = ds.gyro / scale
+    n = ds.n
+    one_s = max(int(round(ds.rate_hz)), 2)
+    margin = int(round(MARGIN_S * ds.rate_hz))
+    out = []
+    for ref, order in ((w[:one_s].mean(0), np.arange(n)),
+                       (w[-one_s:].mean(0), np.arange(n)[::-1])):
+        moving = np.flatnonzero(np.max(np.abs(w[order] - ref), axis=1) > RATE_THRESHOLD)
+        k = int(moving[0]) if moving.size else n
+        k -= margin
+        if k >= MIN_REST_S * ds.rate_hz:
+            out.append(slice(0, k) if order[0] == 0 else slice(n - k, n))
+    if len(out) == 2 and out[0].stop > out[1].start:  # no motion at all: one window
+        out = [slice(0, n)]
+    return out
+
+
+def measure_noise(datasets: Sequence[Dataset]) -> MeasuredNoise | None:
+    """Pooled per-axis white-noise densities from every rest window; None without rests."""
+    ss = np.zeros(6)
+    dof = 0
+    windows = 0
+    for ds in datasets:
+        per = np.sqrt(ds.dt) if ds.kind == "rate" else 1.0 / np.sqrt(ds.dt)
+        x = np.hstack([ds.gyro, ds.accel]) * per  # density units once squared per sample
+        for sl in rest_windows(ds):
+            y = x[sl]
+            t = np.arange(y.shape[0], dtype=float)
+            t -= t.mean()
+            r = y - y.mean(0) - np.outer(t, (t @ (y - y.mean(0))) / (t @ t))
+            ss += np.sum(r * r, axis=0)
+            dof += y.shape[0] - 2
+            windows += 1
+    if dof < 10:
+        return None
+    var = ss / dof
+    lo_q, hi_q = chi2.ppf(0.975, dof), chi2.ppf(0.025, dof)
+    dens = np.sqrt(var)
+    interval = np.stack([np.sqrt(ss / lo_q), np.sqrt(ss / hi_q)], axis=-1)
+    return MeasuredNoise(dens[:3], dens[3:], interval[:3], interval[3:], dof, windows)

@@ -47,8 +47,9 @@ from solver.strapdown import navigate, prepare
 from solver.units import ARCSEC
 from solver.wls import Step, determined_basis, linear_solution_map, reduce, wls_step
 
-__all__ = ["MODES", "NOISE_SOURCES", "Residual", "SolveCancelled", "SolveOptions", "SolveResult",
-           "residual_table", "solve"]
+__all__ = ["MODES", "NOISE_SOURCES", "LinearProblem", "Residual", "SolveCancelled",
+           "SolveOptions", "SolveResult", "linear_false_alarms", "linearized", "residual_table",
+           "solve"]
 
 MODES = ("gauss-newton", "paper")
 NOISE_SOURCES = ("measured", "declared")
@@ -181,13 +182,14 @@ class _Problem:
         return _Lin(E, J, P)
 
     def nuisance_design(self, active: Sequence[int], P: np.ndarray) -> np.ndarray:
-        """(m, 6, q): end-error sensitivity to the plate survey offsets (roll, pitch, yaw)."""
+        """(m, 6, q): minus the end-error sensitivity to the plate survey offsets (roll,
+        pitch, yaw): the modelled residual is E - P T nu, nu the pose's true offset."""
         D = np.zeros((len(active), 6, self.q))
         for j, d in enumerate(active):
             name = self.plate_objs[d].name
             if name in self.nu_col:
                 c0 = self.nu_col[name]
-                D[j, :, c0:c0 + 3] = P[j] @ self.nu_T[name]
+                D[j, :, c0:c0 + 3] = -P[j] @ self.nu_T[name]
         return D
 
     def stack(self, active: Sequence[int], E: np.ndarray, J: np.ndarray, D: np.ndarray,
@@ -224,6 +226,7 @@ class _Fit:
     history: list[np.ndarray]
     iterations: int
     converged: bool
+    P: np.ndarray  # (m, 6, 3) plate-offset sensitivity of the active datasets
 
 
 def _iterate(prob: _Problem, active: list[int], cal: Calibration, nu: np.ndarray,
@@ -283,7 +286,7 @@ def _iterate(prob: _Problem, active: list[int], cal: Calibration, nu: np.ndarray
         if prob.q:
             E_after = E_after + np.einsum("mij,j->mi", D, nu)
     return _Fit(active, cal, nu, st, b_after, A, N, basis, determined, obs, E_first, E_after,
-                history, it, converged)
+                history, it, converged, lin.P)
 
 
 def _residuals(names: Sequence[str], E: np.ndarray) -> tuple[Residual, ...]:
@@ -301,6 +304,44 @@ def _outlier(prob: _Problem, t: BlockTest, excluded: bool, velocity_only: bool) 
     ds = prob.campaign.datasets[t.index]
     cause = describe_cause(t, prob.plates[t.index], ds.plate, velocity_only)
     return Outlier(ds.name, ds.plate, t.statistic, t.p_value, excluded, cause, t.dof)
+
+
+def _plate_tests(prob: _Problem, fit: _Fit, options: SolveOptions) -> list[str]:
+    """Survey-offset test of every plate pose without a declared sigma: does a common offset
+    of its datasets explain the residuals?  r^T N' (N'^T N')^+ N'^T r, N' the offset columns
+    orthogonal to the fitted ones, is chi-square(3) without an offset (Bonferroni over the
+    poses).  Returns the reasons for the poses that fail, with the offset that fits."""
+    from scipy.stats import chi2
+
+    if not fit.converged:
+        return []
+    names = sorted({prob.plate_objs[d].name for d in fit.active} - set(prob.nu_plates))
+    if not names:
+        return []
+    Qb = fit.step.hat_basis
+    out = []
+    for name in names:
+        Np = np.zeros((fit.b_after.size, 3))
+        T = prob.campaign.plates[name].euler_to_rotvec()
+        for j, d in enumerate(fit.active):
+            if prob.plate_objs[d].name == name:
+                Np[j * prob.k:(j + 1) * prob.k] = -prob.R[d] @ (fit.P[j] @ T)[prob.sel]
+        Nq = Np - Qb @ (Qb.T @ Np)
+        U, s, Vt = np.linalg.svd(Nq, full_matrices=False)
+        keep = s > 1e-9 * max(float(s[0]), 1e-300)
+        proj = U[:, keep].T @ fit.b_after
+        stat = float(proj @ proj)
+        p = float(chi2.sf(stat, int(keep.sum())))
+        if p < options.outlier_alpha / len(names):
+            # The offset that fits, along the well-seen directions only (yaw on a level pose
+            # is seen through Earth rate alone, roll and yaw coincide on the nose pose).
+            good = s > 0.05 * s[0]
+            off = -(Vt[good].T @ ((U[:, good].T @ fit.b_after) / s[good])) / ARCSEC
+            out.append(
+                f"plate {name}: the residuals fit a survey offset of the pose [roll, pitch, yaw] "
+                f"[{', '.join(f'{x:+.1f}' for x in off)}]\u2033 (test p = {p:.2g}) - re-survey the "
+                f"pose, or declare plates.{name}.sigma_arcsec to estimate it")
+    return out
 
 
 def _gravity_covariance(prob: _Problem, fit: _Fit, sigma_g: float) -> np.ndarray:
@@ -331,8 +372,8 @@ def solve(
     prob = _Problem(campaign, options, used)
     m = len(campaign.datasets)
     active = list(range(m))
-    fit = _iterate(prob, active, campaign.initial_calibration, np.zeros(prob.q), options,
-                   progress, 0.0, 0.9)
+    fit = first = _iterate(prob, active, campaign.initial_calibration, np.zeros(prob.q),
+                           options, progress, 0.0, 0.9)
     E_before = fit.E_first
     outliers: list[Outlier] = []
     iterations = fit.iterations
@@ -345,12 +386,7 @@ def solve(
         bad = worst(tests, options.outlier_alpha, len(fit.active))
         if bad is None:
             break
-        if options.keep_outliers:
-            limit = options.outlier_alpha / len(fit.active)
-            outliers += [_outlier(prob, t, False, options.velocity_only)
-                         for t in sorted(tests, key=lambda x: x.p_value) if t.p_value < limit]
-            break
-        if sum(o.excluded for o in outliers) >= options.max_outliers or len(fit.active) <= 2:
+        if len(outliers) >= options.max_outliers or len(fit.active) <= 2:
             outliers.append(_outlier(prob, bad, False, options.velocity_only))
             break
         outliers.append(_outlier(prob, bad, True, options.velocity_only))
@@ -360,6 +396,11 @@ def solve(
         p0 = p1
         iterations += fit.iterations
         history += fit.history[1:]
+    if options.keep_outliers and len(fit.active) < m:
+        # Identified one at a time as above, but the calibration is the solve with them all.
+        outliers = [Outlier(o.file, o.plate, o.statistic, o.p_value, False, o.cause, o.dof)
+                    for o in outliers]
+        fit, iterations, history = first, first.iterations, list(first.history)
     excluded = [d for d in range(m) if d not in fit.active]
     E_after = np.empty((m, 6))
     E_after[fit.active] = fit.E_after
@@ -421,7 +462,7 @@ def _assemble(campaign: Campaign, options: SolveOptions, prob: _Problem, fit: _F
                      f"{g_ppm:.2g} ppm from an assumed {sigma_g / 1e-5:.3g} mGal")
     quality = assess(
         campaign, det, chi2_total, dof, options, fit.converged, outliers, plates, noise_doc,
-        obs)
+        obs, _plate_tests(prob, fit, options), notes)
     names = [ds.name for ds in campaign.datasets]
     return SolveResult(
         calibration=Calibration(vec),
@@ -448,6 +489,48 @@ def _assemble(campaign: Campaign, options: SolveOptions, prob: _Problem, fit: _F
         gravity=gravity,
         uncertainty_notes=tuple(notes),
     )
+
+
+@dataclass(frozen=True)
+class LinearProblem:
+    """The whitened stacked problem at the initial calibration (for statistics of the
+    tests on the linear model, e.g. the outlier test's false-alarm rate)."""
+
+    A: np.ndarray
+    N: np.ndarray
+    basis: np.ndarray
+    whiteners: tuple[np.ndarray, ...]
+    k: int  # rows per dataset
+
+
+def linearized(campaign: Campaign, options: SolveOptions | None = None) -> LinearProblem:
+    options = options or SolveOptions()
+    _, used = noise_report(campaign.noise, measure_noise(campaign.datasets), options.noise)
+    prob = _Problem(campaign, options, used)
+    active = list(range(len(campaign.datasets)))
+    lin = prob.evaluate(campaign.initial_calibration, active, True, None, 0, 0, "")
+    D = prob.nuisance_design(active, lin.P)
+    _, A, N = prob.stack(active, lin.E, lin.J, D, np.zeros(prob.q))
+    basis = determined_basis(reduce(A, N).A * HUMAN_UNIT, options.rcond,
+                             options.undetermined_factor)[0]
+    return LinearProblem(A, N, basis, tuple(prob.R[d] for d in active), prob.k)
+
+
+def linear_false_alarms(lp: LinearProblem, alpha: float, draws: int,
+                        rng: np.random.Generator) -> int:
+    """Campaigns (of ``draws``) in which the first snooping test flags a dataset, with end
+    errors drawn from the noise model the weights assume (whitened: w ~ N(0, I))."""
+    m = len(lp.whiteners)
+    alarms = 0
+    for _ in range(draws):
+        b = rng.standard_normal(lp.A.shape[0])
+        b[m * lp.k:] = rng.standard_normal(lp.A.shape[0] - m * lp.k)  # prior rows
+        st = wls_step(lp.A, b, lp.N, lp.basis, HUMAN_UNIT)
+        r = b + lp.A @ st.step + lp.N @ st.nuisance_step
+        blocks = [st.hat_block(slice(j * lp.k, (j + 1) * lp.k)) for j in range(m)]
+        tests = block_tests(r, blocks, lp.whiteners, list(range(m)), 0 if lp.k == 3 else 3)
+        alarms += worst(tests, alpha, m) is not None
+    return alarms
 
 
 def residual_table(residuals: Sequence[Residual]) -> np.ndarray:

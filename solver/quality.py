@@ -85,7 +85,8 @@ def plate_estimates(campaign: Campaign, names: Sequence[str], nu: np.ndarray,
 def assess(campaign: Campaign, determined: np.ndarray, chi2_total: float, dof: int,
            options: Any, converged: bool, outliers: Sequence[Outlier],
            plates: Mapping[str, PlateEstimate], noise_doc: Mapping[str, Any],
-           obs: Observability) -> Quality:
+           obs: Observability, plate_reasons: Sequence[str] = (),
+           notes: Sequence[str] = ()) -> Quality:
     reasons: list[str] = []
     verdict = "ok"
     p = float(chi2.sf(chi2_total, dof))
@@ -118,6 +119,8 @@ def assess(campaign: Campaign, determined: np.ndarray, chi2_total: float, dof: i
     for pe in plates.values():
         if pe.warning:
             suspect(pe.warning)
+    for text in plate_reasons:
+        suspect(text)
     if noise_doc.get("used") == "declared" and noise_doc.get("measured"):
         meas = noise_doc["measured"]
         dec = noise_doc["declared"]
@@ -129,4 +132,6 @@ def assess(campaign: Campaign, determined: np.ndarray, chi2_total: float, dof: i
                         NOISE_RATIO_SUSPECT) and r > MIN_MEASURED:
                     suspect(f"declared {key} {dec[key]:.4g} disagrees with the rest windows "
                             f"({v:.4g} on axis {'xyz'[a]}): the weights use the declared noise")
+    # Informational: stated with the verdict, not changing it.
+    reasons += [n for n in notes if n.startswith("normal gravity, not surveyed")]
     return Quality(verdict, tuple(reasons), p)

@@ -9,6 +9,10 @@ same for VRW, per axis, with an exact 95 % interval.
 
 Rest windows are found from the gyro: the longest prefix/suffix whose raw rate stays within
 ``threshold`` of the window's own first/last second, minus a margin next to the motion.
+Each window is cut into blocks of ``BLOCK_S``; a block whose detrended variance exceeds
+``REJECT`` times the median block on some axis (a slow creep or a knock during the rest) is
+left out, so one disturbed rest cannot inflate the measured noise (under pure white noise a
+block passes with probability > 1 - 1e-4 even at 10 Hz).
 """
 
 from __future__ import annotations
@@ -25,6 +29,8 @@ from solver.units import DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H
 RATE_THRESHOLD = 2e-3  # rad/s: far above FOG noise, far below any motion of the plans
 MARGIN_S = 0.5  # dropped next to the motion (its smooth start is below the threshold)
 MIN_REST_S = 2.0
+BLOCK_S = 1.0
+REJECT = 4.0
 
 
 @dataclass(frozen=True)
@@ -75,20 +81,30 @@ def rest_windows(ds: Dataset) -> list[slice]:
 
 def measure_noise(datasets: Sequence[Dataset]) -> MeasuredNoise | None:
     """Pooled per-axis white-noise densities from every rest window; None without rests."""
-    ss = np.zeros(6)
-    dof = 0
+    blocks_ss, blocks_dof = [], []
     windows = 0
     for ds in datasets:
         per = np.sqrt(ds.dt) if ds.kind == "rate" else 1.0 / np.sqrt(ds.dt)
         x = np.hstack([ds.gyro, ds.accel]) * per  # density units once squared per sample
+        nb = max(int(round(BLOCK_S * ds.rate_hz)), 4)
         for sl in rest_windows(ds):
-            y = x[sl]
-            t = np.arange(y.shape[0], dtype=float)
-            t -= t.mean()
-            r = y - y.mean(0) - np.outer(t, (t @ (y - y.mean(0))) / (t @ t))
-            ss += np.sum(r * r, axis=0)
-            dof += y.shape[0] - 2
             windows += 1
+            for k0 in range(sl.start, sl.stop - nb + 1, nb):
+                y = x[k0:k0 + nb]
+                t = np.arange(nb, dtype=float)
+                t -= t.mean()
+                yc = y - y.mean(0)
+                r = yc - np.outer(t, (t @ yc) / (t @ t))
+                blocks_ss.append(np.sum(r * r, axis=0))
+                blocks_dof.append(nb - 2)
+    if not blocks_ss:
+        return None
+    bss = np.array(blocks_ss)
+    bdof = np.array(blocks_dof, dtype=float)
+    bvar = bss / bdof[:, None]
+    keep = np.all(bvar <= REJECT * np.median(bvar, axis=0), axis=1)
+    ss = bss[keep].sum(0)
+    dof = int(bdof[keep].sum())
     if dof < 10:
         return None
     var = ss / dof

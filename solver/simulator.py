@@ -15,7 +15,7 @@ streaming model behind the simulated serial/CAN devices) uses the same truth and
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -255,15 +255,23 @@ def simulate_dataset(
     bias_instability: BiasInstability | None = None,
     quantization: Quantization | None = None,
     motion_name: str = "",
+    end_lock_error: tuple[str, float] | None = None,
+    true_plate: Plate | None = None,
 ) -> tuple[Dataset, DatasetInfo]:
     """One dataset: rest ``rest_s``, ``motion``, rest ``rest_s``, starting on ``plate`` with a
-    plate repeatability error eps ~ N(0, plate_sigma^2 I) shared by start and end."""
+    plate repeatability error eps ~ N(0, plate_sigma^2 I) shared by start and end.
+
+    Departures: ``end_lock_error`` (axis, arcsec) re-locks the IMU that far off its start
+    pose (a 0.25 s rotation before the final rest: the gyro sees it, the plate does not);
+    ``true_plate`` is where the pose really is (a survey error of the declared ``plate``)."""
     check_kind_rate(kind, rate_hz)
     rng_plate, rng_sensor = rng.spawn(2)
     sigma_p = 0.0 if noise is None else noise.plate_sigma
     eps = rng_plate.standard_normal(3) * sigma_p
-    C0 = exp_so3(eps) @ plate.C_nb
-    traj = Trajectory(C0, (Rest(rest_s), *motion, Rest(rest_s)))
+    C0 = exp_so3(eps) @ (plate if true_plate is None else true_plate).C_nb
+    lock = () if end_lock_error is None else (
+        Rotate(end_lock_error[0], end_lock_error[1] * ARCSEC, 0.25),)
+    traj = Trajectory(C0, (Rest(rest_s), *motion, *lock, Rest(rest_s)))
     n = n_samples(traj.duration, kind, rate_hz)
     g_true, a_true = true_samples(traj, site, kind, rate_hz, n)
     errs = SensorErrors(truth, kind, rate_hz, noise, rng_sensor, bias_instability, quantization)
@@ -324,33 +332,61 @@ def simulate_campaign(
     bias_instability: BiasInstability | None = None,
     quantization: Quantization | None = None,
     declared_noise: NoiseModel | None = None,
+    end_lock_errors: Mapping[int, tuple[str, float]] | None = None,
+    true_site: Site | None = None,
+    plate_offsets_arcsec: Mapping[str, Sequence[float]] | None = None,
+    plate_sigma_arcsec: Mapping[str, Sequence[float]] | None = None,
+    max_datasets: int | None = None,
 ) -> SimulatedCampaign:
     """A whole simulated campaign, deterministic for ``seed``.
 
     ``noise=None`` gives noise-free data (and no plate error).  The campaign's declared noise
     model (what the estimator weights with) is ``declared_noise``, else ``noise``, else Table 1
     so that default weights stay finite on noise-free data.
+
+    Departures from the ideal bench, for tests: ``end_lock_errors`` {dataset index: (axis,
+    arcsec)} bad re-locks; ``true_site`` the physics (e.g. gravity 30 mGal off) while the
+    campaign declares ``site``; ``plate_offsets_arcsec`` {plate: [roll, pitch, yaw]} survey
+    errors common to a pose's datasets (``plate_sigma_arcsec`` declares their 1 sigma in
+    campaign.json); ``max_datasets`` keeps only the plan's first datasets; ``declared_noise``
+    a wrong noise model.
     """
     check_kind_rate(kind, rate_hz)
     datasets_plan = get_plan(plan)
+    if max_datasets is not None:
+        datasets_plan = datasets_plan[:max_datasets]
     site = DEFAULT_SITE if site is None else site
+    physics = site if true_site is None else true_site
+    offsets = dict(plate_offsets_arcsec or {})
+    locks = dict(end_lock_errors or {})
     ss = np.random.SeedSequence(int(seed))
     ss_truth, *ss_ds = ss.spawn(1 + len(datasets_plan))
     if truth is None:
         truth = default_truth(np.random.default_rng(ss_truth))
     datasets, infos = [], []
     for i, (dp, s) in enumerate(zip(datasets_plan, ss_ds, strict=True)):
+        p = dp.plate
+        off = offsets.get(p.name)
+        true_plate = None if off is None else Plate(
+            p.name, p.roll_deg + off[0] / 3600.0, p.pitch_deg + off[1] / 3600.0,
+            p.yaw_deg + off[2] / 3600.0)
         ds, info = simulate_dataset(
-            f"ds{i + 1:02d}.csv", dp.plate, dp.motion, site, truth, kind, rate_hz, noise,
+            f"ds{i + 1:02d}.csv", p, dp.motion, physics, truth, kind, rate_hz, noise,
             np.random.default_rng(s), rest_s, bias_instability, quantization, dp.name,
+            locks.get(i), true_plate,
         )
         datasets.append(ds)
         infos.append(info)
     if declared_noise is None:
         declared_noise = noise if noise is not None else TABLE1_NOISE
+    plates = plan_plates(datasets_plan)
+    for name, sig in (plate_sigma_arcsec or {}).items():
+        q = plates[name]
+        plates[name] = Plate(q.name, q.roll_deg, q.pitch_deg, q.yaw_deg,
+                             (float(sig[0]), float(sig[1]), float(sig[2])))
     camp = Campaign(
         imu_serial=imu_serial, imu_model=imu_model, site=site, sample_kind=kind,
-        sample_rate_hz=float(rate_hz), plates=plan_plates(datasets_plan), noise=declared_noise,
+        sample_rate_hz=float(rate_hz), plates=plates, noise=declared_noise,
         initial_calibration=Calibration.nominal() if initial is None else initial,
         datasets=tuple(datasets),
     )

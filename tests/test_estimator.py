@@ -102,6 +102,8 @@ def test_sigma_is_honest_under_table1_noise_over_20_seeds():
         r = solve(sc.campaign)
         assert r.converged
         assert 0.6 < r.chi2_dof < 1.5
+        # A clean campaign: verdict ok, no outlier (the false-alarm check on real noise).
+        assert r.verdict == "ok" and r.outliers == (), r.quality
         zs.append((r.calibration.vector - sc.truth.vector) / r.sigma)
     z = np.array(zs)
     mean_z2 = float(np.mean(z**2))

@@ -36,7 +36,14 @@ def test_rank_deficient_problem_is_constrained_and_reported():
     assert r.observability.rank < 30
     assert any("constrained" in m for m in r.unobservable)
     assert "unobservable and constrained" in r.message
-    assert np.all(np.isfinite(r.calibration.vector)) and np.all(np.isfinite(r.sigma))
+    assert np.all(np.isfinite(r.calibration.vector))
+    # A parameter on a null direction is not determined: no sigma, kept at the initial value
+    # (a number there would claim a precision the data do not have); the others keep theirs.
+    det = r.determined
+    assert 0 < det.sum() < 30 and r.quality.verdict == "not determined"
+    assert np.all(np.isnan(r.sigma[~det])) and np.all(np.isfinite(r.sigma[det]))
+    assert np.array_equal(r.calibration.vector[~det], r.initial.vector[~det])
+    assert "not determined" in r.quality.reasons[0]
     # Along the null directions the estimate did not move from the initial calibration.
     null = [d.vector for d in r.observability.directions if d.constrained]
     dk = (r.calibration.vector - r.initial.vector) / HUMAN_UNIT

@@ -8,11 +8,12 @@ Defaults give a fresh clone a simulated bench with SQLite under ``./var``.
 from __future__ import annotations
 
 import contextvars
+import dataclasses
 import secrets
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import Field, field_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 from pydantic_settings import (
     BaseSettings,
     PydanticBaseSettingsSource,
@@ -20,10 +21,32 @@ from pydantic_settings import (
     TomlConfigSettingsSource,
 )
 
+from benchd.protocol import ProtocolConfig
+from benchd.storage import SQLITE_NAME
+
+# Protocol limits: names, defaults and rules are ProtocolConfig's (written once, there); the
+# settings fields below only expose them to the environment and the TOML file.
+_LIMITS = ProtocolConfig()
+
 # The TOML file of the current load_settings() call (a class-level source needs it).
 _TOML_FILE: contextvars.ContextVar[Path | None] = contextvars.ContextVar(
     "benchd_toml", default=None
 )
+
+
+class LabSettings(BaseModel):
+    """The ``[lab]`` section: who calibrates, for whom, against what (certificate identities,
+    ISO/IEC 17025 section 7.8.2.1 b, c, e).  A campaign may name its own ``customer`` and
+    ``plate_certificates``; those win over these defaults."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    name: str = ""
+    address: str = ""
+    accreditation: str = Field("", description="accreditation body and number, or empty")
+    customer: str = Field("", description="default customer when the campaign names none")
+    authorised_by: str = Field("", description="name and function printed on the sign line")
+    plate_certificates: dict[str, str] = Field(
+        default_factory=dict, description="plate name -> the plate's own certificate id")
 
 
 class Settings(BaseSettings):
@@ -49,16 +72,17 @@ class Settings(BaseSettings):
     port: int = Field(8765, ge=0, le=65535)
     token: str | None = Field(None, description="bearer token for POSTs; None = random")
     cors_origins: list[str] = Field(default_factory=list)
-    # --- protocol limits (device time, seconds; counts) -----------------------------------
-    min_rest_s: float = Field(5.0, gt=0)
-    max_motion_s: float = Field(60.0, gt=0)
-    motion_start_timeout_s: float = Field(30.0, gt=0)
-    rest_timeout_s: float = Field(60.0, gt=0)
-    max_gaps: int = Field(0, ge=0)
-    max_crc_errors: int = Field(0, ge=0)
-    max_invalid: int = Field(0, ge=0)
+    # --- protocol limits (device time, seconds; counts): ProtocolConfig's fields ---------
+    min_rest_s: float = _LIMITS.min_rest_s
+    max_motion_s: float = _LIMITS.max_motion_s
+    motion_start_timeout_s: float = _LIMITS.motion_start_timeout_s
+    rest_timeout_s: float = _LIMITS.rest_timeout_s
+    max_gaps: int = _LIMITS.max_gaps
+    max_crc_errors: int = _LIMITS.max_crc_errors
+    max_invalid: int = _LIMITS.max_invalid
     max_clock_drift_ppm: float = Field(
-        2000.0, gt=0, description="reject a dataset whose device clock drifts more (ppm)")
+        _LIMITS.max_clock_drift_ppm,
+        description="reject a dataset whose device clock drifts more (ppm)")
     # --- live stream ---------------------------------------------------------------------
     live_rate_hz: float = Field(20.0, gt=0, le=200)
     sse_queue: int = Field(256, ge=8, description="events buffered per client before dropping")
@@ -66,10 +90,15 @@ class Settings(BaseSettings):
     # --- solve jobs ----------------------------------------------------------------------
     solve_workers: int = Field(1, ge=1, le=16)
     # --- certificate (ISO/IEC 17025 section 7.8) -----------------------------------------
+    lab: LabSettings = Field(default_factory=LabSettings)
+    # The flat keys of earlier configuration files; a [lab] value wins when both are set.
     lab_name: str = "IMU calibration laboratory"
     lab_address: str = ""
     customer: str = ""
     authorised_by: str = ""
+    chromium_path: Path = Field(
+        Path("/usr/bin/chromium"),
+        description="headless Chromium that renders certificate PDFs (--print-to-pdf)")
 
     @field_validator("token")
     @classmethod
@@ -77,6 +106,11 @@ class Settings(BaseSettings):
         if v is not None and len(v) < 8:
             raise ValueError("token must have at least 8 characters")
         return v
+
+    @model_validator(mode="after")
+    def _limits(self) -> Settings:
+        self.protocol_config()  # ProtocolConfig's own rules, with its messages
+        return self
 
     @classmethod
     def settings_customise_sources(
@@ -98,7 +132,7 @@ class Settings(BaseSettings):
     def resolved_database_url(self) -> str:
         if self.database_url:
             return self.database_url
-        return f"sqlite:///{(self.data_dir / 'benchd.sqlite').resolve()}"
+        return f"sqlite:///{(self.data_dir / SQLITE_NAME).resolve()}"
 
     @property
     def resolved_device_url(self) -> str:
@@ -113,17 +147,26 @@ class Settings(BaseSettings):
     def simulated(self) -> bool:
         return self.resolved_device_url.startswith("sim://")
 
-    def protocol_limits(self) -> dict[str, float]:
+    def lab_identity(self) -> dict[str, Any]:
+        """The laboratory block of the certificate: the [lab] section over the flat keys."""
+        lab = self.lab
         return {
-            "min_rest_s": self.min_rest_s,
-            "max_motion_s": self.max_motion_s,
-            "motion_start_timeout_s": self.motion_start_timeout_s,
-            "rest_timeout_s": self.rest_timeout_s,
-            "max_gaps": self.max_gaps,
-            "max_crc_errors": self.max_crc_errors,
-            "max_invalid": self.max_invalid,
-            "max_clock_drift_ppm": self.max_clock_drift_ppm,
+            "name": lab.name or self.lab_name,
+            "address": lab.address or self.lab_address,
+            "accreditation": lab.accreditation,
+            "customer": lab.customer or self.customer,
+            "authorised_by": lab.authorised_by or self.authorised_by,
+            "plate_certificates": dict(lab.plate_certificates),
         }
+
+    def protocol_config(self) -> ProtocolConfig:
+        """The protocol limits of these settings (every ProtocolConfig field)."""
+        return ProtocolConfig(
+            **{f.name: getattr(self, f.name) for f in dataclasses.fields(ProtocolConfig)})
+
+    def protocol_limits(self) -> dict[str, Any]:
+        """The protocol limits as plain data (for records and the API)."""
+        return dataclasses.asdict(self.protocol_config())
 
 
 def load_settings(config: Path | str | None = None, **overrides: Any) -> Settings:

@@ -17,7 +17,7 @@ def _with_initial(c: Campaign, initial) -> Campaign:
 
 
 @pytest.mark.parametrize("kind", ["rate", "increment"])
-def test_noise_free_recovery_within_a_thousandth_of_a_human_unit(kind):
+def test_noise_free_recovery_within_a_millionth_of_a_human_unit(kind):
     sc = simulate_campaign(plan="standard", seed=4, rate_hz=100.0, kind=kind, noise=None)
     # Injected errors really are of the issue's size (100-400 ppm, 30", 0.05 deg/h, ...).
     inj = (sc.truth.vector - sc.campaign.initial_calibration.vector) / HUMAN_UNIT
@@ -26,8 +26,9 @@ def test_noise_free_recovery_within_a_thousandth_of_a_human_unit(kind):
     assert r.converged and 2 <= r.iterations <= 4
     err = (r.calibration.vector - sc.truth.vector) / HUMAN_UNIT
     worst = int(np.argmax(np.abs(err)))
-    assert np.max(np.abs(err)) < 1e-3, (PARAM_NAMES[worst], err[worst])
-    assert r.unobservable == ()
+    # docs/solver.md: ~4e-7 human units (ppm, arcsec, deg/h, ug, mm).
+    assert np.max(np.abs(err)) < 2e-6, (PARAM_NAMES[worst], err[worst])
+    assert r.unobservable == () and r.verdict == "ok" and r.noise["used"] == "declared"
     after = np.array([np.r_[x.attitude_arcsec, x.velocity_m_s * 1e3] for x in r.residuals_after])
     assert np.max(np.abs(after)) < 1e-3
     before = np.array([np.r_[x.attitude_arcsec, x.velocity_m_s] for x in r.residuals_before])
@@ -117,9 +118,27 @@ def test_sigma_is_of_the_attainable_size():
     sc = simulate_campaign(plan="standard", seed=9, rate_hz=100.0, kind="rate")
     s = solve(sc.campaign).sigma_human
     idx = {g: [i for i, n in enumerate(PARAM_NAMES) if n.startswith(g)] for g in (
-        "gyro.scale", "gyro.bias", "accel.scale", "accel.bias", "accel.lever_arm")}
+        "gyro.scale", "gyro.bias", "accel.scale", "accel.bias", "accel.lever_arm",
+        "gyro.misalignment", "gyro.quadratic", "accel.misalignment")}
+    # The figures of docs/solver.md ("What the data deliver"), with ~20 % margin.
+    assert np.all(s[idx["gyro.misalignment"]] < 2.6)  # arcsec (docs 2.1)
+    assert np.all(s[idx["gyro.quadratic"]] < 0.3)  # ppm per rad/s (docs 0.22)
+    assert np.all(s[idx["accel.misalignment"]] < 2.2)  # arcsec (docs 1.7-1.8)
+    assert np.all(s[idx["gyro.scale"]] < 2.0)  # ppm (docs 1.5)
     assert np.all(s[idx["gyro.scale"]] < 4)  # ppm
     assert np.all(s[idx["gyro.bias"]] < 0.05)  # deg/h
     assert np.all(s[idx["accel.scale"]] < 15)  # ppm
     assert np.all(s[idx["accel.bias"]] < 12)  # ug
     assert np.all(s[idx["accel.lever_arm"]] < 1.5)  # mm
+
+
+@pytest.mark.slow
+def test_noise_free_recovery_at_1khz():
+    """docs/solver.md quotes 1 kHz solves: recovery there too (increments, the bench's kind)."""
+    sc = simulate_campaign(plan="standard", seed=21, rate_hz=1000.0, kind="increment",
+                           noise=None)
+    r = solve(sc.campaign)
+    assert r.converged and r.verdict == "ok"
+    err = (r.calibration.vector - sc.truth.vector) / HUMAN_UNIT
+    worst = int(np.argmax(np.abs(err)))
+    assert np.max(np.abs(err)) < 2e-6, (PARAM_NAMES[worst], err[worst])

@@ -37,6 +37,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--gravity-sigma-mgal", type=float, default=5.0, metavar="X",
                    help="1 sigma assumed for normal gravity when the site has no surveyed "
                         "gravity (default 5 mGal)")
+    p.add_argument("--max-temperature-span", type=float, default=None, metavar="DEG_C",
+                   help="warn when the datasets' temperatures span more (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
@@ -102,7 +104,8 @@ def run(args: argparse.Namespace) -> int:
             if progress is not None:
                 progress.done()
         elapsed = time.perf_counter() - t0
-        write_result(out, result, campaign, inputs=inputs)
+        write_result(out, result, campaign, inputs=inputs,
+                     max_temperature_span_c=args.max_temperature_span)
     except (CampaignError, ValueError, OSError) as err:
         text = str(err).splitlines()[0] if str(err) else type(err).__name__
         return _fail(text)

@@ -1,12 +1,13 @@
 """Plan designer benchmark: the measured goal of the plans issue.
 
-For Table-1 noise (ARW 0.01 deg/sqrt(h), VRW 0.05 m/s/sqrt(h), 1 arcsec plate) and the three
-standard poses, the designer looks for the shortest plan with every gyro bias 1 sigma
-<= 0.01 deg/h, accel bias <= 5 ug, gyro scale <= 1 ppm, accel scale <= 5 ppm and
-misalignments <= 2 arcsec.  Printed: the standard plan's bench time and predicted sigma,
-the designed plan's, the designer's wall time (median of ``--repeats``), and the designed
-plan simulated at ``--rate`` Hz and solved: achieved sigma against predicted and the error
-against the truth in sigma.
+For Table-1 noise (ARW 0.01 deg/sqrt(h), VRW 0.05 m/s/sqrt(h), 1 arcsec plate), the three
+standard poses and gravity surveyed to 0.1 mGal (what a lab needing ppm scale factors does),
+the designer looks for the shortest plan with every gyro bias 1 sigma <= 0.01 deg/h, accel
+bias <= 5 ug, gyro scale <= 1 ppm, accel scale <= 5 ppm and misalignments <= 2 arcsec.
+Printed: the standard plan's bench time and predicted sigma, the designed plan's, the
+designer's wall time (median of ``--repeats``), what the designer says with normal
+(unsurveyed, 5 mGal) gravity, and the designed plan simulated at ``--rate`` Hz at a surveyed
+site and solved: achieved sigma against predicted, error against the truth.
 
     .venv/bin/python bench/plan_bench.py [--repeats 3] [--rate 100] [--seed 1]
 """
@@ -41,21 +42,24 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=1)
     args = ap.parse_args()
 
+    from solver.earth import ASSUMED_GRAVITY_SIGMA_MGAL, SURVEYED_GRAVITY_SIGMA_MGAL
     from solver.estimator import solve
     from solver.plan_design import design, parse_spec, predict
     from solver.plans import PLATES, builtin_plan, check_plan
     from solver.simulator import simulate_campaign
 
     spec = parse_spec(SPEC)
-    print(f"spec (1 sigma): {SPEC}; Table-1 noise, poses {list(PLATES)}")
-    std = predict(builtin_plan("standard"), spec=spec)
+    sg = SURVEYED_GRAVITY_SIGMA_MGAL * 1e-5
+    print(f"spec (1 sigma): {SPEC}; Table-1 noise, poses {list(PLATES)}, gravity surveyed to "
+          f"{SURVEYED_GRAVITY_SIGMA_MGAL:g} mGal")
+    std = predict(builtin_plan("standard"), spec=spec, gravity_sigma=sg)
     print(f"standard plan: {std.n_datasets} datasets, {std.bench_time_s / 60:.1f} min; worst "
           f"{std.worst[0]} at {std.worst[1]:.2f} x spec; max 1 sigma per group: "
           f"{groups(std.sigma_human)}")
     times, d = [], None
     for _ in range(args.repeats):
         t0 = time.perf_counter()
-        d = design(PLATES, spec)
+        d = design(PLATES, spec, gravity_sigma=sg)
         times.append(time.perf_counter() - t0)
     assert d is not None
     errors = [f for f in check_plan(d.plan) if f.severity == "error"]
@@ -66,7 +70,21 @@ def main() -> None:
     print(f"designer wall time: median {statistics.median(times):.1f} s over {args.repeats} "
           f"runs (goal <= 30 s); runs {', '.join(f'{t:.1f}' for t in times)} s")
     t0 = time.perf_counter()
-    sim = simulate_campaign(plan=d.plan, seed=args.seed, rate_hz=args.rate)
+    normal = design(PLATES, spec)
+    print(f"with normal gravity instead ({ASSUMED_GRAVITY_SIGMA_MGAL:g} mGal, not surveyed): "
+          f"meets spec: {normal.met}; {normal.prediction.worst[0]} at "
+          f"{normal.prediction.worst[1]:.2f} x spec after {normal.plan.bench_time_s / 60:.0f} "
+          f"min [{time.perf_counter() - t0:.0f} s]")
+    for a in normal.advice:
+        print(f"  - {a}")
+    # The check: simulate at a surveyed site (gravity_m_s2 given, sigma 0.1 mGal by default).
+    from dataclasses import replace
+
+    from solver.simulator import DEFAULT_SITE
+
+    site = replace(DEFAULT_SITE, gravity_m_s2=DEFAULT_SITE.gravity)
+    t0 = time.perf_counter()
+    sim = simulate_campaign(plan=d.plan, seed=args.seed, rate_hz=args.rate, site=site)
     res = solve(sim.campaign)
     achieved = np.asarray(res.sigma, dtype=float)
     rel = achieved / d.prediction.sigma - 1.0

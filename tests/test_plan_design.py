@@ -90,7 +90,8 @@ def test_cli_predict_and_design_json(tmp_path: Path, capsys: pytest.CaptureFixtu
                                      "yaw_deg": p.yaw_deg} for n, p in PLATES.items()}))
     out = tmp_path / "designed.json"
     rc = main(["plan", "design", "--poses", str(poses), "--spec", str(spec_file),
-               "--budget-min", "30", "--rate", "5", "--out", str(out), "--json"])
+               "--budget-min", "30", "--rate", "5", "--gravity-sigma-mgal", "0.1", "--out",
+               str(out), "--json"])
     captured = capsys.readouterr()
     assert rc == 3, captured.err
     doc = json.loads(captured.out)
@@ -103,7 +104,7 @@ def test_cli_predict_and_design_json(tmp_path: Path, capsys: pytest.CaptureFixtu
     capsys.readouterr()
     # It predicts as the designer said.
     assert main(["plan", "predict", str(out), "--rate", "5", "--spec", str(spec_file),
-                 "--json"]) == 3
+                 "--gravity-sigma-mgal", "0.1", "--json"]) == 3
     again = json.loads(capsys.readouterr().out)
     assert again["worst"]["ratio"] == pytest.approx(doc["worst"]["ratio"], rel=1e-6)
     # Bad input: one line naming the file and field, nothing written.
@@ -113,3 +114,17 @@ def test_cli_predict_and_design_json(tmp_path: Path, capsys: pytest.CaptureFixtu
                  str(tmp_path / "x.json")]) == 2
     assert "bad-spec.json.gyro.bias: expected a 1-sigma limit > 0" in capsys.readouterr().err
     assert not (tmp_path / "x.json").exists()
+
+
+def test_unsurveyed_gravity_puts_a_floor_under_accel_scale() -> None:
+    """Normal gravity (5 mGal assumed, as the solver does) is a common accel scale error of
+    ~5.1 ppm that no plan reduces: a 4 ppm spec is out of reach, and the designer says why."""
+    spec = parse_spec({"accel.scale": 4.0})
+    d = design(PLATES, spec, rests=(8.0,))
+    assert not d.met and d.needed_s is None
+    assert d.prediction.worst[0].startswith("accel.scale") and d.prediction.worst[1] > 1.2
+    assert any("more time does not help" in a and "5 mGal" in a for a in d.advice)
+    assert any(a.startswith("survey gravity") and "meet it in" in a for a in d.advice)
+    assert any("survey gravity at the bench" in w for w in d.prediction.warnings)
+    surveyed = design(PLATES, spec, rests=(8.0,), gravity_sigma=1e-6)  # 0.1 mGal
+    assert surveyed.met and surveyed.prediction.worst[1] <= 1.0

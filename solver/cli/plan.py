@@ -3,16 +3,20 @@
     benchd plan list
     benchd plan show FILE|NAME [--json]
     benchd plan check FILE|NAME [--min-rest-s S] [--max-motion-s S]
-    benchd plan predict FILE|NAME [--spec SPEC.json] [--noise FILE] [--rate HZ] [--json]
+    benchd plan predict FILE|NAME [--spec SPEC.json] [--noise FILE] [--rate HZ]
+                        [--gravity-sigma-mgal MGAL] [--json]
     benchd plan design --poses P.json --spec SPEC.json [--budget-min MIN] [--rate HZ]
-                       --out PLAN.json [--noise FILE] [--name NAME] [--json]
+                       --out PLAN.json [--noise FILE] [--gravity-sigma-mgal MGAL]
+                       [--name NAME] [--json]
 
 FILE is a ``benchd-plan/1`` file, NAME a built-in plan (``benchd plan list``).  ``--poses``
 is a JSON object shaped like campaign.json's ``plates`` (or a campaign.json: its plates, site
 and noise); ``--spec`` maps parameter names (``gyro.bias.x``) or groups (``gyro.bias``,
 ``accel.scale``, ``misalignment``...) to 1-sigma limits in the parameter table's human units;
 ``--noise`` is an object shaped like campaign.json's ``noise`` or a campaign.json (its noise
-and site); default Table-1 noise at the simulated bench's site.
+and site); default Table-1 noise at the simulated bench's site.  ``--gravity-sigma-mgal``:
+the gravity magnitude's 1 sigma, which the solver carries into accel scale (default: the
+site's surveyed value, else the 5 mGal the solver assumes for normal gravity).
 
 ``--json`` on predict and design prints one object
 ``{"bench_time_s", "sigma": CAL (SI, as in the result file; null = not determined),
@@ -73,6 +77,10 @@ def _model_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rate", type=float, default=None, metavar="HZ",
                    help="sample rate at which the error model is evaluated (default 10 Hz; "
                         "the prediction does not depend on it for white noise)")
+    p.add_argument("--gravity-sigma-mgal", type=float, default=None, metavar="MGAL",
+                   help="1 sigma of the site's gravity magnitude (default: the campaign "
+                        "site's surveyed value, else the 5 mGal the solver assumes for "
+                        "normal gravity)")
     p.add_argument("--json", action="store_true", help="print the prediction as JSON")
 
 
@@ -175,7 +183,6 @@ def _noise_and_site(args: argparse.Namespace, campaign_doc: Any = None):
     """(NoiseModel, Site) from --noise (a noise object or a campaign.json), else from a
     campaign.json given as --poses, else Table 1 at the simulated bench's site."""
     from solver.campaign import TABLE1_NOISE, NoiseModel
-    from solver.earth import Site
     from solver.simulator import DEFAULT_SITE
 
     doc = _load(args.noise, "--noise") if args.noise else campaign_doc
@@ -185,15 +192,16 @@ def _noise_and_site(args: argparse.Namespace, campaign_doc: Any = None):
     if not isinstance(doc, Mapping):
         raise BadInput(f"{where}: expected an object shaped like campaign.json's noise")
     site = DEFAULT_SITE
-    if "format" in doc:  # a campaign.json: its noise and site
+    if "format" in doc:  # a campaign.json: its noise and site (surveyed gravity included)
+        from solver.io.campaign import CampaignError, parse_site
+
         s = doc.get("site")
-        keys = ("latitude_deg", "longitude_deg", "height_m")
-        if not isinstance(s, Mapping) or not all(_finite(s.get(k)) for k in keys):
-            raise BadInput(f"{where}.site: expected an object with {', '.join(keys)}")
+        if not isinstance(s, Mapping):
+            raise BadInput(f"{where}.site: missing or not an object")
         try:
-            site = Site(*(float(s[k]) for k in keys))
-        except ValueError as err:
-            raise BadInput(f"{where}.{err}") from None
+            site = parse_site(s, f"{where}.site")
+        except (CampaignError, ValueError) as err:
+            raise BadInput(str(err)) from None
         doc, where = doc.get("noise"), f"{where}.noise"
         if not isinstance(doc, Mapping):
             raise BadInput(f"{where}: missing or not an object")
@@ -222,6 +230,17 @@ def _spec(path: str | None):
         return parse_spec(_load(path, "--spec"), where=path)
     except ValueError as err:
         raise BadInput(str(err)) from None
+
+
+def _gravity_sigma(args: argparse.Namespace, site: Any) -> float:
+    from solver.plan_design import default_gravity_sigma
+
+    g = args.gravity_sigma_mgal
+    if g is None:
+        return default_gravity_sigma(site)
+    if not (math.isfinite(g) and g >= 0):
+        raise BadInput(f"--gravity-sigma-mgal {g}: must be >= 0")
+    return 1e-5 * g
 
 
 def _rate(args: argparse.Namespace) -> float:
@@ -284,14 +303,15 @@ def _predict(args: argparse.Namespace) -> int:
     spec = _spec(args.spec)
     noise, site = _noise_and_site(args)
     t0 = time.perf_counter()
-    pred = predict(plan, site, noise, spec, _rate(args))
+    sg = _gravity_sigma(args, site)
+    pred = predict(plan, site, noise, spec, _rate(args), gravity_sigma=sg)
     elapsed = time.perf_counter() - t0
     if args.json:
         print(json.dumps(prediction_json(pred, spec, plan=plan.name,
                                          runtime_s=round(elapsed, 3)), indent=1))
     else:
-        print(f"plan {plan.name}: predicted 1 sigma (Table-1 style noise model "
-              f"{_noise_words(noise)})")
+        print(f"plan {plan.name}: predicted 1 sigma; noise {_noise_words(noise)}, gravity "
+              f"1 sigma {sg / 1e-5:.3g} mGal")
         print("\n".join(spec_table(pred, spec)))
         print("\n".join(_summary(pred, spec)))
     return EXIT_SPEC_NOT_MET if pred.meets_spec is False else 0
@@ -328,8 +348,9 @@ def _design(args: argparse.Namespace) -> int:
     progress = ProgressLine()
     t0 = time.perf_counter()
     try:
+        sg = _gravity_sigma(args, site)
         d = design(plates, spec, budget, site, noise, _rate(args),
-                   name=args.name or out.stem, progress=progress)
+                   name=args.name or out.stem, progress=progress, gravity_sigma=sg)
     finally:
         progress.done()
     elapsed = time.perf_counter() - t0
@@ -340,7 +361,8 @@ def _design(args: argparse.Namespace) -> int:
                                          runtime_s=round(elapsed, 3)), indent=1))
     else:
         print(f"designed plan {d.plan.name}: {len(d.plan.datasets)} datasets over plates "
-              f"{', '.join(d.plan.plates)}; noise {_noise_words(noise)}")
+              f"{', '.join(d.plan.plates)}; noise {_noise_words(noise)}, gravity 1 sigma "
+              f"{sg / 1e-5:.3g} mGal")
         print("\n".join(spec_table(d.prediction, spec)))
         print("\n".join(_summary(d.prediction, spec)))
         for a in d.advice:

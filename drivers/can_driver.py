@@ -1,7 +1,9 @@
 """CAN IMU reader (python-can): fogq increments (``fogq_can.dbc``) assembled by rolling counter.
 
 A receive thread calls ``bus.recv`` and queues message blocks with their host receive time;
-the caller of :meth:`read` assembles and decodes them (:class:`drivers.can_codec.CanAssembler`).
+the caller of :meth:`read` assembles and decodes them, a block at a time
+(:class:`drivers.can_batch.BatchCanAssembler`, the rules of
+:class:`drivers.can_codec.CanAssembler`).
 A bus error in the thread is stored and re-raised from read() (python-can's own Notifier has
 swallowed such errors, issues #1039/#1865); error frames are counted, not decoded.
 """
@@ -15,6 +17,7 @@ from typing import Any
 import can
 
 from drivers.base import DeviceError, Driver, Piece, decoded
+from drivers.can_batch import BatchCanAssembler
 from drivers.can_codec import COUNTER_BITS, CanAssembler, CanCounters, FogqCanLayout
 from drivers.frames import CodecCounters
 from drivers.url import Option, ParsedUrl, integer, number, text
@@ -67,7 +70,7 @@ class CanDriver(Driver):
         clock_window_s: float = 1.0,
         clock_span_s: float = 4.0,
     ) -> None:
-        self.assembler = CanAssembler(FogqCanLayout(dbc))
+        self.assembler: CanAssembler = BatchCanAssembler(FogqCanLayout(dbc))
         super().__init__(
             url or f"can://{interface}/{channel}",
             rate_hz=rate_hz,

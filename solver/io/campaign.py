@@ -4,7 +4,8 @@ Layout of a campaign directory::
 
     campaign.json      format tag, IMU, site, sample kind and rate, plates, noise model,
                        initial calibration, datasets [{"file": "ds01.csv", "plate": "<name>"}]
-    ds01.csv ...       header ``t,gx,gy,gz,ax,ay,az``; t in s from the dataset start
+    ds01.csv ...       header ``t,gx,gy,gz,ax,ay,az``; t in s from the dataset start;
+                       optionally a last column ``temp_c`` (IMU temperature, deg C)
     ds01.npy ...       optional binary copy of a CSV (same columns, structured float64),
                        listed as the dataset's ``binary`` {file, sha256, csv_sha256}; read
                        instead of the CSV only while the CSV still has ``csv_sha256``
@@ -42,6 +43,7 @@ FORMAT = "benchd-campaign/1"
 CAMPAIGN_FILE = "campaign.json"
 COLUMNS = ("t", "gx", "gy", "gz", "ax", "ay", "az")
 HEADER = ",".join(COLUMNS)
+TEMP_COLUMN = "temp_c"  # optional 8th column (extension): IMU temperature in deg C
 BINARY_SUFFIX = ".npy"
 MIN_DURATION_S = 10.0
 # Allowed deviation of a time stamp from the uniform grid, as a fraction of h.  1% admits
@@ -222,19 +224,21 @@ def _line_of_row(path: Path, row: int) -> int:
     return row + 2
 
 
-def _diagnose_rows(path: Path, label: str) -> CampaignError:
+def _diagnose_rows(path: Path, label: str, columns: tuple[str, ...] = COLUMNS
+                   ) -> CampaignError:
     """Slow scan, used only after the fast parser failed, to name the first bad line."""
+    header = ",".join(columns)
     with path.open(encoding="utf-8", errors="replace") as fh:
         next(fh, None)
         for lineno, line in enumerate(fh, start=2):
             if not line.strip():
                 continue
             cells = line.rstrip("\r\n").split(",")
-            if len(cells) != len(COLUMNS):
-                what = "missing" if len(cells) < len(COLUMNS) else "extra"
+            if len(cells) != len(columns):
+                what = "missing" if len(cells) < len(columns) else "extra"
                 return CampaignError(f"{label} line {lineno}: {len(cells)} values, expected "
-                                     f"{len(COLUMNS)} ({HEADER}); {what} column(s)")
-            for col, cell in zip(COLUMNS, cells, strict=True):
+                                     f"{len(columns)} ({header}); {what} column(s)")
+            for col, cell in zip(columns, cells, strict=True):
                 try:
                     float(cell)
                 except ValueError:
@@ -282,7 +286,8 @@ def parse_csv_fast(path: Path, ncols: int) -> np.ndarray | None:
 
 
 def read_dataset_csv(path: Path, label: str, kind: str, rate_hz: float) -> np.ndarray:
-    """Parse and check one dataset file; returns the (N, 7) array including t."""
+    """Parse and check one dataset file; returns the (N, 7) array including t, or (N, 8)
+    when the file has the optional ``temp_c`` column."""
     try:
         with path.open(encoding="utf-8") as fh:
             first = fh.readline()
@@ -291,16 +296,17 @@ def read_dataset_csv(path: Path, label: str, kind: str, rate_hz: float) -> np.nd
     except (OSError, UnicodeDecodeError) as err:
         raise CampaignError(f"{label}: cannot read: {err}") from None
     names = [c.strip() for c in first.strip().lstrip("\ufeff").split(",")]
-    if names != list(COLUMNS):
+    columns = COLUMNS + (TEMP_COLUMN,) if names == [*COLUMNS, TEMP_COLUMN] else COLUMNS
+    if names != list(columns):
         missing = [c for c in COLUMNS if c not in names]
-        extra = [c for c in names if c not in COLUMNS]
+        extra = [c for c in names if c not in (*COLUMNS, TEMP_COLUMN)]
         detail = "; ".join(
             s for s in (f"missing {missing}" if missing else "",
                         f"extra {extra}" if extra else "") if s
         ) or "wrong order"
-        raise CampaignError(f"{label} line 1: header must be {HEADER!r}, got "
-                            f"{first.strip()!r} ({detail})")
-    data = parse_csv_fast(path, len(COLUMNS))
+        raise CampaignError(f"{label} line 1: header must be {HEADER!r} (optionally "
+                            f"',{TEMP_COLUMN}'), got {first.strip()!r} ({detail})")
+    data = parse_csv_fast(path, len(columns))
     if data is None:  # not plain good CSV (or no pyarrow): numpy's parser, then the diagnosis
         try:
             with warnings.catch_warnings():
@@ -308,15 +314,15 @@ def read_dataset_csv(path: Path, label: str, kind: str, rate_hz: float) -> np.nd
                 data = np.loadtxt(path, delimiter=",", skiprows=1, comments=None, ndmin=2,
                                   dtype=np.float64, encoding="utf-8")
         except ValueError:
-            raise _diagnose_rows(path, label) from None
+            raise _diagnose_rows(path, label, columns) from None
     if data.shape[0] == 0:
         raise CampaignError(f"{label}: no samples after the header")
-    if data.shape[1] != len(COLUMNS):
-        raise _diagnose_rows(path, label)
+    if data.shape[1] != len(columns):
+        raise _diagnose_rows(path, label, columns)
     bad = ~np.isfinite(data)
     if bad.any():
         r, c = np.argwhere(bad)[0]
-        raise CampaignError(f"{label} line {_line_of_row(path, int(r))} column {COLUMNS[c]}: "
+        raise CampaignError(f"{label} line {_line_of_row(path, int(r))} column {columns[c]}: "
                             f"{float(data[r, c])!r} is not finite (NaN and inf are not allowed)")
     _check_time(data[:, 0], path, label, kind, rate_hz)
     return data
@@ -408,20 +414,25 @@ def binary_entries(doc: Any, where: str, files: list[str]) -> list[dict[str, str
 def dataset_npy_bytes(ds: Dataset) -> bytes:
     """The ``.npy`` of a dataset: a 1-D structured array, one float64 field per CSV column
     (little-endian, C order), values bit-identical to the CSV's."""
-    arr = np.empty(ds.n, dtype=[(c, "<f8") for c in COLUMNS])
+    columns = COLUMNS if ds.temperature is None else (*COLUMNS, TEMP_COLUMN)
+    arr = np.empty(ds.n, dtype=[(c, "<f8") for c in columns])
     arr["t"] = ds.times()
     for k, c in enumerate(COLUMNS[1:4]):
         arr[c] = ds.gyro[:, k]
     for k, c in enumerate(COLUMNS[4:7]):
         arr[c] = ds.accel[:, k]
+    if ds.temperature is not None:
+        arr[TEMP_COLUMN] = ds.temperature
     buf = io.BytesIO()
     np.save(buf, arr, allow_pickle=False)
     return buf.getvalue()
 
 
-def read_dataset_npy(path: Path, label: str, columns: tuple[str, ...] = COLUMNS) -> np.ndarray:
+def read_dataset_npy(path: Path, label: str, columns: tuple[str, ...] | None = None
+                     ) -> np.ndarray:
     """The (N, len(columns)) float64 array of a dataset's ``.npy`` (no checks of the values:
-    the caller runs the same checks as for the CSV)."""
+    the caller runs the same checks as for the CSV).  ``columns`` None: the CSV's columns,
+    with or without ``temp_c``."""
     try:
         with path.open("rb") as fh:
             arr = np.lib.format.read_array(fh, allow_pickle=False)
@@ -430,6 +441,8 @@ def read_dataset_npy(path: Path, label: str, columns: tuple[str, ...] = COLUMNS)
     except (OSError, ValueError) as err:
         raise CampaignError(f"{label}: not a readable .npy file: {err}") from None
     names = arr.dtype.names
+    if columns is None:
+        columns = (*COLUMNS, TEMP_COLUMN) if names and TEMP_COLUMN in names else COLUMNS
     if arr.ndim != 1 or names is None or list(names) != list(columns):
         raise CampaignError(f"{label}: expected a 1-D structured array with fields "
                             f"{list(columns)}, got shape {arr.shape} fields {names}")
@@ -501,7 +514,8 @@ def read_campaign(directory: str | os.PathLike[str]) -> Campaign:
                             None if binary is None else
                             (root / binary["file"], binary["sha256"], binary["csv_sha256"]))
         datasets.append(Dataset(file, plate, header["sample_kind"], header["sample_rate_hz"],
-                                data[:, 1:4], data[:, 4:7]))
+                                data[:, 1:4], data[:, 4:7],
+                                data[:, 7] if data.shape[1] > 7 else None))
     return Campaign(datasets=tuple(datasets), **header)
 
 
@@ -584,16 +598,24 @@ def _validate_for_writing(campaign: Campaign, files: list[str]) -> None:
                                 f"campaign is {campaign.sample_kind} at {rate} Hz")
         if not (np.all(np.isfinite(ds.gyro)) and np.all(np.isfinite(ds.accel))):
             raise CampaignError(f"{f}: samples must be finite")
+        if ds.temperature is not None and not np.all(np.isfinite(ds.temperature)):
+            raise CampaignError(f"{f}: temperatures must be finite")
         if ds.duration < MIN_DURATION_S:
             raise CampaignError(f"{f}: dataset lasts {ds.duration:.6g} s, at least "
                                 f"{MIN_DURATION_S:g} s is required")
 
 
 def dataset_csv_bytes(ds: Dataset) -> bytes:
-    """CSV text of a dataset; repr() is the shortest string that round-trips a float64."""
-    rows = np.column_stack([ds.times(), ds.gyro, ds.accel]).tolist()
+    """CSV text of a dataset; repr() is the shortest string that round-trips a float64.
+    A dataset with temperatures gets the ``temp_c`` column."""
+    cols = [ds.times(), ds.gyro, ds.accel]
+    header = HEADER
+    if ds.temperature is not None:
+        cols.append(ds.temperature)
+        header = f"{HEADER},{TEMP_COLUMN}"
+    rows = np.column_stack(cols).tolist()
     body = "\n".join(",".join(map(repr, r)) for r in rows)
-    return (HEADER + "\n" + body + "\n").encode("ascii")
+    return (header + "\n" + body + "\n").encode("ascii")
 
 
 def _extra_bytes(content: Any) -> bytes:

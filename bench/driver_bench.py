@@ -9,7 +9,12 @@
    loop) and its CPU time (time.process_time, all threads) is divided by wall time.
    Goals: >= 1,000,000 KVH frames/s decode; live 1 kHz acquisition <= 3 % of one core.
 3. Live CAN at 1 kHz on the virtual bus (in-process by nature): the CPU of the driver's
-   threads only, from /proc/self/task/<tid>/stat.
+   threads only, from /proc/self/task/<tid>/stat, with the batch decoder (drivers/can_batch.py)
+   and, for comparison under the same load, the per-message cantools assembler it replaced;
+   also as CPU per sample, i.e. the share at a full 1 kHz even if the simulated device falls
+   behind on a loaded machine.  Goal <= 3 % of one core.
+
+    .venv/bin/python bench/driver_bench.py --can-only   # only part 3 (and the CAN decode rates)
 """
 
 from __future__ import annotations
@@ -29,6 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if __package__ in (None, ""):  # run as a script from the repo root or bench/
     sys.path.insert(0, str(ROOT))
 
+from drivers.can_batch import BatchCanAssembler  # noqa: E402
 from drivers.can_codec import CanAssembler, CanEncoder  # noqa: E402
 from drivers.serial_driver import SerialDriver  # noqa: E402
 
@@ -45,16 +51,20 @@ def decode_rates() -> dict[str, float]:
     return {fmt: decode_throughput(fmt) for fmt in ("kvh1750", "fogq")}
 
 
-def can_assembler_rate(n: int = 20000, repeats: int = 5) -> float:
+def can_assembler_rate(cls: type[CanAssembler] = CanAssembler, n: int = 20000,
+                       repeats: int = 5, block: int | None = None) -> float:
+    """Samples/s of one assembler on one core, messages fed ``block`` at a time (None: all
+    at once)."""
     rng = np.random.default_rng(0)
     msgs = CanEncoder().encode(np.arange(n), rng.normal(0, 1e-4, (n, 3)),
                                rng.normal(9.8e-3, 1e-5, (n, 3)))
     flat = [(aid, d, 0.0) for s in msgs for aid, d in s]
+    step = block or len(flat)
     rates = []
     for _ in range(repeats):
-        asm = CanAssembler()
+        asm = cls()
         t0 = time.thread_time()
-        k = asm.feed(flat).size
+        k = sum(asm.feed(flat[i:i + step]).size for i in range(0, len(flat), step))
         rates.append(k / (time.thread_time() - t0))
     return statistics.median(rates)
 
@@ -97,22 +107,31 @@ def _thread_cpu(tid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def live_can_share(rate_hz: float, seconds: float) -> tuple[float, dict]:
+def live_can_share(rate_hz: float, seconds: float, per_message: bool = False
+                   ) -> tuple[float, dict]:
+    """(CPU share of the driver's threads, counters + samples/s and CPU µs per sample).
+    ``per_message``: the driver with the per-message cantools assembler it had before the
+    batch decoder, for the before/after figure under the same load."""
     from drivers.sim_driver import open_sim
 
     drv = open_sim(transport="can", rate_hz=rate_hz, speed=1.0)
     try:
+        if per_message:
+            drv.assembler = CanAssembler(drv.assembler.layout)
         while drv.read(0.1).size == 0:
             pass
         tids = [t.native_id for t in drv._threads] + [threading.get_native_id()]
+        n = 0
         c0, t0 = sum(_thread_cpu(t) for t in tids), time.monotonic()
         while time.monotonic() - t0 < seconds:
-            drv.read(timeout=0.1)
-        share = (sum(_thread_cpu(t) for t in tids) - c0) / (time.monotonic() - t0)
+            n += drv.read(timeout=0.1).size
+        cpu, wall = sum(_thread_cpu(t) for t in tids) - c0, time.monotonic() - t0
         counters = drv.counters.as_dict()
+        counters["samples_per_s"] = n / wall
+        counters["cpu_us_per_sample"] = 1e6 * cpu / max(n, 1)
     finally:
         drv.close()
-    return share, counters
+    return cpu / wall, counters
 
 
 def run_device(fmt: str, rate_hz: float, baud: int) -> int:
@@ -127,22 +146,48 @@ def run_device(fmt: str, rate_hz: float, baud: int) -> int:
     return 0
 
 
+def can_figures(a: argparse.Namespace) -> int:
+    print(f"decode can      {can_assembler_rate():14,.0f} samples/s on one core (4 msgs each), "
+          "per-message cantools assembler")
+    for block in (48, None):
+        r = can_assembler_rate(BatchCanAssembler, block=block)
+        how = f"{block} messages a call" if block else "one call"
+        print(f"decode can      {r:14,.0f} samples/s on one core, batch decoder ({how})")
+    # The virtual bus is in-process: the simulated device's thread competes with the reader
+    # on a loaded machine and may fall behind 1 kHz; CPU per sample x 1000 is the share at a
+    # full 1 kHz (pessimistic when the device is slow: fewer samples share each read).
+    for per_message in (True, False):
+        share, c = live_can_share(1000.0, a.seconds, per_message=per_message)
+        at_1k = c["cpu_us_per_sample"] * 1000.0 / 1e6
+        name = "per-message cantools (before)" if per_message else "batch decoder"
+        verdict = "met" if at_1k <= GOAL_LIVE else "NOT met"
+        print(f"live can       1000 Hz virtual bus, {name}: {100 * share:5.2f} % of one core "
+              f"measured (driver threads), device delivered {c['samples_per_s']:.0f} "
+              f"samples/s; {c['cpu_us_per_sample']:.1f} us CPU per sample = "
+              f"{100 * at_1k:.2f} % of one core at 1 kHz (goal <= 3 %: {verdict}); "
+              f"lost {c['lost']}")
+    print(f"load average {', '.join(f'{x:.1f}' for x in os.getloadavg())} (2 cores, shared)")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--seconds", type=float, default=10.0, help="live measurement duration")
     p.add_argument("--device", help=argparse.SUPPRESS)  # internal: run the child device
     p.add_argument("--rate", type=float, default=1000.0, help=argparse.SUPPRESS)
     p.add_argument("--baud", type=int, default=921600, help=argparse.SUPPRESS)
+    p.add_argument("--can-only", action="store_true", help="only the CAN figures")
     a = p.parse_args(argv)
     if a.device:
         return run_device(a.device, a.rate, a.baud)
+    if a.can_only:
+        return can_figures(a)
     rates = decode_rates()
     for fmt, r in rates.items():
         print(f"decode {fmt:8s} {r:14,.0f} frames/s on one core (median of 5)")
     if "kvh1750" in rates:
         ok = rates["kvh1750"] >= GOAL_KVH
         print(f"  kvh1750 goal >= {GOAL_KVH:,.0f} frames/s: {'met' if ok else 'NOT met'}")
-    print(f"decode can      {can_assembler_rate():14,.0f} samples/s on one core (4 msgs each)")
     # fogq (48 bytes) at 2 kHz needs 960 kbaud: the bench's FOG link runs at 2 Mbaud
     for fmt, rate, baud in (("kvh1750", 1000.0, 921600), ("fogq", 2000.0, 2000000)):
         share, c = live_serial_share(fmt, rate, a.seconds, baud)
@@ -150,9 +195,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"live {fmt:8s} {rate:5.0f} Hz, {baud} baud pty: {100 * share:5.2f} % of one core "
               f"(goal <= 3 %: {verdict}); {c['samples_read']} samples, lost {c['lost']}, "
               f"crc errors {c['crc_errors']}")
-    share, c = live_can_share(1000.0, a.seconds)
-    print(f"live can       1000 Hz virtual bus: {100 * share:5.2f} % of one core (driver "
-          f"threads); lost {c['lost']}")
+    can_figures(a)
     return 0
 
 

@@ -17,10 +17,12 @@ error instead of being decoded wrongly.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import numpy as np
 
+from drivers.base import Piece, decoded
 from drivers.can_codec import _CRC8_TABLE, CanAssembler, FogqCanLayout, crc8_j1850
 from drivers.codec_fogq import status_valid
 from drivers.frames import SAMPLE_DTYPE
@@ -32,6 +34,12 @@ FIELDS = (
     (3, "temp_gyro"), (3, "temp_accel"), (3, "status"), (3, "counter"), (3, "crc8"),
 )
 _CRC8 = np.array(_CRC8_TABLE, np.uint8)
+_ORDER = np.arange(4)  # parts A, B, C, S: the order the device sends them in
+
+
+def _segment(samples: list[tuple[bytes, float]]) -> tuple[np.ndarray, np.ndarray]:
+    blob = np.frombuffer(b"".join(b for b, _ in samples), np.uint8).reshape(-1, 32)
+    return blob, np.array([t for _, t in samples], np.float64)
 
 
 class SignalLayout:
@@ -99,19 +107,35 @@ def words(data: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return d.view("<u8").reshape(-1), d.view(">u8").reshape(-1).astype(np.uint64)
 
 
+def _crc8_position_tables(length: int) -> tuple[int, np.ndarray]:
+    """A CRC of a fixed length is affine in the message bits: crc(x) = c0 ^ XOR_j T[j, x_j],
+    with c0 the CRC of ``length`` zero bytes and T[j, b] the change byte value b at
+    position j makes.  (31, 256) table lookups replace 31 sequential table steps."""
+    zero = bytes(length)
+    c0 = crc8_j1850(zero)
+    table = np.zeros((length, 256), np.uint8)
+    for j in range(length):
+        for b in range(256):
+            table[j, b] = crc8_j1850(zero[:j] + bytes([b]) + zero[j + 1:]) ^ c0
+    return c0, table
+
+
+_CRC_C0, _CRC_T = _crc8_position_tables(31)
+
+
 def crc8_rows(blob: np.ndarray) -> np.ndarray:
-    """CRC-8/SAE-J1850 of each row of an (n, m) uint8 array (one table step per column)."""
-    crc = np.full(blob.shape[0], 0xFF, np.uint8)
-    for j in range(blob.shape[1]):
-        crc = _CRC8[crc ^ blob[:, j]]
-    return crc ^ np.uint8(0xFF)
+    """CRC-8/SAE-J1850 of each row of an (n, 31) uint8 array."""
+    if blob.shape[1] != _CRC_T.shape[0]:
+        crc = np.full(blob.shape[0], 0xFF, np.uint8)
+        for j in range(blob.shape[1]):
+            crc = _CRC8[crc ^ blob[:, j]]
+        return crc ^ np.uint8(0xFF)
+    terms = _CRC_T[np.arange(blob.shape[1]), blob]
+    return np.bitwise_xor.reduce(terms, axis=1) ^ np.uint8(_CRC_C0)
 
 
 class BatchCanAssembler(CanAssembler):
     """:class:`CanAssembler` with the decoding done per block (module docstring)."""
-
-    # Below this many samples a block's CRCs are cheaper one by one than by column steps.
-    crc_vector_min = 48
 
     def __init__(self, layout: FogqCanLayout | None = None) -> None:
         super().__init__(layout)
@@ -119,9 +143,6 @@ class BatchCanAssembler(CanAssembler):
         # State between blocks, as in CanAssembler but with the parts as bytes only.
         self._parts: dict[int, bytes] = {}  # type: ignore[assignment]
         self._done: tuple[int, dict[int, bytes]] | None = None  # type: ignore[assignment]
-        # Counter of each part as (byte order, shift, mask): plain integer work per message.
-        self._ctr = [("big" if big else "little", shift, (1 << length) - 1, signed, length)
-                     for shift, length, signed, big in self.bits.counters]
         # All fields in one vectorized step: column (part), shift, mask, sign of each.
         f = self.bits.fields
         self._cols = np.array([p for p, _ in FIELDS])
@@ -132,78 +153,140 @@ class BatchCanAssembler(CanAssembler):
         self._big = np.array([b[3] for b in f])
         self._any_big = bool(self._big.any())
 
-    def _counter(self, idx: int, data: bytes) -> int:
-        order, shift, mask, signed, length = self._ctr[idx]
-        k = (int.from_bytes(data, order) >> shift) & mask  # type: ignore[arg-type]
-        return k - (1 << length) if signed and k >> (length - 1) else k
+    def _counters_of(self, data: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        cb = self.bits.counters
+        le = data.view("<u8").reshape(-1)
+        if all(b == cb[0] for b in cb) and not cb[0][3]:  # one place in every part (fogq)
+            return self.bits.extract(le, le, cb[0])
+        be = data.view(">u8").reshape(-1).astype(np.uint64)
+        out = np.zeros(len(idx), np.int64)
+        for p, bits in enumerate(cb):
+            sel = idx == p
+            if sel.any():
+                out[sel] = self.bits.extract(le[sel], be[sel], bits)
+        return out
+
+    def _clean_groups(self, idx: np.ndarray, ks: np.ndarray, i: int, n: int) -> int:
+        """How many whole samples start at message ``i`` in the plain form (parts A, B, C, S
+        in order with one counter, each counter new), with no open sample before them: the
+        rules then complete each of them, so they need no per-message work."""
+        g = (n - i) // 4
+        if g == 0:
+            return 0
+        parts = idx[i:i + 4 * g].reshape(g, 4)
+        k = ks[i:i + 4 * g].reshape(g, 4)
+        ok = (parts == _ORDER).all(axis=1) & (k == k[:, :1]).all(axis=1)
+        ok[1:] &= k[1:, 0] != k[:-1, 0]
+        k0 = int(k[0, 0])
+        if k0 == self._poisoned or (self._done is not None and k0 == self._done[0]):
+            ok[0] = False
+        return g if ok.all() else int(np.argmin(ok))
 
     def feed(self, messages: Iterable[tuple[int, bytes | bytearray, float]]) -> np.ndarray:
-        c, index, counter = self.counters, self.layout.index, self._counter
-        done: list[tuple[dict[int, bytes], float]] = []
-        cur, parts, last, poisoned = self._cur, self._parts, self._done, self._poisoned
-        # The rules of CanAssembler.feed, on integers and bytes (no decoding here).
+        c, index = self.counters, self.layout.index
+        ids: list[int] = []
+        datas: list[bytes] = []
+        times: list[float] = []
         for aid, raw, t in messages:
             idx = index.get(aid)
             if idx is None or len(raw) != 8:
                 c.unknown += 1
                 continue
-            c.messages += 1
-            data = bytes(raw)
-            k = counter(idx, data)
-            if k == cur:
-                if idx in parts:
-                    if parts[idx] == data:
-                        c.dup_messages += 1
-                    else:
-                        c.conflicts += 1
-                        poisoned, cur, parts = k, None, {}
-                    continue
-                parts[idx] = data
-            elif last is not None and k == last[0] and idx in last[1]:
-                if last[1][idx] == data:
-                    c.dup_messages += 1
-                    continue
-                if cur is not None:
-                    c.incomplete += 1
-                cur, parts = None, {}
-                c.conflicts += 1
-                poisoned, last = k, None
-                continue
-            elif k == poisoned:
-                continue
-            else:
-                if cur is not None:
-                    c.incomplete += 1
-                poisoned = None
-                cur, parts = k, {idx: data}
-            if len(parts) == 4:
-                last = (k, parts)
-                done.append((parts, t))
-                cur, parts = None, {}
-        self._cur, self._parts, self._done, self._poisoned = cur, parts, last, poisoned
-        return self._decode(done)
+            ids.append(idx)
+            datas.append(bytes(raw))
+            times.append(t)
+        return self._feed_known(ids, datas, times)
 
-    def _decode(self, done: list[tuple[dict[int, bytes], float]]) -> np.ndarray:
-        n = len(done)
+    def _feed_known(self, ids: list[int], datas: list[bytes], times: list[float]
+                    ) -> np.ndarray:
+        """Messages of the four ids (part index, 8 data bytes, host time) -> rows."""
+        n = len(ids)
         if n == 0:
             return np.zeros(0, SAMPLE_DTYPE)
+        self.counters.messages += n
+        arr = np.frombuffer(b"".join(datas), np.uint8).reshape(n, 8)
+        idx_a = np.array(ids, np.int64)
+        ks_a = self._counters_of(arr, idx_a)
+        ks = ks_a.tolist()
+        t_a = np.array(times, np.float64)
+        segments: list[tuple[np.ndarray, np.ndarray]] = []  # (blob (m, 32), t (m,)) in order
+        single: list[tuple[bytes, float]] = []  # samples completed by the per-message rules
+        i, next_try = 0, 0
+        while i < n:
+            if self._cur is None and i >= next_try:
+                g = self._clean_groups(idx_a, ks_a, i, n)
+                if g:
+                    if single:
+                        segments.append(_segment(single))
+                        single = []
+                    j = i + 4 * g
+                    segments.append((arr[i:j].reshape(g, 32), t_a[i + 3:j:4]))
+                    self._done = (ks[j - 1], {p: datas[j - 4 + p] for p in range(4)})
+                    self._poisoned = None
+                    i = j
+                    continue
+                next_try = i + 8  # not plain here: a few messages by the rules first
+            done = self._rule(ids[i], datas[i], ks[i])
+            if done is not None:
+                single.append((done, times[i]))
+            i += 1
+        if single:
+            segments.append(_segment(single))
+        if not segments:
+            return np.zeros(0, SAMPLE_DTYPE)
+        if len(segments) == 1:
+            return self._decode(*segments[0])
+        return self._decode(np.concatenate([b for b, _ in segments]),
+                            np.concatenate([t for _, t in segments]))
+
+    def _rule(self, idx: int, data: bytes, k: int) -> bytes | None:
+        """CanAssembler.feed's rules for one message; the 32 bytes of a completed sample."""
+        c = self.counters
+        if k == self._cur:
+            if idx in self._parts:
+                if self._parts[idx] == data:
+                    c.dup_messages += 1
+                else:
+                    c.conflicts += 1
+                    self._poisoned, self._cur, self._parts = k, None, {}
+                return None
+            self._parts[idx] = data
+        elif self._done is not None and k == self._done[0] and idx in self._done[1]:
+            if self._done[1][idx] == data:
+                c.dup_messages += 1
+                return None
+            self._close_open()
+            c.conflicts += 1
+            self._poisoned, self._done = k, None
+            return None
+        elif k == self._poisoned:
+            return None
+        else:
+            self._close_open()
+            self._poisoned = None
+            self._cur, self._parts = k, {idx: data}
+        if len(self._parts) == 4:
+            parts = self._parts
+            self._done = (k, parts)
+            self._cur, self._parts = None, {}
+            return parts[0] + parts[1] + parts[2] + parts[3]
+        return None
+
+    def _decode(self, blob: np.ndarray, t: np.ndarray) -> np.ndarray:
+        """Rows of the completed samples ``blob`` (n, 32): CRC-8 checked, signals scaled."""
+        n = blob.shape[0]
         c, L = self.counters, self.layout
-        joined = b"".join(p[0] + p[1] + p[2] + p[3] for p, _ in done)
-        blob = np.frombuffer(joined, np.uint8).reshape(n, 32)
+        blob = np.ascontiguousarray(blob)
         w = blob.view("<u8")[:, self._cols]  # (n, fields): each field's message word
         if self._any_big:
             w = np.where(self._big, blob.view(">u8").astype(np.uint64)[:, self._cols], w)
         raw = ((w >> self._shift) & self._mask).astype(np.int64)
         raw -= np.where(raw >= self._half, self._full, 0)
-        if n >= self.crc_vector_min:
-            crc = crc8_rows(blob[:, :31]).astype(np.int64)
-        else:
-            crc = np.array([crc8_j1850(joined[32 * i:32 * i + 31]) for i in range(n)])
+        crc = crc8_rows(blob[:, :31]).astype(np.int64)
         good = crc == raw[:, 10]
         ng = int(good.sum())
         c.crc_errors += n - ng
         c.samples += ng
-        t = np.array([t for _, t in done])
         if ng < n:
             raw, t = raw[good], t[good]
         out = np.zeros(ng, SAMPLE_DTYPE)
@@ -216,3 +299,35 @@ class BatchCanAssembler(CanAssembler):
         out["status"] = raw[:, 8]
         out["valid"] = status_valid(raw[:, 8])
         return out
+
+
+def feed_blocks(asm: CanAssembler, blocks: Sequence[tuple[float, Sequence[Any]]]) -> list[Piece]:
+    """Several received blocks ``(host time, [can.Message])`` in one assembler call (what
+    :func:`drivers.can_driver.feed_messages` does for one block): data frames get their
+    block's host time, error/remote frames are counted as unknown.  Returns the rows, then
+    the CRC errors found in them as one event (if any)."""
+    crc0 = asm.counters.crc_errors
+    if not isinstance(asm, BatchCanAssembler):
+        triples = []
+        for t, batch in blocks:
+            for m in batch:
+                if m.is_error_frame or m.is_remote_frame:
+                    asm.counters.unknown += 1
+                    continue
+                triples.append((m.arbitration_id, m.data, t))
+        return decoded(asm.feed(triples), crc0, asm.counters.crc_errors)
+    # One pass from the messages to the batch decoder's lists (no triples in between).
+    index, c = asm.layout.index, asm.counters
+    ids: list[int] = []
+    datas: list[bytes] = []
+    times: list[float] = []
+    for t, batch in blocks:
+        for m in batch:
+            idx = index.get(m.arbitration_id)
+            if idx is None or m.is_error_frame or m.is_remote_frame or len(m.data) != 8:
+                c.unknown += 1
+                continue
+            ids.append(idx)
+            datas.append(bytes(m.data))
+            times.append(t)
+    return decoded(asm._feed_known(ids, datas, times), crc0, c.crc_errors)

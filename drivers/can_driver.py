@@ -17,7 +17,7 @@ from typing import Any
 import can
 
 from drivers.base import DeviceError, Driver, Piece, decoded
-from drivers.can_batch import BatchCanAssembler
+from drivers.can_batch import BatchCanAssembler, feed_blocks
 from drivers.can_codec import COUNTER_BITS, CanAssembler, CanCounters, FogqCanLayout
 from drivers.frames import CodecCounters
 from drivers.url import Option, ParsedUrl, integer, number, text
@@ -122,12 +122,11 @@ class CanDriver(Driver):
         items = self._take(timeout)
         if not items:
             return None
-        out: list[Piece] = []
         for t, batch in items:
             for sink in self._sinks:
                 sink(t, batch)
-            out += feed_messages(self.assembler, batch, t)
-        return out
+        # All queued blocks in one assembler call: the batch decoder's cost is per call.
+        return feed_blocks(self.assembler, items)
 
     def _codec_counters(self) -> CodecCounters:
         return self.assembler.codec_counters()

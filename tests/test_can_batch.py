@@ -140,3 +140,32 @@ def test_driver_uses_the_batch_assembler() -> None:
         assert isinstance(drv.assembler, BatchCanAssembler)
     finally:
         drv.close()
+
+
+def test_feed_blocks_equals_feed_messages_per_block() -> None:
+    """The driver's path: blocks of can.Message (error and remote frames among them) in one
+    call give the rows and counters of feed_messages block by block."""
+    import can
+
+    from drivers.can_batch import feed_blocks
+    from drivers.can_driver import feed_messages
+
+    msgs = stream(400, 11)
+    items = []
+    for k, part in enumerate(blocks(msgs, 5)):
+        batch = [can.Message(arbitration_id=aid, data=d, is_extended_id=False)
+                 for aid, d, _ in part]
+        if k % 7 == 0:
+            batch.insert(1, can.Message(is_error_frame=True))
+            batch.append(can.Message(arbitration_id=0x100, is_remote_frame=True, dlc=8))
+        items.append((100.0 + k * 0.005, batch))
+    ref, fast = CanAssembler(), BatchCanAssembler()
+    want = [p for t, b in items for p in feed_messages(ref, b, t)]
+    got = feed_blocks(fast, items)
+    rows = [p for p in got if isinstance(p, np.ndarray)]
+    assert ref.counters.as_dict() == fast.counters.as_dict()
+    np.testing.assert_array_equal(rows[0], np.concatenate(
+        [p for p in want if isinstance(p, np.ndarray)]))
+    crc_want = sum(p.count for p in want if not isinstance(p, np.ndarray))
+    assert crc_want == fast.counters.crc_errors > 0
+    assert sum(p.count for p in got if not isinstance(p, np.ndarray)) == crc_want

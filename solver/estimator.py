@@ -11,8 +11,11 @@ Weights default to the inverse of each dataset's end-error covariance propagated
 noise model along its own trajectory (:mod:`solver.sensitivity`), which makes the formal
 sigma honest; the noise model is the one measured from the rest windows
 (:mod:`solver.rests`) unless ``noise="declared"``.  ``velocity_only`` drops the attitude
-rows: the paper's "DCM weight 0" for benches whose plate cannot be trusted.  Explicit
-weights may replace the default.
+rows (the paper's "DCM weight 0" for benches whose plate cannot be trusted) and measures the
+velocity at the end of the start rest and the start of the end rest as well as at the end:
+their slopes show the tilts the attitude rows would have given, with a closed-form joint
+covariance (:func:`_rest_covariance`).  Explicit weights may replace the default (then
+velocity-only uses the end velocities only).
 
 A bench departs from the ideal; each departure is modelled or detected here:
 plate poses with a declared survey sigma get nuisance offsets with that prior
@@ -33,12 +36,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from solver.campaign import Campaign, NoiseModel
+from solver.campaign import Campaign, Dataset, NoiseModel
 from solver.earth import NORMAL_GRAVITY_FORMULA
 from solver.model import HUMAN_UNIT, N_PARAMS, PARAM_NAMES, Calibration
 from solver.observability import Observability, analyse
 from solver.quality import assess, noise_report, plate_estimates
-from solver.rests import measure_noise
+from solver.rests import measure_noise, rest_windows
 from solver.result import Outlier, Residual, SolveResult
 from solver.rotation import log_so3
 from solver.sensitivity import linearize
@@ -123,11 +126,55 @@ def _whitener(cov: np.ndarray | None, W: np.ndarray | None, name: str) -> np.nda
 
 @dataclass
 class _Lin:
-    """End errors and sensitivities of the active datasets at one calibration."""
+    """End errors and measurements of the active datasets at one calibration."""
 
-    E: np.ndarray  # (m, 6)
+    E: np.ndarray  # (m, 6) end errors [psi; v], reported in the residuals
     J: np.ndarray | None  # (m, 6, 30)
     P: np.ndarray | None  # (m, 6, 3) plate-offset sensitivity (same offset at both locks)
+    Y: np.ndarray  # (m, k) the measurements the solve uses
+    JY: np.ndarray | None  # (m, k, 30)
+    PY: np.ndarray | None  # (m, k, 3)
+
+
+def _rest_covariance(times: Sequence[float], noise: NoiseModel, g: float) -> np.ndarray:
+    """Joint covariance of the velocity errors at ``times`` (ascending, s from the start).
+
+    At a stationary site the nav-frame specific force is -g_n whatever the rotation, so to
+    first order (Earth rate over a minute changes it by < 1e-3) the error state [psi; v]
+    moves as psi' = n_g, v' = [g_n x] psi + n_a, with white isotropic n_g, n_a (rotations
+    keep them so): the covariance does not depend on the motion.  At t = 0 psi = -eps, the
+    start-lock offset (plate repeatability and re-lock seating), v = 0."""
+    G = np.array([[0.0, -g, 0.0], [g, 0.0, 0.0], [0.0, 0.0, 0.0]])  # [g_n x], g_n = (0, 0, g)
+    a2, v2 = noise.arw**2, noise.vrw**2
+    C = np.zeros((6, 6))
+    C[:3, :3] = (noise.plate_sigma**2 + noise.relock_sigma**2) * np.eye(3)
+    t_prev = 0.0
+    states = []
+    for t in times:
+        tau = t - t_prev
+        Phi = np.eye(6)
+        Phi[3:, :3] = tau * G
+        Q = np.zeros((6, 6))
+        Q[:3, :3] = a2 * tau * np.eye(3)
+        Q[3:, 3:] = a2 * tau**3 / 3.0 * G @ G.T + v2 * tau * np.eye(3)
+        Q[3:, :3] = a2 * tau**2 / 2.0 * G
+        Q[:3, 3:] = Q[3:, :3].T
+        states.append(Phi)
+        C = Phi @ C @ Phi.T + Q
+        states[-1] = (Phi, C.copy())
+        t_prev = t
+    n = len(times)
+    out = np.zeros((3 * n, 3 * n))
+    # Cross-covariances: Cov(x_j, x_i) = Phi_{j<-i} C_i for j > i.
+    for i in range(n):
+        Ci = states[i][1]
+        out[3 * i:3 * i + 3, 3 * i:3 * i + 3] = Ci[3:, 3:]
+        M = Ci
+        for j in range(i + 1, n):
+            M = states[j][0] @ M
+            out[3 * j:3 * j + 3, 3 * i:3 * i + 3] = M[3:, 3:]
+            out[3 * i:3 * i + 3, 3 * j:3 * j + 3] = M[3:, 3:].T
+    return 0.5 * (out + out.T)
 
 
 class _Problem:
@@ -137,11 +184,28 @@ class _Problem:
         self.campaign = campaign
         self.noise = noise
         self.sel = slice(3, 6) if options.velocity_only else slice(0, 6)
-        self.k = self.sel.stop - self.sel.start
         self.W = _weights(campaign, options)
         self.plate_objs = [campaign.plate_of(ds) for ds in campaign.datasets]
         self.plates = [p.C_nb for p in self.plate_objs]
         self.prepared = [prepare(ds, campaign.site) for ds in campaign.datasets]
+        # Velocity-only: the velocity at the end of the start rest and at the start of the
+        # end rest join the end velocity (the rest slopes show the tilts the plate attitude
+        # would give), when every dataset has both rests and no explicit weights are given.
+        self.rest_cuts: list[tuple[int, int]] | None = None
+        self.vo_note = ""
+        if options.velocity_only:
+            cuts = [_rest_cuts(ds) for ds in campaign.datasets]
+            if self.W is None and all(c is not None for c in cuts):
+                self.rest_cuts = cuts  # type: ignore[assignment]
+                self.prepared_cuts = [
+                    tuple(prepare(_head(ds, n), campaign.site) for n in c)
+                    for ds, c in zip(campaign.datasets, cuts, strict=True)]
+            else:
+                self.vo_note = ("velocity only: end velocities only (explicit weights, or a "
+                                "dataset without start and end rests)")
+        self.mode = "full" if not options.velocity_only else (
+            "rests" if self.rest_cuts is not None else "end")
+        self.k = {"full": 6, "end": 3, "rests": 9}[self.mode]
         self.R: dict[int, np.ndarray] = {}  # whiteners, fixed after the first pass
         # Nuisance parameters: [roll, pitch, yaw] survey offsets of plates with a sigma.
         names = [p.name for p in {p.name: p for p in self.plate_objs}.values()
@@ -163,6 +227,9 @@ class _Problem:
         E = np.empty((m, 6))
         J = np.empty((m, 6, 30)) if jacobian else None
         P = np.empty((m, 6, 3)) if jacobian else None
+        Y = np.empty((m, self.k))
+        JY = np.empty((m, self.k, 30)) if jacobian else None
+        PY = np.empty((m, self.k, 3)) if jacobian else None
         for j, d in enumerate(active):
             ds, prep, C_plate = c.datasets[d], self.prepared[d], self.plates[d]
             nav = navigate(ds, cal, C_plate, c.site, prepared=prep)
@@ -172,19 +239,53 @@ class _Problem:
                 lin = linearize(prep, cal, nav, self.noise, covariance=d not in self.R)
                 J[j] = lin.jacobian
                 P[j] = lin.plate
+            if self.mode != "rests":
+                Y[j] = E[j, self.sel]
+                if jacobian:
+                    JY[j], PY[j] = J[j][self.sel], P[j][self.sel]
+                    if d not in self.R:
+                        # Weights from the noise covariance along the initial trajectories;
+                        # the trajectory barely changes with the calibration: kept fixed.
+                        Wd = None if self.W is None else self.W[d][self.sel, self.sel]
+                        self.R[d] = _whitener(lin.covariance[self.sel, self.sel], Wd, ds.name)
+            else:
+                for q, (n_rows, prep_q) in enumerate(zip(self.rest_cuts[d],
+                                                         self.prepared_cuts[d], strict=True)):
+                    head = _head(ds, n_rows)
+                    nav_q = navigate(head, cal, C_plate, c.site, prepared=prep_q)
+                    Y[j, 3 * q:3 * q + 3] = nav_q.v_end
+                    if jacobian:
+                        lq = linearize(prep_q, cal, nav_q, None)
+                        JY[j, 3 * q:3 * q + 3] = lq.jacobian[3:]
+                        PY[j, 3 * q:3 * q + 3] = lq.plate[3:]
+                Y[j, 6:] = nav.v_end
+                if jacobian:
+                    JY[j, 6:], PY[j, 6:] = J[j][3:], P[j][3:]
                 if d not in self.R:
-                    # Weights from the noise covariance along the initial trajectories; the
-                    # trajectory barely changes with the calibration, so they are kept fixed.
-                    Wd = None if self.W is None else self.W[d][self.sel, self.sel]
-                    self.R[d] = _whitener(lin.covariance[self.sel, self.sel], Wd, ds.name)
+                    cov = _rest_covariance(self.rest_times(d), self.noise, c.site.gravity)
+                    self.R[d] = _whitener(cov, None, ds.name)
             if progress is not None:
                 progress(p0 + (p1 - p0) * (j + 1) / m, f"{label}: dataset {j + 1}/{m}")
-        return _Lin(E, J, P)
+        return _Lin(E, J, P, Y, JY, PY)
+
+    def rest_times(self, d: int) -> list[float]:
+        """Times of the measured velocities of dataset d (rests mode), s."""
+        ds = self.campaign.datasets[d]
+        return [_head(ds, n).duration for n in self.rest_cuts[d]] + [ds.duration]
+
+    def gravity_rows(self, d: int) -> np.ndarray:
+        """Sensitivity of the measurements of dataset d to a gravity error dg (per m/s^2):
+        the down velocity grows by -dg t."""
+        if self.mode == "rests":
+            return np.concatenate([[0.0, 0.0, -t] for t in self.rest_times(d)])
+        e = np.zeros(6)
+        e[5] = -self.prepared[d].duration
+        return e[self.sel]
 
     def nuisance_design(self, active: Sequence[int], P: np.ndarray) -> np.ndarray:
-        """(m, 6, q): minus the end-error sensitivity to the plate survey offsets (roll,
+        """(m, k, q): minus the measurement sensitivity to the plate survey offsets (roll,
         pitch, yaw): the modelled residual is E - P T nu, nu the pose's true offset."""
-        D = np.zeros((len(active), 6, self.q))
+        D = np.zeros((len(active), P.shape[1], self.q))
         for j, d in enumerate(active):
             name = self.plate_objs[d].name
             if name in self.nu_col:
@@ -192,17 +293,16 @@ class _Problem:
                 D[j, :, c0:c0 + 3] = -P[j] @ self.nu_T[name]
         return D
 
-    def stack(self, active: Sequence[int], E: np.ndarray, J: np.ndarray, D: np.ndarray,
+    def stack(self, active: Sequence[int], Y: np.ndarray, JY: np.ndarray, D: np.ndarray,
               nu: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Whitened (b, A, N); the plate offsets enter linearly (tens of arcsec at most), with
         their prior rows nu / sigma at the end."""
-        s = self.sel
         Rs = [self.R[d] for d in active]
-        Ec = E + np.einsum("mij,j->mi", D, nu) if self.q else E
-        b = np.concatenate([R @ e[s] for R, e in zip(Rs, Ec, strict=True)] + [nu / self.nu_sigma])
-        A = np.vstack([R @ x[s] for R, x in zip(Rs, J, strict=True)]
+        Yc = Y + np.einsum("mij,j->mi", D, nu) if self.q else Y
+        b = np.concatenate([R @ e for R, e in zip(Rs, Yc, strict=True)] + [nu / self.nu_sigma])
+        A = np.vstack([R @ x for R, x in zip(Rs, JY, strict=True)]
                       + [np.zeros((self.q, N_PARAMS))])
-        N = np.vstack([R @ x[s] for R, x in zip(Rs, D, strict=True)]
+        N = np.vstack([R @ x for R, x in zip(Rs, D, strict=True)]
                       + [np.diag(1.0 / self.nu_sigma) if self.q else np.zeros((0, 0))])
         return b, A, N.reshape(b.size, self.q)
 
@@ -245,7 +345,7 @@ def _iterate(prob: _Problem, active: list[int], cal: Calibration, nu: np.ndarray
     history = [cal.vector.copy()]
     relinearize, converged = True, False
     lin: _Lin | None = None
-    D = np.zeros((len(active), 6, prob.q))
+    D = D6 = np.zeros((len(active), 6, prob.q))
     basis = determined = obs = None
     E_first = None
     it = 0
@@ -254,12 +354,13 @@ def _iterate(prob: _Problem, active: list[int], cal: Calibration, nu: np.ndarray
                             p0 + it * span, f"iteration {it}")
         if lin is None or new.J is not None:
             lin = new
-            D = prob.nuisance_design(active, new.P)
+            D = prob.nuisance_design(active, new.PY)
+            D6 = prob.nuisance_design(active, new.P)
         else:
-            lin = _Lin(new.E, lin.J, lin.P)
+            lin = _Lin(new.E, lin.J, lin.P, new.Y, lin.JY, lin.PY)
         if E_first is None:
             E_first = new.E
-        b, A, N = prob.stack(active, lin.E, lin.J, D, nu)
+        b, A, N = prob.stack(active, lin.Y, lin.JY, D, nu)
         if basis is None:
             # The determined subspace of the first linearization; the other directions stay
             # at the initial calibration for the whole solve (and are reported).
@@ -278,15 +379,31 @@ def _iterate(prob: _Problem, active: list[int], cal: Calibration, nu: np.ndarray
             converged = True
             break
     if converged:
-        E_after = lin.E + lin.J @ step + (np.einsum("mij,j->mi", D, nu) if prob.q else 0.0)
+        E_after = lin.E + lin.J @ step + (np.einsum("mij,j->mi", D6, nu) if prob.q else 0.0)
         b_after = b + A @ step + N @ nu_step
     else:
-        E_after = prob.evaluate(cal, active, False, progress, p1 - span, p1, "final residuals").E
-        b_after = prob.stack(active, E_after, lin.J, D, nu)[0]
-        if prob.q:
-            E_after = E_after + np.einsum("mij,j->mi", D, nu)
+        fin = prob.evaluate(cal, active, False, progress, p1 - span, p1, "final residuals")
+        b_after = prob.stack(active, fin.Y, lin.JY, D, nu)[0]
+        E_after = fin.E + (np.einsum("mij,j->mi", D6, nu) if prob.q else 0.0)
     return _Fit(active, cal, nu, st, b_after, A, N, basis, determined, obs, E_first, E_after,
-                history, it, converged, lin.P)
+                history, it, converged, lin.PY)
+
+
+def _head(ds: Dataset, n_rows: int) -> Dataset:
+    """The first ``n_rows`` samples of a dataset (the same timing rules)."""
+    return Dataset(ds.name, ds.plate, ds.kind, ds.rate_hz, ds.gyro[:n_rows], ds.accel[:n_rows])
+
+
+def _rest_cuts(ds: Dataset) -> tuple[int, int] | None:
+    """Rows ending at the end of the start rest and at the start of the end rest."""
+    wins = rest_windows(ds)
+    if len(wins) != 2:
+        return None
+    n_s = wins[0].stop if ds.kind == "increment" else wins[0].stop
+    n_r = wins[1].start + (0 if ds.kind == "increment" else 1)
+    if n_s < 8 or n_r - n_s < 8:
+        return None
+    return n_s, n_r
 
 
 def _residuals(names: Sequence[str], E: np.ndarray) -> tuple[Residual, ...]:
@@ -297,7 +414,7 @@ def _tests(prob: _Problem, fit: _Fit) -> list[BlockTest]:
     k = prob.k
     rows = [fit.step.hat_block(slice(j * k, (j + 1) * k)) for j in range(len(fit.active))]
     return block_tests(fit.b_after, rows, [prob.R[d] for d in fit.active], fit.active,
-                       0 if prob.k == 3 else 3)
+                       3 if prob.mode == "full" else 0)
 
 
 def _outlier(prob: _Problem, t: BlockTest, excluded: bool, velocity_only: bool) -> Outlier:
@@ -325,7 +442,7 @@ def _plate_tests(prob: _Problem, fit: _Fit, options: SolveOptions) -> list[str]:
         T = prob.campaign.plates[name].euler_to_rotvec()
         for j, d in enumerate(fit.active):
             if prob.plate_objs[d].name == name:
-                Np[j * prob.k:(j + 1) * prob.k] = -prob.R[d] @ (fit.P[j] @ T)[prob.sel]
+                Np[j * prob.k:(j + 1) * prob.k] = -prob.R[d] @ (fit.P[j] @ T)
         Nq = Np - Qb @ (Qb.T @ Np)
         U, s, Vt = np.linalg.svd(Nq, full_matrices=False)
         keep = s > 1e-9 * max(float(s[0]), 1e-300)
@@ -350,11 +467,7 @@ def _gravity_covariance(prob: _Problem, fit: _Fit, sigma_g: float) -> np.ndarray
     (to first order) in every dataset."""
     if sigma_g <= 0.0:
         return np.zeros((N_PARAMS, N_PARAMS))
-    de = []
-    for d in fit.active:
-        e = np.zeros(6)
-        e[5] = -prob.prepared[d].duration
-        de.append(prob.R[d] @ e[prob.sel])
+    de = [prob.R[d] @ prob.gravity_rows(d) for d in fit.active]
     dvec = np.concatenate(de + [np.zeros(prob.q)])
     dx = linear_solution_map(fit.A, fit.N, fit.basis, HUMAN_UNIT, dvec)
     return sigma_g**2 * np.outer(dx, dx)
@@ -441,6 +554,8 @@ def _assemble(campaign: Campaign, options: SolveOptions, prob: _Problem, fit: _F
         message = f"not converged after {iterations} {unit}(s)"
     if obs.rank < N_PARAMS:
         message += f"; {N_PARAMS - obs.rank} direction(s) unobservable and constrained"
+    if prob.vo_note:
+        message += f"; {prob.vo_note}"
     plates = plate_estimates(campaign, prob.nu_plates, fit.nu, fit.step.nuisance_covariance)
     i_scale = [PARAM_NAMES.index(f"accel.scale.{a}") for a in "xyz"]
     g_ppm = float(np.sqrt(np.max(np.diag(cov_g)[i_scale]))) / 1e-6 if sigma_g > 0 else 0.0
@@ -509,8 +624,8 @@ def linearized(campaign: Campaign, options: SolveOptions | None = None) -> Linea
     prob = _Problem(campaign, options, used)
     active = list(range(len(campaign.datasets)))
     lin = prob.evaluate(campaign.initial_calibration, active, True, None, 0, 0, "")
-    D = prob.nuisance_design(active, lin.P)
-    _, A, N = prob.stack(active, lin.E, lin.J, D, np.zeros(prob.q))
+    D = prob.nuisance_design(active, lin.PY)
+    _, A, N = prob.stack(active, lin.Y, lin.JY, D, np.zeros(prob.q))
     basis = determined_basis(reduce(A, N).A * HUMAN_UNIT, options.rcond,
                              options.undetermined_factor)[0]
     return LinearProblem(A, N, basis, tuple(prob.R[d] for d in active), prob.k)

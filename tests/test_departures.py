@@ -124,6 +124,38 @@ def test_few_datasets_leave_parameters_not_determined_never_tiny_sigma():
     _never_confidently_wrong(r, sc)
 
 
+def test_velocity_only_through_the_rests_is_within_3x_of_the_full_solve():
+    """The paper's fallback for an imprecise table: end velocity plus the velocity at the end
+    of the start rest and at the start of the end rest (their slopes show the tilts)."""
+    sc = simulate_campaign(seed=3, rate_hz=RATE)
+    full = solve(sc.campaign)
+    vo = solve(sc.campaign, SolveOptions(velocity_only=True))
+    ratio = vo.sigma / full.sigma
+    print("sigma ratio velocity-only / full:", {PARAM_NAMES[i]: round(float(ratio[i]), 2)
+                                                for i in np.argsort(-ratio)[:6]})
+    assert np.all(ratio <= 3.0), PARAM_NAMES[int(np.argmax(ratio))]
+    assert vo.verdict == "ok" and vo.unobservable == ()
+    assert np.max(np.abs(_z(vo, sc))) < 4.0 and 0.7 < vo.chi2_dof < 1.3
+
+
+def test_rest_velocity_covariance_matches_the_propagated_one():
+    """The velocity-only weights (closed form over the rests) against the end-velocity block
+    of the covariance propagated along the trajectory (solver.sensitivity)."""
+    from solver.estimator import _rest_covariance
+    from solver.sensitivity import linearize
+    from solver.strapdown import navigate, prepare
+
+    sc = simulate_campaign(seed=3, rate_hz=RATE, max_datasets=8)
+    ds = sc.campaign.datasets[7]  # the sea motion
+    C = sc.campaign.plate_of(ds).C_nb
+    prep = prepare(ds, sc.campaign.site)
+    nav = navigate(ds, sc.truth, C, sc.campaign.site, prepared=prep)
+    cov = linearize(prep, sc.truth, nav, TABLE1_NOISE).covariance[3:, 3:]
+    rc = _rest_covariance([10.0, 40.0, ds.duration], TABLE1_NOISE, sc.campaign.site.gravity)
+    # Earth rate and Coriolis, left out of the closed form, couple the axes by ~1.5e-3.
+    np.testing.assert_allclose(rc[6:, 6:], cov, rtol=1e-3, atol=3e-3 * cov.max())
+
+
 @pytest.mark.slow
 def test_outlier_test_false_alarms_at_most_1_in_100_clean_campaigns():
     """800 clean campaigns on the linear model of a real 28-dataset campaign: end errors

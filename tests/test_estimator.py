@@ -49,9 +49,10 @@ def test_velocity_only_mode_recovers_noise_free_truth():
     assert r.velocity_only and r.converged
     err = (r.calibration.vector - sc.truth.vector) / HUMAN_UNIT
     assert np.max(np.abs(err)) < 1e-2
-    # Without the attitude rows the estimate is less precise, never more.
+    # The velocity through the rests stands in for the end attitude: every parameter within
+    # 3x the full solve's sigma (the gyro bias, ~2.7x, is the worst).
     full = solve(sc.campaign)
-    assert np.all(r.sigma >= full.sigma * 0.999)
+    assert np.all(r.sigma <= 3.0 * full.sigma), np.max(r.sigma / full.sigma)
 
 
 def test_paper_schedule_reproduces_its_slow_convergence():

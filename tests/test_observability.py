@@ -56,5 +56,12 @@ def test_velocity_only_names_the_accelerometer_triad_rotation():
     sc = simulate_campaign(plan="standard", seed=3, rate_hz=50.0, kind="rate")
     from solver.estimator import SolveOptions
 
-    r = solve(sc.campaign, SolveOptions(velocity_only=True))
+    # End velocities only (the fallback when explicit weights are given): nothing ties the
+    # accelerometer triad's orientation to the plate, and the report says so in words.
+    W = np.diag([1.0] * 3 + [1.0 / (0.006) ** 2] * 3)
+    r = solve(sc.campaign, SolveOptions(velocity_only=True, weights=W))
     assert any("rotation of the accelerometer triad alone" in m for m in r.unobservable)
+    assert "end velocities only" in r.message
+    # The velocity through the rest windows (default) shows the tilts: no weak direction.
+    rr = solve(sc.campaign, SolveOptions(velocity_only=True))
+    assert rr.unobservable == () and rr.verdict == "ok"

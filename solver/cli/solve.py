@@ -28,7 +28,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--mode", choices=("gauss-newton", "paper"), default="gauss-newton",
                    help="Gauss-Newton relinearization (default) or the paper's 1%% x 600 runs")
     p.add_argument("--velocity-only", action="store_true",
-                   help="use end velocities only (DCM weight 0: plate attitude not trusted)")
+                   help="velocities only (DCM weight 0: plate attitude not trusted): the end "
+                        "velocity and the velocity at both rests")
     p.add_argument("--noise", choices=("measured", "declared"), default="measured",
                    help="weights from the noise measured in the rest windows (default) or "
                         "from campaign.json's declared noise model")

@@ -238,7 +238,8 @@ def _table(headers: Sequence[str], rows: Sequence[Sequence[Any]], cls: str = "")
     head = "".join(f"<th>{_e(h)}</th>" for h in headers)
     body = "".join("<tr>" + "".join(f"<td>{_e(c)}</td>" for c in r) + "</tr>" for r in rows)
     c = f" class='{cls}'" if cls else ""
-    return f"<table{c}><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+    thead = f"<thead><tr>{head}</tr></thead>" if any(headers) else ""
+    return f"<table{c}>{thead}<tbody>{body}</tbody></table>"
 
 
 _CSS = """

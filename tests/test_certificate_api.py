@@ -191,3 +191,12 @@ def test_database_of_the_previous_schema_opens(tmp_path) -> None:
 
     assert CertificateStore(st).list() == []
     st.close()
+
+
+def test_lab_section_from_toml_wins_over_the_flat_keys(tmp_path) -> None:
+    cfg = tmp_path / "benchd.toml"
+    cfg.write_text('lab_name = "old"\nlab_address = "Old Road"\n[lab]\nname = "Nav Lab"\n'
+                   'accreditation = "ACCR 1234"\nplate_certificates = { level = "PLT-1" }\n')
+    lab = load_settings(cfg).lab_identity()
+    assert lab["name"] == "Nav Lab" and lab["address"] == "Old Road"
+    assert lab["accreditation"] == "ACCR 1234" and lab["plate_certificates"] == {"level": "PLT-1"}

@@ -393,6 +393,9 @@ def test_lost_device_shows_its_banner(browser: object, tmp_path: Path) -> None:
             pg.page.wait_for_selector("#banner-device", state="visible", timeout=15000)
             assert pg.page.get_attribute("#pill-device", "data-ok") == "false"
             assert pg.page.is_disabled("#arm-btn")  # nothing to record from
+            # The live numbers and traces are greyed: they are no longer current.
+            assert pg.page.evaluate(
+                "parseFloat(getComputedStyle(document.querySelector('.still')).opacity)") < 0.6
             pg.shot("device-lost")
             # The browser logs nothing for a lost device: the daemon still answers.
             assert pg.errors == []

@@ -312,7 +312,9 @@ def test_3_4_results_and_certificate_survive_a_reload(
                                        "els => els.map(e => e.textContent)")
         _, cert, _ = api.raw(f"/api/solves/{sid}/certificate.html")
         assert sorted(set(re.findall(r"ds\d{4}", cert.decode()))) == sorted(names)
-        page_shot(pg, "results")
+        p.locator("#solve").scroll_into_view_if_needed()
+        p.evaluate("document.getElementById('solve').scrollIntoView()")
+        page_shot(pg, "doc-results", full_page=False)  # docs/img/results.png
         assert pg.errors == []
     finally:
         pg.close()
@@ -372,6 +374,7 @@ def test_5_6_plots_and_readability(browser: object, daemon: Daemon, solved: dict
             "getComputedStyle(document.querySelector('#params-table thead th')).position"
         ) == "sticky"
         # 6: readable from 2 m: a big countdown, no device URL in the stillness card.
+        p.evaluate("document.querySelector('.countdown').dataset.resting = 'true'")
         assert p.evaluate(
             "parseFloat(getComputedStyle(document.querySelector('.countdown')).fontSize)") >= 32
         assert "://" not in p.inner_text(".still")
@@ -439,7 +442,7 @@ def test_8_printed_certificate_has_its_id_and_page_n_of_N_on_every_page(
     try:
         p = pg.page
         p.goto(daemon.base + f"/api/certificates/{cert['id']}/certificate.html")
-        page_shot(pg, "certificate")
+        page_shot(pg, "doc-certificate", full_page=False)  # docs/img/certificate.png
         html = p.content()
         # Imported datasets carry no measurement date: said so, not the import instant.
         assert "imported from a campaign file without measurement dates" in html

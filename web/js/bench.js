@@ -304,6 +304,7 @@ export class Bench {
       : resting && left != null
         ? `${Math.ceil(left)} s left`
         : `still for ${humanDuration(sf)}`;
+    $("still-count").parentElement.dataset.resting = String(Boolean(resting && left != null));
     $("still-need").textContent = resting && left != null
       ? `${sf.toFixed(0)} s of ${min} s rest`
       : `a rest needs ${min} s`;

@@ -158,7 +158,8 @@ export class Solves {
     const s = this.solve;
     const p = Number(s.progress?.fraction ?? s.progress ?? 0);
     $("solve-progress").value = s.status === "done" ? 1 : Number.isFinite(p) ? p : 0;
-    const msg = s.progress?.message ?? s.message ?? "";
+    const raw = s.progress?.message ?? s.message ?? "";
+    const msg = raw === s.status ? "" : raw;
     const pct = Number.isFinite(p) && !DONE.has(s.status) ? ` ${Math.round(100 * p)} %` : "";
     const left = DONE.has(s.status) ? "" : this.remaining(p);
     $("solve-status").textContent = `solve ${s.id}: ${s.status}${pct}${left}${msg ? ` — ${msg}` : ""}${s.error ? ` — ${s.error}` : ""}`;

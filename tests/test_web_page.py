@@ -135,6 +135,13 @@ def invalid(api: Api, daemon: Daemon, solved: dict) -> dict:
     sig[PARAM_NAMES.index("gyro.quadratic.x")] = 0.0
     r["sigma"] = vector_to_cal_dict(sig)
     r["sigma"]["gyro"]["quadratic"][0] = None
+    r["outliers"] = [{"file": "ds0003.csv", "plate": "level", "statistic": 4.2, "p_value": 1e-4,
+                      "excluded": True, "cause": "end attitude 40 arcsec off"}]
+    r["noise"] = {"declared": {}, "measured": {"arw_deg_per_sqrt_h": [0.011, 0.012, 0.010],
+                                              "vrw_m_per_s_per_sqrt_h": [0.05, 0.05, 0.06]},
+                  "used": "measured", "warnings": []}
+    r["gravity"] = {"value_m_s2": 9.79612, "source": "normal", "formula": "WGS-84",
+                    "sigma_mgal": 5.0, "deflection_arcsec": None}
     r["parameters"] = [{**p, "determined": p["name"] != "gyro.quadratic.x",
                         "sigma": None if p["name"] == "gyro.quadratic.x" else p["sigma"]}
                        for p in r["parameters"]]
@@ -288,10 +295,17 @@ def test_2_4_7_campaign_from_the_form_records_without_edits(page: Page, api: Api
 def test_3_4_results_and_certificate_survive_a_reload(
         browser: object, daemon: Daemon, api: Api, solved: dict) -> None:
     cid, sid = solved["cid"], solved["sid"]
+    _template_campaign(api)  # a newer campaign: the link must win over the default choice
     pg = _open(browser, daemon, f"#/solve/{sid}")
     try:
         p = pg.page
         p.wait_for_selector(f"#results[data-solve-id='{sid}']:not([hidden])", timeout=15000)
+        p.wait_for_function(
+            "id => document.getElementById('campaign-summary').dataset.campaignId === id",
+            arg=str(cid), timeout=10000)
+        p.wait_for_timeout(1000)  # a late default choice would replace it now
+        assert p.get_attribute("#results", "data-solve-id") == str(sid)
+        assert p.input_value("#campaign-select") == str(cid)
         p.click("#cert-draft")
         p.wait_for_selector("#cert-list tr[data-status='draft']", timeout=10000)
         number = p.inner_text("#cert-list tr td:first-child")
@@ -400,6 +414,10 @@ def test_5_6_plots_and_readability(browser: object, daemon: Daemon, solved: dict
         assert sentence.startswith("16 combination(s)") and sentence.count(".") <= 3
         assert p.evaluate("document.querySelector('#res-obs details').open") is False
         assert p.locator("#res-obs-list li").count() == 16
+        quality = p.inner_text("#res-quality")
+        for needle in ("Outlier ds0003", "excluded from the fit", "the fit used the measured",
+                       "normal gravity, not surveyed"):
+            assert needle in quality, needle
         assert pg.errors == []
     finally:
         pg.close()
@@ -463,6 +481,10 @@ def test_8_printed_certificate_has_its_id_and_page_n_of_N_on_every_page(
         bad = api.post(f"/api/solves/{invalid['sid']}/certificates")
         assert bad["valid"] is False
         p.goto(daemon.base + f"/api/certificates/{bad['id']}/certificate.html")
+        html = p.content()
+        for needle in ("Outlying datasets", "measured from the rests", "not determined",
+                       "9.796120 m/s²"):
+            assert needle in html, needle
         bad_pages = _pdf_pages(p.pdf(format="A4"))
         for i, text in enumerate(bad_pages, 1):
             flat = " ".join(text.split())

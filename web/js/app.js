@@ -73,16 +73,18 @@ connectEvents(
 bench.start();
 
 // Routes: the campaign (and solve) named in the address bar win over the default choice.
-function applyRoute() {
+// Returns a promise that settles once the route's campaign is known.
+async function applyRoute() {
   const m = window.location.hash.match(/^#\/(campaign|solve|certificate)\/(\d+)/);
-  if (!m) return false;
+  if (!m) return;
   const id = Number(m[2]);
-  if (m[1] === "campaign") campaigns.want(id, "route");
-  else if (m[1] === "solve") solves.open(id).then((s) => s && campaigns.want(s.campaign_id, "route"));
-  else history.openCertificate(id);
-  return true;
+  if (m[1] === "campaign") await campaigns.want(id, "route");
+  else if (m[1] === "solve") {
+    const s = await solves.open(id, false);
+    if (s) await campaigns.want(s.campaign_id, "route");
+  } else await history.openCertificate(id);
 }
-window.addEventListener("hashchange", applyRoute);
+window.addEventListener("hashchange", () => applyRoute());
 
 // The device opens a moment after the daemon starts: ask again until it reports its rate.
 async function loadConfig(tries = 30) {
@@ -97,5 +99,7 @@ async function loadConfig(tries = 30) {
   }
 }
 loadConfig();
-applyRoute();
-campaigns.sync().catch((err) => ui.error(`campaigns: ${err.message}`));
+// The route first, so the list's default choice never overrides the linked campaign.
+applyRoute()
+  .catch(() => {})
+  .finally(() => campaigns.sync().catch((err) => ui.error(`campaigns: ${err.message}`)));

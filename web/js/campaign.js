@@ -115,7 +115,7 @@ export class Campaigns {
     const rank = { user: 3, route: 2, active: 1 };
     if (why === "active" && this.wanted && rank[this.wanted.why] > 1) return Promise.resolve();
     this.wanted = { id: String(id), why };
-    return this.select(id);
+    return this.select(id, false, why);
   }
 
   async sync() {
@@ -135,7 +135,7 @@ export class Campaigns {
     if (this.store.campaign) await this.select(this.store.campaign.id, true);
   }
 
-  async select(id, quiet = false) {
+  async select(id, quiet = false, why = "") {
     const seq = ++this.seq;
     if (!id) {
       this.store.campaign = null;
@@ -157,7 +157,9 @@ export class Campaigns {
       this.renderOptions();
     }
     localStorage.setItem(LAST_KEY, String(c.id));
-    if (changed && !quiet && !/^#\/(solve|certificate)\//.test(window.location.hash)) this.ui.route(`#/campaign/${c.id}`);
+    // The address names the campaign, unless it names one of its solves or certificates.
+    const deeper = /^#\/(solve|certificate)\//.test(window.location.hash);
+    if (changed && !quiet && (why === "user" || !deeper)) this.ui.route(`#/campaign/${c.id}`);
     this.render();
   }
 

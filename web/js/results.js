@@ -51,7 +51,6 @@ export class Solves {
     this.renderControls();
     if (!c) return;
     if (this.solve && String(this.solve.campaign_id) === String(c.id)) return;
-    if (/^#\/(solve|certificate)\//.test(window.location.hash) && this.solve) return;
     const done = (c.solves ?? []).filter((s) => s.status === "done");
     const last = done.at(-1);
     if (last) this.open(last.id, false);
@@ -188,6 +187,7 @@ export class Solves {
       `${r.converged ? "Converged" : "NOT converged"} in ${r.iterations} iteration(s) · χ²/dof ${chi}` +
       (r.mode ? ` · ${r.mode}` : "") + (r.velocity_only ? " · velocity only" : "") +
       (r.noise?.used ? ` · noise model: ${r.noise.used}` : "");
+    this.renderQuality(r);
     $("result-link").href = `/api/solves/${s.id}/result.json`;
     $("result-link").setAttribute("download", `solve-${s.id}-result.json`);
     this.certs.show(s);
@@ -229,6 +229,37 @@ export class Solves {
       body.append(tr);
     }
     this.renderPlots(r, s);
+  }
+
+  // Outliers, measured noise, estimated plates, gravity and uncertainty notes, when the result
+  // carries them (benchd-result/1 trust fields; older results lack them).
+  renderQuality(r) {
+    const out = [];
+    for (const o of r.outliers ?? []) {
+      out.push(`Outlier ${stripCsv(o.file)} (plate ${o.plate}): statistic ${fmt(o.statistic, 3)}, p = ${fmt(o.p_value, 2)}, ${o.excluded ? "excluded from the fit" : "kept"}${o.cause ? ` — ${o.cause}` : ""}`);
+    }
+    const n = r.noise;
+    if (n?.measured) {
+      const v = (a) => (a ?? []).map((x) => fmt(x, 3)).join(", ");
+      out.push(`Noise measured on the rests: angle random walk ${v(n.measured.arw_deg_per_sqrt_h)} °/√h, velocity random walk ${v(n.measured.vrw_m_per_s_per_sqrt_h)} m/s/√h; the fit used the ${n.used} model`);
+    }
+    for (const w of n?.warnings ?? []) out.push(`Noise: ${w}`);
+    for (const [plate, pe] of Object.entries(r.plates_estimated ?? {})) {
+      const off = (pe.offset_arcsec ?? []).map((x) => fmt(x, 3)).join(", ");
+      out.push(`Plate ${plate}: estimated offset roll, pitch, yaw ${off}″${pe.warning ? ` — ${pe.warning}` : ""}`);
+    }
+    const g = r.gravity;
+    if (g && Number.isFinite(g.value_m_s2)) {
+      out.push(`Gravity ${g.value_m_s2.toFixed(5)} m/s² (${g.source === "surveyed" ? "surveyed" : "normal gravity, not surveyed"}, σ ${g.sigma_mgal} mGal)`);
+    }
+    for (const t of r.uncertainty_notes ?? []) out.push(t);
+    const ul = $("res-quality");
+    ul.replaceChildren();
+    for (const text of out) {
+      const li = document.createElement("li");
+      li.textContent = text;
+      ul.append(li);
+    }
   }
 
   renderPlots(r, s) {

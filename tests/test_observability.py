@@ -36,7 +36,14 @@ def test_rank_deficient_problem_is_constrained_and_reported():
     assert r.observability.rank < 30
     assert any("constrained" in m for m in r.unobservable)
     assert "unobservable and constrained" in r.message
-    assert np.all(np.isfinite(r.calibration.vector)) and np.all(np.isfinite(r.sigma))
+    assert np.all(np.isfinite(r.calibration.vector))
+    # A parameter on a null direction is not determined: no sigma, kept at the initial value
+    # (a number there would claim a precision the data do not have); the others keep theirs.
+    det = r.determined
+    assert 0 < det.sum() < 30 and r.quality.verdict == "not determined"
+    assert np.all(np.isnan(r.sigma[~det])) and np.all(np.isfinite(r.sigma[det]))
+    assert np.array_equal(r.calibration.vector[~det], r.initial.vector[~det])
+    assert "not determined" in r.quality.reasons[0]
     # Along the null directions the estimate did not move from the initial calibration.
     null = [d.vector for d in r.observability.directions if d.constrained]
     dk = (r.calibration.vector - r.initial.vector) / HUMAN_UNIT
@@ -49,5 +56,12 @@ def test_velocity_only_names_the_accelerometer_triad_rotation():
     sc = simulate_campaign(plan="standard", seed=3, rate_hz=50.0, kind="rate")
     from solver.estimator import SolveOptions
 
-    r = solve(sc.campaign, SolveOptions(velocity_only=True))
+    # End velocities only (the fallback when explicit weights are given): nothing ties the
+    # accelerometer triad's orientation to the plate, and the report says so in words.
+    W = np.diag([1.0] * 3 + [1.0 / (0.006) ** 2] * 3)
+    r = solve(sc.campaign, SolveOptions(velocity_only=True, weights=W))
     assert any("rotation of the accelerometer triad alone" in m for m in r.unobservable)
+    assert "end velocities only" in r.message
+    # The velocity through the rest windows (default) shows the tilts: no weak direction.
+    rr = solve(sc.campaign, SolveOptions(velocity_only=True))
+    assert rr.unobservable == () and rr.verdict == "ok"

@@ -372,7 +372,7 @@ class Bench:
                     self._sim.sit(a.plate)
                     a.t_min = self._sim.generated_until()
             if tr.to_state == "motion" and self._sim is not None:
-                self._sim.start_motion()
+                self._sim.start_motion(self._planned_motion(a))
             if tr.to_state in TERMINAL_STATES and a.writer is not None:
                 if defer_seal:
                     a.pending_seal = tr
@@ -384,6 +384,14 @@ class Bench:
             self.hub.publish("transition", {"dataset_id": a.id, **tr.to_dict()})
         if trs:
             self._publish_dataset(a)
+
+    def _planned_motion(self, a: _Active) -> Any:
+        """The campaign plan's motion for this dataset (simulated bench), else None."""
+        from benchd.plan_progress import campaign_plan, planned_motion
+
+        plan = campaign_plan(self.storage.get_campaign(a.campaign_id))
+        return None if plan is None else planned_motion(
+            plan, self.storage.list_datasets(a.campaign_id), a.id)
 
     def _open_writer(self, a: _Active) -> SampleWriter:
         try:

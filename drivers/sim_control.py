@@ -25,8 +25,9 @@ class SimControl(ABC):
         """Put the IMU on ``plate``, at rest, from the next sample it generates."""
 
     @abstractmethod
-    def start_motion(self) -> str:
-        """Start the next motion of its plan; returns the motion's name."""
+    def start_motion(self, motion: Any = None) -> str:
+        """Start ``motion`` (a :class:`solver.plans.DatasetPlan`: the campaign plan's step
+        being recorded), else the next motion of its own plan; returns the motion's name."""
 
     @abstractmethod
     def campaign_fields(self, rate_hz: float | None = None) -> dict[str, Any]:

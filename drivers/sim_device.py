@@ -251,9 +251,9 @@ class _PacedDevice:
         with self._lock:
             self.imu.sit(plate)
 
-    def start_motion(self) -> str:
+    def start_motion(self, motion: Any = None) -> str:
         with self._lock:
-            return self.imu.start_motion()
+            return self.imu.start_motion(motion)
 
     def move_now(self) -> str:
         with self._lock:

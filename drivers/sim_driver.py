@@ -38,8 +38,8 @@ class _SimDriverControl(SimControl):
     def sit(self, plate: str) -> None:
         self.device.sit(plate)
 
-    def start_motion(self) -> str:
-        return self.device.start_motion()
+    def start_motion(self, motion: Any = None) -> str:
+        return self.device.start_motion(motion)
 
     def campaign_fields(self, rate_hz: float | None = None) -> dict[str, Any]:
         return dict(self.device.imu.campaign_fields(rate_hz=rate_hz))

@@ -526,9 +526,13 @@ class SimulatedImu:
         self._C = exp_so3(self._eps) @ self.plates[plate].C_nb
         self._start(Trajectory(self._C, ()), None)
 
-    def start_motion(self) -> str:
-        """Run the plan's next motion for the current plate; returns its name."""
+    def start_motion(self, motion: DatasetPlan | None = None) -> str:
+        """Run ``motion`` (a campaign plan's step: what the technician was told to do), else
+        the own plan's next motion for the current plate; returns its name."""
         self._require_still("start a motion")
+        if motion is not None:
+            self._start(Trajectory(self._C, motion.motion), motion.name)
+            return motion.name
         if all(self._done):
             self._done = [False] * len(self.plan)
             self.round += 1

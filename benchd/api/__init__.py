@@ -9,6 +9,7 @@ from benchd.api import (
     health,
     history,
     metrics,
+    plans,
     solves,
 )
 
@@ -16,6 +17,7 @@ ROUTERS = (
     health.router,
     device.router,
     campaigns.router,
+    plans.router,
     datasets.router,
     history.router,  # before solves: /api/solves (list) next to /api/solves/{id}
     solves.router,

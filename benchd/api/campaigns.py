@@ -56,6 +56,9 @@ class CampaignIn(BaseModel):
     plates: dict[str, PlateIn] = Field(min_length=1)
     noise: NoiseIn
     initial_calibration: dict[str, Any]
+    plan: dict[str, Any] | str | None = Field(
+        None, description="the plan the campaign follows: a benchd-plan/1 document, or the "
+        "name of a built-in plan (stored as its document); its plates must be campaign plates")
 
 
 def reject_datasets(spec: dict[str, Any]) -> None:
@@ -67,6 +70,23 @@ def reject_datasets(spec: dict[str, Any]) -> None:
         )
 
 
+def _resolve_plan(spec: dict[str, Any]) -> None:
+    """No plan: no key (a campaign without a plan is stored as before); a built-in plan's
+    name: its document.  The document itself is checked with the campaign by the storage."""
+    plan = spec.get("plan")
+    if plan is None:
+        spec.pop("plan", None)
+    elif isinstance(plan, str):
+        from solver.io.plan import builtin_names, plan_to_dict, read_builtin
+
+        if plan not in builtin_names():
+            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
+                                detail=f"campaign.plan: unknown plan {plan!r}; built-in plans: "
+                                       f"{', '.join(builtin_names())} (or give a benchd-plan/1 "
+                                       "document)")
+        spec["plan"] = plan_to_dict(read_builtin(plan))
+
+
 def _campaign_or_404(storage: Any, campaign_id: int) -> dict[str, Any]:
     return storage.get_campaign(campaign_id)  # NotFound -> 404 (app exception handler)
 
@@ -75,6 +95,7 @@ def _campaign_or_404(storage: Any, campaign_id: int) -> dict[str, Any]:
 def create_campaign(body: CampaignIn, storage: StorageDep, actor: Actor) -> dict[str, Any]:
     spec = body.model_dump()
     reject_datasets(spec)
+    _resolve_plan(spec)
     # The storage validates the meaning with the solver's own parser (InvalidInput -> 422).
     return storage.create_campaign(spec, actor=actor)
 

@@ -6,6 +6,7 @@
 
 import { getJSON, initToken } from "./api.js";
 import { Bench } from "./bench.js";
+import { PlanGuide } from "./plan.js";
 import { Campaigns } from "./campaign.js";
 import { History } from "./history.js";
 import { connectEvents } from "./live.js";
@@ -63,6 +64,7 @@ const ui = {
 campaigns = new Campaigns(store, ui);
 solves = new Solves(store, ui, bus);
 bench = new Bench(store, ui, bus);
+bench.plan = new PlanGuide(store, bench); // the campaign's plan on the bench card
 history = new History(store, ui, solves);
 
 if (!initToken()) $("banner-token").hidden = false;

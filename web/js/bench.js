@@ -55,6 +55,7 @@ export class Bench {
 
   // A campaign switch (or import) leaves no finished dataset of another campaign on the card.
   onCampaign() {
+    this.plan?.refresh();
     const ds = this.store.dataset;
     const c = this.store.campaign;
     if (ds && TERMINAL.has(ds.state) && String(ds.campaign_id) !== String(c?.id)) this.setDataset(null);
@@ -163,6 +164,7 @@ export class Bench {
     const prev = this.store.dataset;
     this.store.dataset = ds;
     window.benchdLive.dataset = ds;
+    this.plan?.onDataset(ds);
     this.render();
     if (!prev || prev.id !== ds?.id || prev.state !== ds?.state) this.ui.onDatasetChange?.();
   }
@@ -259,7 +261,7 @@ export class Bench {
     const words = ds?.next_action && !(resting && liveLeft)
       ? ds.next_action
       : nextAction(ds, this.still, this.minRest);
-    $("next-action").textContent = words;
+    $("next-action").textContent = this.plan ? this.plan.guide(ds, words) : words;
     const reason = $("ds-reason");
     const showReason = ds && ds.reason && ["rejected", "interrupted", "aborted"].includes(state);
     reason.hidden = !showReason;

@@ -19,13 +19,23 @@ from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
 
 from benchd.api import ROUTERS
-from benchd.bench import Bench, BenchBusy, RecordingError
+from benchd.bench import Bench, BenchBusy, BenchLocked, RecordingError, StorageUnavailable
+from benchd.downloads import DownloadSlots
 from benchd.events import EventHub
+from benchd.guards import BodyLimit, SealCheck, trusted_hosts
 from benchd.jobs import JobManager, JobState
 from benchd.metrics import make_registry
 from benchd.protocol import NotAllowed
+from benchd.samplefile import SampleFileError
 from benchd.settings import Settings, load_settings
-from benchd.storage import InvalidInput, NotFound, StateConflict, Storage
+from benchd.storage import (
+    DatabaseGone,
+    InvalidInput,
+    NotFound,
+    StateConflict,
+    Storage,
+    db_error_kind,
+)
 
 WEB_DIR = Path(__file__).resolve().parent.parent / "web"
 
@@ -86,9 +96,38 @@ def _handlers(app: FastAPI) -> None:
 
     @app.exception_handler(OperationalError)
     async def db_down(request: Request, exc: OperationalError) -> JSONResponse:
-        # The database is locked by another process beyond the busy timeout, or gone.
+        # The database is full (507), or locked by another process beyond the busy
+        # timeout, or unreachable (503).
+        detail = str(exc.orig or exc)[:200]
+        if db_error_kind(exc) == "full":
+            return JSONResponse(status_code=507, content={
+                "detail": f"database full, nothing was changed: {detail}; free disk space"})
         return JSONResponse(status_code=503, headers={"Retry-After": "5"}, content={
-            "detail": f"database unavailable, nothing was changed: {str(exc.orig or exc)[:200]}"})
+            "detail": f"database unavailable, nothing was changed: {detail}"})
+
+    @app.exception_handler(StorageUnavailable)
+    async def store_failed(request: Request, exc: StorageUnavailable) -> JSONResponse:
+        code = 507 if exc.kind == "full" else 503
+        return JSONResponse(status_code=code, headers={"Retry-After": "5"},
+                            content={"detail": str(exc)})
+
+    @app.exception_handler(DatabaseGone)
+    async def db_gone(request: Request, exc: DatabaseGone) -> JSONResponse:
+        return JSONResponse(status_code=503, content={"detail": str(exc)})
+
+    @app.exception_handler(BenchLocked)
+    async def bench_locked(request: Request, exc: BenchLocked) -> JSONResponse:
+        return JSONResponse(status_code=503, headers={"Retry-After": "2"},
+                            content={"detail": str(exc)})
+
+    @app.exception_handler(SampleFileError)
+    async def sample_file(request: Request, exc: SampleFileError) -> JSONResponse:
+        return JSONResponse(status_code=409, content={"detail": f"sample file: {exc}"})
+
+    @app.exception_handler(RecursionError)
+    async def too_deep(request: Request, exc: RecursionError) -> JSONResponse:
+        return JSONResponse(status_code=422, content={
+            "detail": "request body: JSON nested too deeply"})
 
     @app.exception_handler(StateConflict)
     async def conflict(request: Request, exc: StateConflict) -> JSONResponse:
@@ -103,7 +142,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         storage = Storage(settings.resolved_database_url, data_dir=settings.data_dir,
                           busy_timeout_s=settings.db_busy_timeout_s)
+        app.state.paths_normalized = storage.normalize_sample_paths()
         app.state.recovered = storage.recover_after_crash()
+        from benchd.campaign_zip import clean_orphan_imports
+
+        app.state.orphans_removed = clean_orphan_imports(storage, settings.data_dir / "samples")
+        # Every sealed file against its sha256, in the background (health shows the result).
+        app.state.seals = SealCheck(storage)
+        app.state.seals.start()
+        app.state.downloads = DownloadSlots(settings.max_downloads)
         hub = EventHub(settings.sse_queue)
         jobs = JobManager(settings.solve_workers, on_update=_solve_listener(storage, hub))
         bench = Bench(settings, storage, hub)
@@ -127,6 +174,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
     )
     app.state.settings = settings
+    app.add_middleware(BodyLimit, default=settings.max_body_bytes,
+                       per_path={"/api/campaigns/import": settings.max_import_bytes})
+    trusted_hosts(app, settings.allowed_hosts)
     if settings.cors_origins:
         app.add_middleware(
             CORSMiddleware, allow_origins=settings.cors_origins,

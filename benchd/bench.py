@@ -23,6 +23,7 @@ and on a simulated bench tell the simulated IMU to sit on the plate at "locked" 
 
 from __future__ import annotations
 
+import shutil
 import threading
 import time
 import traceback
@@ -50,7 +51,7 @@ from benchd.protocol import (
 from benchd.samplefile import SampleFileError, SampleWriter, read_samples, to_csv_bytes
 from benchd.settings import Settings
 from benchd.stillness import StillnessDetector
-from benchd.storage import InvalidInput, Storage
+from benchd.storage import DatabaseGone, InvalidInput, Storage, db_error_kind
 from drivers.frames import SAMPLE_DTYPE
 from drivers.ringbuffer import RingBuffer
 from solver.earth import OMEGA_IE, STANDARD_G, Site
@@ -58,6 +59,20 @@ from solver.earth import OMEGA_IE, STANDARD_G, Site
 
 class RecordingError(Exception):
     """The sample file cannot be created or written (disk full); the API answers 507."""
+
+
+class StorageUnavailable(Exception):
+    """A storage write the protocol decided could not be made within its retry budget
+    (database full, locked too long, deleted); the API answers 507 (full) or 503."""
+
+    def __init__(self, message: str, kind: str) -> None:
+        super().__init__(message)
+        self.kind = kind
+
+
+class BenchLocked(Exception):
+    """The bench lock is held by a storage write that is being retried; an action waits
+    for it a few seconds at most, then gets 503 (nothing changed)."""
 
 
 class BenchBusy(Exception):
@@ -133,6 +148,11 @@ class Bench:
         self._sim: Any = None
         self._sim_t0: float | None = None
         self.sample_dir = settings.data_dir / "samples"
+        # Final states decided while the database could not be written: dataset id ->
+        # settle_dataset() arguments, stored as soon as the database accepts writes again.
+        self._unsynced: dict[int, dict[str, Any]] = {}
+        self.storage_failure = ""
+        self._next_sync = 0.0
 
     # --- lifecycle ------------------------------------------------------------------------
     def start(self) -> None:
@@ -251,6 +271,9 @@ class Bench:
             },
             "thread_errors": len(self.thread_errors),
             "storage_errors": self.storage_errors,
+            # Free space for samples and database: the page warns when ``low``; arming is
+            # refused (507) when a dataset would not fit.
+            "storage": self.storage_status(),
             # Message-level accounting of a CAN link (incomplete samples, error frames...).
             "can": (lambda c: c.as_dict() if c is not None else None)(
                 getattr(drv, "can_counters", None)),
@@ -273,39 +296,105 @@ class Bench:
         return snap
 
     def dataset_view(self, dataset_id: int) -> dict[str, Any]:
+        # No bench lock: a GET must answer even while the pipeline retries a storage write
+        # under it (the protocol snapshot is read as it is at this instant).
         d = self.storage.get_dataset(dataset_id)
-        with self._lock:
-            a = self._active
-            if a is not None and a.id == dataset_id:
-                d["live"] = self._proto_view(a)
-                d["n_samples"] = a.writer.n_samples if a.writer else d["n_samples"]
-                d["next_action"] = a.protocol.next_action()
-                d["allowed_actions"] = list(a.protocol.allowed_actions())
-            else:
-                d["next_action"] = ("Dataset complete" if d["state"] == "complete"
-                                    else f"Dataset {d['state']}: start a new dataset")
-                d["allowed_actions"] = []
+        a = self._active
+        if a is not None and a.id == dataset_id:
+            d["live"] = self._proto_view(a)
+            d["n_samples"] = a.writer.n_samples if a.writer else d["n_samples"]
+            d["next_action"] = a.protocol.next_action()
+            d["allowed_actions"] = list(a.protocol.allowed_actions())
+        else:
+            d["next_action"] = ("Dataset complete" if d["state"] == "complete"
+                                else f"Dataset {d['state']}: start a new dataset")
+            d["allowed_actions"] = []
+        pending = self._unsynced.get(dataset_id)
+        if pending is not None:  # decided, not yet in the database: say so, show the truth
+            d.update(state=pending["to_state"], reason=pending["reason"],
+                     n_samples=pending["n_samples"], checksum=pending["checksum"])
+            d["next_action"] = f"Dataset {pending['to_state']}: start a new dataset"
+            d["allowed_actions"] = []
+            d["stored"] = False
+            d["storage_error"] = pending["error"]
         return d
 
-    def dataset_csv(self, dataset_id: int) -> tuple[str, bytes | None]:
+    def sample_file(self, dataset_id: int) -> tuple[dict[str, Any], str | None]:
+        """The dataset row and its sample file path (None when no samples were recorded);
+        BenchBusy while it is still recording."""
         d = self.storage.get_dataset(dataset_id, with_transitions=False)
         path = d.get("sample_path")
         if not path or not Path(path).exists():
+            return d, None
+        a = self._active
+        if a is not None and a.id == dataset_id and not a.protocol.terminal:
+            raise BenchBusy(
+                f"dataset {dataset_id} is still recording ({a.protocol.state}); its "
+                "samples are available once it ends", state=a.protocol.state,
+                allowed_actions=list(a.protocol.allowed_actions()))
+        return d, path
+
+    def dataset_csv(self, dataset_id: int) -> tuple[str, bytes | None]:
+        d, path = self.sample_file(dataset_id)
+        if path is None:
             return "no samples were recorded", None
-        with self._lock:
-            a = self._active
-            if a is not None and a.id == dataset_id and not a.protocol.terminal:
-                raise BenchBusy(
-                    f"dataset {dataset_id} is still recording ({a.protocol.state}); its "
-                    "samples are available once it ends", state=a.protocol.state,
-                    allowed_actions=list(a.protocol.allowed_actions()))
         sf = read_samples(path)
         return f"ds{dataset_id:04d}.csv", to_csv_bytes(sf, f"ds{dataset_id:04d}", d["plate"])
+
+    # --- disk -----------------------------------------------------------------------------
+    def dataset_bytes(self, rate_hz: float) -> int:
+        """The most a dataset can take on disk: the longest the protocol lets it run
+        (rest, motion start, motion, rest) at ``rate_hz``, plus room for its rows."""
+        lim = self.limits
+        seconds = 2 * lim.rest_timeout_s + lim.motion_start_timeout_s + lim.max_motion_s
+        return int(seconds * rate_hz * SAMPLE_DTYPE.itemsize) + (256 << 10)
+
+    def storage_status(self) -> dict[str, Any]:
+        """Free space where the samples and the SQLite database go; ``low`` below the
+        configured threshold or when the next dataset would not fit."""
+        rate = float(getattr(self.driver, "rate_hz", 0.0) or self.settings.sim_rate_hz)
+        need = self.dataset_bytes(rate)
+        try:
+            du = shutil.disk_usage(self.settings.data_dir)
+        except OSError as err:
+            return {"free_bytes": None, "total_bytes": None, "dataset_bytes": need,
+                    "low": True, "message": f"cannot read free space: {err}"}
+        threshold = int(self.settings.min_free_mb * (1 << 20))
+        low = du.free < max(threshold, need)
+        msg = ""
+        if du.free < need:
+            msg = (f"only {du.free / 2**20:.1f} MiB free in {self.settings.data_dir}; a dataset "
+                   f"needs up to {need / 2**20:.1f} MiB: free disk space before arming")
+        elif low:
+            msg = (f"disk space low: {du.free / 2**20:.1f} MiB free in "
+                   f"{self.settings.data_dir} (warning below {threshold / 2**20:g} MiB)")
+        if self.storage_failure:
+            msg = (msg + "; " if msg else "") + self.storage_failure
+        return {"free_bytes": int(du.free), "total_bytes": int(du.total),
+                "dataset_bytes": need, "low": bool(low or self.storage_failure),
+                "message": msg or None}
+
+    def _locked(self) -> Any:
+        """The bench lock for an action: waited for a few seconds at most (a storage write
+        being retried under it must not pile up API threads)."""
+        bench = self
+
+        class _Guard:
+            def __enter__(self) -> None:
+                if not bench._lock.acquire(timeout=bench.settings.action_wait_s):
+                    raise BenchLocked(
+                        "the bench is busy storing a transition (database locked or full); "
+                        "nothing was changed, try again")
+
+            def __exit__(self, *exc: object) -> None:
+                bench._lock.release()
+
+        return _Guard()
 
     # --- technician -----------------------------------------------------------------------
     def arm(self, campaign_id: int, plate: str, actor: str) -> dict[str, Any]:
         camp = self.storage.get_campaign(campaign_id)
-        with self._lock:
+        with self._locked():
             a = self._active
             if a is not None and not a.protocol.terminal:
                 raise BenchBusy(
@@ -327,8 +416,18 @@ class Bench:
                     f"campaign {campaign_id} is for {camp['sample_kind']!r} samples but the "
                     f"device delivers {self.kind!r}", state="device_mismatch")
             self._check_sim_plate(plate)
+            problem = self.storage.database_problem()
+            if problem:
+                raise DatabaseGone(problem)
+            disk = self.storage_status()
+            if disk["free_bytes"] is not None and disk["free_bytes"] < disk["dataset_bytes"]:
+                raise RecordingError(disk["message"])
             d = self.storage.create_dataset(campaign_id, plate, actor=actor)
             path = self.sample_dir / f"campaign{campaign_id}" / f"ds{d['id']:04d}.bsmp"
+            if path.exists():
+                # A file of that name belongs to another dataset (the database was restored
+                # from an older backup): never touch it, record under a unique name.
+                path = path.with_name(f"ds{d['id']:04d}-{time.time_ns():x}.bsmp")
             self.storage.set_sample_path(d["id"], str(path))
             proto = DatasetProtocol(plate, self.limits)
             self._active = _Active(d["id"], campaign_id, plate, camp["sample_kind"], rate,
@@ -363,7 +462,7 @@ class Bench:
                 f"{sorted(known)}")
 
     def action(self, dataset_id: int, action: str, actor: str) -> dict[str, Any]:
-        with self._lock:
+        with self._locked():
             a = self._active
             if a is None or a.id != dataset_id:
                 d = self.storage.get_dataset(dataset_id, with_transitions=False)  # 404
@@ -372,6 +471,12 @@ class Bench:
                 a.writer = self._open_writer(a)  # may raise RecordingError: nothing changed
             trs = a.protocol.action(action, time.time(), actor)  # NotAllowed -> 409
             self._apply(a, trs)
+        pending = self._unsynced.get(dataset_id)
+        if pending is not None:  # the action's transition could not be stored
+            raise StorageUnavailable(
+                f"dataset {dataset_id} ended {pending['to_state']}: {pending['reason']}; "
+                f"it is not stored yet ({pending['error']})",
+                "full" if "full" in pending["error"] else "other")
         return self.dataset_view(dataset_id)
 
     # --- transitions ----------------------------------------------------------------------
@@ -389,55 +494,127 @@ class Bench:
                     a.t_min = float(self._sim.device_time) - self._sim_offset()
             if tr.to_state == "motion" and self._sim is not None:
                 self._sim.start_motion()
+            self.hub.publish("transition", {"dataset_id": a.id, **tr.to_dict()})
             if tr.to_state in TERMINAL_STATES and a.writer is not None:
                 if defer_seal:
                     a.pending_seal = tr
                 else:
                     self._seal(a, tr)
-            else:
+                continue
+            try:
                 self._store(self.storage.record_transition, a.id, tr,
                             counts=dict(a.protocol.counts))
-            self.hub.publish("transition", {"dataset_id": a.id, **tr.to_dict()})
+            except StorageUnavailable as err:
+                self._storage_failed(a, err)
+                break
         if trs:
             self._publish_dataset(a)
+
+    def _storage_failed(self, a: _Active, err: StorageUnavailable) -> None:
+        """A transition could not be stored: the dataset ends ``interrupted`` (in memory at
+        once, in the database as soon as it accepts writes), its file sealed with what was
+        written.  Nothing waits any longer under the bench lock."""
+        p = a.protocol
+        if not p.terminal:
+            for tr in p.handle(DaemonStop(detail=f"recording stopped: {err}"), time.time()):
+                self.hub.publish("transition", {"dataset_id": a.id, **tr.to_dict()})
+        final = p.transitions[-1]
+        checksum, n = None, 0
+        if a.writer is not None:
+            n = a.writer.n_samples
+            if not a.writer.closed:
+                try:
+                    info = a.writer.seal()
+                    checksum, n = info.sha256, info.n_samples
+                except OSError:
+                    pass  # whole records stay on disk; the next start-up's recovery seals it
+        a.pending_seal = None
+        self._defer_store(a, final, checksum, n, err)
+
+    def _defer_store(self, a: _Active, tr: Transition, checksum: str | None, n: int,
+                     err: StorageUnavailable) -> None:
+        self.storage_failure = f"dataset {a.id} ended but is not stored yet: {err}"
+        self._unsynced[a.id] = {
+            "to_state": tr.to_state, "reason": tr.reason, "device_t": tr.device_t,
+            "checksum": checksum, "n_samples": n, "counts": dict(a.protocol.counts),
+            "error": str(err)}
+        self.hub.publish("device", {"connected": self.connected, "error": self.storage_failure})
+
+    def _sync_unsynced(self) -> None:
+        """Store the final states decided while the database could not be written (called
+        by the pipeline when idle, without the bench lock)."""
+        from sqlalchemy.exc import OperationalError
+
+        for did, pending in list(self._unsynced.items()):
+            kw = {k: v for k, v in pending.items() if k != "error"}
+            try:
+                self.storage.settle_dataset(did, **kw)
+            except (OperationalError, DatabaseGone):
+                return  # still full or locked: try again later
+            del self._unsynced[did]
+        if not self._unsynced:
+            self.storage_failure = ""
 
     def _open_writer(self, a: _Active) -> SampleWriter:
         try:
             return SampleWriter(a.path, {
                 "sample_kind": a.kind, "sample_rate_hz": a.rate_hz, "dataset_id": a.id,
                 "campaign_id": a.campaign_id, "plate": a.plate})
-        except OSError as err:  # disk full, read-only: refuse before the protocol moves
+        except (OSError, SampleFileError) as err:  # disk full, read-only: refuse first
             try:
-                a.path.unlink()
+                if isinstance(err, OSError):
+                    a.path.unlink()
             except OSError:
                 pass  # never created
+            why = getattr(err, "strerror", None) or str(err)
             raise RecordingError(
-                f"cannot create the sample file {a.path}: {err.strerror or err}; "
+                f"cannot create the sample file {a.path}: {why}; "
                 "free disk space, then lock again") from None
 
     def _store(self, fn: Any, *args: Any, **kw: Any) -> Any:
-        """A storage write the protocol has already decided: retried while the database is
-        locked or unreachable (a lock held by another process outlasting SQLite's busy
-        timeout), so memory and storage never disagree; the acquisition thread is not
-        involved and keeps filling the ring meanwhile."""
+        """A storage write the protocol has already decided.  Retried while the database is
+        locked by another process (up to ``store_retry_s``) so memory and storage agree;
+        a full disk gets a couple of seconds; then StorageUnavailable: the caller ends the
+        dataset and stores the outcome later.  Never waits forever under the bench lock; the
+        acquisition thread is not involved and keeps filling the ring meanwhile."""
         from sqlalchemy.exc import OperationalError
 
+        deadline: float | None = None
         while True:
             try:
                 return fn(*args, **kw)
+            except DatabaseGone as err:
+                self.storage_errors += 1
+                raise StorageUnavailable(str(err), "gone") from None
             except OperationalError as err:
                 self.storage_errors += 1
-                msg = f"database write failed, retrying: {str(err.orig or err)[:200]}"
+                kind = db_error_kind(err)
+                detail = str(err.orig or err)[:200]
+                now = time.monotonic()
+                if deadline is None:
+                    budget = self.settings.store_retry_s
+                    deadline = now + (budget if kind == "locked" else min(budget, 2.0))
+                msg = f"database write failed, retrying: {detail}"
                 self.hub.publish("device", {"connected": self.connected, "error": msg})
-                if self._stop.wait(0.5):
-                    raise
+                if now >= deadline or self._stop.wait(0.5):
+                    raise StorageUnavailable(
+                        f"cannot store to the database ({detail})", kind) from None
 
     def _seal(self, a: _Active, tr: Transition) -> None:
         assert a.writer is not None
-        info = a.writer.seal()
+        try:
+            info = a.writer.seal()
+        except OSError as err:  # fsync failed (disk full on some filesystems)
+            a.pending_seal = None
+            self._defer_store(a, tr, None, a.writer.n_samples, StorageUnavailable(
+                f"cannot seal the sample file ({err.strerror or err})", "full"))
+            return
         a.pending_seal = None
-        self._store(self.storage.seal_dataset, a.id, info.sha256, info.n_samples,
-                    transition=tr, counts=dict(a.protocol.counts))
+        try:
+            self._store(self.storage.seal_dataset, a.id, info.sha256, info.n_samples,
+                        transition=tr, counts=dict(a.protocol.counts))
+        except StorageUnavailable as err:
+            self._defer_store(a, tr, info.sha256, info.n_samples, err)
         self._publish_dataset(a)
 
     def _publish_dataset(self, a: _Active) -> None:
@@ -518,6 +695,9 @@ class Bench:
     def _pipeline(self) -> None:
         reader = self._reader_rec
         while not self._stop.is_set():
+            if self._unsynced and time.monotonic() >= self._next_sync:
+                self._next_sync = time.monotonic() + 2.0
+                self._sync_unsynced()
             if not reader.wait(timeout=0.2):
                 # Nothing unread: outages after the last processed sample take effect now.
                 while self._outages and self._outages[0][0] <= self._processed_t + 1e-6:

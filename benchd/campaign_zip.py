@@ -28,17 +28,18 @@ Entry points: :func:`import_campaign_zip` / :func:`import_zip` (returns the id),
 from __future__ import annotations
 
 import io
-import json
 import os
 import shutil
 import stat
 import tempfile
 import uuid
 import zipfile
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import IO, Any
+
+import numpy as np
 
 from benchd.samplefile import (
     SampleFileError,
@@ -57,7 +58,6 @@ from solver.io.campaign import (
     dataset_file_names,
     load_json,
     read_campaign,
-    write_campaign,
 )
 from solver.io.files import json_bytes
 
@@ -152,9 +152,42 @@ def _find_root(dest: Path, names: Iterable[str]) -> Path:
                            "top-level folder")
 
 
+Progress = Callable[[str, int, int], None]  # (stage, done, total)
+
+
+def _no_progress(stage: str, done: int, total: int) -> None:
+    pass
+
+
+# The largest magnitudes a navigation-grade IMU can deliver (KVH 1750: 490 deg/s, 10 g;
+# Q-Flex: 30 g), with a wide margin: beyond them a sample is not a measurement.
+MAX_RATE_RAD_S = float(np.deg2rad(2000.0))
+MAX_ACCEL_M_S2 = 100.0 * 9.80665
+
+
+def check_physical_range(campaign: Campaign, files: list[str]) -> None:
+    """Refuse samples beyond the sensor's physical range (e.g. 1e308 in a CSV), naming the
+    file, the line (line 1 is the header) and the column."""
+    dt = 1.0 / float(campaign.sample_rate_hz)
+    inc = campaign.sample_kind == "increment"
+    scale = dt if inc else 1.0
+    for f, ds in zip(files, campaign.datasets, strict=True):
+        for arr, cols, lim, unit in (
+                (ds.gyro, ("gx", "gy", "gz"), MAX_RATE_RAD_S * scale,
+                 "rad per sample" if inc else "rad/s"),
+                (ds.accel, ("ax", "ay", "az"), MAX_ACCEL_M_S2 * scale,
+                 "m/s per sample" if inc else "m/s²")):
+            bad = np.abs(arr) > lim
+            if bad.any():
+                i, j = (int(v[0]) for v in np.nonzero(bad))
+                raise CampaignZipError(
+                    f"{f} line {i + 2}: {cols[j]} = {float(arr[i, j])!r} is beyond the "
+                    f"sensor's physical range (|{cols[j]}| <= {lim:.6g} {unit})")
+
+
 def extract_campaign_zip(
     source: bytes | str | os.PathLike[str] | IO[bytes], dest: str | os.PathLike[str],
-    limits: ZipLimits | None = None,
+    limits: ZipLimits | None = None, progress: Progress = _no_progress,
 ) -> Path:
     """Extract safely into the new directory ``dest`` (must not exist); returns the campaign
     root inside it.  On error ``dest`` is removed."""
@@ -170,7 +203,8 @@ def extract_campaign_zip(
         with zf:
             files = _check_entries(zf, limits)
             total = 0
-            for info, name in files:
+            for n_done, (info, name) in enumerate(files):
+                progress("extract", n_done, len(files))
                 target = dest / name
                 target.parent.mkdir(parents=True, exist_ok=True)
                 written = 0
@@ -193,18 +227,31 @@ def extract_campaign_zip(
 
 
 def read_campaign_zip(
-    source: bytes | str | os.PathLike[str] | IO[bytes], limits: ZipLimits | None = None
+    source: bytes | str | os.PathLike[str] | IO[bytes], limits: ZipLimits | None = None,
+    progress: Progress = _no_progress, tmp_dir: str | os.PathLike[str] | None = None,
 ) -> tuple[Campaign, dict[str, Any]]:
-    """The campaign of a zip and its campaign.json document (extra keys kept)."""
-    tmp = Path(tempfile.mkdtemp(prefix="benchd-import-"))
+    """The campaign of a zip and its campaign.json document (extra keys kept), its
+    samples checked against the sensor's physical range."""
+    if tmp_dir is not None:
+        Path(tmp_dir).mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=".tmp-import-", dir=tmp_dir))
     try:
-        root = extract_campaign_zip(source, tmp / "x", limits)
+        root = extract_campaign_zip(source, tmp / "x", limits, progress)
+        progress("validate", 0, 1)
         try:
             campaign = read_campaign(root)
             doc = load_json(root / CAMPAIGN_FILE)
         except CampaignError as err:
             # Name files relative to the zip, not the temporary directory.
             raise CampaignZipError(str(err).replace(str(root) + os.sep, "")) from None
+        except RecursionError:
+            raise CampaignZipError(f"{CAMPAIGN_FILE}: nested too deeply to be a campaign "
+                                   "document") from None
+        try:
+            files = [d["file"] for d in doc["datasets"]]
+        except (KeyError, TypeError):
+            files = dataset_file_names(campaign)
+        check_physical_range(campaign, files)
         return campaign, doc
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -213,15 +260,22 @@ def read_campaign_zip(
 def import_campaign_zip(
     storage: Storage, source: bytes | str | os.PathLike[str] | IO[bytes],
     samples_dir: str | os.PathLike[str], actor: str = "api", limits: ZipLimits | None = None,
-    now: float | None = None,
+    now: float | None = None, progress: Progress = _no_progress,
 ) -> dict[str, Any]:
-    """Validate and store a campaign zip; returns the campaign with its ``datasets``."""
-    campaign, doc = read_campaign_zip(source, limits)
+    """Validate and store a campaign zip; returns the campaign with its ``datasets``.
+
+    Sample files go to ``<samples_dir>/imported/<uuid>/``; the rows are committed after
+    them, so a crash in between leaves only a folder no row names, which
+    :func:`clean_orphan_imports` removes at the next start-up."""
+    imported = Path(samples_dir) / "imported"
+    campaign, doc = read_campaign_zip(source, limits, progress, tmp_dir=imported)
     spec = {k: v for k, v in doc.items() if k != "datasets"}
-    out_dir = Path(samples_dir) / "imported" / uuid.uuid4().hex
+    storage._validate_spec(spec)  # noqa: SLF001 - refuse a bad document before any file
+    out_dir = imported / uuid.uuid4().hex
     items = []
     try:
         for i, ds in enumerate(campaign.datasets):
+            progress("write", i, len(campaign.datasets))
             path = out_dir / f"{i + 1:03d}.samples"
             meta = {"sample_kind": campaign.sample_kind,
                     "sample_rate_hz": campaign.sample_rate_hz, "plate": ds.plate,
@@ -231,6 +285,7 @@ def import_campaign_zip(
             items.append({"plate": ds.plate, "sample_path": str(path),
                           "checksum": file_sha256(path), "n_samples": ds.n,
                           "reason": f"imported from {ds.name} by {actor}"})
+        progress("store", 0, 1)
         camp = storage.import_campaign(spec, items, actor=actor, now=now)
     except BaseException:
         shutil.rmtree(out_dir, ignore_errors=True)
@@ -272,27 +327,57 @@ def campaign_from_storage(
     return Campaign(datasets=tuple(datasets), **header), rows
 
 
-def _zip_dir(root: Path) -> bytes:
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
-        for path in sorted(p for p in root.rglob("*") if p.is_file()):
-            info = zipfile.ZipInfo(path.relative_to(root).as_posix(), date_time=ZIP_DATE)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = (stat.S_IFREG | 0o644) << 16
-            zf.writestr(info, path.read_bytes())
-    return buf.getvalue()
+def _zip_info(name: str) -> zipfile.ZipInfo:
+    info = zipfile.ZipInfo(name, date_time=ZIP_DATE)
+    info.compress_type = zipfile.ZIP_DEFLATED
+    info.external_attr = (stat.S_IFREG | 0o644) << 16
+    return info
 
 
-def export_campaign_zip(storage: Storage, campaign_id: int) -> bytes:
-    """The zip of a stored campaign's complete datasets, in the campaign directory format.
+def write_campaign_zip(storage: Storage, campaign_id: int, out: IO[bytes]) -> int:
+    """Write the zip of a stored campaign's complete datasets to ``out`` (a seekable binary
+    file) in bounded memory: each sealed file is verified against its sha256 chunk by chunk,
+    then streamed into its CSV entry.  Returns the number of datasets.
 
-    ``benchd-datasets.json`` (an extension file) maps each CSV to its dataset id, sample file
-    checksum and protocol transitions, for traceability.
+    The zip is the campaign directory format: ``campaign.json`` (the stored spec's extra keys
+    kept), one ``dsNNNN.csv`` per dataset (the bytes :func:`to_csv_bytes` gives) and
+    ``benchd-datasets.json`` mapping each CSV to its dataset id, sample file checksum and
+    protocol transitions.  Entries are sorted and dated 1980-01-01: the same data always
+    give the same bytes.
     """
-    campaign, rows = campaign_from_storage(storage, campaign_id)
-    files = dataset_file_names(campaign)
-    spec = storage.get_campaign(campaign_id)["spec"]
-    canonical = campaign_to_dict(campaign, files)
+    from benchd.samplefile import csv_chunks, verify_sealed_file
+    from solver.io.campaign import parse_campaign_json
+
+    row = storage.get_campaign(campaign_id)
+    rows = storage.list_datasets(campaign_id, states=["complete"])
+    if not rows:
+        raise CampaignZipError(f"campaign {campaign_id} has no datasets in state "
+                               "['complete'] to export")
+    verified = []
+    for r in rows:
+        path = r["sample_path"]
+        if not path or not Path(path).exists():
+            raise CampaignZipError(f"dataset {r['id']}: sample file {path!r} is missing")
+        try:
+            vf = verify_sealed_file(path, r["checksum"])
+        except SampleFileError as err:
+            raise CampaignZipError(f"dataset {r['id']}: {err}") from None
+        if vf.n_samples == 0:
+            raise CampaignZipError(f"dataset {r['id']}: {path}: no samples")
+        verified.append(vf)
+    spec = row["spec"]
+    doc = {**spec, "datasets": [{"file": "x.csv", "plate": rows[0]["plate"]}]}
+    try:
+        header, _ = parse_campaign_json(doc, where=f"campaign {campaign_id}")
+    except CampaignError as err:
+        raise CampaignZipError(str(err)) from None
+    files = [f"ds{r['id']:04d}.csv" for r in rows]
+    # The canonical campaign.json of these datasets: a campaign of one-sample stand-ins
+    # (campaign_to_dict only reads each dataset's plate), never the samples themselves.
+    stand_ins = tuple(Dataset(f, r["plate"], header["sample_kind"], header["sample_rate_hz"],
+                              np.zeros((1, 3)), np.zeros((1, 3)))
+                      for f, r in zip(files, rows, strict=True))
+    canonical = campaign_to_dict(Campaign(datasets=stand_ins, **header), files)
     extras = {k: v for k, v in spec.items() if k not in canonical}
     provenance = {
         "campaign_id": campaign_id,
@@ -303,26 +388,58 @@ def export_campaign_zip(storage: Storage, campaign_id: int) -> bytes:
             for f, r in zip(files, rows, strict=True)
         ],
     }
-    tmp = Path(tempfile.mkdtemp(prefix="benchd-export-"))
-    try:
-        root = write_campaign(tmp / "campaign", campaign,
-                              extra_files={PROVENANCE_FILE: provenance})
-        if extras:  # keep the campaign's extra campaign.json keys (the contract allows them)
-            doc = json.loads((root / CAMPAIGN_FILE).read_text(encoding="utf-8"))
-            (root / CAMPAIGN_FILE).write_bytes(json_bytes({**doc, **extras}))
-        return _zip_dir(root)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    entries: list[tuple[str, Any]] = [
+        (CAMPAIGN_FILE, json_bytes({**canonical, **extras})),
+        (PROVENANCE_FILE, json_bytes(provenance)),
+        *((f, vf) for f, vf in zip(files, verified, strict=True)),
+    ]
+    with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
+        for name, content in sorted(entries, key=lambda e: e[0]):
+            if isinstance(content, bytes):
+                zf.writestr(_zip_info(name), content)
+                continue
+            with zf.open(_zip_info(name), "w", force_zip64=True) as dest:
+                for chunk in csv_chunks(content):
+                    dest.write(chunk)
+    return len(rows)
+
+
+def export_campaign_zip(storage: Storage, campaign_id: int) -> bytes:
+    """The zip of :func:`write_campaign_zip` as bytes (small campaigns, tests); the API
+    streams it from a temporary file instead."""
+    buf = io.BytesIO()
+    write_campaign_zip(storage, campaign_id, buf)
+    return buf.getvalue()
 
 
 def import_zip(
     storage: Storage, source: bytes | str | os.PathLike[str] | IO[bytes], actor: str = "api",
-    samples_dir: str | os.PathLike[str] | None = None,
+    samples_dir: str | os.PathLike[str] | None = None, progress: Progress = _no_progress,
 ) -> int:
     """What the REST layer calls: import, sample files under ``<data_dir>/samples``; returns
     the new campaign id."""
     where = Path(samples_dir) if samples_dir is not None else storage.data_dir / "samples"
-    return int(import_campaign_zip(storage, source, where, actor=actor)["id"])
+    return int(import_campaign_zip(storage, source, where, actor=actor,
+                                   progress=progress)["id"])
+
+
+def clean_orphan_imports(storage: Storage, samples_dir: str | os.PathLike[str]) -> list[str]:
+    """At start-up: remove folders of ``<samples_dir>/imported`` that no dataset row names
+    (an import killed before its commit) and leftover extraction folders.  Returns them."""
+    imported = Path(samples_dir) / "imported"
+    if not imported.is_dir():
+        return []
+    used = set()
+    for d in storage.list_datasets():
+        p = d.get("sample_path")
+        if p:
+            used.add(Path(p).resolve().parent)
+    removed = []
+    for sub in sorted(imported.iterdir()):
+        if sub.is_dir() and sub.resolve() not in used:
+            shutil.rmtree(sub, ignore_errors=True)
+            removed.append(sub.name)
+    return removed
 
 
 export_zip = export_campaign_zip

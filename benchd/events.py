@@ -29,6 +29,7 @@ EVENT_CLASSES = (
     "dataset",
     "solve",
     "device",
+    "import",  # campaign zip import progress (stage, done, total)
     "dropped",
 )
 

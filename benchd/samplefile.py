@@ -293,3 +293,110 @@ def records_from_dataset(ds: Dataset, t0: float = 0.0) -> np.ndarray:
     rec["temperature_accel"] = np.nan
     rec["valid"] = True
     return rec
+
+
+# --- bounded-memory reading: verification and streaming (exports, downloads) -------------
+
+CHUNK_RECORDS = 1 << 15  # 32768 records (~3 MiB) per read
+
+
+@dataclass(frozen=True)
+class VerifiedFile:
+    """A sealed sample file checked against its stored sha256, read in bounded memory."""
+
+    path: str
+    meta: dict[str, Any]
+    dtype: np.dtype
+    header_size: int
+    n_samples: int
+
+    @property
+    def kind(self) -> str:
+        return str(self.meta["sample_kind"])
+
+    @property
+    def rate_hz(self) -> float:
+        return float(self.meta["sample_rate_hz"])
+
+    def chunks(self, size: int = CHUNK_RECORDS) -> Any:
+        """Yield (index of the first record, records) in chunks of ``size`` records."""
+        with open(self.path, "rb") as fh:
+            fh.seek(self.header_size)
+            j = 0
+            while j < self.n_samples:
+                k = min(size, self.n_samples - j)
+                buf = fh.read(k * self.dtype.itemsize)
+                if len(buf) != k * self.dtype.itemsize:
+                    raise SampleFileError(f"{self.path}: shorter than when it was verified")
+                yield j, np.frombuffer(buf, dtype=self.dtype)
+                j += k
+
+
+def verify_sealed_file(
+    path: str | os.PathLike[str], checksum: str | None, *, contiguous: bool = True
+) -> VerifiedFile:
+    """Check a sealed file against its stored sha256 (and, for ``contiguous``, that the
+    device counter has no gaps and the samples are finite, as the campaign format needs),
+    reading it in chunks: memory stays bounded whatever the file's size.  Raises
+    :class:`SampleFileError` naming the file and what is wrong."""
+    p = Path(path)
+    if checksum is None:
+        raise SampleFileError(f"{p}: the dataset is not sealed (no stored sha256)")
+    try:
+        fh = open(p, "rb")
+    except FileNotFoundError:
+        raise SampleFileError(f"{p}: sample file not found") from None
+    with fh:
+        head = fh.read(12 + MAX_HEADER)
+        meta, dtype, hsize = _parse_header(p, head)
+        h = hashlib.sha256(head[:hsize])
+        fh.seek(hsize)
+        size = hsize
+        prev: int | None = None
+        names = dtype.names or ()
+        step = CHUNK_RECORDS * dtype.itemsize
+        tail = b""
+        while True:
+            buf = fh.read(step)
+            if not buf:
+                break
+            h.update(buf)
+            size += len(buf)
+            data = tail + buf
+            m = len(data) // dtype.itemsize
+            tail = data[m * dtype.itemsize:]
+            rec = np.frombuffer(data[: m * dtype.itemsize], dtype=dtype)
+            if contiguous and rec.size:
+                if "seq" in names:
+                    seq = rec["seq"].astype(np.int64)
+                    steps = np.diff(seq, prepend=seq[0] - 1 if prev is None else prev)
+                    if np.any(steps != 1):
+                        i = int(np.argmax(steps != 1))
+                        before = prev if i == 0 else int(seq[i - 1])
+                        raise SampleFileError(
+                            f"{p}: device counter jumps from {before} to {int(seq[i])} "
+                            "(sample gap); the campaign format needs uniformly spaced samples")
+                    prev = int(seq[-1])
+                for col in ("gyro", "accel"):
+                    if col in names and not np.all(np.isfinite(rec[col])):
+                        raise SampleFileError(f"{p}: non-finite {col} samples")
+    if h.hexdigest() != checksum:
+        raise SampleFileError(
+            f"{p}: does not match its stored sha256 {checksum} (the sealed file was changed)")
+    body = size - hsize
+    return VerifiedFile(str(p), meta, dtype, hsize, body // dtype.itemsize)
+
+
+def csv_chunks(vf: VerifiedFile, size: int = CHUNK_RECORDS) -> Any:
+    """The campaign CSV of a verified file, chunk by chunk: the very bytes of
+    :func:`to_csv_bytes` (same times, same ``repr`` of every float), in bounded memory."""
+    from solver.io.campaign import HEADER
+
+    dt = 1.0 / vf.rate_hz
+    inc = vf.kind == "increment"
+    yield (HEADER + "\n").encode("ascii")
+    for j, rec in vf.chunks(size):
+        t = np.arange(j, j + rec.size, dtype=float)
+        t = (t + 1.0) * dt if inc else t * dt
+        rows = np.column_stack([t, rec["gyro"], rec["accel"]]).tolist()
+        yield ("\n".join(",".join(map(repr, r)) for r in rows) + "\n").encode("ascii")

@@ -44,11 +44,29 @@ class Settings(BaseSettings):
     db_busy_timeout_s: float = Field(
         30.0, gt=0, le=3600, description="SQLite: how long a write waits for another "
         "process's lock before the API answers 503 (the recorder keeps retrying)")
+    store_retry_s: float = Field(
+        120.0, gt=0, le=3600, description="how long the recorder retries a transition's "
+        "write while the database is locked; then the dataset ends interrupted")
+    action_wait_s: float = Field(
+        5.0, gt=0, le=600, description="how long an action waits for the bench lock "
+        "held by a storage retry before answering 503")
+    min_free_mb: float = Field(
+        1024.0, ge=0, description="warn (/api/device storage.low) below this free space")
     # --- server --------------------------------------------------------------------------
     host: str = "127.0.0.1"
     port: int = Field(8765, ge=0, le=65535)
     token: str | None = Field(None, description="bearer token for POSTs; None = random")
     cors_origins: list[str] = Field(default_factory=list)
+    allowed_hosts: list[str] = Field(
+        default_factory=lambda: ["localhost", "127.0.0.1", "::1"],
+        description="Host header names accepted (DNS-rebinding guard); add the bench's "
+        "host name when serving beyond localhost; '*' accepts any")
+    max_body_bytes: int = Field(
+        1 << 20, ge=1024, description="largest JSON request body (zip imports: "
+        "max_import_bytes)")
+    max_import_bytes: int = Field(2 << 30, ge=1024, description="largest campaign zip")
+    max_downloads: int = Field(
+        2, ge=1, le=64, description="concurrent heavy downloads (CSV, zip); more get 503")
     # --- protocol limits (device time, seconds; counts) -----------------------------------
     min_rest_s: float = Field(5.0, gt=0)
     max_motion_s: float = Field(60.0, gt=0)

@@ -69,6 +69,83 @@ class StateConflict(StorageError):
     """The change does not fit the stored state."""
 
 
+class DatabaseGone(StorageError):
+    """The SQLite database file was deleted or replaced under the running daemon; writes
+    are refused (they would vanish at restart) until the daemon is restarted (503)."""
+
+
+def db_error_kind(err: BaseException) -> str:
+    """``full`` (disk or database full), ``locked`` (another writer holds the lock), or
+    ``other`` (I/O error, connection lost...), from a driver error's message."""
+    msg = str(getattr(err, "orig", None) or err).lower()
+    if "disk is full" in msg or "no space" in msg or "file too large" in msg:
+        return "full"
+    if "locked" in msg or "busy" in msg:
+        return "locked"
+    return "other"
+
+
+def _json_ready_path(p: Path, data_dir: Path) -> str:
+    """A sample path as stored: relative to the data directory when inside it, so the
+    database stays valid whatever the working directory or mount point of a later run."""
+    try:
+        return p.resolve().relative_to(data_dir).as_posix()
+    except ValueError:
+        return str(p)
+
+
+# Limits of a stored campaign document (campaign.json without datasets): a spec is stored
+# once and returned by every GET /api/campaigns, so it must stay small and serializable.
+SPEC_KEYS = frozenset({"format", "name", "imu", "site", "sample_kind", "sample_rate_hz",
+                       "plates", "noise", "initial_calibration", "datasets"})
+MAX_SPEC_DEPTH = 16
+MAX_SPEC_BYTES = 256 << 10
+MAX_EXTRA_KEYS = 32
+MAX_KEY_CHARS = 100
+
+
+def _depth_and_keys(v: Any, where: str, depth: int = 1) -> int:
+    """The nesting depth of a JSON value (iteratively bounded: never recurses past the
+    limit); raises InvalidInput naming the path where it is too deep or a key is bad."""
+    if depth > MAX_SPEC_DEPTH:
+        raise InvalidInput(f"{where}: nested deeper than {MAX_SPEC_DEPTH} levels")
+    if isinstance(v, Mapping):
+        deepest = depth
+        for k, x in v.items():
+            if not isinstance(k, str) or len(k) > MAX_KEY_CHARS:
+                raise InvalidInput(f"{where}: key {str(k)[:40]!r}... is not a string of at most "
+                                   f"{MAX_KEY_CHARS} characters")
+            deepest = max(deepest, _depth_and_keys(x, f"{where}.{k}", depth + 1))
+        return deepest
+    if isinstance(v, (list, tuple)):
+        deepest = depth
+        for i, x in enumerate(v):
+            deepest = max(deepest, _depth_and_keys(x, f"{where}[{i}]", depth + 1))
+        return deepest
+    return depth
+
+
+def check_spec_limits(doc: Mapping[str, Any], where: str = "campaign") -> None:
+    """Depth, size and unknown keys of a campaign document, checked before it is stored:
+    at most MAX_EXTRA_KEYS keys beyond the campaign.json fields, nesting at most
+    MAX_SPEC_DEPTH levels, at most MAX_SPEC_BYTES as JSON."""
+    import json
+
+    extra = sorted(str(k) for k in doc if k not in SPEC_KEYS)
+    if len(extra) > MAX_EXTRA_KEYS:
+        raise InvalidInput(f"{where}: {len(extra)} unknown keys (e.g. {extra[:3]}); at most "
+                           f"{MAX_EXTRA_KEYS} extra keys are kept beside the campaign.json "
+                           f"fields {sorted(SPEC_KEYS - {'datasets'})}")
+    _depth_and_keys(doc, where)
+    try:
+        size = len(json.dumps(doc))  # NaN/inf: named by the solver's parser after this
+    except (TypeError, ValueError) as err:
+        raise InvalidInput(f"{where}: not storable as JSON: {err}") from None
+    if size > MAX_SPEC_BYTES:
+        raise InvalidInput(f"{where}: {size} bytes as JSON; at most {MAX_SPEC_BYTES} are "
+                           "stored (keep large attachments out of the campaign document)")
+
+
 def normalize_url(url: str) -> str:
     """Map ``postgres://`` / ``postgresql://`` to the psycopg 3 driver; leave others as they are."""
     for prefix in ("postgres://", "postgresql://"):
@@ -112,7 +189,8 @@ class Storage:
         busy_timeout_s: float = 30.0,
     ) -> None:
         self.url = resolve_url(url, data_dir)
-        self.data_dir = Path(data_dir)  # sample files of imported campaigns go under it
+        # Sample paths are stored relative to it (resolved once, at start-up).
+        self.data_dir = Path(data_dir).resolve()
         u = make_url(self.url)
         self.dialect = u.get_backend_name()
         kwargs: dict[str, Any] = {"echo": echo, "future": True}
@@ -129,18 +207,107 @@ class Storage:
             threading.RLock() if self.dialect == "sqlite" else None
         )
         S.metadata.create_all(self.engine)
+        self._db_file = self._sqlite_file()
+        self._db_identity = self._identity()
 
     def close(self) -> None:
         self.engine.dispose()
 
+    # -- the database file itself ---------------------------------------------------------
+
+    def _sqlite_file(self) -> Path | None:
+        if self.dialect != "sqlite":
+            return None
+        db = make_url(self.url).database
+        return Path(db).resolve() if db and db != ":memory:" else None
+
+    def _identity(self) -> tuple[int, int] | None:
+        if self._db_file is None:
+            return None
+        try:
+            st = os.stat(self._db_file)
+        except FileNotFoundError:
+            return None
+        return (st.st_dev, st.st_ino)
+
+    def database_problem(self) -> str:
+        """Why the database cannot be trusted now ("" when it can): the SQLite file was
+        deleted or replaced after start-up (this process's connections would keep writing
+        to the deleted inode, and everything would vanish at restart)."""
+        if self._db_file is None:
+            return ""
+        now = self._identity()
+        if now is None:
+            return (f"the database file {self._db_file} was deleted while the daemon ran; "
+                    "writes are refused; restore it or restart the daemon")
+        if now != self._db_identity:
+            return (f"the database file {self._db_file} was replaced while the daemon ran; "
+                    "writes are refused; restart the daemon")
+        return ""
+
     @contextmanager
     def _tx(self) -> Any:
+        problem = self.database_problem()
+        if problem:
+            raise DatabaseGone(problem)
         if self._wlock is None:
             with self.engine.begin() as conn:
                 yield conn
         else:
             with self._wlock, self.engine.begin() as conn:
                 yield conn
+
+    # -- sample paths ---------------------------------------------------------------------
+
+    def stored_path(self, path: str | os.PathLike[str]) -> str:
+        """How a sample path is stored: relative to the data directory when inside it."""
+        return _json_ready_path(Path(path), self.data_dir)
+
+    def resolve_sample_path(self, stored: str | None) -> str | None:
+        """The absolute path of a stored sample path.  New rows are relative to the data
+        directory; rows written by older versions hold an absolute path or one relative to
+        the working directory of that run (e.g. ``var/samples/campaign1/ds0001.bsmp``):
+        those are found under this data directory by their part from ``samples/`` on."""
+        if not stored:
+            return stored
+        p = Path(stored)
+        cands = [p] if p.is_absolute() else [self.data_dir / p]
+        parts = p.parts
+        if "samples" in parts:
+            i = len(parts) - 1 - parts[::-1].index("samples")
+            cands.append(self.data_dir.joinpath(*parts[i:]))
+        if not p.is_absolute():
+            cands.append(p.resolve())
+        for c in cands:
+            if c.exists():
+                return str(c)
+        return str(cands[0])
+
+    def _ds_row(self, r: Any) -> dict[str, Any]:
+        out = _row(r)
+        if "sample_path" in out:
+            out["sample_path"] = self.resolve_sample_path(out["sample_path"])
+        return out
+
+    def normalize_sample_paths(self) -> int:
+        """Rewrite old rows' sample paths (absolute, or relative to an old working
+        directory) as paths relative to the data directory when the file is found there.
+        Returns the number of rows rewritten; a file that is not found is left as it is."""
+        n = 0
+        with self.engine.connect() as conn:
+            rows = list(conn.execute(select(S.datasets.c.id, S.datasets.c.sample_path)
+                                     .where(S.datasets.c.sample_path.is_not(None))))
+        for did, stored in rows:
+            found = self.resolve_sample_path(stored)
+            if found is None or not Path(found).exists():
+                continue
+            new = self.stored_path(found)
+            if new != stored and not Path(new).is_absolute():
+                with self._tx() as conn:
+                    conn.execute(update(S.datasets).where(S.datasets.c.id == did)
+                                 .values(sample_path=new))
+                n += 1
+        return n
 
     # -- audit ----------------------------------------------------------------------------
 
@@ -182,12 +349,14 @@ class Storage:
 
     @staticmethod
     def _validate_spec(spec: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any], str]:
-        """The campaign.json document without ``datasets``, checked by the solver's parser."""
+        """The campaign.json document without ``datasets``, checked by the solver's parser
+        and against the size limits (before anything is stored)."""
         from solver.io.campaign import FORMAT, CampaignError, parse_campaign_json
 
         if not isinstance(spec, Mapping):
             raise InvalidInput("campaign: expected a JSON object")
         doc = {k: v for k, v in spec.items() if k != "datasets"}
+        check_spec_limits(doc)
         doc.setdefault("format", FORMAT)
         plates = doc.get("plates")
         first = next(iter(plates), None) if isinstance(plates, Mapping) else None
@@ -255,7 +424,8 @@ class Storage:
                 res = conn.execute(insert(S.datasets).values(
                     campaign_id=cid, plate=d["plate"], state="complete",
                     reason=d.get("reason", "imported"), counts={}, quality={},
-                    sample_path=str(d["sample_path"]), n_samples=int(d["n_samples"]),
+                    sample_path=self.stored_path(d["sample_path"]),
+                    n_samples=int(d["n_samples"]),
                     checksum=d["checksum"], created_at=t, updated_at=t, sealed_at=t,
                     created_by=actor,
                 ))
@@ -308,7 +478,9 @@ class Storage:
             res = conn.execute(
                 insert(S.datasets).values(
                     campaign_id=campaign_id, plate=plate, state="armed", reason="",
-                    counts={}, quality={}, sample_path=sample_path, n_samples=0,
+                    counts={}, quality={},
+                    sample_path=None if sample_path is None else self.stored_path(sample_path),
+                    n_samples=0,
                     created_at=t, updated_at=t, created_by=actor,
                 )
             )
@@ -321,7 +493,7 @@ class Storage:
         r = conn.execute(select(S.datasets).where(S.datasets.c.id == dataset_id)).first()
         if r is None:
             raise NotFound("dataset", dataset_id)
-        return _row(r)
+        return self._ds_row(r)
 
     def get_dataset(self, dataset_id: int, with_transitions: bool = True) -> dict[str, Any]:
         with self.engine.connect() as conn:
@@ -344,13 +516,13 @@ class Storage:
         if states is not None:
             q = q.where(S.datasets.c.state.in_(list(states)))
         with self.engine.connect() as conn:
-            return [_row(r) for r in conn.execute(q)]
+            return [self._ds_row(r) for r in conn.execute(q)]
 
     def set_sample_path(self, dataset_id: int, path: str, now: float | None = None) -> None:
         with self._tx() as conn:
             self._dataset(conn, dataset_id)
             conn.execute(update(S.datasets).where(S.datasets.c.id == dataset_id)
-                         .values(sample_path=str(path), updated_at=_now(now)))
+                         .values(sample_path=self.stored_path(path), updated_at=_now(now)))
 
     @staticmethod
     def _check_state(state: str) -> None:
@@ -474,6 +646,31 @@ class Storage:
                              .values(updated_at=t, **extra))
             self._audit(conn, actor, "seal_dataset", f"dataset:{dataset_id}",
                         {"checksum": checksum, "n_samples": int(n_samples)}, t)
+        return self.get_dataset(dataset_id)
+
+    def settle_dataset(
+        self, dataset_id: int, to_state: str, reason: str, device_t: float | None,
+        checksum: str | None, n_samples: int, counts: Mapping | None = None,
+        actor: str = "daemon", now: float | None = None,
+    ) -> dict[str, Any]:
+        """Store a final state the daemon decided while the database could not be written
+        (disk full, locked too long): one transition from whatever state is stored to
+        ``to_state``, with the seal, in one transaction.  A dataset already final in storage
+        is left as it is."""
+        if to_state not in TERMINAL_STATES:
+            raise InvalidInput(f"to_state: {to_state!r} is not a final state")
+        t = _now(now)
+        with self._tx() as conn:
+            cur = self._dataset(conn, dataset_id)
+            if cur["state"] in TERMINAL_STATES:
+                return cur
+            extra: dict[str, Any] = {"n_samples": int(n_samples)}
+            if checksum is not None:
+                extra.update(checksum=checksum, sealed_at=t)
+            if counts is not None:
+                extra["counts"] = dict(counts)
+            tr = Transition(device_t, t, cur["state"], to_state, reason, actor)
+            self._insert_transition(conn, dataset_id, cur, tr, extra, t)
         return self.get_dataset(dataset_id)
 
     # -- solves ---------------------------------------------------------------------------

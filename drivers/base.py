@@ -88,10 +88,14 @@ class ClockCheck:
             self._win_t = float(t_host[i])
 
     def slope(self) -> float | None:
-        if len(self._minima) < 3:
+        # A snapshot: the acquisition thread appends while another thread (the pipeline's
+        # drift check) reads; iterating the live deque raised "deque mutated during
+        # iteration" and killed the pipeline (found by the 60-minute soak).
+        pts = list(self._minima)  # one C call under the GIL: atomic
+        if len(pts) < 3:
             return None
-        t = np.array([m[0] for m in self._minima])
-        o = np.array([m[1] for m in self._minima])
+        t = np.array([m[0] for m in pts])
+        o = np.array([m[1] for m in pts])
         if t[-1] - t[0] < self.min_span_s:
             return None
         # Theil-Sen (median of pairwise slopes): a window whose best sample was still late

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import io
 import json
-import math
 import subprocess
 import sys
 import warnings
@@ -184,4 +183,5 @@ def test_solve_on_malformed_campaigns(tmp_path, setup, words):
     assert r.returncode != 0 and "Traceback" not in r.stderr, r.stderr[-500:]
     assert words in r.stderr, r.stderr[-500:]
     assert not out.exists()
-    assert math.isfinite(len(r.stderr)) and r.stderr.strip()
+    # One clear error line, no traceback, nothing on stdout.
+    assert len(r.stderr.strip().splitlines()) <= 3 and r.stdout.strip() == "", r.stderr

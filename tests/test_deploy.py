@@ -85,8 +85,9 @@ def test_unit_execstart_is_a_valid_benchd_serve_command():
     assert one(e, "Service", "WorkingDirectory") == str(s.data_dir)
 
 
-@pytest.mark.skipif(shutil.which("systemd-analyze") is None, reason="no systemd-analyze")
 def test_unit_passes_systemd_analyze_verify(tmp_path):
+    # scripts/install-system-deps (run by `make test`) installs systemd-analyze: no skip.
+    assert shutil.which("systemd-analyze"), "no systemd-analyze: run scripts/install-system-deps"
     # verify checks that ExecStart exists: point it at this checkout's benchd.
     text = UNIT.read_text().replace("/opt/benchd/.venv/bin/benchd",
                                     str(Path(sys.executable).parent / "benchd"))

@@ -139,22 +139,33 @@ class Rig:
         final = ("complete", "rejected", "interrupted", "aborted")
 
         def step(target: str) -> bool:
-            wait_for(lambda: self.state(did) in (target, *final), 60)
-            return self.state(did) == target
+            return wait_for(lambda: (lambda s: s if s in (target, *final) else None)(
+                self.state(did)), 60) == target
+
+        def act_unless_final(action: str) -> bool:
+            """The action, or False when a fault ended the dataset first (a fault may
+            land between the state check and the action: no race on who comes first)."""
+            r = self.c.post(f"/api/datasets/{did}/actions", json={"action": action},
+                            headers=AUTH)
+            if r.status_code == 409 and r.json()["state"] in final:
+                return False
+            assert r.status_code == 200, r.text
+            return True
 
         self.act(did, "locked")
         if "plate_start" in hooks:
             hooks["plate_start"]()
-        if not step("ready"):
+        if not step("ready") or not act_unless_final("unlocked"):  # ... starts the motion
             return did
-        self.act(did, "unlocked")  # ... and starts the plan's motion
         if "motion" in hooks:
             hooks["motion"]()
         wait_for(lambda: not self.dev.moving or self.state(did) in final, 60)
         if self.state(did) in final:
             return did
-        wait_for(lambda: self.c.get(f"/api/datasets/{did}").json()["live"]["still"], 30)
-        self.act(did, "locked")
+        wait_for(lambda: (lambda j: j["state"] in final or j.get("live", {}).get("still"))(
+            self.c.get(f"/api/datasets/{did}").json()), 30)
+        if not act_unless_final("locked"):
+            return did
         if "plate_stop" in hooks:
             hooks["plate_stop"]()
         wait_for(lambda: self.state(did) in final, 60)

@@ -205,8 +205,9 @@ def daemon(tmp_path_factory):
     d.stop()
 
 
-@pytest.mark.skipif(shutil.which("curl") is None, reason="curl is not installed")
 def test_curl_block_against_a_live_daemon(offline, daemon):
+    # scripts/install-system-deps (run by `make test`) installs curl: no skip.
+    assert shutil.which("curl"), "curl missing: run scripts/install-system-deps"
     d, _ = offline
     block = block_with("$BENCHD/api/health")
     first, rest = block.split("\n", 1)

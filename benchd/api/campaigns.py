@@ -7,17 +7,19 @@ then its meaning by the solver's own campaign.json parser inside ``Storage.creat
 
 from __future__ import annotations
 
+import time
+import uuid
 from typing import Any, Literal
 
-from fastapi import APIRouter, HTTPException, Response, UploadFile, status
+from fastapi import APIRouter, HTTPException, Request, Response, UploadFile, status
+from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field
 
 from benchd.deps import Actor, Id, StorageDep
+from benchd.downloads import spooled, stream
 from solver.io.campaign import FORMAT
 
 router = APIRouter(tags=["campaigns"])
-
-MAX_ZIP_BYTES = 2 << 30
 
 
 class ImuIn(BaseModel):
@@ -96,31 +98,63 @@ def get_campaign(campaign_id: Id, storage: StorageDep) -> dict[str, Any]:
 
 
 @router.post("/api/campaigns/import", status_code=status.HTTP_201_CREATED)
-async def import_campaign(file: UploadFile, storage: StorageDep, actor: Actor) -> dict[str, Any]:
+async def import_campaign(
+    file: UploadFile, request: Request, storage: StorageDep, actor: Actor
+) -> dict[str, Any]:
+    """Import a campaign zip.  The upload is already spooled to a temporary file; the zip
+    is extracted, validated and written in a worker thread (the event loop, the live stream
+    and /api/health keep running), with ``import`` events on /api/events giving progress
+    (``stage`` extract/validate/write/store, ``done`` of ``total``)."""
     from benchd import campaign_zip
 
-    data = await file.read(MAX_ZIP_BYTES + 1)
-    if len(data) > MAX_ZIP_BYTES:
-        raise HTTPException(status.HTTP_413_CONTENT_TOO_LARGE, detail="zip larger than 2 GiB")
-    try:
-        cid = campaign_zip.import_zip(storage, data, actor=actor)
-    except ValueError as err:
-        raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT, detail=str(err)) from None
-    c = _campaign_or_404(storage, cid)
-    c["datasets"] = storage.list_datasets(cid)
-    return c
+    limit = request.app.state.settings.max_import_bytes
+    if file.size is not None and file.size > limit:
+        raise HTTPException(status.HTTP_413_CONTENT_TOO_LARGE,
+                            detail=f"zip of {file.size} bytes; at most {limit} are accepted")
+    hub = request.app.state.hub
+    ident = uuid.uuid4().hex[:12]
+    last = [0.0]
+
+    def progress(stage: str, done: int, total: int) -> None:
+        now = time.monotonic()
+        if now - last[0] >= 0.2 or done == 0:  # throttled
+            last[0] = now
+            hub.publish("import", {"id": ident, "file": file.filename, "stage": stage,
+                                   "done": done, "total": total})
+
+    def work() -> dict[str, Any]:
+        try:
+            cid = campaign_zip.import_zip(storage, file.file, actor=actor, progress=progress)
+        except ValueError as err:
+            hub.publish("import", {"id": ident, "file": file.filename, "stage": "failed",
+                                   "error": str(err)})
+            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
+                                detail=str(err)) from None
+        c = _campaign_or_404(storage, cid)
+        c["datasets"] = storage.list_datasets(cid)
+        hub.publish("import", {"id": ident, "file": file.filename, "stage": "done",
+                               "campaign_id": cid})
+        return c
+
+    return await run_in_threadpool(work)
 
 
 @router.get("/api/campaigns/{campaign_id}/export", response_class=Response)
-def export_campaign(campaign_id: Id, storage: StorageDep) -> Response:
+def export_campaign(campaign_id: Id, storage: StorageDep, request: Request) -> Response:
+    """The campaign zip, written to a temporary file in bounded memory (each sealed file
+    verified first: 409 when one was changed), then streamed."""
     _campaign_or_404(storage, campaign_id)
     from benchd import campaign_zip
+
+    slots = request.app.state.downloads
+    slots.take()
     try:
-        data = campaign_zip.export_zip(storage, campaign_id)
+        body, size = spooled(lambda fh: campaign_zip.write_campaign_zip(
+            storage, campaign_id, fh), None)
     except ValueError as err:
+        slots.give()
         raise HTTPException(status.HTTP_409_CONFLICT, detail=str(err)) from None
-    return Response(
-        data,
-        media_type="application/zip",
-        headers={"Content-Disposition": f'attachment; filename="campaign-{campaign_id}.zip"'},
-    )
+    except BaseException:
+        slots.give()
+        raise
+    return stream(slots, body, "application/zip", f"campaign-{campaign_id}.zip", size)

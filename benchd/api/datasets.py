@@ -10,10 +10,11 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from fastapi import APIRouter, HTTPException, Response, status
+from fastapi import APIRouter, HTTPException, Request, Response, status
 from pydantic import BaseModel, ConfigDict, Field
 
 from benchd.deps import Actor, BenchDep, Id
+from benchd.downloads import stream
 
 router = APIRouter(tags=["datasets"])
 
@@ -48,12 +49,27 @@ def get_dataset(dataset_id: Id, bench: BenchDep) -> dict[str, Any]:
 
 
 @router.get("/api/datasets/{dataset_id}/samples.csv", response_class=Response)
-def dataset_samples(dataset_id: Id, bench: BenchDep) -> Response:
-    name, data = bench.dataset_csv(dataset_id)
-    if data is None:
-        raise HTTPException(status.HTTP_404_NOT_FOUND, detail=f"dataset {dataset_id}: {name}")
-    return Response(
-        data,
-        media_type="text/csv",
-        headers={"Content-Disposition": f'attachment; filename="{name}"'},
-    )
+def dataset_samples(dataset_id: Id, bench: BenchDep, request: Request) -> Response:
+    """The dataset's samples as campaign CSV, streamed (bounded memory).  The sealed file
+    is verified against its stored sha256 first: a changed file is refused (409)."""
+    from benchd.samplefile import SampleFileError, csv_chunks, verify_sealed_file
+
+    d, path = bench.sample_file(dataset_id)
+    if path is None:
+        raise HTTPException(status.HTTP_404_NOT_FOUND,
+                            detail=f"dataset {dataset_id}: no samples were recorded")
+    slots = request.app.state.downloads
+    slots.take()
+    try:
+        vf = verify_sealed_file(path, d["checksum"])
+        if vf.n_samples == 0:
+            raise HTTPException(status.HTTP_404_NOT_FOUND,
+                                detail=f"dataset {dataset_id}: no samples were recorded")
+    except SampleFileError as err:
+        slots.give()
+        raise HTTPException(status.HTTP_409_CONFLICT,
+                            detail=f"dataset {dataset_id}: {err}") from None
+    except BaseException:
+        slots.give()
+        raise
+    return stream(slots, csv_chunks(vf), "text/csv", f"ds{dataset_id:04d}.csv")

@@ -16,8 +16,22 @@ router = APIRouter(tags=["health"])
 @router.get("/api/health")
 def health(request: Request, settings: SettingsDep, bench: BenchDep) -> dict[str, Any]:
     url = settings.resolved_database_url
+    problems = []
+    db_problem = request.app.state.storage.database_problem()
+    if db_problem:
+        problems.append(db_problem)
+    if bench.storage_failure:
+        problems.append(bench.storage_failure)
+    seals = request.app.state.seals.status()
+    if seals["n_bad"]:
+        problems.append(f"{seals['n_bad']} sealed sample files do not match their sha256: "
+                        + "; ".join(b["problem"] for b in seals["bad"][:3]))
+    if seals["state"] == "failed":
+        problems.append(f"the seal check failed: {seals['error']}")
     return {
-        "status": "ok",
+        "status": "ok" if not problems else "degraded",
+        "problems": problems,
+        "seals": seals,
         "software": software_version(),
         "uptime_s": time.time() - request.app.state.started_at,
         "device_connected": bench.connected,

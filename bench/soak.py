@@ -119,8 +119,23 @@ class Soak:
         time.sleep(0.3)
 
     def _technician(self, c: Any, cid: int, dev: Any) -> None:
+        import httpx
+
         while not self.stop.is_set():
+            try:
+                self._next_dataset(c, cid, dev)
+            except httpx.HTTPError as err:  # counted as an error, the soak goes on
+                self.errors.append(f"technician: {err!r}")
+                time.sleep(1.0)
+
+    def _next_dataset(self, c: Any, cid: int, dev: Any) -> None:
+        if True:
             self._inject_between(dev)
+            # A dataset that ended during a motion leaves the simulated IMU moving: the
+            # technician waits for it to stop before putting it on the plate again.
+            end = time.monotonic() + 120
+            while dev.moving and time.monotonic() < end and not self.stop.is_set():
+                time.sleep(0.1)
             plate = dev.imu.expected_next()[0]
             r = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate})
             if r.status_code != 201:

@@ -22,7 +22,7 @@ from benchd.api import ROUTERS
 from benchd.bench import Bench, BenchBusy, BenchLocked, RecordingError, StorageUnavailable
 from benchd.downloads import DownloadSlots
 from benchd.events import EventHub
-from benchd.guards import BodyLimit, SealCheck, trusted_hosts
+from benchd.guards import BodyLimit, SealCheck, crashpoint, trusted_hosts
 from benchd.jobs import JobManager, JobState
 from benchd.metrics import make_registry
 from benchd.protocol import NotAllowed
@@ -53,6 +53,7 @@ def _solve_listener(storage: Storage, hub: EventHub) -> Callable[[JobState], Non
             fields["finished_at"] = st.finished
         if st.status == "done":
             fields["result"] = st.result
+            crashpoint("solve_result")  # the worker's result is here, not yet stored
         if st.error is not None:
             fields["error"] = st.error
         storage.update_solve(sid, **fields)

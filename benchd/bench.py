@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from benchd.events import EventHub
+from benchd.guards import crashpoint
 from benchd.protocol import (
     ARMED,
     TERMINAL_STATES,
@@ -51,7 +52,7 @@ from benchd.protocol import (
 from benchd.samplefile import SampleFileError, SampleWriter, read_samples, to_csv_bytes
 from benchd.settings import Settings
 from benchd.stillness import StillnessDetector
-from benchd.storage import DatabaseGone, InvalidInput, Storage, db_error_kind
+from benchd.storage import DatabaseGone, InvalidInput, StateConflict, Storage, db_error_kind
 from drivers.frames import SAMPLE_DTYPE
 from drivers.ringbuffer import RingBuffer
 from solver.earth import OMEGA_IE, STANDARD_G, Site
@@ -467,6 +468,14 @@ class Bench:
             if a is None or a.id != dataset_id:
                 d = self.storage.get_dataset(dataset_id, with_transitions=False)  # 404
                 raise NotAllowed(d["state"], action, ())
+            if (action == "locked" and a.protocol.state == ARMED and self._sim is not None
+                    and bool(getattr(self._sim, "moving", False))):
+                # The simulated IMU cannot be put on the plate while its last motion runs
+                # on (a dataset that ended mid-motion): refuse before anything changes.
+                raise BenchBusy(
+                    "the simulated IMU is still moving (the motion of the last dataset runs "
+                    "on); lock once it has stopped", state=a.protocol.state,
+                    allowed_actions=list(a.protocol.allowed_actions()))
             if action == "locked" and a.protocol.state == ARMED and a.writer is None:
                 a.writer = self._open_writer(a)  # may raise RecordingError: nothing changed
             trs = a.protocol.action(action, time.time(), actor)  # NotAllowed -> 409
@@ -586,6 +595,11 @@ class Bench:
             except DatabaseGone as err:
                 self.storage_errors += 1
                 raise StorageUnavailable(str(err), "gone") from None
+            except StateConflict as err:
+                # The stored state is not the one memory holds (a transition was lost):
+                # never kill the pipeline over it; the outcome is settled from what is stored.
+                self.storage_errors += 1
+                raise StorageUnavailable(f"storage out of step: {err}", "conflict") from None
             except OperationalError as err:
                 self.storage_errors += 1
                 kind = db_error_kind(err)
@@ -610,6 +624,7 @@ class Bench:
                 f"cannot seal the sample file ({err.strerror or err})", "full"))
             return
         a.pending_seal = None
+        crashpoint("seal")  # the file is fsync'd and closed, the database not yet written
         try:
             self._store(self.storage.seal_dataset, a.id, info.sha256, info.n_samples,
                         transition=tr, counts=dict(a.protocol.counts))

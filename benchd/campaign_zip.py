@@ -41,6 +41,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from benchd.guards import crashpoint
 from benchd.samplefile import (
     SampleFileError,
     SampleWriter,
@@ -286,6 +287,7 @@ def import_campaign_zip(
                           "checksum": file_sha256(path), "n_samples": ds.n,
                           "reason": f"imported from {ds.name} by {actor}"})
         progress("store", 0, 1)
+        crashpoint("import_commit")  # the sample files are written, the rows not yet
         camp = storage.import_campaign(spec, items, actor=actor, now=now)
     except BaseException:
         shutil.rmtree(out_dir, ignore_errors=True)

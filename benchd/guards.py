@@ -124,3 +124,17 @@ class SealCheck:
         return {"state": self.state, "checked": self.checked, "bad": list(self.bad[:20]),
                 "n_bad": len(self.bad), "error": self.error or None,
                 "finished_at": self.finished_at}
+
+
+def crashpoint(name: str) -> None:
+    """``BENCHD_CRASH_AT=<name>`` kills the daemon with SIGKILL right here: how the kill -9
+    tests reach the narrow windows between two writes (``seal``: the sample file fsync'd,
+    the database not yet committed; ``solve_result``: a solve's result computed, not yet
+    stored; ``import_commit``: an import's sample files written, its rows not yet
+    committed).  Unset in production: one dictionary lookup."""
+    import os
+
+    if os.environ.get("BENCHD_CRASH_AT") == name:
+        import signal
+
+        os.kill(os.getpid(), signal.SIGKILL)

@@ -22,11 +22,16 @@ RATE = 200.0
 BENCHD = str(Path(sys.executable).with_name("benchd"))
 
 
-def start_daemon(tmp_path: Path, dev: SimSerialDevice) -> tuple[subprocess.Popen, str]:
+def start_daemon(tmp_path: Path, dev: SimSerialDevice, crash_at: str | None = None,
+                 **env_extra: str) -> tuple[subprocess.Popen, str]:
     cmd = [BENCHD, "serve", "--port", "0", "--data-dir", str(tmp_path / "var"),
            "--token", TOKEN, "--device", f"serial://{dev.path}?format=kvh1750&rate={RATE:g}"]
     # The 20x-accelerated device's clock is fast by design: relax the clock-drift rule.
     env = dict(os.environ, BENCHD_MAX_CLOCK_DRIFT_PPM="1e9")
+    env.pop("BENCHD_CRASH_AT", None)
+    if crash_at is not None:  # benchd.guards.crashpoint: SIGKILL at that point
+        env["BENCHD_CRASH_AT"] = crash_at
+    env.update(env_extra)
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=env)
     deadline = time.monotonic() + 60
@@ -112,3 +117,155 @@ def test_kill9_during_recording_then_restart(tmp_path):
             except subprocess.TimeoutExpired:
                 proc.kill()
         dev.close()
+
+
+def seals_all_ok(c: httpx.Client, n_sealed: int) -> dict:
+    """After a restart the daemon re-verifies every sealed file (in the background):
+    wait for it, all of them must match."""
+    h = wait_for(lambda: (lambda j: j if j["seals"]["state"] == "done" else None)(
+        c.get("/api/health").json()), 30, 0.1)
+    assert h["seals"]["checked"] == n_sealed and h["seals"]["n_bad"] == 0, h["seals"]
+    assert h["status"] == "ok", h["problems"]
+    return h
+
+
+def wait_dead(proc: subprocess.Popen) -> None:
+    assert proc.wait(30) == -signal.SIGKILL
+
+
+def _restart_case(tmp_path, crash_at, scenario, check):
+    dev = SimSerialDevice("kvh1750", rate_hz=RATE, speed=20.0, seed=2)
+    dev.start()
+    proc = None
+    try:
+        # A long first rest (60 s of device time, 3 s of wall time): plate_start lasts
+        # long enough to be killed in, whatever the machine's load.
+        proc, base = start_daemon(tmp_path, dev, crash_at, BENCHD_MIN_REST_S="60",
+                                  BENCHD_REST_TIMEOUT_S="120")
+        c = httpx.Client(base_url=base, headers=AUTH, timeout=30)
+        wait_for(lambda: c.get("/api/device").json()["samples"] > 0, 30)
+        info = scenario(c, proc, dev)
+        c.close()
+        proc, base = start_daemon(tmp_path, dev)
+        c = httpx.Client(base_url=base, headers=AUTH, timeout=30)
+        check(c, info)
+        c.close()
+    finally:
+        if proc is not None and proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            try:
+                proc.wait(20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+        dev.close()
+
+
+@pytest.mark.slow
+def test_kill9_during_plate_start(tmp_path):
+    def scenario(c, proc, dev):
+        cid = c.post("/api/campaigns", json=campaign_spec(dev.imu)).json()["id"]
+        plate = dev.imu.expected_next()[0]
+        did = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate}).json()["id"]
+        dev.sit(plate)
+        c.post(f"/api/datasets/{did}/actions", json={"action": "locked"})
+        wait_for(lambda: c.get(f"/api/datasets/{did}").json()["n_samples"] > 50)
+        assert c.get(f"/api/datasets/{did}").json()["state"] == "plate_start"
+        os.kill(proc.pid, signal.SIGKILL)
+        wait_dead(proc)
+        return did
+
+    def check(c, did):
+        d = c.get(f"/api/datasets/{did}").json()
+        assert d["state"] == "interrupted" and "while plate_start" in d["reason"], d["reason"]
+        assert d["n_samples"] > 50 and sha256(d["sample_path"]) == d["checksum"]
+        seals_all_ok(c, 1)
+
+    _restart_case(tmp_path, None, scenario, check)
+
+
+@pytest.mark.slow
+def test_kill9_between_the_file_fsync_and_the_database_commit_of_a_seal(tmp_path):
+    def scenario(c, proc, dev):
+        cid = c.post("/api/campaigns", json=campaign_spec(dev.imu)).json()["id"]
+        plate = dev.imu.expected_next()[0]
+        did = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate}).json()["id"]
+        dev.sit(plate)
+        c.post(f"/api/datasets/{did}/actions", json={"action": "locked"})
+        wait_for(lambda: c.get(f"/api/datasets/{did}").json()["n_samples"] > 50)
+        with pytest.raises(httpx.HTTPError):  # the daemon dies sealing the aborted dataset
+            c.post(f"/api/datasets/{did}/actions", json={"action": "abort"})
+        wait_dead(proc)
+        return did
+
+    def check(c, did):
+        d = c.get(f"/api/datasets/{did}").json()
+        # The stored state was still plate_start: recovery seals what the file holds.
+        assert d["state"] == "interrupted" and "while plate_start" in d["reason"], d["reason"]
+        assert d["n_samples"] > 50 and sha256(d["sample_path"]) == d["checksum"]
+        seals_all_ok(c, 1)
+
+    _restart_case(tmp_path, "seal", scenario, check)
+
+
+def _small_campaign_zip() -> bytes:
+    import dataclasses
+    import io
+    import tempfile
+    import zipfile
+
+    from solver.io.campaign import write_campaign
+    from solver.simulator import simulate_campaign
+
+    sim = simulate_campaign("standard", seed=5, rate_hz=50.0)
+    camp = dataclasses.replace(sim.campaign, datasets=sim.campaign.datasets[:3])
+    root = write_campaign(Path(tempfile.mkdtemp(prefix="benchd-k9-")) / "c", camp)
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
+        for p in sorted(root.rglob("*")):
+            zf.writestr(p.relative_to(root).as_posix(), p.read_bytes())
+    return buf.getvalue()
+
+
+@pytest.mark.slow
+def test_kill9_during_an_import_leaves_nothing(tmp_path):
+    blob = _small_campaign_zip()
+
+    def scenario(c, proc, dev):
+        with pytest.raises(httpx.HTTPError):
+            c.post("/api/campaigns/import", files={"file": ("c.zip", blob, "application/zip")})
+        wait_dead(proc)
+        imported = tmp_path / "var" / "samples" / "imported"
+        left = [p for p in imported.iterdir()]
+        assert left, "the crash point is after the sample files were written"
+        return left
+
+    def check(c, left):
+        assert c.get("/api/campaigns").json() == []
+        assert not any(p.exists() for p in left)  # the orphans were removed at start-up
+        seals_all_ok(c, 0)
+        ok = c.post("/api/campaigns/import", files={"file": ("c.zip", blob, "application/zip")})
+        assert ok.status_code == 201 and len(ok.json()["datasets"]) == 3
+        assert all(sha256(d["sample_path"]) == d["checksum"] for d in ok.json()["datasets"])
+
+    _restart_case(tmp_path, "import_commit", scenario, check)
+
+
+@pytest.mark.slow
+def test_kill9_while_a_solve_result_is_written(tmp_path):
+    blob = _small_campaign_zip()
+
+    def scenario(c, proc, dev):
+        cid = c.post("/api/campaigns/import",
+                     files={"file": ("c.zip", blob, "application/zip")}).json()["id"]
+        sid = c.post(f"/api/campaigns/{cid}/solves", json={}).json()["id"]
+        proc.wait(120)  # the worker finishes, the daemon dies storing its result
+        assert proc.returncode == -signal.SIGKILL
+        return sid
+
+    def check(c, sid):
+        s = c.get(f"/api/solves/{sid}").json()
+        assert s["status"] == "failed" and s["result"] is None
+        assert "daemon restarted while the solve was" in s["error"], s["error"]
+        seals_all_ok(c, 3)
+
+    _restart_case(tmp_path, "solve_result", scenario, check)

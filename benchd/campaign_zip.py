@@ -14,7 +14,8 @@ above ``max_total_bytes`` (declared *and* actually inflated sizes are checked), 
 compression ratio above ``max_ratio`` for entries over 1 MiB (zip bombs).
 
 Export writes the campaign's ``complete`` datasets (checksums verified first) with
-:func:`solver.io.campaign.write_campaign`, the same writer the offline tools use, and zips
+:func:`solver.io.campaign.write_campaign`, the same writer the offline tools use (each CSV
+with its ``.npy`` binary copy, docs/formats.md), and zips
 the directory with fixed timestamps, so the same data always give the same bytes.
 :func:`campaign_from_storage` returns the very :class:`solver.campaign.Campaign` the zip
 holds: a solve of it in the daemon and ``benchd solve`` of the unzipped directory see
@@ -347,7 +348,7 @@ def write_campaign_zip(storage: Storage, campaign_id: int, out: IO[bytes]) -> in
     protocol transitions.  Entries are sorted and dated 1980-01-01: the same data always
     give the same bytes.
     """
-    from benchd.samplefile import csv_chunks, verify_sealed_file
+    from benchd.samplefile import csv_chunks, npy_chunks, verify_sealed_file
     from solver.io.campaign import parse_campaign_json
 
     row = storage.get_campaign(campaign_id)
@@ -390,19 +391,30 @@ def write_campaign_zip(storage: Storage, campaign_id: int, out: IO[bytes]) -> in
             for f, r in zip(files, rows, strict=True)
         ],
     }
-    entries: list[tuple[str, Any]] = [
-        (CAMPAIGN_FILE, json_bytes({**canonical, **extras})),
-        (PROVENANCE_FILE, json_bytes(provenance)),
-        *((f, vf) for f, vf in zip(files, verified, strict=True)),
-    ]
+    import hashlib
+
+    from solver.io.campaign import binary_file_name
+
+    # Each dataset as its CSV and its .npy binary copy (the campaign contract's "binary"
+    # entry, bound to the CSV by sha256), both streamed; campaign.json, which names their
+    # checksums, comes last.  The same data always give the same bytes.
+    binaries = []
     with zipfile.ZipFile(out, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
-        for name, content in sorted(entries, key=lambda e: e[0]):
-            if isinstance(content, bytes):
-                zf.writestr(_zip_info(name), content)
-                continue
-            with zf.open(_zip_info(name), "w", force_zip64=True) as dest:
-                for chunk in csv_chunks(content):
-                    dest.write(chunk)
+        for f, vf in zip(files, verified, strict=True):
+            for name, chunks in ((f, csv_chunks(vf)), (binary_file_name(f), npy_chunks(vf))):
+                h = hashlib.sha256()
+                with zf.open(_zip_info(name), "w", force_zip64=True) as dest:
+                    for chunk in chunks:
+                        h.update(chunk)
+                        dest.write(chunk)
+                if name == f:
+                    csv_sha = h.hexdigest()
+                else:
+                    binaries.append({"file": name, "sha256": h.hexdigest(),
+                                     "csv_sha256": csv_sha})
+        zf.writestr(_zip_info(PROVENANCE_FILE), json_bytes(provenance))
+        doc = campaign_to_dict(Campaign(datasets=stand_ins, **header), files, binaries)
+        zf.writestr(_zip_info(CAMPAIGN_FILE), json_bytes({**doc, **extras}))
     return len(rows)
 
 

@@ -23,6 +23,7 @@ read the same numbers.
 from __future__ import annotations
 
 import hashlib
+import io
 import json
 import os
 import struct
@@ -271,11 +272,17 @@ def to_dataset(sf: SampleFile, name: str, plate: str) -> Dataset:
                 f"{sf.path}: device counter jumps from {rec['seq'][k]} to {rec['seq'][k + 1]} "
                 "(sample gap); the campaign format needs uniformly spaced samples"
             )
-    return Dataset(name, plate, sf.kind, sf.rate_hz, rec["gyro"], rec["accel"])
+    temp = None
+    if "temperature" in (rec.dtype.names or ()):
+        tc = np.asarray(rec["temperature"], dtype=float)
+        if np.all(np.isfinite(tc)):  # kept (campaign CSV column temp_c) when every sample has it
+            temp = tc
+    return Dataset(name, plate, sf.kind, sf.rate_hz, rec["gyro"], rec["accel"], temp)
 
 
 def to_csv_bytes(sf: SampleFile, name: str = "dataset", plate: str = "") -> bytes:
-    """The campaign CSV (``t,gx,gy,gz,ax,ay,az``) of the file, as solver.io.campaign writes."""
+    """The campaign CSV (``t,gx,gy,gz,ax,ay,az[,temp_c]``) of the file, as
+    solver.io.campaign writes."""
     from solver.io.campaign import dataset_csv_bytes
 
     return dataset_csv_bytes(to_dataset(sf, name, plate))
@@ -289,7 +296,7 @@ def records_from_dataset(ds: Dataset, t0: float = 0.0) -> np.ndarray:
     rec["t_host"] = np.nan
     rec["gyro"] = ds.gyro
     rec["accel"] = ds.accel
-    rec["temperature"] = np.nan
+    rec["temperature"] = np.nan if ds.temperature is None else ds.temperature
     rec["temperature_accel"] = np.nan
     rec["valid"] = True
     return rec
@@ -309,6 +316,7 @@ class VerifiedFile:
     dtype: np.dtype
     header_size: int
     n_samples: int
+    has_temperature: bool = False  # every record has a finite temperature (CSV temp_c)
 
     @property
     def kind(self) -> str:
@@ -356,6 +364,7 @@ def verify_sealed_file(
         names = dtype.names or ()
         step = CHUNK_RECORDS * dtype.itemsize
         tail = b""
+        temp_ok = "temperature" in names
         while True:
             buf = fh.read(step)
             if not buf:
@@ -380,23 +389,58 @@ def verify_sealed_file(
                 for col in ("gyro", "accel"):
                     if col in names and not np.all(np.isfinite(rec[col])):
                         raise SampleFileError(f"{p}: non-finite {col} samples")
+            if temp_ok and rec.size:
+                temp_ok = bool(np.all(np.isfinite(np.asarray(rec["temperature"], float))))
     if h.hexdigest() != checksum:
         raise SampleFileError(
             f"{p}: does not match its stored sha256 {checksum} (the sealed file was changed)")
     body = size - hsize
-    return VerifiedFile(str(p), meta, dtype, hsize, body // dtype.itemsize)
+    n = body // dtype.itemsize
+    return VerifiedFile(str(p), meta, dtype, hsize, n, bool(temp_ok and n > 0))
 
 
 def csv_chunks(vf: VerifiedFile, size: int = CHUNK_RECORDS) -> Any:
     """The campaign CSV of a verified file, chunk by chunk: the very bytes of
     :func:`to_csv_bytes` (same times, same ``repr`` of every float), in bounded memory."""
-    from solver.io.campaign import HEADER
+    from solver.io.campaign import HEADER, TEMP_COLUMN
 
-    dt = 1.0 / vf.rate_hz
-    inc = vf.kind == "increment"
-    yield (HEADER + "\n").encode("ascii")
+    yield (HEADER + (f",{TEMP_COLUMN}" if vf.has_temperature else "") + "\n").encode("ascii")
     for j, rec in vf.chunks(size):
-        t = np.arange(j, j + rec.size, dtype=float)
-        t = (t + 1.0) * dt if inc else t * dt
-        rows = np.column_stack([t, rec["gyro"], rec["accel"]]).tolist()
+        cols = [_times(vf, j, rec.size), rec["gyro"], rec["accel"]]
+        if vf.has_temperature:
+            cols.append(np.asarray(rec["temperature"], float))
+        rows = np.column_stack(cols).tolist()
         yield ("\n".join(",".join(map(repr, r)) for r in rows) + "\n").encode("ascii")
+
+
+def _times(vf: VerifiedFile, j: int, n: int) -> np.ndarray:
+    """The CSV's ``t`` of records j..j+n (as :meth:`solver.campaign.Dataset.times`)."""
+    t = np.arange(j, j + n, dtype=float)
+    dt = 1.0 / vf.rate_hz
+    return (t + 1.0) * dt if vf.kind == "increment" else t * dt
+
+
+def npy_chunks(vf: VerifiedFile, size: int = CHUNK_RECORDS) -> Any:
+    """The ``.npy`` binary copy of the CSV (:func:`solver.io.campaign.dataset_npy_bytes`'s
+    bytes: a 1-D structured float64 array, one field per CSV column), chunk by chunk."""
+    from numpy.lib import format as npformat
+
+    from solver.io.campaign import COLUMNS, TEMP_COLUMN
+
+    columns = (*COLUMNS, TEMP_COLUMN) if vf.has_temperature else COLUMNS
+    dtype = np.dtype([(c, "<f8") for c in columns])
+    head = npformat.header_data_from_array_1_0(np.empty(0, dtype))
+    head["shape"] = (vf.n_samples,)
+    buf = io.BytesIO()
+    npformat.write_array_header_1_0(buf, head)
+    yield buf.getvalue()
+    for j, rec in vf.chunks(size):
+        arr = np.empty(rec.size, dtype)
+        arr["t"] = _times(vf, j, rec.size)
+        for k, c in enumerate(COLUMNS[1:4]):
+            arr[c] = rec["gyro"][:, k]
+        for k, c in enumerate(COLUMNS[4:7]):
+            arr[c] = rec["accel"][:, k]
+        if vf.has_temperature:
+            arr[TEMP_COLUMN] = rec["temperature"]
+        yield arr.tobytes()

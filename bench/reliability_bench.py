@@ -87,6 +87,7 @@ def prepare(data_dir: Path, n: int) -> tuple[int, list[int]]:
     from solver.simulator import SimulatedImu
 
     spec = SimulatedImu(rate_hz=2000.0).campaign_fields(2000.0)
+    data_dir.mkdir(parents=True, exist_ok=True)
     st = Storage(f"sqlite:///{data_dir / 'benchd.sqlite'}", data_dir=data_dir)
     rng = np.random.default_rng(1)
     items = []

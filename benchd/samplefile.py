@@ -399,9 +399,10 @@ def verify_sealed_file(
     return VerifiedFile(str(p), meta, dtype, hsize, n, bool(temp_ok and n > 0))
 
 
-def csv_chunks(vf: VerifiedFile, size: int = CHUNK_RECORDS) -> Any:
+def csv_chunks(vf: VerifiedFile, size: int = 4096) -> Any:
     """The campaign CSV of a verified file, chunk by chunk: the very bytes of
-    :func:`to_csv_bytes` (same times, same ``repr`` of every float), in bounded memory."""
+    :func:`to_csv_bytes` (same times, same ``repr`` of every float), in bounded memory:
+    small chunks (4096 rows, ~0.5 MB of text) so that no thread holds the GIL for long."""
     from solver.io.campaign import HEADER, TEMP_COLUMN
 
     yield (HEADER + (f",{TEMP_COLUMN}" if vf.has_temperature else "") + "\n").encode("ascii")

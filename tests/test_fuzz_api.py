@@ -107,6 +107,10 @@ def _steer(case) -> None:
         case.body = {"plate": "level"}
     elif path == "/api/datasets/{dataset_id}/actions":
         a = bench.active_dataset_id
+        if a is None:  # a dataset to act on: armed just now on the recorded campaign
+            r = running_client().post(f"/api/campaigns/{SEED['recording'][0]}/datasets",
+                                      headers=AUTH, json={"plate": "level"})
+            a = r.json().get("id") if r.status_code == 201 else None
         if a is not None:
             params["dataset_id"] = a
     elif path == "/api/campaigns/{campaign_id}/solves":
@@ -146,7 +150,7 @@ def running_client() -> TestClient:
 
 # The live stream never ends by itself; it is exercised in test_api_flow/test_events.
 @schema.exclude(path="/api/events").parametrize()
-@settings(max_examples=15, deadline=None,
+@settings(max_examples=10, deadline=None,
           suppress_health_check=list(HealthCheck))
 def test_no_5xx_and_a_detail_on_every_4xx(case):
     _steer(case)

@@ -14,7 +14,9 @@ router = APIRouter(tags=["health"])
 
 
 @router.get("/api/health")
-def health(request: Request, settings: SettingsDep, bench: BenchDep) -> dict[str, Any]:
+async def health(request: Request, settings: SettingsDep, bench: BenchDep) -> dict[str, Any]:
+    # async: answered on the event loop, never queued behind busy worker threads (heavy
+    # downloads, storage retries).
     url = settings.resolved_database_url
     problems = []
     db_problem = request.app.state.storage.database_problem()

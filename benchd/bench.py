@@ -537,9 +537,9 @@ class Bench:
                 drift = lf.clock_drift_ppm
                 if drift is not None and abs(drift) <= self.limits.max_clock_drift_ppm:
                     drift = None  # within the limit: nothing to report
-                if gaps or invalid or lf.crc_errors or drift is not None:
-                    self._apply(a, p.handle(
-                        Faults(t_end, gaps, lf.crc_errors, invalid, drift), now), True)
+                if gaps or invalid or lf.crc_errors or lf.bus_errors or drift is not None:
+                    self._apply(a, p.handle(Faults(
+                        t_end, gaps, lf.crc_errors, invalid, drift, lf.bus_errors), now), True)
             elif not p.terminal:
                 self._take_faults(np.inf, t_end)  # faults before "locked" do not count
             if not p.terminal:
@@ -563,8 +563,9 @@ class Bench:
                     out.crc_errors += n
                 case ClockWarning(drift_ppm=d):
                     out.clock_drift_ppm = d
-                case BusErrors():
-                    out.bus_errors += ev.total
+                case BusErrors(counts=counts):
+                    # A bus-off is an outage (its LinkLost follows), not a fault count.
+                    out.bus_errors += sum(n for k, n in counts.items() if k != "bus_off")
         return out
 
     def _record(self, a: _Active, batch: np.ndarray) -> None:

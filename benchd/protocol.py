@@ -43,8 +43,9 @@ Rules (each rejection carries a reason in words)
   small-error assumption);
 * "locked" declared while the stillness detector still says moving;
 * never came to rest within ``rest_timeout_s`` of entering ``plate_start`` / ``plate_stop``;
-* sample gaps, CRC errors or status-invalid samples while recording beyond the limits
-  (default: none allowed).
+* sample gaps, CRC errors, status-invalid samples or CAN bus errors (error frames of
+  class error-passive, error-warning, arbitration lost or other; a bus-off is an outage,
+  ``device_lost``) while recording beyond the limits (default: none allowed).
 
 The rest is counted from the later of the state's entry and the start of the current still
 run, so a rest that began before "locked" does not count.
@@ -101,6 +102,7 @@ class ProtocolConfig:
     max_gaps: int = 0
     max_crc_errors: int = 0
     max_invalid: int = 0
+    max_bus_errors: int = 0  # CAN error frames except bus-off (an outage)
     # Device clock against host time: a clock off by d ppm scales every rate and increment's
     # time base by d ppm (a KVH unit ran 962 Hz for 1000 Hz: -38000 ppm).
     max_clock_drift_ppm: float = 2000.0
@@ -111,7 +113,7 @@ class ProtocolConfig:
             v = getattr(self, name)
             if not v > 0:
                 raise ValueError(f"protocol.{name} must be > 0 seconds, got {v!r}")
-        for name in ("max_gaps", "max_crc_errors", "max_invalid"):
+        for name in ("max_gaps", "max_crc_errors", "max_invalid", "max_bus_errors"):
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 0):
                 raise ValueError(f"protocol.{name} must be an integer >= 0, got {v!r}")
@@ -163,10 +165,11 @@ class Faults:
     crc_errors: int = 0
     invalid: int = 0
     clock_drift_ppm: float | None = None  # measured device-vs-host clock drift, if known
+    bus_errors: int = 0  # CAN error frames (bus-off excepted)
     kind: str = field(default="faults", init=False)
 
     def __post_init__(self) -> None:
-        for key in ("gaps", "crc_errors", "invalid"):
+        for key in ("gaps", "crc_errors", "invalid", "bus_errors"):
             v = getattr(self, key)
             if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 0:
                 raise ValueError(f"faults.{key} must be an integer >= 0, got {v!r}")
@@ -240,7 +243,7 @@ class DatasetProtocol:
         self.t_unlocked: float | None = None
         self.t_locked_end: float | None = None
         self.t_end: float | None = None
-        self.counts = {"gaps": 0, "crc_errors": 0, "invalid": 0}
+        self.counts = {"gaps": 0, "crc_errors": 0, "invalid": 0, "bus_errors": 0}
 
     # -- public API -----------------------------------------------------------------------
 
@@ -465,10 +468,12 @@ class DatasetProtocol:
         self.counts["gaps"] += ev.gaps
         self.counts["crc_errors"] += ev.crc_errors
         self.counts["invalid"] += ev.invalid
+        self.counts["bus_errors"] += ev.bus_errors
         limits = (
             ("gaps", "sample gaps", self.config.max_gaps),
             ("crc_errors", "CRC errors", self.config.max_crc_errors),
             ("invalid", "status-invalid samples", self.config.max_invalid),
+            ("bus_errors", "CAN bus errors", self.config.max_bus_errors),
         )
         for key, words, limit in limits:
             if self.counts[key] > limit:

@@ -80,6 +80,7 @@ class Settings(BaseSettings):
     max_gaps: int = _LIMITS.max_gaps
     max_crc_errors: int = _LIMITS.max_crc_errors
     max_invalid: int = _LIMITS.max_invalid
+    max_bus_errors: int = _LIMITS.max_bus_errors
     max_clock_drift_ppm: float = Field(
         _LIMITS.max_clock_drift_ppm,
         description="reject a dataset whose device clock drifts more (ppm)")

@@ -101,7 +101,11 @@ class CanCounters(_Counters):
     dup_messages  repeated parts with identical bytes (ignored)
     conflicts     samples dropped because a part repeated with different bytes
     crc_errors    complete samples whose CRC-8 failed (dropped)
-    unknown       messages with other ids or a wrong length (ignored)
+    unknown       data or remote frames with other ids or a wrong length (ignored)
+    error_frames  bus error frames received; each also counts in every class it carries:
+    bus_off, error_passive, error_warning, arbitration_lost, other_errors
+                  controller bus-off, error-passive / error-warning states (error frames
+                  or controller state changes), lost arbitration, any other error class
     """
 
     messages: int = 0
@@ -111,6 +115,16 @@ class CanCounters(_Counters):
     conflicts: int = 0
     crc_errors: int = 0
     unknown: int = 0
+    error_frames: int = 0
+    bus_off: int = 0
+    error_passive: int = 0
+    error_warning: int = 0
+    arbitration_lost: int = 0
+    other_errors: int = 0
+
+    def add_bus_errors(self, counts: dict[str, int]) -> None:
+        for name, n in counts.items():
+            setattr(self, name, getattr(self, name) + n)
 
 
 class CanEncoder:
@@ -256,6 +270,13 @@ class CanAssembler:
         """End of stream: an open sample is incomplete."""
         self._close_open()
         return np.zeros(0, SAMPLE_DTYPE)
+
+    def break_link(self) -> None:
+        """The link broke: an open sample is incomplete, and no part received before the
+        outage can be repeated after it (its counter may come round again)."""
+        self._close_open()
+        self._done = None
+        self._poisoned = None
 
     def _rows(self, done: list[tuple[dict[int, tuple[bytes, dict]], float]]) -> np.ndarray:
         n = len(done)

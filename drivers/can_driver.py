@@ -2,12 +2,27 @@
 
 A receive thread calls ``bus.recv`` and queues message blocks with their host receive time;
 the caller of :meth:`read` assembles and decodes them (:class:`drivers.can_codec.CanAssembler`).
-A bus error in the thread is stored and re-raised from read() (python-can's own Notifier has
-swallowed such errors, issues #1039/#1865); error frames are counted, not decoded.
+
+Link robustness, as the serial reader's: when the bus fails (python-can raises
+``CanOperationError``/``CanError`` or ``OSError`` from ``recv``: interface down, adapter
+removed, a driver error) or the controller goes bus-off (an error frame of class bus-off, or
+``bus.state`` ERROR), the thread shuts the bus down itself, queues a
+:class:`~drivers.link.LinkLost` naming the condition after the last block it received, and
+re-opens the bus with exponential backoff; a :class:`~drivers.link.LinkRestored` follows the
+first message the re-opened bus delivers (an interface that can be opened but stays down is
+not "back").  ``close()`` sets the stop flag and joins the thread (``recv`` waits at most
+50 ms) before it shuts the bus down: it never races a blocked receive.  With
+``reconnect=False`` a failure is stored and re-raised from read() (python-can's own Notifier
+has swallowed such errors, issues #1039/#1865).
+
+Error frames are not data: they are counted by class (:data:`drivers.link.BUS_ERROR_CLASSES`,
+from the Linux socketcan error classes that python-can delivers in ``arbitration_id`` and
+``data``) and reported as :class:`~drivers.link.BusErrors` events in the stream.
 """
 
 from __future__ import annotations
 
+import errno
 import time
 from collections.abc import Callable
 from typing import Any
@@ -17,24 +32,75 @@ import can
 from drivers.base import DeviceError, Driver, Piece, decoded
 from drivers.can_codec import COUNTER_BITS, CanAssembler, CanCounters, FogqCanLayout
 from drivers.frames import CodecCounters
+from drivers.link import BusErrors, LinkLost, LinkRestored
 from drivers.url import Option, ParsedUrl, integer, number, text
 
 MessageSink = Callable[[float, list[can.Message]], None]
+BusFactory = Callable[[], can.BusABC]
+
+# Linux socketcan error classes (linux/can/error.h): arbitration_id bits of an error frame,
+# and the controller status byte data[1] of class CRTL.
+CAN_ERR_LOSTARB = 0x02
+CAN_ERR_CRTL = 0x04
+CAN_ERR_BUSOFF = 0x40
+CAN_ERR_CRTL_WARNING = 0x04 | 0x08  # RX / TX error counter reached the warning level
+CAN_ERR_CRTL_PASSIVE = 0x10 | 0x20  # RX / TX error-passive
+
+
+def error_classes(m: can.Message) -> list[str]:
+    """The classes of :data:`~drivers.link.BUS_ERROR_CLASSES` an error frame carries."""
+    i = m.arbitration_id
+    ctrl = m.data[1] if (i & CAN_ERR_CRTL) and len(m.data) > 1 else 0
+    out = []
+    if i & CAN_ERR_BUSOFF:
+        out.append("bus_off")
+    if ctrl & CAN_ERR_CRTL_PASSIVE:
+        out.append("error_passive")
+    if ctrl & CAN_ERR_CRTL_WARNING:
+        out.append("error_warning")
+    if i & CAN_ERR_LOSTARB:
+        out.append("arbitration_lost")
+    return out or ["other_errors"]
+
+
+def _is_bus_off(m: can.Message) -> bool:
+    return bool(m.is_error_frame and m.arbitration_id & CAN_ERR_BUSOFF)
 
 
 def feed_messages(asm: CanAssembler, batch: list[can.Message], t: float | None) -> list[Piece]:
-    """Data frames of ``batch`` into the assembler; error/remote frames are counted.
-    ``t``: host time of the block, or None to use each message's own timestamp.  Returns
-    the block's rows, then its CRC errors as an event (if any)."""
+    """Data frames of ``batch`` into the assembler; error frames are counted by class and
+    remote frames as unknown.  ``t``: host time of the block, or None to use each message's
+    own timestamp.  Returns the block's rows, then its CRC errors and bus errors as events."""
     triples = []
+    errors: dict[str, int] = {}
+    c = asm.counters
     for m in batch:
-        if m.is_error_frame or m.is_remote_frame:
-            asm.counters.unknown += 1
+        if m.is_error_frame:
+            c.error_frames += 1
+            for name in error_classes(m):
+                errors[name] = errors.get(name, 0) + 1
+            continue
+        if m.is_remote_frame:
+            c.unknown += 1
             continue
         triples.append((m.arbitration_id, m.data, m.timestamp if t is None else t))
-    crc0 = asm.counters.crc_errors
+    crc0 = c.crc_errors
     rows = asm.feed(triples)
-    return decoded(rows, crc0, asm.counters.crc_errors)
+    out = decoded(rows, crc0, c.crc_errors)
+    if errors:
+        c.add_bus_errors(errors)
+        out.append(BusErrors(counts=errors))
+    return out
+
+
+def link_condition(err: BaseException) -> str:
+    """The CAN condition behind a receive error, in words (from its errno)."""
+    code = getattr(err, "error_code", None) or getattr(err, "errno", None)
+    if code == errno.ENETDOWN:
+        return "interface down"
+    if code in (errno.ENODEV, errno.ENXIO):
+        return "adapter removed"
+    return "bus error"
 
 
 class CanDriver(Driver):
@@ -42,11 +108,18 @@ class CanDriver(Driver):
 
     Parameters
     ----------
-    interface, channel : python-can bus (``socketcan``/``can0``, ``virtual``/NAME); or pass
-        an open ``bus`` (it is shut down on close).
+    interface, channel : python-can bus (``socketcan``/``can0``, ``virtual``/NAME).
+    bus : an open bus to read instead (shut down on close); without ``bus_factory`` it
+        cannot be re-opened, so its failures are raised from read().
+    bus_factory : opens a new bus (default: ``can.Bus(interface, channel, bitrate)``); used
+        for the first open when ``bus`` is None and for every re-open.
     dbc : DBC file (default: the shipped ``drivers/fogq_can.dbc``).
     rate_hz : configured sample rate (device time base).
     block_s : how long the receive thread collects messages before queueing a block.
+    reconnect : re-open a failed or bus-off bus with backoff ``backoff_s`` doubling up to
+        ``backoff_max_s``; if False a link failure is raised from read().
+    state_poll_s : how often ``bus.state`` is read (interfaces that report it: error-passive
+        and bus-off without error frames).
     """
 
     kind = "increment"
@@ -59,8 +132,13 @@ class CanDriver(Driver):
         dbc: str | None = None,
         rate_hz: float = 1000.0,
         bitrate: int | None = None,
-        bus: Any = None,
+        bus: can.BusABC | None = None,
+        bus_factory: BusFactory | None = None,
         block_s: float = 0.005,
+        reconnect: bool = True,
+        backoff_s: float = 0.005,
+        backoff_max_s: float = 0.5,
+        state_poll_s: float = 0.5,
         speed: float = 1.0,
         drift_limit_ppm: float = 500.0,
         url: str | None = None,
@@ -79,15 +157,34 @@ class CanDriver(Driver):
         )
         self.interface, self.channel = interface, channel
         self.block_s = block_s
-        if bus is None:
+        if bus_factory is None and bus is None:
             kw: dict[str, Any] = {} if bitrate is None else {"bitrate": bitrate}
-            try:
-                bus = can.Bus(interface=interface, channel=channel, **kw)
-            except (can.CanError, OSError, ValueError, ImportError) as err:
-                raise DeviceError(f"{self.url}: cannot open CAN bus: {err}") from err
-        self.bus = bus
+
+            def bus_factory() -> can.BusABC:
+                return can.Bus(interface=interface, channel=channel, **kw)
+
+        self._factory = bus_factory
+        self.reconnect = reconnect and bus_factory is not None
+        self.backoff_s, self.backoff_max_s = backoff_s, backoff_max_s
+        self._backoff = backoff_s
+        self.state_poll_s = state_poll_s
+        self._next_poll = 0.0
+        self._state = can.BusState.ACTIVE
+        self._probing = False  # re-opened, no message yet: not "restored" until one comes
+        self.bus: can.BusABC | None = bus if bus is not None else self._open_bus()
         self._sinks: list[MessageSink] = []
         self._start_receiver(self._receive_step, "can-rx")
+
+    def _open_bus(self) -> can.BusABC:
+        assert self._factory is not None
+        try:
+            return self._factory()
+        except (can.CanError, OSError, ValueError, ImportError) as err:
+            raise DeviceError(f"{self.url}: cannot open CAN bus: {err}") from err
+
+    @property
+    def connected(self) -> bool:
+        return not self._closed and self.bus is not None and not self._probing
 
     @property
     def can_counters(self) -> CanCounters:
@@ -97,30 +194,112 @@ class CanDriver(Driver):
         """``sink(t_host, messages)`` sees every received block before decoding (from read())."""
         self._sinks.append(sink)
 
+    # ---- receive thread ----------------------------------------------------------------
     def _receive_step(self) -> None:
+        bus = self.bus
+        if bus is None:
+            self._reopen()
+            return
         try:
-            msg = self.bus.recv(timeout=0.05)
+            msg = bus.recv(timeout=0.05)
             if msg is None:
+                self._poll_state(bus)
                 return
             self._stop.wait(self.block_s)
             batch = [msg]
             while len(batch) < 65536:
-                m = self.bus.recv(timeout=0.0)
+                m = bus.recv(timeout=0.0)
                 if m is None:
                     break
                 batch.append(m)
-        except can.CanError as err:
+        except (can.CanError, OSError) as err:
             if self._stop.is_set():
                 return
-            raise DeviceError(f"{self.url}: CAN receive failed: {err}") from err
-        self._push((time.monotonic(), batch))
+            if not self.reconnect:
+                raise DeviceError(f"{self.url}: CAN receive failed: {err}") from err
+            self._lose(f"CAN {link_condition(err)} on {self.channel}: {err}")
+            return
+        if self._probing:  # the re-opened bus delivers: the link is back
+            self._probing = False
+            self._backoff = self.backoff_s
+            self._reconnects += 1
+            self._push(LinkRestored(reconnects=self._reconnects))
+        off = next((i for i, m in enumerate(batch) if _is_bus_off(m)), None)
+        if off is None:
+            self._push((time.monotonic(), batch))
+            self._poll_state(bus)
+            return
+        # Bus-off: nothing after the error frame belongs to this bus (a real controller
+        # sends and receives nothing more); the rest of the block goes with it.
+        self._push((time.monotonic(), batch[: off + 1]))
+        reason = f"CAN bus-off on {self.channel} (error frame 0x{batch[off].arbitration_id:x})"
+        if not self.reconnect:
+            raise DeviceError(f"{self.url}: {reason}")
+        self._lose(reason)
 
+    def _poll_state(self, bus: can.BusABC) -> None:
+        """Controller state changes of interfaces that report ``bus.state``."""
+        now = time.monotonic()
+        if now < self._next_poll:
+            return
+        self._next_poll = now + self.state_poll_s
+        try:
+            state = bus.state
+        except (NotImplementedError, can.CanError, OSError):
+            return
+        if state == self._state:
+            return
+        self._state = state
+        if state == can.BusState.PASSIVE:
+            self._push(BusErrors(counts={"error_passive": 1}))
+        elif state == can.BusState.ERROR:
+            self._push(BusErrors(counts={"bus_off": 1}))
+            if not self.reconnect:
+                raise DeviceError(f"{self.url}: CAN bus-off on {self.channel} (bus state)")
+            self._lose(f"CAN bus-off on {self.channel} (bus state ERROR)")
+
+    def _lose(self, reason: str) -> None:
+        """Shut the failed bus down; say so once per outage (not again while probing)."""
+        bus, self.bus = self.bus, None
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except (can.CanError, OSError):
+                pass  # already gone
+        if not self._probing:
+            self._push(LinkLost(reason=reason))
+        self._state = can.BusState.ACTIVE
+
+    def _reopen(self) -> None:
+        self._stop.wait(self._backoff)
+        if self._stop.is_set():
+            return
+        try:
+            bus = self._open_bus()
+        except DeviceError:
+            self._backoff = min(self._backoff * 2, self.backoff_max_s)
+            return
+        self._backoff = min(self._backoff * 2, self.backoff_max_s)  # until data comes
+        self._probing = True
+        self.bus = bus
+
+    # ---- decoding ----------------------------------------------------------------------
     def _read_internal(self, timeout: float | None) -> list[Piece] | None:
         items = self._take(timeout)
         if not items:
             return None
         out: list[Piece] = []
-        for t, batch in items:
+        for it in items:
+            if isinstance(it, LinkLost):
+                self.assembler.break_link()
+            if isinstance(it, LinkLost | LinkRestored):
+                out.append(it)
+                continue
+            if isinstance(it, BusErrors):  # a controller state change (receive thread)
+                self.assembler.counters.add_bus_errors(it.counts)
+                out.append(it)
+                continue
+            t, batch = it
             for sink in self._sinks:
                 sink(t, batch)
             out += feed_messages(self.assembler, batch, t)
@@ -131,10 +310,12 @@ class CanDriver(Driver):
 
     def _close_internal(self) -> None:
         self.assembler.flush()
-        try:
-            self.bus.shutdown()
-        except can.CanError:
-            pass  # already gone; close() must not raise for it
+        bus, self.bus = self.bus, None
+        if bus is not None:
+            try:
+                bus.shutdown()
+            except can.CanError:
+                pass  # already gone; close() must not raise for it
 
     def message_counters(self) -> dict[str, int]:
         return self.assembler.counters.as_dict()

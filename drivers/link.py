@@ -37,7 +37,8 @@ import numpy as np
 from drivers.frames import SAMPLE_DTYPE
 
 # CAN error classes, in the order they are reported (issue 17).
-BUS_ERROR_CLASSES = ("bus_off", "error_passive", "error_warning", "arbitration_lost", "other")
+BUS_ERROR_CLASSES = ("bus_off", "error_passive", "error_warning", "arbitration_lost",
+                     "other_errors")
 
 
 @dataclass(frozen=True, kw_only=True)

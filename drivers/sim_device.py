@@ -52,6 +52,9 @@ class Faults:
     dup_message   one of the sample's CAN messages sent twice (the sample is still complete)
     jitter        emission time jitter, uniform in [0, jitter) sample periods (< 1)
     disconnects   (device time [s], duration [s]) of each disconnect (serial only)
+    bus_errors    (sample index k, class bits, controller byte) of CAN error frames sent
+                  right after sample k (CAN only; socketcan error classes, e.g. 0x40
+                  bus-off, 0x04 controller with byte 0x10 error-passive)
     """
 
     lose: float = 0.0
@@ -65,6 +68,7 @@ class Faults:
     dup_message: float = 0.0
     jitter: float = 0.0
     disconnects: tuple[tuple[float, float], ...] = ()
+    bus_errors: tuple[tuple[int, int, int], ...] = ()
 
     def __post_init__(self) -> None:
         for name in ("lose", "flip", "drop_byte", "duplicate", "invalid", "garbage",
@@ -107,6 +111,7 @@ class Record:
         self.junk_bytes = 0  # bytes written that belong to no valid frame (garbage, corrupt)
         self.dup_messages = 0
         self.disconnects = 0
+        self.error_frames = 0  # CAN error frames sent (Faults.bus_errors)
         self.undrained_bytes = 0  # bytes still unread when a disconnect closed the pty
 
     def add(self, fate: np.ndarray, dup: np.ndarray, invalid: np.ndarray,
@@ -297,6 +302,17 @@ class _PacedDevice:
             self.faults = dataclasses.replace(
                 self.faults, disconnects=((a / self.rate_hz, duration_s),))
             return a, b
+
+    def schedule_bus_errors(self, after_s: float, frames: list[tuple[int, int]]) -> int:
+        """Send CAN error frames ``(class bits, controller byte)`` right after the sample
+        ``after_s`` device seconds past the decided frontier; returns that sample's index."""
+        import dataclasses
+
+        with self._decide:
+            k = self._frontier + max(1, int(round(after_s * self.rate_hz)))
+            self.faults = dataclasses.replace(
+                self.faults, bus_errors=tuple((k, b, c) for b, c in frames))
+            return k
 
     def finish_after(self, seconds: float) -> int:
         """End the emission ``seconds`` of device time after the decided frontier; returns
@@ -660,7 +676,13 @@ class SimCanDevice(_PacedDevice):
         self.record.add(fate, dup, invalid, np.zeros(n, np.int64))
         self._wait_until(float(self._emit_time(np.array([k0 + n - 1]))[0]))
         ext = self.encoder.layout.extended
+        errors: dict[int, list[tuple[int, int]]] = {}
+        for k, bits, ctrl in f.bus_errors:
+            if k0 <= k < k0 + n:
+                errors.setdefault(k - k0, []).append((bits, ctrl))
         for i in range(n):
+            for bits, ctrl in errors.get(i - 1, ()):  # right after sample i - 1
+                self._send_error_frame(bits, ctrl)
             if fate[i] == LOST:
                 continue
             parts = list(msgs[i])
@@ -680,6 +702,13 @@ class SimCanDevice(_PacedDevice):
             for j, (aid, d) in enumerate(parts):
                 self.bus.send(self._Message(arbitration_id=aid, data=d,
                                             is_extended_id=ext[j % 4]))
+        for bits, ctrl in errors.get(n - 1, ()):
+            self._send_error_frame(bits, ctrl)
+
+    def _send_error_frame(self, bits: int, ctrl: int) -> None:
+        self.bus.send(self._Message(is_error_frame=True, arbitration_id=bits,
+                                    data=bytes([0, ctrl, 0, 0, 0, 0, 0, 0])))
+        self.record.error_frames += 1
 
     def _close_link(self) -> None:
         if self._own_bus and self.bus is not None:

@@ -3,6 +3,9 @@ accounting against the simulated device."""
 
 from __future__ import annotations
 
+import errno
+import os
+import threading
 import time
 
 import can
@@ -17,8 +20,9 @@ from drivers.can_codec import (
     FogqCanLayout,
     crc8_j1850,
 )
-from drivers.can_driver import CanDriver
+from drivers.can_driver import CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_LOSTARB, CanDriver
 from drivers.frames import SAMPLE_DTYPE
+from drivers.link import BUS_ERROR_CLASSES, BusErrors, LinkLost, LinkRestored
 from drivers.sim_device import CORRUPT, INCOMPLETE, SENT, Faults, SimCanDevice
 from solver.simulator import SimulatedImu
 
@@ -150,7 +154,7 @@ def test_virtual_bus_1khz_dropped_and_duplicated_messages_exact_accounting():
 
 
 def test_bus_error_in_receive_thread_is_raised_from_read():
-    drv = CanDriver("virtual", "test-can-broken")
+    drv = CanDriver("virtual", "test-can-broken", reconnect=False)
     drv.bus.shutdown()  # the next recv() in the receive thread raises CanOperationError
     with pytest.raises(DeviceError, match="CAN receive failed") as ei:
         end = time.monotonic() + 5
@@ -190,3 +194,195 @@ def test_any_receive_thread_exception_is_surfaced_not_swallowed():
     with pytest.raises(ReceiveThreadError):  # stays failed: never silently recovers
         drv.read(timeout=0.1)
     drv.close()
+
+
+# ---- link robustness (issue 17) ----------------------------------------------------------
+
+
+class Switch:
+    """The faults of a CAN link, flipped by the test: the interface is down (``recv`` fails
+    with ENETDOWN as python-can's socketcan raises it), or the adapter is gone (``recv``
+    fails with ENODEV and opening fails with CanInitializationError)."""
+
+    def __init__(self, channel: str) -> None:
+        self.channel = channel
+        self.down = threading.Event()
+        self.removed = threading.Event()
+        self.opened = 0
+
+    def open(self) -> can.BusABC:
+        if self.removed.is_set():
+            raise can.CanInitializationError(f"cannot bind to {self.channel}: No such device",
+                                             errno.ENODEV)
+        self.opened += 1
+        return SwitchedBus(self)
+
+
+class SwitchedBus(can.BusABC):
+    """python-can's virtual bus behind a :class:`Switch`."""
+
+    def __init__(self, switch: Switch) -> None:
+        self.switch = switch
+        self.inner = can.Bus(interface="virtual", channel=switch.channel)
+        super().__init__(channel=switch.channel)
+
+    def _recv_internal(self, timeout):
+        sw = self.switch
+        for flag, code, words in ((sw.removed, errno.ENODEV, "No such device"),
+                                  (sw.down, errno.ENETDOWN, "Network is down")):
+            if flag.is_set():
+                while self.inner.recv(timeout=0) is not None:
+                    pass  # what arrives on a dead link is never received
+                time.sleep(min(timeout or 0.0, 0.01))
+                raise can.CanOperationError(f"Failed to receive: {words}", code)
+        return self.inner.recv(timeout=timeout), False
+
+    def send(self, msg, timeout=None):
+        self.inner.send(msg, timeout)
+
+    def shutdown(self) -> None:
+        self.inner.shutdown()
+        super().shutdown()
+
+
+def error_frame(class_bits: int, ctrl: int = 0) -> can.Message:
+    return can.Message(is_error_frame=True, arbitration_id=class_bits,
+                       data=bytes([0, ctrl, 0, 0, 0, 0, 0, 0]))
+
+
+def pump(drv, pieces: list, until, limit_s: float = 20.0) -> None:
+    end = time.monotonic() + limit_s
+    while not until():
+        assert time.monotonic() < end, "condition not met"
+        pieces += list(drv.read(timeout=0.05).pieces())
+
+
+def count(pieces, kind) -> int:
+    return sum(isinstance(p, kind) for p in pieces)
+
+
+def test_outages_reconnect_with_backoff_and_are_accounted_exactly():
+    ch = "test-can-outages"
+    sw = Switch(ch)
+    dev = SimCanDevice(ch, rate_hz=1000.0, speed=1.0, duration_s=6.0, seed=6)
+    drv = CanDriver("virtual", ch, rate_hz=1000.0, bus_factory=sw.open, backoff_s=0.005,
+                    backoff_max_s=0.05)
+    pieces: list = []
+    try:
+        dev.start()
+        rows_seen = lambda n: sum(len(p) for p in pieces if isinstance(p, np.ndarray)) > n  # noqa: E731
+        pump(drv, pieces, lambda: rows_seen(500))
+        for flag in (sw.down, sw.removed):  # interface down, then the adapter pulled
+            k = count(pieces, LinkRestored)
+            flag.set()
+            pump(drv, pieces, lambda k=k: count(pieces, LinkLost) > k)
+            assert not drv.connected
+            time.sleep(0.4)  # dead for > 1 wrap of the 8-bit counter; the driver keeps trying
+            flag.clear()
+            pump(drv, pieces, lambda k=k: count(pieces, LinkRestored) > k and rows_seen(0))
+        other = can.Bus(interface="virtual", channel=ch)
+        for bits, ctrl in ((CAN_ERR_CRTL, 0x10), (CAN_ERR_CRTL, 0x08), (CAN_ERR_LOSTARB, 0),
+                           (0x08, 0), (CAN_ERR_BUSOFF, 0)):
+            other.send(error_frame(bits, ctrl))  # passive, warning, arbitration, other, off
+        other.shutdown()
+        pump(drv, pieces, lambda: count(pieces, LinkRestored) == 3)
+        assert dev.finished.wait(30)
+        quiet = 0
+        while quiet < 3:
+            b = drv.read(timeout=0.1)
+            pieces += list(b.pieces())
+            quiet = 0 if (b.size or b.events) else quiet + 1
+        dev.raise_error()
+        c, cc = drv.counters, drv.can_counters
+    finally:
+        drv.close()
+        dev.close()
+    assert not any(t.is_alive() for t in drv._threads)  # no thread left behind
+    link = [p for p in pieces if isinstance(p, LinkLost | LinkRestored)]
+    assert [type(p) for p in link] == [LinkLost, LinkRestored] * 3
+    assert "interface down" in link[0].reason and "Network is down" in link[0].reason
+    assert "adapter removed" in link[2].reason and "bus-off" in link[4].reason
+    assert [p.reconnects for p in link[1::2]] == [1, 2, 3] and c.reconnects == 3
+    # A bus that opens while the interface is still down is not "back": probing re-opens
+    # (with backoff) happened, but only one LinkRestored per outage.
+    assert sw.opened > 4
+    # Rows between two link events are contiguous; every gap sits at an outage.
+    segments, cur = [], []
+    for p in pieces:
+        if isinstance(p, np.ndarray):
+            cur.append(p)
+        elif isinstance(p, LinkLost):
+            segments.append(np.concatenate(cur))
+            cur = []
+    segments.append(np.concatenate(cur))
+    assert len(segments) == 4
+    rows = np.concatenate(segments)
+    k = rows["seq"] - rows["seq"][0]  # the driver was listening from sample 0
+    assert rows["seq"][0] == 0 and np.all(np.diff(k) > 0)
+    for seg in segments:
+        assert np.all(np.diff(seg["seq"]) == 1)
+    jumps = np.diff(k) - 1
+    assert c.gaps == int(np.count_nonzero(jumps)) >= 2  # down and removed lost samples
+    assert jumps.max() > 256  # an outage longer than a counter wrap
+    assert c.lost == int(jumps.sum())
+    assert c.lost + k.size == k[-1] + 1 and c.duplicates == 0
+    # Wraps of the 8-bit counter across outages were resolved: the values are the samples'.
+    g, _ = SimulatedImu(kind="increment", rate_hz=1000.0, seed=6).generate(int(k[-1]) + 1)
+    assert np.all(np.abs(rows["gyro"] - g[k]) <= FogqCanLayout().gyro_lsb * 1.0000001)
+    # Error frames by class, exactly; and the same counts came as events in the stream.
+    assert (cc.error_frames, cc.bus_off, cc.error_passive, cc.error_warning,
+            cc.arbitration_lost, cc.other_errors) == (5, 1, 1, 1, 1, 1)
+    ev = {n: sum(p.counts.get(n, 0) for p in pieces if isinstance(p, BusErrors))
+          for n in BUS_ERROR_CLASSES}
+    assert ev == {n: 1 for n in BUS_ERROR_CLASSES} and cc.unknown == 0
+
+
+def test_close_while_the_adapter_is_gone_returns_at_once():
+    ch = "test-can-gone"
+    sw = Switch(ch)
+    drv = CanDriver("virtual", ch, bus_factory=sw.open, backoff_s=0.05, backoff_max_s=0.4)
+    sw.removed.set()  # recv fails, every re-open fails: the thread backs off
+    end = time.monotonic() + 5
+    while drv.connected and time.monotonic() < end:
+        drv.read(timeout=0.05)
+    assert not drv.connected
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    drv.close()
+    assert time.monotonic() - t0 < 1.0
+    assert not any(t.is_alive() for t in drv._threads)
+
+
+VCAN = os.environ.get("BENCHD_VCAN", "vcan0")
+
+
+@pytest.mark.skipif(not os.path.exists(f"/sys/class/net/{VCAN}"),
+                    reason=f"no vcan interface {VCAN} on this machine (socketcan path "
+                           f"untested here; create one: ip link add dev {VCAN} type vcan && "
+                           f"ip link set up {VCAN}, or set BENCHD_VCAN)")
+def test_socketcan_on_vcan_exact_accounting():
+    faults = Faults(drop_message=0.01, flip=0.005)
+    tx = can.Bus(interface="socketcan", channel=VCAN)
+    dev = SimCanDevice(VCAN, bus=tx, rate_hz=500.0, speed=1.0, duration_s=3.0, faults=faults,
+                       seed=2)
+    drv = CanDriver("socketcan", VCAN, rate_hz=500.0)
+    out = []
+    try:
+        dev.start()
+        quiet, end = 0, time.monotonic() + 30
+        while time.monotonic() < end and quiet < 3:
+            r = drv.read(timeout=0.1).rows
+            out.append(r)
+            quiet = quiet + 1 if (r.size == 0 and dev.finished.is_set()) else 0
+        c, cc = drv.counters, drv.can_counters
+    finally:
+        drv.close()
+        dev.close()
+        tx.shutdown()
+    rows = np.concatenate(out)
+    fate = dev.record.fate
+    sent = np.flatnonzero(fate == SENT)
+    np.testing.assert_array_equal(rows["seq"] - rows["seq"][0], sent - sent[0])
+    assert cc.incomplete == int(np.count_nonzero(fate == INCOMPLETE))
+    assert cc.crc_errors == c.crc_errors == int(np.count_nonzero(fate == CORRUPT))
+    assert not any(t.is_alive() for t in drv._threads)

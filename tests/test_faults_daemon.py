@@ -153,7 +153,19 @@ class Rig:
         wait_for(lambda: not self.dev.moving or self.state(did) in final, 60)
         if self.state(did) in final:
             return did
-        wait_for(lambda: self.c.get(f"/api/datasets/{did}").json()["live"]["still"], 30)
+        # Still again once the pipeline has processed past the motion's end (it may lag the
+        # simulator on a loaded machine; "still" alone may be the rest before the motion).
+        sim = self.bench.sim
+        assert sim is not None
+        t_stop = sim.generated_until()
+
+        def settled() -> bool:
+            live = self.c.get(f"/api/datasets/{did}").json().get("live")
+            return live is None or ((live["device_t"] or 0) > t_stop and live["still"])
+
+        wait_for(settled, 60)
+        if self.state(did) in final:
+            return did
         self.act(did, "locked")
         if "plate_stop" in hooks:
             hooks["plate_stop"]()

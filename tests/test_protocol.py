@@ -271,7 +271,7 @@ def test_rule_never_came_to_rest(state):
 
 @pytest.mark.parametrize(
     "field,words", [("gaps", "sample gaps"), ("crc_errors", "CRC errors"),
-                    ("invalid", "status-invalid samples")]
+                    ("invalid", "status-invalid samples"), ("bus_errors", "CAN bus errors")]
 )
 def test_rule_fault_limits(field, words):
     cfg = ProtocolConfig(**{f"max_{field}": 2})

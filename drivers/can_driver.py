@@ -1,7 +1,9 @@
 """CAN IMU reader (python-can): fogq increments (``fogq_can.dbc``) assembled by rolling counter.
 
 A receive thread calls ``bus.recv`` and queues message blocks with their host receive time;
-the caller of :meth:`read` assembles and decodes them (:class:`drivers.can_codec.CanAssembler`).
+the caller of :meth:`read` assembles and decodes them, all queued blocks at a time
+(:class:`drivers.can_batch.BatchCanAssembler`, the rules of
+:class:`drivers.can_codec.CanAssembler`).
 
 Link robustness, as the serial reader's: when the bus fails (python-can raises
 ``CanOperationError``/``CanError`` or ``OSError`` from ``recv``: interface down, adapter
@@ -30,7 +32,9 @@ from typing import Any
 import can
 
 from drivers.base import DeviceError, Driver, Piece, decoded
+from drivers.can_batch import BatchCanAssembler, feed_blocks
 from drivers.can_codec import COUNTER_BITS, CanAssembler, CanCounters, FogqCanLayout
+from drivers.can_errors import ErrorTally, is_bus_off
 from drivers.frames import CodecCounters
 from drivers.link import BusErrors, LinkLost, LinkRestored
 from drivers.url import Option, ParsedUrl, integer, number, text
@@ -38,47 +42,16 @@ from drivers.url import Option, ParsedUrl, integer, number, text
 MessageSink = Callable[[float, list[can.Message]], None]
 BusFactory = Callable[[], can.BusABC]
 
-# Linux socketcan error classes (linux/can/error.h): arbitration_id bits of an error frame,
-# and the controller status byte data[1] of class CRTL.
-CAN_ERR_LOSTARB = 0x02
-CAN_ERR_CRTL = 0x04
-CAN_ERR_BUSOFF = 0x40
-CAN_ERR_CRTL_WARNING = 0x04 | 0x08  # RX / TX error counter reached the warning level
-CAN_ERR_CRTL_PASSIVE = 0x10 | 0x20  # RX / TX error-passive
-
-
-def error_classes(m: can.Message) -> list[str]:
-    """The classes of :data:`~drivers.link.BUS_ERROR_CLASSES` an error frame carries."""
-    i = m.arbitration_id
-    ctrl = m.data[1] if (i & CAN_ERR_CRTL) and len(m.data) > 1 else 0
-    out = []
-    if i & CAN_ERR_BUSOFF:
-        out.append("bus_off")
-    if ctrl & CAN_ERR_CRTL_PASSIVE:
-        out.append("error_passive")
-    if ctrl & CAN_ERR_CRTL_WARNING:
-        out.append("error_warning")
-    if i & CAN_ERR_LOSTARB:
-        out.append("arbitration_lost")
-    return out or ["other_errors"]
-
-
-def _is_bus_off(m: can.Message) -> bool:
-    return bool(m.is_error_frame and m.arbitration_id & CAN_ERR_BUSOFF)
-
-
 def feed_messages(asm: CanAssembler, batch: list[can.Message], t: float | None) -> list[Piece]:
     """Data frames of ``batch`` into the assembler; error frames are counted by class and
     remote frames as unknown.  ``t``: host time of the block, or None to use each message's
     own timestamp.  Returns the block's rows, then its CRC errors and bus errors as events."""
     triples = []
-    errors: dict[str, int] = {}
     c = asm.counters
+    errors = ErrorTally(c)
     for m in batch:
         if m.is_error_frame:
-            c.error_frames += 1
-            for name in error_classes(m):
-                errors[name] = errors.get(name, 0) + 1
+            errors.add(m)
             continue
         if m.is_remote_frame:
             c.unknown += 1
@@ -86,11 +59,7 @@ def feed_messages(asm: CanAssembler, batch: list[can.Message], t: float | None) 
         triples.append((m.arbitration_id, m.data, m.timestamp if t is None else t))
     crc0 = c.crc_errors
     rows = asm.feed(triples)
-    out = decoded(rows, crc0, c.crc_errors)
-    if errors:
-        c.add_bus_errors(errors)
-        out.append(BusErrors(counts=errors))
-    return out
+    return decoded(rows, crc0, c.crc_errors) + errors.event()
 
 
 def link_condition(err: BaseException) -> str:
@@ -145,7 +114,7 @@ class CanDriver(Driver):
         clock_window_s: float = 1.0,
         clock_span_s: float = 4.0,
     ) -> None:
-        self.assembler = CanAssembler(FogqCanLayout(dbc))
+        self.assembler: CanAssembler = BatchCanAssembler(FogqCanLayout(dbc))
         super().__init__(
             url or f"can://{interface}/{channel}",
             rate_hz=rate_hz,
@@ -224,7 +193,7 @@ class CanDriver(Driver):
             self._backoff = self.backoff_s
             self._reconnects += 1
             self._push(LinkRestored(reconnects=self._reconnects))
-        off = next((i for i, m in enumerate(batch) if _is_bus_off(m)), None)
+        off = next((i for i, m in enumerate(batch) if is_bus_off(m)), None)
         if off is None:
             self._push((time.monotonic(), batch))
             self._poll_state(bus)
@@ -289,20 +258,25 @@ class CanDriver(Driver):
         if not items:
             return None
         out: list[Piece] = []
+        blocks: list[tuple[float, list[can.Message]]] = []
         for it in items:
-            if isinstance(it, LinkLost):
-                self.assembler.break_link()
-            if isinstance(it, LinkLost | LinkRestored):
-                out.append(it)
-                continue
-            if isinstance(it, BusErrors):  # a controller state change (receive thread)
-                self.assembler.counters.add_bus_errors(it.counts)
+            if isinstance(it, LinkLost | LinkRestored | BusErrors):
+                if blocks:  # the blocks before the event first, in one decoder call
+                    out += feed_blocks(self.assembler, blocks)
+                    blocks = []
+                if isinstance(it, LinkLost):
+                    self.assembler.break_link()
+                elif isinstance(it, BusErrors):  # a controller state change
+                    self.assembler.counters.add_bus_errors(it.counts)
                 out.append(it)
                 continue
             t, batch = it
             for sink in self._sinks:
                 sink(t, batch)
-            out += feed_messages(self.assembler, batch, t)
+            blocks.append((t, batch))
+        if blocks:
+            # All queued blocks in one assembler call: the batch decoder's cost is per call.
+            out += feed_blocks(self.assembler, blocks)
         return out
 
     def _codec_counters(self) -> CodecCounters:

@@ -20,7 +20,8 @@ from drivers.can_codec import (
     FogqCanLayout,
     crc8_j1850,
 )
-from drivers.can_driver import CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_LOSTARB, CanDriver
+from drivers.can_driver import CanDriver
+from drivers.can_errors import CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_LOSTARB
 from drivers.frames import SAMPLE_DTYPE
 from drivers.link import BUS_ERROR_CLASSES, BusErrors, LinkLost, LinkRestored
 from drivers.sim_device import CORRUPT, INCOMPLETE, SENT, Faults, SimCanDevice

@@ -14,7 +14,7 @@ import pytest
 from test_api_flow import wait_for
 from test_faults_daemon import Rig
 
-from drivers.can_driver import CAN_ERR_BUSOFF, CAN_ERR_CRTL
+from drivers.can_errors import CAN_ERR_BUSOFF, CAN_ERR_CRTL
 from drivers.sim_device import CORRUPT, INCOMPLETE, SENT
 
 URL = "sim://?transport=can&format=fogq&rate=200&speed=10&seed=9"

@@ -38,6 +38,8 @@ export class Campaigns {
     DEFAULT_PLATES.forEach((p) => this.addPlateRow(...p));
     $("add-plate").addEventListener("click", () => this.addPlateRow("", 0, 0, 0, "", true));
     $("campaign-select").addEventListener("change", (ev) => this.want(ev.target.value, "user"));
+    // Campaigns created elsewhere (another tab, a script) appear when the list is opened.
+    $("campaign-select").addEventListener("focus", () => this.sync().catch(() => {}));
     $("campaign-form").addEventListener("submit", (ev) => {
       ev.preventDefault();
       this.create();
@@ -113,7 +115,7 @@ export class Campaigns {
     const rank = { user: 3, route: 2, active: 1 };
     if (why === "active" && this.wanted && rank[this.wanted.why] > 1) return Promise.resolve();
     this.wanted = { id: String(id), why };
-    return this.select(id);
+    return this.select(id, false, why);
   }
 
   async sync() {
@@ -133,7 +135,7 @@ export class Campaigns {
     if (this.store.campaign) await this.select(this.store.campaign.id, true);
   }
 
-  async select(id, quiet = false) {
+  async select(id, quiet = false, why = "") {
     const seq = ++this.seq;
     if (!id) {
       this.store.campaign = null;
@@ -155,7 +157,9 @@ export class Campaigns {
       this.renderOptions();
     }
     localStorage.setItem(LAST_KEY, String(c.id));
-    if (changed && !quiet && !/^#\/(solve|certificate)\//.test(window.location.hash)) this.ui.route(`#/campaign/${c.id}`);
+    // The address names the campaign, unless it names one of its solves or certificates.
+    const deeper = /^#\/(solve|certificate)\//.test(window.location.hash);
+    if (changed && !quiet && (why === "user" || !deeper)) this.ui.route(`#/campaign/${c.id}`);
     this.render();
   }
 

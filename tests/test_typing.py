@@ -10,7 +10,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 SEAMS = [
     "drivers/base.py", "drivers/link.py", "drivers/url.py", "drivers/registry.py",
-    "drivers/serial_driver.py", "drivers/can_driver.py", "drivers/replay.py",
+    "drivers/serial_driver.py", "drivers/can_driver.py", "drivers/can_errors.py",
+    "drivers/replay.py",
     "drivers/sim_driver.py", "drivers/sim_control.py", "benchd/bench.py",
 ]
 

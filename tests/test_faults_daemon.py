@@ -162,9 +162,18 @@ class Rig:
         wait_for(lambda: not self.dev.moving or self.state(did) in final, 60)
         if self.state(did) in final:
             return did
-        wait_for(lambda: (lambda j: j["state"] in final or j.get("live", {}).get("still"))(
-            self.c.get(f"/api/datasets/{did}").json()), 30)
-        if not act_unless_final("locked"):
+        # Still again once the pipeline has processed past the motion's end (it may lag the
+        # simulator on a loaded machine; "still" alone may be the rest before the motion).
+        sim = self.bench.sim
+        assert sim is not None
+        t_stop = sim.generated_until()
+
+        def settled() -> bool:
+            live = self.c.get(f"/api/datasets/{did}").json().get("live")
+            return live is None or ((live["device_t"] or 0) > t_stop and live["still"])
+
+        wait_for(settled, 60)
+        if self.state(did) in final or not act_unless_final("locked"):
             return did
         if "plate_stop" in hooks:
             hooks["plate_stop"]()

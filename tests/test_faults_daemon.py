@@ -204,8 +204,19 @@ def rig(tmp_path):
     r.close()
 
 
+@pytest.fixture
+def slow_rig(tmp_path):
+    """Rests of 8 s of device time (0.8 s of wall time): a cut scheduled 0.8 s after the
+    device's frontier still lands in the rest when the pipeline lags the device by up to
+    0.7 s of wall time (a loaded machine)."""
+    r = Rig(tmp_path, None, min_rest_s=8.0)
+    yield r
+    r.close()
+
+
 @pytest.mark.parametrize("when", ["plate_start", "motion", "plate_stop"])
-def test_unplug_replug_interrupts_with_the_reason(rig, when):
+def test_unplug_replug_interrupts_with_the_reason(slow_rig, when):
+    rig = slow_rig
     out: dict[str, tuple[int, int]] = {}
     after = 1.5 if when == "motion" else 0.8
     did = rig.run({when: lambda: out.setdefault("cut", rig.unplug(after, 0.5))})

@@ -111,10 +111,14 @@ HOLD = ("import sqlite3,sys,time; c=sqlite3.connect(sys.argv[1], isolation_level
 
 @pytest.mark.slow
 def test_database_locked_beyond_the_retry_budget_ends_interrupted(tmp_path):
-    """The recorder retries a transition's write for store_retry_s (1 s here), then ends the
-    dataset interrupted in memory at once and stores it when the lock is gone; GETs answer
-    from memory meanwhile (no API thread waits on the bench lock)."""
-    rig = Rig(tmp_path, None, db_busy_timeout_s=0.3, store_retry_s=1.0, action_wait_s=1.0)
+    """The recorder retries a transition's write for store_retry_s (1 s here; the lock is
+    held 8 s), then ends the dataset interrupted in memory at once and stores it when the
+    lock is gone; GETs answer from memory meanwhile (no API thread waits on the bench
+    lock)."""
+    # A first rest of 20 s of device time (2 s of wall time): the lock is taken well before
+    # plate_start -> ready, however slowly the holder process starts on a loaded machine.
+    rig = Rig(tmp_path, None, db_busy_timeout_s=0.3, store_retry_s=1.0, action_wait_s=1.0,
+              min_rest_s=20.0)
     holder = None
     try:
         did, _ = rig.arm()
@@ -122,13 +126,14 @@ def test_database_locked_beyond_the_retry_budget_ends_interrupted(tmp_path):
         wait_for(lambda: rig.state(did) in ("plate_start", *FINAL), 30)
         assert rig.state(did) == "plate_start"
         holder = subprocess.Popen([sys.executable, "-c", HOLD, str(tmp_path / "benchd.sqlite"),
-                                   "6"], stdout=subprocess.PIPE, text=True)
+                                   "8"], stdout=subprocess.PIPE, text=True)
         assert holder.stdout.readline().strip() == "locked"
         t_locked = time.monotonic()
-        # plate_start -> ready (3 s of rest) cannot be stored: retried, then given up.
+        assert rig.state(did) == "plate_start"
+        # plate_start -> ready (20 s of rest) cannot be stored: retried, then given up.
         seen = wait_for(lambda: (lambda j: j if j["state"] in FINAL else None)(
             timed_get(rig, f"/api/datasets/{did}", 2.5)), 20, 0.1)
-        assert time.monotonic() - t_locked < 5.5, "gave up only after the lock was gone"
+        assert time.monotonic() - t_locked < 7.5, "gave up only after the lock was gone"
         assert seen["state"] == "interrupted" and seen["stored"] is False, seen
         assert seen["reason"].startswith(
             "recording stopped: cannot store to the database (database is locked)"), seen

@@ -122,11 +122,15 @@ def live_can_share(rate_hz: float, seconds: float, per_message: bool = False
             pass
         tids = [t.native_id for t in drv._threads] + [threading.get_native_id()]
         n = 0
-        c0, t0 = sum(_thread_cpu(t) for t in tids), time.monotonic()
+        c0, t0 = [_thread_cpu(t) for t in tids], time.monotonic()
         while time.monotonic() - t0 < seconds:
             n += drv.read(timeout=0.1).size
-        cpu, wall = sum(_thread_cpu(t) for t in tids) - c0, time.monotonic() - t0
+        per_thread = [_thread_cpu(t) - c for t, c in zip(tids, c0, strict=True)]
+        cpu, wall = sum(per_thread), time.monotonic() - t0
         counters = drv.counters.as_dict()
+        # receive thread(s): bus.recv per message; the reading thread: read() and decoding
+        counters["rx_share"] = sum(per_thread[:-1]) / wall
+        counters["read_share"] = per_thread[-1] / wall
         counters["samples_per_s"] = n / wall
         counters["cpu_us_per_sample"] = 1e6 * cpu / max(n, 1)
     finally:
@@ -166,6 +170,8 @@ def can_figures(a: argparse.Namespace) -> int:
               f"samples/s; {c['cpu_us_per_sample']:.1f} us CPU per sample = "
               f"{100 * at_1k:.2f} % of one core at 1 kHz (goal <= 3 %: {verdict}); "
               f"lost {c['lost']}")
+        print(f"               of which receive thread (bus.recv per message) "
+              f"{100 * c['rx_share']:.2f} %, read() and decoding {100 * c['read_share']:.2f} %")
     print(f"load average {', '.join(f'{x:.1f}' for x in os.getloadavg())} (2 cores, shared)")
     return 0
 

@@ -24,6 +24,7 @@ import numpy as np
 
 from drivers.base import Piece, decoded
 from drivers.can_codec import _CRC8_TABLE, CanAssembler, FogqCanLayout, crc8_j1850
+from drivers.can_errors import ErrorTally
 from drivers.codec_fogq import status_valid
 from drivers.frames import SAMPLE_DTYPE
 
@@ -304,18 +305,22 @@ class BatchCanAssembler(CanAssembler):
 def feed_blocks(asm: CanAssembler, blocks: Sequence[tuple[float, Sequence[Any]]]) -> list[Piece]:
     """Several received blocks ``(host time, [can.Message])`` in one assembler call (what
     :func:`drivers.can_driver.feed_messages` does for one block): data frames get their
-    block's host time, error/remote frames are counted as unknown.  Returns the rows, then
-    the CRC errors found in them as one event (if any)."""
+    block's host time, error frames are counted by class (:mod:`drivers.can_errors`), remote
+    frames as unknown.  Returns the rows, then the CRC errors and the bus errors found in
+    them as one event each (if any)."""
     crc0 = asm.counters.crc_errors
+    errors = ErrorTally(asm.counters)
     if not isinstance(asm, BatchCanAssembler):
         triples = []
         for t, batch in blocks:
             for m in batch:
-                if m.is_error_frame or m.is_remote_frame:
+                if m.is_error_frame:
+                    errors.add(m)
+                elif m.is_remote_frame:
                     asm.counters.unknown += 1
-                    continue
-                triples.append((m.arbitration_id, m.data, t))
-        return decoded(asm.feed(triples), crc0, asm.counters.crc_errors)
+                else:
+                    triples.append((m.arbitration_id, m.data, t))
+        return decoded(asm.feed(triples), crc0, asm.counters.crc_errors) + errors.event()
     # One pass from the messages to the batch decoder's lists (no triples in between).
     index, c = asm.layout.index, asm.counters
     ids: list[int] = []
@@ -323,11 +328,14 @@ def feed_blocks(asm: CanAssembler, blocks: Sequence[tuple[float, Sequence[Any]]]
     times: list[float] = []
     for t, batch in blocks:
         for m in batch:
+            if m.is_error_frame:
+                errors.add(m)
+                continue
             idx = index.get(m.arbitration_id)
-            if idx is None or m.is_error_frame or m.is_remote_frame or len(m.data) != 8:
+            if idx is None or m.is_remote_frame or len(m.data) != 8:
                 c.unknown += 1
                 continue
             ids.append(idx)
             datas.append(bytes(m.data))
             times.append(t)
-    return decoded(asm._feed_known(ids, datas, times), crc0, c.crc_errors)
+    return decoded(asm._feed_known(ids, datas, times), crc0, c.crc_errors) + errors.event()

@@ -149,6 +149,7 @@ def test_feed_blocks_equals_feed_messages_per_block() -> None:
 
     from drivers.can_batch import feed_blocks
     from drivers.can_driver import feed_messages
+    from drivers.link import BusErrors, CrcErrors
 
     msgs = stream(400, 11)
     items = []
@@ -166,6 +167,10 @@ def test_feed_blocks_equals_feed_messages_per_block() -> None:
     assert ref.counters.as_dict() == fast.counters.as_dict()
     np.testing.assert_array_equal(rows[0], np.concatenate(
         [p for p in want if isinstance(p, np.ndarray)]))
-    crc_want = sum(p.count for p in want if not isinstance(p, np.ndarray))
+    crc_want = sum(p.count for p in want if isinstance(p, CrcErrors))
     assert crc_want == fast.counters.crc_errors > 0
-    assert sum(p.count for p in got if not isinstance(p, np.ndarray)) == crc_want
+    assert sum(p.count for p in got if isinstance(p, CrcErrors)) == crc_want
+    # Error frames are counted by class, once, in both paths (here: "other" class 0).
+    errs = sum(p.total for p in got if isinstance(p, BusErrors))
+    assert errs == sum(p.total for p in want if isinstance(p, BusErrors)) > 0
+    assert fast.counters.error_frames == fast.counters.other_errors == errs

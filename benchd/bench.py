@@ -507,8 +507,11 @@ class Bench:
         """The campaign plan's motion for this dataset (simulated bench), else None."""
         from benchd.plan_progress import campaign_plan, planned_motion
 
+        cache = self.__dict__.setdefault("_plan_cache", {})  # a campaign's plan never changes
         try:
-            plan = campaign_plan(self.storage.get_campaign(a.campaign_id))
+            if a.campaign_id not in cache:
+                cache[a.campaign_id] = campaign_plan(self.storage.get_campaign(a.campaign_id))
+            plan = cache[a.campaign_id]
             return None if plan is None else planned_motion(
                 plan, self.storage.list_datasets(a.campaign_id), a.id)
         except Exception:  # noqa: BLE001 - the simulator then runs its own plan's motion

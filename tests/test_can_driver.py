@@ -111,6 +111,18 @@ def test_duplicates_ignored_conflicts_and_crc_errors_dropped():
     assert c.dup_messages == 5 and c.conflicts == 1 and c.crc_errors == 1 and c.unknown == 1
 
 
+def read_all(drv, dev, limit_s: float = 60.0) -> np.ndarray:
+    """Rows until the device has emitted its duration and nothing more arrives."""
+    out = []
+    quiet, end = 0, time.monotonic() + limit_s
+    while time.monotonic() < end and quiet < 3:
+        r = drv.read(timeout=0.1).rows
+        dev.raise_error()
+        out.append(r)
+        quiet = quiet + 1 if (r.size == 0 and dev.finished.is_set()) else 0
+    return np.concatenate(out)
+
+
 def test_virtual_bus_1khz_dropped_and_duplicated_messages_exact_accounting():
     faults = Faults(drop_message=0.01, dup_message=0.01, duplicate=0.005, lose=0.005,
                     flip=0.005, invalid=0.01)
@@ -118,20 +130,13 @@ def test_virtual_bus_1khz_dropped_and_duplicated_messages_exact_accounting():
     ch = "test-can-acceptance"
     dev = SimCanDevice(ch, rate_hz=1000.0, speed=speed, duration_s=dur, faults=faults, seed=seed)
     drv = CanDriver("virtual", ch, rate_hz=1000.0, speed=speed)
-    out = []
     try:
         dev.start()
-        quiet, end = 0, time.monotonic() + 60
-        while time.monotonic() < end and quiet < 3:
-            r = drv.read(timeout=0.1).rows
-            dev.raise_error()
-            out.append(r)
-            quiet = quiet + 1 if (r.size == 0 and dev.finished.is_set()) else 0
+        rows = read_all(drv, dev)
         c, cc = drv.counters, drv.can_counters
     finally:
         drv.close()
         dev.close()
-    rows = np.concatenate(out)
     rec = dev.record
     fate = rec.fate
     sent = np.flatnonzero(fate == SENT)
@@ -367,20 +372,14 @@ def test_socketcan_on_vcan_exact_accounting():
     dev = SimCanDevice(VCAN, bus=tx, rate_hz=500.0, speed=1.0, duration_s=3.0, faults=faults,
                        seed=2)
     drv = CanDriver("socketcan", VCAN, rate_hz=500.0)
-    out = []
     try:
         dev.start()
-        quiet, end = 0, time.monotonic() + 30
-        while time.monotonic() < end and quiet < 3:
-            r = drv.read(timeout=0.1).rows
-            out.append(r)
-            quiet = quiet + 1 if (r.size == 0 and dev.finished.is_set()) else 0
+        rows = read_all(drv, dev, 30.0)
         c, cc = drv.counters, drv.can_counters
     finally:
         drv.close()
         dev.close()
         tx.shutdown()
-    rows = np.concatenate(out)
     fate = dev.record.fate
     sent = np.flatnonzero(fate == SENT)
     np.testing.assert_array_equal(rows["seq"] - rows["seq"][0], sent - sent[0])

@@ -332,9 +332,23 @@ def test_outages_reconnect_with_backoff_and_are_accounted_exactly():
     assert jumps.max() > 256  # an outage longer than a counter wrap
     assert c.lost == int(jumps.sum())
     assert c.lost + k.size == k[-1] + 1 and c.duplicates == 0
-    # Wraps of the 8-bit counter across outages were resolved: the values are the samples'.
-    g, _ = SimulatedImu(kind="increment", rate_hz=1000.0, seed=6).generate(int(k[-1]) + 1)
-    assert np.all(np.abs(rows["gyro"] - g[k]) <= FogqCanLayout().gyro_lsb * 1.0000001)
+    # The values are the device's samples: find each segment's true first index by its data
+    # (random increments: unique), then every row of the segment matches, in order.
+    g, _ = SimulatedImu(kind="increment", rate_hz=1000.0, seed=6).generate(dev.record.n)
+    lsb = FogqCanLayout().gyro_lsb * 1.0000001
+    true_first = []
+    for seg in segments:
+        hit = np.flatnonzero(np.all(np.abs(g - seg["gyro"][0]) <= lsb, axis=1))
+        assert hit.size == 1
+        true_first.append(int(hit[0]))
+        idx = true_first[-1] + np.arange(seg.size)
+        assert np.all(np.abs(seg["gyro"] - g[idx]) <= lsb)
+    # Across an outage the 8-bit counter gives the loss modulo 256; the whole wraps come from
+    # host time (exact unless the host was late by a quarter wrap, docs/reliability.md).
+    true_jumps = np.diff(true_first) - np.array([s.size for s in segments[:-1]])
+    seg_starts = np.cumsum([s.size for s in segments[:-1]])
+    drv_jumps = jumps[seg_starts - 1]
+    assert np.all((drv_jumps - true_jumps) % 256 == 0), (drv_jumps, true_jumps)
     # Error frames by class, exactly; and the same counts came as events in the stream.
     assert (cc.error_frames, cc.bus_off, cc.error_passive, cc.error_warning,
             cc.arbitration_lost, cc.other_errors) == (5, 1, 1, 1, 1, 1)

@@ -206,10 +206,13 @@ def rig(tmp_path):
 
 @pytest.fixture
 def slow_rig(tmp_path):
-    """Rests of 8 s of device time (0.8 s of wall time): a cut scheduled 0.8 s after the
-    device's frontier still lands in the rest when the pipeline lags the device by up to
-    0.7 s of wall time (a loaded machine)."""
-    r = Rig(tmp_path, None, min_rest_s=8.0)
+    """The device at 2x (not 10x) and rests of 4 s of device time (2 s of wall time): a cut
+    scheduled 0.8 s after the device's frontier still lands in the rest when the pipeline
+    lags the device by up to 1.6 s of wall time, and the samples lost while the port is
+    re-opened stay below one wrap of the KVH's 8-bit counter (256 samples = 0.64 s of wall
+    time here) on a loaded machine: at 10x, host time had to resolve the wraps and a late
+    reconnect was miscounted by 10 x 256 samples."""
+    r = Rig(tmp_path, f"sim://?format=kvh1750&rate={RATE:g}&speed=2&seed=7", min_rest_s=4.0)
     yield r
     r.close()
 

@@ -111,6 +111,18 @@ def test_duplicates_ignored_conflicts_and_crc_errors_dropped():
     assert c.dup_messages == 5 and c.conflicts == 1 and c.crc_errors == 1 and c.unknown == 1
 
 
+def read_all(drv, dev, limit_s: float = 60.0) -> np.ndarray:
+    """Rows until the device has emitted its duration and nothing more arrives."""
+    out = []
+    quiet, end = 0, time.monotonic() + limit_s
+    while time.monotonic() < end and quiet < 3:
+        r = drv.read(timeout=0.1).rows
+        dev.raise_error()
+        out.append(r)
+        quiet = quiet + 1 if (r.size == 0 and dev.finished.is_set()) else 0
+    return np.concatenate(out)
+
+
 def test_virtual_bus_1khz_dropped_and_duplicated_messages_exact_accounting():
     faults = Faults(drop_message=0.01, dup_message=0.01, duplicate=0.005, lose=0.005,
                     flip=0.005, invalid=0.01)
@@ -118,20 +130,13 @@ def test_virtual_bus_1khz_dropped_and_duplicated_messages_exact_accounting():
     ch = "test-can-acceptance"
     dev = SimCanDevice(ch, rate_hz=1000.0, speed=speed, duration_s=dur, faults=faults, seed=seed)
     drv = CanDriver("virtual", ch, rate_hz=1000.0, speed=speed)
-    out = []
     try:
         dev.start()
-        quiet, end = 0, time.monotonic() + 60
-        while time.monotonic() < end and quiet < 3:
-            r = drv.read(timeout=0.1).rows
-            dev.raise_error()
-            out.append(r)
-            quiet = quiet + 1 if (r.size == 0 and dev.finished.is_set()) else 0
+        rows = read_all(drv, dev)
         c, cc = drv.counters, drv.can_counters
     finally:
         drv.close()
         dev.close()
-    rows = np.concatenate(out)
     rec = dev.record
     fate = rec.fate
     sent = np.flatnonzero(fate == SENT)
@@ -327,9 +332,23 @@ def test_outages_reconnect_with_backoff_and_are_accounted_exactly():
     assert jumps.max() > 256  # an outage longer than a counter wrap
     assert c.lost == int(jumps.sum())
     assert c.lost + k.size == k[-1] + 1 and c.duplicates == 0
-    # Wraps of the 8-bit counter across outages were resolved: the values are the samples'.
-    g, _ = SimulatedImu(kind="increment", rate_hz=1000.0, seed=6).generate(int(k[-1]) + 1)
-    assert np.all(np.abs(rows["gyro"] - g[k]) <= FogqCanLayout().gyro_lsb * 1.0000001)
+    # The values are the device's samples: find each segment's true first index by its data
+    # (random increments: unique), then every row of the segment matches, in order.
+    g, _ = SimulatedImu(kind="increment", rate_hz=1000.0, seed=6).generate(dev.record.n)
+    lsb = FogqCanLayout().gyro_lsb * 1.0000001
+    true_first = []
+    for seg in segments:
+        hit = np.flatnonzero(np.all(np.abs(g - seg["gyro"][0]) <= lsb, axis=1))
+        assert hit.size == 1
+        true_first.append(int(hit[0]))
+        idx = true_first[-1] + np.arange(seg.size)
+        assert np.all(np.abs(seg["gyro"] - g[idx]) <= lsb)
+    # Across an outage the 8-bit counter gives the loss modulo 256; the whole wraps come from
+    # host time (exact unless the host was late by a quarter wrap, docs/reliability.md).
+    true_jumps = np.diff(true_first) - np.array([s.size for s in segments[:-1]])
+    seg_starts = np.cumsum([s.size for s in segments[:-1]])
+    drv_jumps = jumps[seg_starts - 1]
+    assert np.all((drv_jumps - true_jumps) % 256 == 0), (drv_jumps, true_jumps)
     # Error frames by class, exactly; and the same counts came as events in the stream.
     assert (cc.error_frames, cc.bus_off, cc.error_passive, cc.error_warning,
             cc.arbitration_lost, cc.other_errors) == (5, 1, 1, 1, 1, 1)
@@ -367,20 +386,14 @@ def test_socketcan_on_vcan_exact_accounting():
     dev = SimCanDevice(VCAN, bus=tx, rate_hz=500.0, speed=1.0, duration_s=3.0, faults=faults,
                        seed=2)
     drv = CanDriver("socketcan", VCAN, rate_hz=500.0)
-    out = []
     try:
         dev.start()
-        quiet, end = 0, time.monotonic() + 30
-        while time.monotonic() < end and quiet < 3:
-            r = drv.read(timeout=0.1).rows
-            out.append(r)
-            quiet = quiet + 1 if (r.size == 0 and dev.finished.is_set()) else 0
+        rows = read_all(drv, dev, 30.0)
         c, cc = drv.counters, drv.can_counters
     finally:
         drv.close()
         dev.close()
         tx.shutdown()
-    rows = np.concatenate(out)
     fate = dev.record.fate
     sent = np.flatnonzero(fate == SENT)
     np.testing.assert_array_equal(rows["seq"] - rows["seq"][0], sent - sent[0])

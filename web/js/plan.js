@@ -35,7 +35,8 @@ export class PlanGuide {
 
   async refresh() {
     const c = this.store.campaign;
-    if (!c) {
+    // Only a campaign created with a plan has one (no request, so no 404, for the others).
+    if (!c || (c.spec && !c.spec.plan)) {
       this.plan = null;
       this.render();
       return;

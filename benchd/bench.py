@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 
 from benchd.events import EventHub
+from benchd.noise_run import dataset_kind, static_quality
 from benchd.protocol import (
     ARMED,
     TERMINAL_STATES,
@@ -270,6 +271,7 @@ class Bench:
 
     def dataset_view(self, dataset_id: int) -> dict[str, Any]:
         d = self.storage.get_dataset(dataset_id)
+        d["kind"] = dataset_kind(d)
         with self._lock:
             a = self._active
             if a is not None and a.id == dataset_id:
@@ -299,7 +301,11 @@ class Bench:
         return f"ds{dataset_id:04d}.csv", to_csv_bytes(sf, f"ds{dataset_id:04d}", d["plate"])
 
     # --- technician -----------------------------------------------------------------------
-    def arm(self, campaign_id: int, plate: str, actor: str) -> dict[str, Any]:
+    def arm(self, campaign_id: int, plate: str, actor: str, kind: str = "plate",
+            duration_s: float | None = None) -> dict[str, Any]:
+        """Arm a dataset on ``plate``: a plate-to-plate dataset, or (``kind="static"``) a
+        static noise run until "stop" or ``duration_s`` device seconds."""
+        proto = DatasetProtocol(plate, self.limits, kind, duration_s)  # ValueError: 422
         camp = self.storage.get_campaign(campaign_id)
         with self._lock:
             a = self._active
@@ -326,7 +332,9 @@ class Bench:
             d = self.storage.create_dataset(campaign_id, plate, actor=actor)
             path = self.sample_dir / f"campaign{campaign_id}" / f"ds{d['id']:04d}.bsmp"
             self.storage.set_sample_path(d["id"], str(path))
-            proto = DatasetProtocol(plate, self.limits)
+            if kind != "plate":  # the kind travels in the row's quality (no schema change)
+                self.storage.update_dataset_state(
+                    d["id"], "armed", quality=static_quality(duration_s), actor=actor)
             self._active = _Active(d["id"], campaign_id, plate, camp["sample_kind"], rate,
                                    path, proto)
             site = Site(**camp["site"])
@@ -389,7 +397,8 @@ class Bench:
         try:
             return SampleWriter(a.path, {
                 "sample_kind": a.kind, "sample_rate_hz": a.rate_hz, "dataset_id": a.id,
-                "campaign_id": a.campaign_id, "plate": a.plate})
+                "campaign_id": a.campaign_id, "plate": a.plate,
+                "dataset_kind": a.protocol.kind, "duration_s": a.protocol.duration_s})
         except OSError as err:  # disk full, read-only: refuse before the protocol moves
             try:
                 a.path.unlink()

@@ -41,6 +41,7 @@ from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import IO, Any
 
+from benchd.noise_run import is_static
 from benchd.samplefile import (
     SampleFileError,
     SampleWriter,
@@ -248,7 +249,9 @@ def campaign_from_storage(
     from solver.io.campaign import parse_campaign_json
 
     row = storage.get_campaign(campaign_id)
-    rows = storage.list_datasets(campaign_id, states=list(states))
+    # static noise runs (benchd.noise_run) are not calibration datasets
+    rows = [r for r in storage.list_datasets(campaign_id, states=list(states))
+            if not is_static(r)]
     if not rows:
         raise CampaignZipError(f"campaign {campaign_id} has no datasets in state "
                                f"{sorted(states)} to export")

@@ -16,14 +16,23 @@ States (contract)
 ``aborted``     technician abort (terminal).
 ``rejected``    a rule broke; ``reason`` says which (terminal).
 ``interrupted`` device lost or daemon stopped (terminal).
+``static``      a static noise run (dataset kind ``static``): recording, locked and still,
+                until the technician's "stop" or the set duration (``duration_s``).
 
-Recording (samples go to the dataset's file) is on in ``plate_start``, ``ready``, ``motion``
-and ``plate_stop``: it starts at the "locked" that leaves ``armed`` and stops at the
-transition into any terminal state.
+Recording (samples go to the dataset's file) is on in ``plate_start``, ``ready``, ``motion``,
+``plate_stop`` and ``static``: it starts at the "locked" that leaves ``armed`` and stops at
+the transition into any terminal state.
+
+Dataset kinds (:data:`DATASET_KINDS`): ``plate`` (the plate-to-plate dataset above) and
+``static`` (armed -> locked -> ``static`` -> complete on "stop" or after ``duration_s`` of
+device time; rules: no motion once at rest, at rest within ``rest_timeout_s`` of "locked",
+no gaps / CRC errors / invalid samples beyond the limits).  A static run is stored like any
+dataset; it feeds the noise report (``benchd noise``), never a calibration solve.
 
 Events (:data:`EVENT_KINDS`)
 ---------------------------
-``locked`` / ``unlocked`` / ``abort``  technician actions (:class:`Action`, with actor);
+``locked`` / ``unlocked`` / ``abort`` / ``stop``  technician actions (:class:`Action`, with
+                                       actor; ``stop`` ends a static run);
 ``still`` / ``moving``                 stillness verdicts (:class:`Stillness`, device time,
                                        duration of the current still run);
 ``faults``                             device fault counts since the last report (:class:`Faults`);
@@ -67,13 +76,16 @@ COMPLETE = "complete"
 ABORTED = "aborted"
 REJECTED = "rejected"
 INTERRUPTED = "interrupted"
+STATIC = "static"
 
-STATES = (ARMED, PLATE_START, READY, MOTION, PLATE_STOP, COMPLETE, ABORTED, REJECTED, INTERRUPTED)
+STATES = (ARMED, PLATE_START, READY, MOTION, PLATE_STOP, COMPLETE, ABORTED, REJECTED, INTERRUPTED,
+          STATIC)
 TERMINAL_STATES = frozenset({COMPLETE, ABORTED, REJECTED, INTERRUPTED})
-RECORDING_STATES = frozenset({PLATE_START, READY, MOTION, PLATE_STOP})
+RECORDING_STATES = frozenset({PLATE_START, READY, MOTION, PLATE_STOP, STATIC})
 ACTIVE_STATES = frozenset({ARMED}) | RECORDING_STATES
 
-ACTIONS = ("locked", "unlocked", "abort")
+DATASET_KINDS = ("plate", "static")
+ACTIONS = ("locked", "unlocked", "abort", "stop")
 EVENT_KINDS = ACTIONS + ("still", "moving", "faults", "device_lost", "daemon_stop", "tick")
 
 
@@ -223,9 +235,19 @@ Handler = Callable[["DatasetProtocol", Any], Outcome]
 
 
 class DatasetProtocol:
-    """The protocol of one dataset on ``plate``.  Not thread-safe: the daemon serializes."""
+    """The protocol of one dataset on ``plate``.  Not thread-safe: the daemon serializes.
 
-    def __init__(self, plate: str, config: ProtocolConfig | None = None) -> None:
+    ``kind`` ``"static"`` makes it a static noise run, ended by "stop" or, when
+    ``duration_s`` is given, after that many device seconds of recording."""
+
+    def __init__(self, plate: str, config: ProtocolConfig | None = None,
+                 kind: str = "plate", duration_s: float | None = None) -> None:
+        if kind not in DATASET_KINDS:
+            raise ValueError(f"dataset kind must be one of {DATASET_KINDS}, got {kind!r}")
+        if duration_s is not None and (kind != "static" or not duration_s > 0):
+            raise ValueError(f"duration_s is for static runs and must be > 0, got {duration_s!r}")
+        self.kind = kind
+        self.duration_s = None if duration_s is None else float(duration_s)
         self.plate = plate
         self.config = config or ProtocolConfig()
         self.state = ARMED
@@ -241,6 +263,8 @@ class DatasetProtocol:
         self.t_locked_end: float | None = None
         self.t_end: float | None = None
         self.counts = {"gaps": 0, "crc_errors": 0, "invalid": 0}
+        self.static_at_rest = False  # a static run has been still since "locked"
+        self._end_at: float | None = None  # device time a pending transition happens at
 
     # -- public API -----------------------------------------------------------------------
 
@@ -306,6 +330,18 @@ class DatasetProtocol:
     def rest_remaining(self) -> float:
         return max(0.0, self.config.min_rest_s - self.rest_elapsed())
 
+    def recorded_s(self) -> float:
+        """Device seconds since recording started (0 before)."""
+        if self.t_record_start is None or self.device_t is None:
+            return 0.0
+        return max(0.0, self.device_t - self.t_record_start)
+
+    def static_remaining(self) -> float | None:
+        """Device seconds left of a static run with a set duration (None: until "stop")."""
+        if self.duration_s is None:
+            return None
+        return max(0.0, self.duration_s - self.recorded_s())
+
     def next_action(self) -> str:
         """What the technician should do now, in words, for the page."""
         p = self.plate
@@ -320,6 +356,12 @@ class DatasetProtocol:
             return "Unlock and move"
         if s == MOTION:
             return f"Re-lock on plate {p}" if self.motion_seen else "Move the IMU"
+        if s == STATIC:
+            if not self.still:
+                return "Hold still - waiting for rest"
+            left = self.static_remaining()
+            return ("Hold still - recording; stop when done" if left is None
+                    else f"Hold still - recording, {int(-(-left // 1))} s left")
         if s == COMPLETE:
             return "Dataset complete"
         return f"Dataset {s}: {self.reason} - start a new dataset"
@@ -327,6 +369,8 @@ class DatasetProtocol:
     def snapshot(self) -> dict[str, Any]:
         """The state as plain data (for the API, the event stream and storage)."""
         return {
+            "kind": self.kind,
+            "duration_s": self.duration_s,
             "plate": self.plate,
             "state": self.state,
             "reason": self.reason,
@@ -351,13 +395,16 @@ class DatasetProtocol:
     # -- internals ------------------------------------------------------------------------
 
     def _move(self, to_state: str, reason: str, actor: str, host_t: float) -> Transition:
-        tr = Transition(self.device_t, float(host_t), self.state, to_state, reason, actor)
+        # A static run with a set duration ends exactly at its end time, even when the event
+        # that noticed it came later (samples after it are not recorded).
+        at, self._end_at = (self.device_t if self._end_at is None else self._end_at), None
+        tr = Transition(at, float(host_t), self.state, to_state, reason, actor)
         self.transitions.append(tr)
         self.state = to_state
-        self.entered_t = self.device_t
+        self.entered_t = at
         if to_state in TERMINAL_STATES:
             self.reason = reason
-            self.t_end = self.device_t
+            self.t_end = at
         return tr
 
     def _verdict(self, ev: Stillness) -> None:
@@ -402,7 +449,40 @@ class DatasetProtocol:
 
     def _h_lock_armed(self, ev: Action) -> Outcome:
         self.t_record_start = self.device_t
+        if self.kind == "static":
+            how = (f"for {self.duration_s:g} s" if self.duration_s is not None
+                   else "until stopped")
+            return STATIC, f"locked on plate {self.plate} by {ev.actor}: static run {how}"
         return PLATE_START, f"locked on plate {self.plate} by {ev.actor}"
+
+    # static runs: at rest within rest_timeout_s of "locked", then no motion until the end
+    def _static_end(self) -> Outcome:
+        if self.duration_s is not None and self.recorded_s() >= self.duration_s:
+            assert self.t_record_start is not None
+            self._end_at = self.t_record_start + self.duration_s
+            return COMPLETE, f"static run of {self.duration_s:g} s complete"
+        if not self.static_at_rest and self.entered_t is not None and self.device_t is not None:
+            if self.device_t - self.entered_t > self.config.rest_timeout_s:
+                return REJECTED, (
+                    f"never came to rest: not still within {self.config.rest_timeout_s:g} s "
+                    f"after locking on plate {self.plate} (static run)")
+        return None
+
+    def _h_verdict_static(self, ev: Stillness) -> Outcome:
+        was_at_rest = self.static_at_rest
+        self._verdict(ev)
+        if ev.still:
+            self.static_at_rest = True
+        elif was_at_rest:
+            return REJECTED, (f"moved during the static run at {self.recorded_s():.1f} s "
+                              "(a static run must stay still)")
+        return self._static_end()
+
+    def _h_tick_static(self, ev: Tick) -> Outcome:
+        return self._static_end()
+
+    def _h_stop_static(self, ev: Action) -> Outcome:
+        return COMPLETE, f"static run stopped by {ev.actor} after {self.recorded_s():.1f} s"
 
     def _h_abort(self, ev: Action) -> Outcome:
         return ABORTED, f"aborted by {ev.actor}"
@@ -531,6 +611,14 @@ TRANSITIONS: dict[tuple[str, str], Handler] = {
     (PLATE_STOP, "device_lost"): P._h_lost,
     (PLATE_STOP, "daemon_stop"): P._h_stop,
     (PLATE_STOP, "tick"): P._h_tick_rest,
+    (STATIC, "stop"): P._h_stop_static,
+    (STATIC, "abort"): P._h_abort,
+    (STATIC, "still"): P._h_verdict_static,
+    (STATIC, "moving"): P._h_verdict_static,
+    (STATIC, "faults"): P._h_faults,
+    (STATIC, "device_lost"): P._h_lost,
+    (STATIC, "daemon_stop"): P._h_stop,
+    (STATIC, "tick"): P._h_tick_static,
     # Terminal states accept nothing.
 }
 del P

@@ -54,14 +54,28 @@ EXPECTED: dict[str, dict[str, str]] = {
         "daemon_stop": "interrupted", "tick": "plate_stop",
     },
 }
+for _row in EXPECTED.values():
+    _row["stop"] = NA  # "stop" ends static runs only
+# A static noise run (dataset kind "static"), at rest since "locked".
+EXPECTED["static"] = {
+    "locked": NA, "unlocked": NA, "abort": "aborted", "stop": "complete", "still": "static",
+    "moving": "rejected", "faults": "rejected", "device_lost": "interrupted",
+    "daemon_stop": "interrupted", "tick": "static",
+}
 for _end in ("complete", "aborted", "rejected", "interrupted"):
     EXPECTED[_end] = {k: NA for k in EVENT_KINDS}
 
 
 def drive(to_state: str, config: ProtocolConfig | None = None) -> DatasetProtocol:
     """A protocol brought to ``to_state`` along the normal path (device time in seconds)."""
-    p = DatasetProtocol("B", config)
     h = 1000.0
+    if to_state == "static":
+        p = DatasetProtocol("B", config, kind="static")
+        p.handle(Stillness(0.0, True, 3.0), h)
+        p.handle(Action("locked", "tester"), h)
+        p.handle(Stillness(1.0, True, 4.0), h)
+        return p
+    p = DatasetProtocol("B", config)
     if to_state == "armed":
         return p
     if to_state in ("aborted", "interrupted"):
@@ -98,6 +112,7 @@ def canonical(kind: str, p: DatasetProtocol):
         "locked": Action("locked", "tester"),
         "unlocked": Action("unlocked", "tester"),
         "abort": Action("abort", "tester"),
+        "stop": Action("stop", "tester"),
         "still": Stillness(t, True, 0.05),
         "moving": Stillness(t, False),
         "faults": Faults(t, gaps=1),
@@ -323,7 +338,8 @@ def test_bad_inputs_are_clear():
 def _random_event(kind: str, t: float, still_for: float):
     return {
         "locked": Action("locked", "h"), "unlocked": Action("unlocked", "h"),
-        "abort": Action("abort", "h"), "still": Stillness(t, True, still_for),
+        "abort": Action("abort", "h"), "stop": Action("stop", "h"),
+        "still": Stillness(t, True, still_for),
         "moving": Stillness(t, False), "faults": Faults(t, gaps=1),
         "device_lost": DeviceLost(t), "daemon_stop": DaemonStop(t), "tick": Tick(t),
     }[kind]

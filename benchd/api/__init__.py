@@ -9,6 +9,7 @@ from benchd.api import (
     health,
     history,
     metrics,
+    noise,
     solves,
 )
 
@@ -17,6 +18,7 @@ ROUTERS = (
     device.router,
     campaigns.router,
     datasets.router,
+    noise.router,
     history.router,  # before solves: /api/solves (list) next to /api/solves/{id}
     solves.router,
     certificates.router,

@@ -1,8 +1,9 @@
 """Datasets: arm one on a plate, technician actions, state, samples as campaign CSV.
 
-POST /api/campaigns/{id}/datasets {"plate": name} -> 201, the new dataset in ``armed``.
-POST /api/datasets/{id}/actions {"action": "locked"|"unlocked"|"abort"} -> 200, or 409 naming
-the current state and the allowed actions (nothing changed).
+POST /api/campaigns/{id}/datasets {"plate": name} -> 201, the new dataset in ``armed``;
+with ``"kind": "static"`` (and optionally ``"duration_s"``) a static noise run.
+POST /api/datasets/{id}/actions {"action": "locked"|"unlocked"|"abort"|"stop"} -> 200, or 409
+naming the current state and the allowed actions (nothing changed); "stop" ends a static run.
 GET  /api/datasets/{id}, GET /api/datasets/{id}/samples.csv.
 """
 
@@ -21,18 +22,26 @@ router = APIRouter(tags=["datasets"])
 class DatasetIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
     plate: str = Field(min_length=1, max_length=200, description="a plate of the campaign")
+    kind: Literal["plate", "static"] = Field(
+        "plate", description="plate-to-plate dataset, or a static noise run")
+    duration_s: float | None = Field(
+        None, gt=0, le=30 * 86400,
+        description="static run: device seconds to record (default: until 'stop')")
 
 
 class ActionIn(BaseModel):
     model_config = ConfigDict(extra="forbid")
-    action: Literal["locked", "unlocked", "abort"]
+    action: Literal["locked", "unlocked", "abort", "stop"]
 
 
 @router.post("/api/campaigns/{campaign_id}/datasets", status_code=status.HTTP_201_CREATED)
 def create_dataset(
     campaign_id: Id, body: DatasetIn, bench: BenchDep, actor: Actor
 ) -> dict[str, Any]:
-    return bench.arm(campaign_id, body.plate, actor)
+    if body.duration_s is not None and body.kind != "static":
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY,
+                            detail="duration_s: only for kind 'static'")
+    return bench.arm(campaign_id, body.plate, actor, body.kind, body.duration_s)
 
 
 @router.post("/api/datasets/{dataset_id}/actions")

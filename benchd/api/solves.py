@@ -17,6 +17,7 @@ from benchd.certificate import software_version
 from benchd.deps import Actor, Id, JobsDep, StorageDep
 from benchd.jobs import FINAL, solve_campaign_job
 from benchd.names import dataset_name
+from benchd.noise_run import is_static
 
 router = APIRouter(tags=["solves"])
 
@@ -40,7 +41,9 @@ def start_solve(
     campaign_id: Id, body: SolveIn, storage: StorageDep, jobs: JobsDep, actor: Actor
 ) -> dict[str, Any]:
     camp = storage.get_campaign(campaign_id)
-    complete = [d for d in storage.list_datasets(campaign_id) if d["state"] == "complete"]
+    # static noise runs (benchd.noise_run) are not calibration datasets
+    complete = [d for d in storage.list_datasets(campaign_id)
+                if d["state"] == "complete" and not is_static(d)]
     if not complete:
         raise HTTPException(
             status.HTTP_409_CONFLICT,

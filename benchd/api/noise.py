@@ -1,0 +1,58 @@
+"""Noise reports of static runs.
+
+GET /api/datasets/{id}/noise       -> the ``benchd-noise/1`` report of a complete static run
+GET /api/datasets/{id}/noise.yaml  -> its Kalibr imu.yaml
+
+Computed from the sealed sample file on first request (then kept beside it); 409 when the
+dataset is not a static run or not complete (the detail says which), 422 when the record
+cannot be analysed (too short, a gap).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, HTTPException, Response, status
+from fastapi.concurrency import run_in_threadpool
+
+from benchd.deps import Id, StorageDep
+from benchd.noise_run import dataset_kind, noise_report
+from benchd.samplefile import SampleFileError
+
+router = APIRouter(tags=["noise"])
+
+
+async def _report(storage: Any, dataset_id: int) -> tuple[dict[str, Any], str]:
+    row = storage.get_dataset(dataset_id, with_transitions=False)  # 404
+    kind = dataset_kind(row)
+    if kind != "static":
+        raise HTTPException(status.HTTP_409_CONFLICT,
+                            detail=f"dataset {dataset_id} is a {kind!r} dataset; noise reports "
+                            "are for static runs (kind 'static')")
+    if row["state"] != "complete" or not row.get("sample_path"):
+        raise HTTPException(status.HTTP_409_CONFLICT,
+                            detail=f"dataset {dataset_id} is {row['state']!r}; its noise report "
+                            "is available once the static run is complete")
+    from solver.earth import Site
+
+    site = storage.get_campaign(row["campaign_id"])["site"]
+    gravity = float(Site(**site).gravity)
+    try:
+        return await run_in_threadpool(noise_report, row, gravity)
+    except (SampleFileError, ValueError) as err:
+        raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY,
+                            detail=f"dataset {dataset_id}: {err}") from None
+
+
+@router.get("/api/datasets/{dataset_id}/noise")
+async def dataset_noise(dataset_id: Id, storage: StorageDep) -> dict[str, Any]:
+    doc, _ = await _report(storage, dataset_id)
+    return doc
+
+
+@router.get("/api/datasets/{dataset_id}/noise.yaml", response_class=Response)
+async def dataset_noise_yaml(dataset_id: Id, storage: StorageDep) -> Response:
+    _, text = await _report(storage, dataset_id)
+    return Response(text, media_type="application/yaml",
+                    headers={"Content-Disposition":
+                             f'attachment; filename="ds{dataset_id:04d}-imu.yaml"'})

@@ -2,13 +2,15 @@
 //
 // Live events (/api/events) are dispatched on `bus` (an EventTarget) as CustomEvents named by
 // their class ("sample", "dataset", "solve", ...); each section subscribes to what it needs.
-// Linkable views are hash routes: #/campaign/3, #/solve/7 (results), #/certificate/5.
+// Linkable views are hash routes: #/campaign/3, #/solve/7 (results), #/certificate/5,
+// #/noise/12 (a static run's noise report, web/js/noise.js).
 
 import { getJSON, initToken } from "./api.js";
 import { Bench } from "./bench.js";
 import { Campaigns } from "./campaign.js";
 import { History } from "./history.js";
 import { connectEvents } from "./live.js";
+import "./noise.js"; // the #/noise/{id} route (Allan plot of a static run)
 import { Solves } from "./results.js";
 
 const $ = (id) => document.getElementById(id);

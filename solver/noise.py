@@ -155,3 +155,28 @@ def kalibr(doc: dict[str, Any]) -> dict[str, tuple[float, str]]:
             " (upper bound: the record does not resolve the term on every axis)" if bound else "")
         out[name] = (v * scale, note)
     return out
+
+
+def noise_model_from_report(doc: Any, plate_repeatability_arcsec: float,
+                            where: str = "noise report") -> Any:
+    """The solver's white-noise model (:class:`solver.campaign.NoiseModel`) from a
+    ``benchd-noise/1`` report: ARW and VRW of the worst axis (the model is isotropic, and a
+    too-small σ is worse than a too-large one).  Bad or unresolved input raises ValueError
+    naming the field.  (Bias instability and rate random walk are not in the model yet.)"""
+    from solver.campaign import NoiseModel
+
+    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+        raise ValueError(f"{where}: expected a {FORMAT!r} document")
+    out = []
+    for sensor, key in (("gyro", "arw_deg_per_sqrt_h"), ("accel", "vrw_m_per_s_per_sqrt_h")):
+        vals = (doc.get(sensor) or {}).get(key)
+        if not isinstance(vals, list) or len(vals) != 3:
+            raise ValueError(f"{where}.{sensor}.{key}: expected 3 values (x, y, z)")
+        if any(v is None for v in vals):
+            axes = [a for a, v in zip(AXES, vals, strict=True) if v is None]
+            raise ValueError(f"{where}.{sensor}.{key}: not resolved on axis {', '.join(axes)}"
+                             " (record too short); cannot weight a solve with it")
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in vals):
+            raise ValueError(f"{where}.{sensor}.{key}: values must be finite and > 0")
+        out.append(max(float(v) for v in vals))
+    return NoiseModel.from_human(out[0], out[1], plate_repeatability_arcsec)

@@ -150,3 +150,22 @@ def test_rate_option_must_agree_with_time(tmp_path, capsys):
     csv = _write_csv(tmp_path / "s.csv", n=2_000)
     assert _run(csv, "--rate", "200", "--out", tmp_path / "r.json") == 2
     assert "uniform grid" in capsys.readouterr().err
+
+
+def test_noise_model_from_a_report(tmp_path):
+    from solver.noise import noise_model_from_report
+
+    csv = _write_csv(tmp_path / "s.csv", n=20_000)
+    out = tmp_path / "r.json"
+    assert _run(csv, "--out", out) == 0
+    doc = json.loads(out.read_text())
+    nm = noise_model_from_report(doc, 1.0)
+    assert nm.arw == pytest.approx(max(doc["gyro"]["arw_deg_per_sqrt_h"]) * DEG_PER_SQRT_H)
+    assert nm.vrw == pytest.approx(max(doc["accel"]["vrw_m_per_s_per_sqrt_h"])
+                                   * M_PER_S_PER_SQRT_H)
+    np.testing.assert_allclose([nm.arw, nm.vrw], [ARW, VRW], rtol=0.03)
+    doc["gyro"]["arw_deg_per_sqrt_h"][1] = None
+    with pytest.raises(ValueError, match=r"gyro.arw_deg_per_sqrt_h: not resolved on axis y"):
+        noise_model_from_report(doc, 1.0)
+    with pytest.raises(ValueError, match="benchd-noise/1"):
+        noise_model_from_report({"format": "x"}, 1.0)

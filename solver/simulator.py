@@ -25,7 +25,7 @@ from solver.campaign import SAMPLE_KINDS, TABLE1_NOISE, Campaign, Dataset, Noise
 from solver.earth import Site
 from solver.model import Calibration
 from solver.motion import Rest, Rotate, Segment, Trajectory
-from solver.plans import PLATES, REST_S, DatasetPlan, get_plan, plan_plates
+from solver.plans import PLATES, REST_S, DatasetPlan, Plan, builtin_plan, get_plan, plan_plates
 from solver.rotation import exp_so3
 from solver.units import ARCSEC, DEG_PER_H, MM, PPM, UG
 
@@ -257,9 +257,11 @@ def simulate_dataset(
     motion_name: str = "",
     end_lock_error: tuple[str, float] | None = None,
     true_plate: Plate | None = None,
+    rest_end_s: float | None = None,
 ) -> tuple[Dataset, DatasetInfo]:
-    """One dataset: rest ``rest_s``, ``motion``, rest ``rest_s``, starting on ``plate`` with a
-    plate repeatability error eps ~ N(0, plate_sigma^2 I) shared by start and end.
+    """One dataset: rest ``rest_s``, ``motion``, rest ``rest_end_s`` (default ``rest_s``),
+    starting on ``plate`` with a plate repeatability error eps ~ N(0, plate_sigma^2 I) shared by
+    start and end.
 
     Departures: ``end_lock_error`` (axis, arcsec) re-locks the IMU that far off its start
     pose (a 0.25 s rotation before the final rest: the gyro sees it, the plate does not);
@@ -271,7 +273,8 @@ def simulate_dataset(
     C0 = exp_so3(eps) @ (plate if true_plate is None else true_plate).C_nb
     lock = () if end_lock_error is None else (
         Rotate(end_lock_error[0], end_lock_error[1] * ARCSEC, 0.25),)
-    traj = Trajectory(C0, (Rest(rest_s), *motion, *lock, Rest(rest_s)))
+    traj = Trajectory(C0, (Rest(rest_s), *motion, *lock,
+                           Rest(rest_s if rest_end_s is None else rest_end_s)))
     n = n_samples(traj.duration, kind, rate_hz)
     g_true, a_true = true_samples(traj, site, kind, rate_hz, n)
     errs = SensorErrors(truth, kind, rate_hz, noise, rng_sensor, bias_instability, quantization)
@@ -318,7 +321,7 @@ class SimulatedCampaign:
 
 
 def simulate_campaign(
-    plan: str = "standard",
+    plan: str | Plan = "standard",
     seed: int = 0,
     rate_hz: float = 100.0,
     kind: str = "rate",
@@ -328,7 +331,7 @@ def simulate_campaign(
     site: Site | None = None,
     imu_serial: str = "SIM-0001",
     imu_model: str = "benchd-sim FOG/Q-Flex",
-    rest_s: float = REST_S,
+    rest_s: float | None = None,
     bias_instability: BiasInstability | None = None,
     quantization: Quantization | None = None,
     declared_noise: NoiseModel | None = None,
@@ -338,7 +341,9 @@ def simulate_campaign(
     plate_sigma_arcsec: Mapping[str, Sequence[float]] | None = None,
     max_datasets: int | None = None,
 ) -> SimulatedCampaign:
-    """A whole simulated campaign, deterministic for ``seed``.
+    """A whole simulated campaign of ``plan`` (a :class:`Plan` or a built-in plan's name),
+    deterministic for ``seed``.  Each dataset rests as its plan says unless ``rest_s`` is
+    given (then both rests of every dataset).
 
     ``noise=None`` gives noise-free data (and no plate error).  The campaign's declared noise
     model (what the estimator weights with) is ``declared_noise``, else ``noise``, else Table 1
@@ -352,7 +357,8 @@ def simulate_campaign(
     a wrong noise model.
     """
     check_kind_rate(kind, rate_hz)
-    datasets_plan = get_plan(plan)
+    plan_obj = plan if isinstance(plan, Plan) else builtin_plan(plan)
+    datasets_plan = get_plan(plan_obj)
     if max_datasets is not None:
         datasets_plan = datasets_plan[:max_datasets]
     site = DEFAULT_SITE if site is None else site
@@ -372,14 +378,15 @@ def simulate_campaign(
             p.yaw_deg + off[2] / 3600.0)
         ds, info = simulate_dataset(
             f"ds{i + 1:02d}.csv", p, dp.motion, physics, truth, kind, rate_hz, noise,
-            np.random.default_rng(s), rest_s, bias_instability, quantization, dp.name,
-            locks.get(i), true_plate,
+            np.random.default_rng(s), dp.rest_start_s if rest_s is None else rest_s,
+            bias_instability, quantization, dp.name, locks.get(i), true_plate,
+            rest_end_s=dp.rest_end_s if rest_s is None else rest_s,
         )
         datasets.append(ds)
         infos.append(info)
     if declared_noise is None:
         declared_noise = noise if noise is not None else TABLE1_NOISE
-    plates = plan_plates(datasets_plan)
+    plates = {**plan_plates(datasets_plan), **plan_obj.plates}
     for name, sig in (plate_sigma_arcsec or {}).items():
         q = plates[name]
         plates[name] = Plate(q.name, q.roll_deg, q.pitch_deg, q.yaw_deg,
@@ -388,9 +395,10 @@ def simulate_campaign(
         imu_serial=imu_serial, imu_model=imu_model, site=site, sample_kind=kind,
         sample_rate_hz=float(rate_hz), plates=plates, noise=declared_noise,
         initial_calibration=Calibration.nominal() if initial is None else initial,
-        datasets=tuple(datasets),
+        datasets=tuple(datasets), plan=plan_obj,
     )
-    return SimulatedCampaign(camp, truth, tuple(infos), plan)
+    return SimulatedCampaign(camp, truth, tuple(infos), plan if isinstance(plan, str)
+                             else plan.name)
 
 
 # --- streaming device -----------------------------------------------------------------------
@@ -416,7 +424,7 @@ class SimulatedImu:
         rate_hz: float = 1000.0,
         noise: NoiseModel | None = TABLE1_NOISE,
         seed: int = 0,
-        plan: str = "standard",
+        plan: str | Plan = "standard",
         bias_instability: BiasInstability | None = None,
         quantization: Quantization | None = None,
         temperature_c: float = 40.0,

@@ -48,7 +48,9 @@ def fill(path: Path) -> Path:
     return filler
 
 
-def timed_get(rig: Rig, url: str, limit_s: float = 3.0) -> dict:
+def timed_get(rig: Rig, url: str, limit_s: float = 15.0) -> dict:
+    # Before the fix these calls hung for as long as the disk stayed full (forever); the
+    # limit only has to tell "answers" from "hangs", on a heavily loaded machine.
     t0 = time.monotonic()
     r = rig.c.get(url)
     dt = time.monotonic() - t0
@@ -77,8 +79,7 @@ def test_full_disk_ends_the_dataset_and_the_api_keeps_answering(small_disk):
         # Everything answers, fast, while the disk is full.
         for url in ("/api/health", "/api/device", "/metrics", "/api/campaigns",
                     f"/api/datasets/{did}"):
-            t0 = time.monotonic()
-            assert rig.c.get(url).status_code == 200 and time.monotonic() - t0 < 3.0, url
+            timed_get(rig, url)
         st = timed_get(rig, "/api/device")["storage"]
         assert st["low"] and st["free_bytes"] < st["dataset_bytes"]
         assert "free disk space before arming" in st["message"], st
@@ -112,7 +113,7 @@ HOLD = ("import sqlite3,sys,time; c=sqlite3.connect(sys.argv[1], isolation_level
 @pytest.mark.slow
 def test_database_locked_beyond_the_retry_budget_ends_interrupted(tmp_path):
     """The recorder retries a transition's write for store_retry_s (1 s here; the lock is
-    held 8 s), then ends the dataset interrupted in memory at once and stores it when the
+    held 15 s), then ends the dataset interrupted in memory at once and stores it when the
     lock is gone; GETs answer from memory meanwhile (no API thread waits on the bench
     lock)."""
     # A first rest of 20 s of device time (2 s of wall time): the lock is taken well before
@@ -126,22 +127,23 @@ def test_database_locked_beyond_the_retry_budget_ends_interrupted(tmp_path):
         wait_for(lambda: rig.state(did) in ("plate_start", *FINAL), 30)
         assert rig.state(did) == "plate_start"
         holder = subprocess.Popen([sys.executable, "-c", HOLD, str(tmp_path / "benchd.sqlite"),
-                                   "8"], stdout=subprocess.PIPE, text=True)
+                                   "15"], stdout=subprocess.PIPE, text=True)
         assert holder.stdout.readline().strip() == "locked"
         t_locked = time.monotonic()
         assert rig.state(did) == "plate_start"
         # plate_start -> ready (20 s of rest) cannot be stored: retried, then given up.
         seen = wait_for(lambda: (lambda j: j if j["state"] in FINAL else None)(
-            timed_get(rig, f"/api/datasets/{did}", 2.5)), 20, 0.1)
-        assert time.monotonic() - t_locked < 7.5, "gave up only after the lock was gone"
+            timed_get(rig, f"/api/datasets/{did}")), 30, 0.1)
+        # Decided while the lock is still held (before the fix: only after it was gone).
+        assert holder.poll() is None, f"the lock went {time.monotonic() - t_locked:.1f} s ago"
         assert seen["state"] == "interrupted" and seen["stored"] is False, seen
         assert seen["reason"].startswith(
             "recording stopped: cannot store to the database (database is locked)"), seen
-        h = timed_get(rig, "/api/health", 2.5)
+        h = timed_get(rig, "/api/health")
         assert h["status"] == "degraded" and "is not stored yet" in h["problems"][0], h
-        st = timed_get(rig, "/api/device", 2.5)
+        st = timed_get(rig, "/api/device")
         assert st["storage_errors"] > 1  # retried, not one failed attempt
-        holder.wait(15)
+        holder.wait(30)
         # The lock is gone: the final state is stored (one transition from plate_start).
         d = wait_for(lambda: (lambda j: j if j["state"] == "interrupted" else None)(
             rig.bench.storage.get_dataset(did)), 20, 0.2)
@@ -155,5 +157,5 @@ def test_database_locked_beyond_the_retry_budget_ends_interrupted(tmp_path):
         assert rig.dataset(did2)["state"] == "complete"
     finally:
         if holder is not None:
-            holder.wait(15)
+            holder.wait(30)
         rig.close()

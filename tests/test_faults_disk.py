@@ -55,7 +55,7 @@ def timed_get(rig: Rig, url: str, limit_s: float = 15.0) -> dict:
     r = rig.c.get(url)
     dt = time.monotonic() - t0
     assert r.status_code == 200 and dt < limit_s, (url, r.status_code, dt)
-    return r.json()
+    return r.json() if r.headers["content-type"].startswith("application/json") else {}
 
 
 @pytest.mark.slow

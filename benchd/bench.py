@@ -486,7 +486,7 @@ class Bench:
                     self._sim.sit(a.plate)
                     a.t_min = self._sim.generated_until()
             if tr.to_state == "motion" and self._sim is not None:
-                self._sim.start_motion()
+                self._sim.start_motion(self._planned_motion(a))
             self.hub.publish("transition", {"dataset_id": a.id, **tr.to_dict()})
             if tr.to_state in TERMINAL_STATES and a.writer is not None:
                 if defer_seal:
@@ -502,6 +502,20 @@ class Bench:
                 break
         if trs:
             self._publish_dataset(a)
+
+    def _planned_motion(self, a: _Active) -> Any:
+        """The campaign plan's motion for this dataset (simulated bench), else None."""
+        from benchd.plan_progress import campaign_plan, planned_motion
+
+        cache = self.__dict__.setdefault("_plan_cache", {})  # a campaign's plan never changes
+        try:
+            if a.campaign_id not in cache:
+                cache[a.campaign_id] = campaign_plan(self.storage.get_campaign(a.campaign_id))
+            plan = cache[a.campaign_id]
+            return None if plan is None else planned_motion(
+                plan, self.storage.list_datasets(a.campaign_id), a.id)
+        except Exception:  # noqa: BLE001 - the simulator then runs its own plan's motion
+            return None
 
     def _storage_failed(self, a: _Active, err: StorageUnavailable) -> None:
         """A transition could not be stored: the dataset ends ``interrupted`` (in memory at

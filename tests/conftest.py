@@ -10,6 +10,8 @@ own ``create_app`` fixture.
 from __future__ import annotations
 
 import contextlib
+import json
+import os
 from collections.abc import Callable, Iterator
 from typing import Any
 
@@ -18,6 +20,12 @@ from fastapi.testclient import TestClient
 
 from benchd.app import create_app
 from benchd.settings import load_settings
+
+# Starlette's TestClient sends ``Host: testserver``, which the daemon's DNS-rebinding guard
+# (``allowed_hosts``, localhost names by default) refuses: the tests add it through the
+# environment, as an operator adds the bench's host name.
+os.environ.setdefault("BENCHD_ALLOWED_HOSTS",
+                      json.dumps(["localhost", "127.0.0.1", "::1", "testserver"]))
 
 TOKEN = "test-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}

@@ -139,15 +139,24 @@ class Rig:
         final = ("complete", "rejected", "interrupted", "aborted")
 
         def step(target: str) -> bool:
-            wait_for(lambda: self.state(did) in (target, *final), 60)
-            return self.state(did) == target
+            return wait_for(lambda: (lambda s: s if s in (target, *final) else None)(
+                self.state(did)), 60) == target
+
+        def act_unless_final(action: str) -> bool:
+            """The action, or False when a fault ended the dataset first (a fault may
+            land between the state check and the action: no race on who comes first)."""
+            r = self.c.post(f"/api/datasets/{did}/actions", json={"action": action},
+                            headers=AUTH)
+            if r.status_code == 409 and r.json()["state"] in final:
+                return False
+            assert r.status_code == 200, r.text
+            return True
 
         self.act(did, "locked")
         if "plate_start" in hooks:
             hooks["plate_start"]()
-        if not step("ready"):
+        if not step("ready") or not act_unless_final("unlocked"):  # ... starts the motion
             return did
-        self.act(did, "unlocked")  # ... and starts the plan's motion
         if "motion" in hooks:
             hooks["motion"]()
         wait_for(lambda: not self.dev.moving or self.state(did) in final, 60)
@@ -164,9 +173,8 @@ class Rig:
             return live is None or ((live["device_t"] or 0) > t_stop and live["still"])
 
         wait_for(settled, 60)
-        if self.state(did) in final:
+        if self.state(did) in final or not act_unless_final("locked"):
             return did
-        self.act(did, "locked")
         if "plate_stop" in hooks:
             hooks["plate_stop"]()
         wait_for(lambda: self.state(did) in final, 60)
@@ -196,8 +204,22 @@ def rig(tmp_path):
     r.close()
 
 
+@pytest.fixture
+def slow_rig(tmp_path):
+    """The device at 2x (not 10x) and rests of 4 s of device time (2 s of wall time): a cut
+    scheduled 0.8 s after the device's frontier still lands in the rest when the pipeline
+    lags the device by up to 1.6 s of wall time, and the samples lost while the port is
+    re-opened stay below one wrap of the KVH's 8-bit counter (256 samples = 0.64 s of wall
+    time here) on a loaded machine: at 10x, host time had to resolve the wraps and a late
+    reconnect was miscounted by 10 x 256 samples."""
+    r = Rig(tmp_path, f"sim://?format=kvh1750&rate={RATE:g}&speed=2&seed=7", min_rest_s=4.0)
+    yield r
+    r.close()
+
+
 @pytest.mark.parametrize("when", ["plate_start", "motion", "plate_stop"])
-def test_unplug_replug_interrupts_with_the_reason(rig, when):
+def test_unplug_replug_interrupts_with_the_reason(slow_rig, when):
+    rig = slow_rig
     out: dict[str, tuple[int, int]] = {}
     after = 1.5 if when == "motion" else 0.8
     did = rig.run({when: lambda: out.setdefault("cut", rig.unplug(after, 0.5))})

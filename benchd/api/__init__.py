@@ -10,6 +10,7 @@ from benchd.api import (
     history,
     metrics,
     noise,
+    plans,
     solves,
 )
 
@@ -17,6 +18,7 @@ ROUTERS = (
     health.router,
     device.router,
     campaigns.router,
+    plans.router,
     datasets.router,
     noise.router,
     history.router,  # before solves: /api/solves (list) next to /api/solves/{id}

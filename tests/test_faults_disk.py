@@ -74,8 +74,12 @@ def test_full_disk_ends_the_dataset_and_the_api_keeps_answering(small_disk):
         seen = wait_for(lambda: (lambda j: j if j["state"] in FINAL else None)(
             timed_get(rig, f"/api/datasets/{did}")), 60, 0.2)
         assert seen["state"] == "interrupted", seen
-        assert seen["reason"] == ("recording stopped: cannot write the sample file "
-                                  "(No space left on device)"), seen["reason"]
+        # Whichever write meets the full disk first, the sample file's or the database's,
+        # ends the dataset, and the reason names it.
+        assert seen["reason"] in (
+            "recording stopped: cannot write the sample file (No space left on device)",
+            "recording stopped: cannot store to the database (database or disk is full)",
+        ), seen["reason"]
         # Everything answers, fast, while the disk is full.
         for url in ("/api/health", "/api/device", "/metrics", "/api/campaigns",
                     f"/api/datasets/{did}"):

@@ -39,6 +39,7 @@ import numpy as np
 
 from benchd.events import EventHub
 from benchd.guards import crashpoint
+from benchd.noise_run import dataset_kind, static_quality
 from benchd.protocol import (
     ARMED,
     TERMINAL_STATES,
@@ -296,6 +297,7 @@ class Bench:
         # No bench lock: a GET must answer even while the pipeline retries a storage write
         # under it (the protocol snapshot is read as it is at this instant).
         d = self.storage.get_dataset(dataset_id)
+        d["kind"] = dataset_kind(d)
         a = self._active
         if a is not None and a.id == dataset_id:
             d["live"] = self._proto_view(a)
@@ -389,7 +391,11 @@ class Bench:
         return _Guard()
 
     # --- technician -----------------------------------------------------------------------
-    def arm(self, campaign_id: int, plate: str, actor: str) -> dict[str, Any]:
+    def arm(self, campaign_id: int, plate: str, actor: str, kind: str = "plate",
+            duration_s: float | None = None) -> dict[str, Any]:
+        """Arm a dataset on ``plate``: a plate-to-plate dataset, or (``kind="static"``) a
+        static noise run until "stop" or ``duration_s`` device seconds."""
+        proto = DatasetProtocol(plate, self.limits, kind, duration_s)  # ValueError: 422
         camp = self.storage.get_campaign(campaign_id)
         with self._locked():
             a = self._active
@@ -426,7 +432,9 @@ class Bench:
                 # from an older backup): never touch it, record under a unique name.
                 path = path.with_name(f"ds{d['id']:04d}-{time.time_ns():x}.bsmp")
             self.storage.set_sample_path(d["id"], str(path))
-            proto = DatasetProtocol(plate, self.limits)
+            if kind != "plate":  # the kind travels in the row's quality (no schema change)
+                self.storage.update_dataset_state(
+                    d["id"], "armed", quality=static_quality(duration_s), actor=actor)
             self._active = _Active(d["id"], campaign_id, plate, camp["sample_kind"], rate,
                                    path, proto)
             site = Site(**camp["site"])
@@ -566,7 +574,8 @@ class Bench:
         try:
             return SampleWriter(a.path, {
                 "sample_kind": a.kind, "sample_rate_hz": a.rate_hz, "dataset_id": a.id,
-                "campaign_id": a.campaign_id, "plate": a.plate})
+                "campaign_id": a.campaign_id, "plate": a.plate,
+                "dataset_kind": a.protocol.kind, "duration_s": a.protocol.duration_s})
         except (OSError, SampleFileError) as err:  # disk full, read-only: refuse first
             try:
                 if isinstance(err, OSError):

@@ -47,6 +47,7 @@ from solver.rotation import log_so3
 from solver.sensitivity import linearize
 from solver.snooping import BlockTest, block_tests, describe_cause, worst
 from solver.strapdown import navigate, prepare
+from solver.temperature import DEFAULT_MAX_SPAN_C, TEMPERATURE_SPAN_NOTE, temperature_section
 from solver.units import ARCSEC
 from solver.wls import Step, determined_basis, linear_solution_map, reduce, wls_step
 
@@ -81,6 +82,7 @@ class SolveOptions:
     max_outliers: int = 3
     chi2_alpha: float = 1e-3  # global chi-square test level for the verdict
     assumed_gravity_sigma_mgal: float = 5.0  # normal gravity (not surveyed)
+    max_temperature_span_c: float = DEFAULT_MAX_SPAN_C  # beyond it: a reason (informational)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -95,6 +97,8 @@ class SolveOptions:
             raise ValueError("outlier_alpha and chi2_alpha must be within (0, 1)")
         if self.max_outliers < 0 or not self.assumed_gravity_sigma_mgal >= 0.0:
             raise ValueError("max_outliers and assumed_gravity_sigma_mgal must be >= 0")
+        if not self.max_temperature_span_c > 0.0:
+            raise ValueError("max_temperature_span_c must be > 0")
 
 
 class SolveCancelled(Exception):
@@ -575,6 +579,11 @@ def _assemble(campaign: Campaign, options: SolveOptions, prob: _Problem, fit: _F
     else:
         notes.append(f"normal gravity, not surveyed ({gravity['formula']}): accel scale carries "
                      f"{g_ppm:.2g} ppm from an assumed {sigma_g / 1e-5:.3g} mGal")
+    # The IMU's temperature over the campaign (when recorded): a span beyond the limit means
+    # the estimate averages temperature-dependent errors; said with the verdict.
+    temp = temperature_section(campaign.datasets, options.max_temperature_span_c)
+    if temp is not None:
+        notes += [w for w in temp["warnings"] if w.startswith(TEMPERATURE_SPAN_NOTE)]
     quality = assess(
         campaign, det, chi2_total, dof, options, fit.converged, outliers, plates, noise_doc,
         obs, _plate_tests(prob, fit, options), notes)

@@ -23,6 +23,7 @@ from solver.model import PARAM_NAMES
 from solver.observability import Observability
 from solver.rests import MeasuredNoise
 from solver.result import Outlier, PlateEstimate, Quality
+from solver.temperature import TEMPERATURE_SPAN_NOTE
 from solver.units import ARCSEC, DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H
 
 PLATE_WARN_FACTOR = 3.0
@@ -133,5 +134,6 @@ def assess(campaign: Campaign, determined: np.ndarray, chi2_total: float, dof: i
                     suspect(f"declared {key} {dec[key]:.4g} disagrees with the rest windows "
                             f"({v:.4g} on axis {'xyz'[a]}): the weights use the declared noise")
     # Informational: stated with the verdict, not changing it.
-    reasons += [n for n in notes if n.startswith("normal gravity, not surveyed")]
+    reasons += [n for n in notes
+                if n.startswith(("normal gravity, not surveyed", TEMPERATURE_SPAN_NOTE))]
     return Quality(verdict, tuple(reasons), p)

@@ -24,6 +24,7 @@ import numpy as np
 from solver.campaign import Dataset
 
 DEFAULT_MAX_SPAN_C = 2.0
+TEMPERATURE_SPAN_NOTE = "temperature spans"  # how the span warning starts (quality reasons)
 
 
 def dataset_conditions(ds: Dataset) -> dict[str, Any] | None:
@@ -54,7 +55,7 @@ def temperature_section(datasets: Sequence[Dataset], max_span_c: float = DEFAULT
         hot = max(rows, key=lambda r: r["max_c"])
         cold = min(rows, key=lambda r: r["min_c"])
         warnings.append(
-            f"temperature spans {span:.2f} deg C over the campaign (limit {max_span_c:g} "
+            f"{TEMPERATURE_SPAN_NOTE} {span:.2f} deg C over the campaign (limit {max_span_c:g} "
             f"deg C; {cold['file']} down to {cold['min_c']:.2f}, {hot['file']} up to "
             f"{hot['max_c']:.2f}): the estimate averages temperature-dependent errors")
     missing = len(datasets) - len(rows)

@@ -116,6 +116,13 @@ def test_result_carries_the_temperature_section(sim):
     assert "temperature" not in plain
     quiet = result_to_dict(res, camp, validation=False, max_temperature_span_c=10.0)
     assert quiet["temperature"]["warnings"] == []
+    # The span is said among the verdict's reasons (informational: the verdict stays ok) ...
+    spans = [r for r in doc["quality"]["reasons"] if r.startswith("temperature spans")]
+    assert len(spans) == 1 and "limit 2 deg C" in spans[0]
+    assert doc["quality"]["verdict"] == res.quality.verdict
+    # ... and not when the limit is wider than the span.
+    wide = solve(camp, SolveOptions(max_temperature_span_c=10.0))
+    assert not [r for r in wide.quality.reasons if r.startswith("temperature spans")]
 
 
 def test_sample_file_keeps_temperature_into_the_csv(tmp_path, sim):

@@ -97,7 +97,9 @@ def run(args: argparse.Namespace) -> int:
         inputs = campaign_digests(args.directory)
         options = SolveOptions(mode=args.mode, velocity_only=args.velocity_only,
                                noise=args.noise, keep_outliers=args.keep_outliers,
-                               assumed_gravity_sigma_mgal=args.gravity_sigma_mgal)
+                               assumed_gravity_sigma_mgal=args.gravity_sigma_mgal,
+                               **({} if args.max_temperature_span is None else
+                                  {"max_temperature_span_c": args.max_temperature_span}))
         t0 = time.perf_counter()
         try:
             result = solve(campaign, options, progress=progress)

@@ -9,6 +9,7 @@ from benchd.api import (
     health,
     history,
     metrics,
+    noise,
     plans,
     solves,
 )
@@ -19,6 +20,7 @@ ROUTERS = (
     campaigns.router,
     plans.router,
     datasets.router,
+    noise.router,
     history.router,  # before solves: /api/solves (list) next to /api/solves/{id}
     solves.router,
     certificates.router,

@@ -37,7 +37,9 @@ def bench(make_client):
     try:
         # A 10x-accelerated device on a plain serial:// port has a clock 10x fast by design:
         # the clock-drift rule would (rightly) reject its datasets, so it is relaxed here.
-        c = make_client(token=TOKEN, max_clock_drift_ppm=1e9,
+        # Every wall second of latency on a loaded machine is 10 device seconds: the
+        # motion-start rule is widened so that it never fires on timing alone here.
+        c = make_client(token=TOKEN, max_clock_drift_ppm=1e9, motion_start_timeout_s=300.0,
                         device_url=f"serial://{dev.path}?format=kvh1750&rate={RATE:g}")
         wait_for(lambda: c.get("/api/device").json()["samples"] > 0, 20)
         cid = c.post("/api/campaigns", json=campaign_spec(dev.imu), headers=AUTH).json()["id"]
@@ -65,7 +67,9 @@ def run_dataset(c, dev, cid, plate):
     did = did.json()["id"]
     sit_on_plate(c, dev, did, plate)
     r = c.post(f"/api/datasets/{did}/actions", json={"action": "locked"}, headers=AUTH)
-    assert r.status_code == 200 and r.json()["state"] == "plate_start", r.text
+    # "locked" starts the rest; at an accelerated clock the start rest may already be
+    # satisfied when the answer is built (the transitions are checked in order at the end).
+    assert r.status_code == 200 and r.json()["state"] in ("plate_start", "ready"), r.text
     wait_for(lambda: state(c, did) == "ready")
     r = c.post(f"/api/datasets/{did}/actions", json={"action": "unlocked"}, headers=AUTH)
     assert r.json()["state"] == "motion", r.text
@@ -74,8 +78,12 @@ def run_dataset(c, dev, cid, plate):
     # Lock once the detector has seen the rest (as the page's "Re-lock" prompt says).
     wait_for(lambda: c.get(f"/api/datasets/{did}").json()["live"]["still"])
     r = c.post(f"/api/datasets/{did}/actions", json={"action": "locked"}, headers=AUTH)
-    assert r.json()["state"] == "plate_stop", c.get(f"/api/datasets/{did}").json()["reason"]
+    assert r.json()["state"] in ("plate_stop", "complete"), (
+        c.get(f"/api/datasets/{did}").json()["reason"])
     wait_for(lambda: state(c, did) == "complete")
+    d = c.get(f"/api/datasets/{did}").json()
+    assert [t["to_state"] for t in d["transitions"]] == [
+        "plate_start", "ready", "motion", "plate_stop", "complete"]
     return did
 
 

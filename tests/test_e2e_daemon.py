@@ -29,11 +29,14 @@ RATE = 100.0
 def test_standard_plan_solve_matches_truth(tmp_path):
     dev = SimSerialDevice("kvh1750", rate_hz=RATE, speed=30.0, seed=11)
     dev.start()
-    # The plan's motions run ~56 s after "unlocked" and the test's HTTP polling adds device
-    # seconds at this clock: a 90 s motion limit keeps the rule from firing on timing alone.
+    # The plan's motions run ~56 s after "unlocked", and every wall second the test waits on a
+    # loaded machine (HTTP polling, a starved thread) is 30 device seconds at this clock: the
+    # motion-start and motion-length rules are widened so that they never fire on timing
+    # alone (the rules themselves are tested in test_protocol and test_api_flow).
     # The 30x-accelerated device's clock is fast by design on a plain serial:// port, so the
     # clock-drift rule is relaxed for this bench.
-    s = load_settings(None, data_dir=tmp_path, token=TOKEN, max_motion_s=90.0,
+    s = load_settings(None, data_dir=tmp_path, token=TOKEN, max_motion_s=900.0,
+                      motion_start_timeout_s=900.0,
                       max_clock_drift_ppm=1e9,
                       device_url=f"serial://{dev.path}?format=kvh1750&rate={RATE:g}")
     try:

@@ -349,7 +349,8 @@ class Bench:
     def storage_status(self) -> dict[str, Any]:
         """Free space where the samples and the SQLite database go; ``low`` below the
         configured threshold or when the next dataset would not fit."""
-        rate = float(getattr(self.driver, "rate_hz", 0.0) or self.settings.sim_rate_hz)
+        drv = self.driver
+        rate = float((drv.rate_hz if drv is not None else 0.0) or self.settings.sim_rate_hz)
         need = self.dataset_bytes(rate)
         try:
             du = shutil.disk_usage(self.settings.data_dir)

@@ -9,6 +9,8 @@ from benchd.api import (
     health,
     history,
     metrics,
+    noise,
+    plans,
     solves,
 )
 
@@ -16,7 +18,9 @@ ROUTERS = (
     health.router,
     device.router,
     campaigns.router,
+    plans.router,
     datasets.router,
+    noise.router,
     history.router,  # before solves: /api/solves (list) next to /api/solves/{id}
     solves.router,
     certificates.router,

@@ -239,6 +239,7 @@ class Bench:
             "connected": self.connected,
             "samples": self.samples,
             "counters": self._counters(),
+            "can": self.driver.message_counters() if self.driver is not None else None,
             "ring_lost": ring_lost,
             "rate_hz": self.driver.rate_hz if self.driver is not None else None,
         }

@@ -405,3 +405,29 @@ def test_lost_device_shows_its_banner(browser: object, tmp_path: Path) -> None:
         if daemon is not None:
             daemon.stop()
         dev.close()
+
+
+def test_can_link_shows_its_error_classes(page: Page, browser: object, tmp_path: Path) -> None:
+    """On a CAN link (simulated IMU on python-can's virtual bus, through the real CAN driver)
+    the counters card shows the error frames by class; a serial link shows no such row."""
+    page.page.wait_for_selector("#pill-device[data-ok='true']", timeout=15000)
+    assert page.page.is_hidden("#c-can")  # the module's daemon reads a serial IMU
+    daemon = Daemon(tmp_path, "--device", "sim://?transport=can&rate=100&speed=4")
+    try:
+        deadline = time.monotonic() + 20.0  # the driver opens in the acquisition thread
+        while (dev := daemon.get("/api/device"))["samples"] == 0 and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert dev["can"] is not None and dev["can"]["error_frames"] == 0, dev
+        pg = Page(browser, daemon, viewport={"width": 1366, "height": 900})
+        try:
+            pg.page.wait_for_selector("#c-can:not([hidden])", timeout=15000)
+            text = pg.page.text_content("#c-can") or ""
+            for cls in ("bus-off 0", "error-passive 0", "error-warning 0",
+                        "arbitration lost 0", "other 0"):
+                assert cls in text, text
+            assert pg.page.get_attribute("#c-can", "data-bad") == "false"
+            assert pg.errors == []
+        finally:
+            pg.close()
+    finally:
+        daemon.stop()

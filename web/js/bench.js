@@ -82,6 +82,7 @@ export class Bench {
         return;
       case "counters":
         this.renderCounters(d.counters ?? d);
+        this.renderCan(d.can);
         return;
       case "device":
         this.onDevice({ ...(this.device ?? {}), ...d }, true);
@@ -127,6 +128,7 @@ export class Bench {
     $("banner-device").hidden = connected;
     if (!connected && dev.error) $("banner-device-text").textContent = dev.error;
     if (dev.counters) this.renderCounters(dev.counters);
+    this.renderCan(dev.can);
     // The detector's verdict fills in when no protocol stillness event came lately
     // (no dataset recording); during a rest the protocol's own figures win.
     const fresh = this.stillAt && performance.now() - this.stillAt < 2000;
@@ -320,5 +322,21 @@ export class Bench {
     put("c-crc", c.crc_errors ?? c.crc);
     put("c-gaps", c.gaps);
     put("c-lost", c.lost);
+  }
+
+  // A CAN link's error frames and controller states by class (absent on a serial link).
+  renderCan(can) {
+    const rows = document.querySelectorAll(".can-row");
+    const shown = can != null && Number.isFinite(can.error_frames);
+    rows.forEach((el) => (el.hidden = !shown));
+    if (!shown) return;
+    const parts = [
+      ["bus-off", can.bus_off], ["error-passive", can.error_passive],
+      ["error-warning", can.error_warning], ["arbitration lost", can.arbitration_lost],
+      ["other", can.other_errors],
+    ];
+    const el = $("c-can");
+    el.textContent = parts.map(([k, v]) => `${k} ${v ?? 0}`).join(" · ");
+    el.dataset.bad = String(parts.some(([, v]) => v > 0));
   }
 }

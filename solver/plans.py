@@ -57,6 +57,13 @@ def _positive(value: float, what: str) -> float:
     return v
 
 
+def _angle(value: float, what: str = "angle_deg") -> float:
+    a = float(value)
+    if not math.isfinite(a) or a == 0.0:
+        raise PlanError(f"{what}: must be a finite non-zero number, got {value!r}")
+    return a
+
+
 def _axis(axis: str, what: str) -> str:
     if not isinstance(axis, str):
         raise PlanError(f"{what}: expected 'x', 'y' or 'z' (optionally signed), got {axis!r}")
@@ -120,10 +127,7 @@ class RotateStep(Step):
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "axis", _axis(self.axis, "axis"))
-        a = float(self.angle_deg)
-        if not math.isfinite(a) or a == 0.0:
-            raise PlanError(f"angle_deg: must be a finite non-zero number, got {self.angle_deg!r}")
-        object.__setattr__(self, "angle_deg", a)
+        object.__setattr__(self, "angle_deg", _angle(self.angle_deg))
         object.__setattr__(self, "duration_s", _positive(self.duration_s, "duration_s"))
 
     def segments(self) -> tuple[Segment, ...]:
@@ -198,10 +202,7 @@ class FlipStep(Step):
         object.__setattr__(self, "axis", _axis(self.axis, "axis"))
         object.__setattr__(self, "flip_s", _positive(self.flip_s, "flip_s"))
         object.__setattr__(self, "hold_s", _positive(self.hold_s, "hold_s"))
-        a = float(self.angle_deg)
-        if not math.isfinite(a) or a == 0.0:
-            raise PlanError(f"angle_deg: must be a finite non-zero number, got {self.angle_deg!r}")
-        object.__setattr__(self, "angle_deg", a)
+        object.__setattr__(self, "angle_deg", _angle(self.angle_deg))
 
     @property
     def duration_s(self) -> float:  # type: ignore[override]
@@ -243,10 +244,7 @@ class CompoundStep(Step):
         object.__setattr__(self, "axes", (_axis(axes[0], "axes[0]"), _axis(axes[1], "axes[1]")))
         object.__setattr__(self, "rotate_s", _positive(self.rotate_s, "rotate_s"))
         object.__setattr__(self, "hold_s", _positive(self.hold_s, "hold_s"))
-        a = float(self.angle_deg)
-        if not math.isfinite(a) or a == 0.0:
-            raise PlanError(f"angle_deg: must be a finite non-zero number, got {self.angle_deg!r}")
-        object.__setattr__(self, "angle_deg", a)
+        object.__setattr__(self, "angle_deg", _angle(self.angle_deg))
 
     @property
     def duration_s(self) -> float:  # type: ignore[override]

@@ -2,6 +2,7 @@
 // directory as a zip, and the datasets table.
 
 import { formatDetail, getJSON, postFile, postJSON } from "./api.js";
+import { el } from "./dom.js";
 import { campaignLabel, campaignTitle, dsName } from "./names.js";
 import { checkCal, nominalCal } from "./params.js";
 
@@ -16,16 +17,6 @@ const DEFAULT_PLATES = [
   ["side", 90, 0, 0],
   ["nose", 0, 90, 0],
 ];
-
-function el(tag, attrs = {}, ...kids) {
-  const e = document.createElement(tag);
-  for (const [k, v] of Object.entries(attrs)) {
-    if (k === "text") e.textContent = v;
-    else e.setAttribute(k, v);
-  }
-  e.append(...kids);
-  return e;
-}
 
 export class Campaigns {
   constructor(store, ui) {

@@ -4,19 +4,10 @@
 // review and issue with 409, so the buttons are not offered).
 
 import { formatDetail, getJSON, postJSON } from "./api.js";
+import { el } from "./dom.js";
 import { when } from "./names.js";
 
 const $ = (id) => document.getElementById(id);
-
-function el(tag, attrs = {}, ...kids) {
-  const e = document.createElement(tag);
-  for (const [k, v] of Object.entries(attrs)) {
-    if (k === "text") e.textContent = v;
-    else e.setAttribute(k, v);
-  }
-  e.append(...kids);
-  return e;
-}
 
 export class Certificates {
   constructor(ui) {

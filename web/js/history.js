@@ -3,19 +3,10 @@
 // reload and can be sent to someone.
 
 import { getJSON } from "./api.js";
+import { el } from "./dom.js";
 import { campaignTitle, when } from "./names.js";
 
 const $ = (id) => document.getElementById(id);
-
-function el(tag, attrs = {}, ...kids) {
-  const e = document.createElement(tag);
-  for (const [k, v] of Object.entries(attrs)) {
-    if (k === "text") e.textContent = v;
-    else e.setAttribute(k, v);
-  }
-  e.append(...kids);
-  return e;
-}
 
 export class History {
   constructor(store, ui, solves) {

@@ -101,6 +101,10 @@ class SolveOptions:
             raise ValueError("max_temperature_span_c must be > 0")
 
 
+# Share of the progress bar for the first fit; re-fits after excluding outliers share the rest.
+P_FIRST_FIT = 0.97
+
+
 class SolveCancelled(Exception):
     """Raised by a progress callback to stop a solve."""
 
@@ -345,6 +349,18 @@ def _iterate(prob: _Problem, active: list[int], cal: Calibration, nu: np.ndarray
     paper = options.mode == "paper"
     n_steps = options.paper_runs if paper else options.max_iterations
     span = (p1 - p0) / (n_steps + 1)
+
+    def window(it: int) -> tuple[float, float]:
+        # The paper's schedule runs most of its n_steps: linear.  Gauss-Newton converges in
+        # ~3 iterations of max_iterations: even thirds of 90 % of the share, then halving,
+        # so the bar moves evenly instead of crawling to ~25 % and jumping to done.
+        if paper:
+            return p0 + (it - 1) * span, p0 + it * span
+
+        def f(k: int) -> float:
+            return 0.3 * k if k <= 3 else 1.0 - 0.1 * 0.5 ** (k - 3)
+
+        return p0 + (p1 - span - p0) * f(it - 1), p0 + (p1 - span - p0) * f(it)
     plates = list({prob.plate_objs[d].name: prob.plate_objs[d] for d in active}.values())
     history = [cal.vector.copy()]
     relinearize, converged = True, False
@@ -354,8 +370,7 @@ def _iterate(prob: _Problem, active: list[int], cal: Calibration, nu: np.ndarray
     E_first = None
     it = 0
     for it in range(1, n_steps + 1):
-        new = prob.evaluate(cal, active, relinearize, progress, p0 + (it - 1) * span,
-                            p0 + it * span, f"iteration {it}")
+        new = prob.evaluate(cal, active, relinearize, progress, *window(it), f"iteration {it}")
         if lin is None or new.J is not None:
             lin = new
             D = prob.nuisance_design(active, new.PY)
@@ -490,12 +505,12 @@ def solve(
     m = len(campaign.datasets)
     active = list(range(m))
     fit = first = _iterate(prob, active, campaign.initial_calibration, np.zeros(prob.q),
-                           options, progress, 0.0, 0.9)
+                           options, progress, 0.0, P_FIRST_FIT)
     E_before = fit.E_first
     outliers: list[Outlier] = []
     iterations = fit.iterations
     history = list(fit.history)
-    p0 = 0.9
+    p0 = P_FIRST_FIT
     # Outliers are tested on a converged fit only: before convergence the residuals hold the
     # remaining correction, not the noise.
     while fit.converged:

@@ -143,3 +143,21 @@ def test_noise_free_recovery_at_1khz():
     err = (r.calibration.vector - sc.truth.vector) / HUMAN_UNIT
     worst = int(np.argmax(np.abs(err)))
     assert np.max(np.abs(err)) < 2e-6, (PARAM_NAMES[worst], err[worst])
+
+
+def test_gauss_newton_progress_moves_evenly_to_done():
+    """The job's bar follows the solver's progress: monotonic, and most of the way there
+    before "done" (it used to crawl to ~25 % over 3 of 10 allowed iterations, then jump)."""
+    from solver.simulator import simulate_campaign
+
+    camp = simulate_campaign(seed=3, rate_hz=20.0).campaign
+    seen: list[tuple[float, str]] = []
+    res = solve(camp, SolveOptions(), progress=lambda f, msg: seen.append((f, msg)))
+    assert res.converged and res.iterations <= 4
+    fractions = [f for f, _ in seen]
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0
+    before_done = [f for f, msg in seen if msg != "done"]
+    assert max(before_done) >= 0.75, max(before_done)
+    # each iteration's share is visible: the first ends near a third, not at 1/11
+    first = [f for f, msg in seen if msg.startswith("iteration 1:")]
+    assert 0.2 <= max(first) <= 0.35, max(first)

@@ -177,6 +177,14 @@ def test_every_mutating_route_reached_2xx():
     missing = sorted(k for k in mutating if not any(200 <= s < 300 for s in STATUS[k]))
     assert missing == [], {k: sorted(set(STATUS[k])) for k in missing}
     # The {id} GET routes reached real resources too, not only 404/422.
-    gets = [k for k in STATUS if k[0] == "GET" and "{" in k[1] and k in declared]
-    assert gets and all(any(s == 200 for s in STATUS[k]) for k in gets), \
-        {k: sorted(set(STATUS[k])) for k in gets}
+    # The noise report of a static run needs a sealed static dataset, which only a recording
+    # makes (imports are plate-to-plate): here those two routes reach 404/409 (a plate dataset:
+    # "not a static run"); tests/test_noise_static.py records one and gets 200 from both.
+    needs_static_run = {("GET", "/api/datasets/{dataset_id}/noise"),
+                        ("GET", "/api/datasets/{dataset_id}/noise.yaml")}
+    gets = [k for k in STATUS if k[0] == "GET" and "{" in k[1] and k in declared
+            and k not in needs_static_run]
+    for k in needs_static_run & set(STATUS):
+        assert set(STATUS[k]) <= {404, 409, 422}, (k, sorted(set(STATUS[k])))
+    never = sorted(k for k in gets if not any(s == 200 for s in STATUS[k]))
+    assert gets and never == [], {k: sorted(set(STATUS[k])) for k in never}

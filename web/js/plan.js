@@ -141,6 +141,8 @@ export class PlanGuide {
     }
     const left = this.restLeft(ds, it);
     if (left != null && left > 0) return `Hold still on plate ${it.plate} - planned rest: ${Math.ceil(left)} s left before unlocking`;
+    // The guidance moves on now: the rest alert goes with it (the 1 s tick may come too late).
+    if (left != null && ds.state === "ready" && this.alerted !== ds.id) this.alert(ds.id);
     return words;
   }
 

@@ -23,9 +23,14 @@ from typing import Any
 import numpy as np
 
 from drivers.base import Piece, decoded
-from drivers.can_codec import _CRC8_TABLE, CanAssembler, FogqCanLayout, crc8_j1850
+from drivers.can_codec import (
+    _CRC8_TABLE,
+    CanAssembler,
+    FogqCanLayout,
+    crc8_j1850,
+    rows_from_signals,
+)
 from drivers.can_errors import ErrorTally
-from drivers.codec_fogq import status_valid
 from drivers.frames import SAMPLE_DTYPE
 
 # (part index, signal) of each raw quantity, in the order of the decoded row.
@@ -290,16 +295,7 @@ class BatchCanAssembler(CanAssembler):
         c.samples += ng
         if ng < n:
             raw, t = raw[good], t[good]
-        out = np.zeros(ng, SAMPLE_DTYPE)
-        out["seq"] = raw[:, 9]
-        out["t_host"] = t
-        out["gyro"] = raw[:, 0:3] * L.gyro_lsb
-        out["accel"] = raw[:, 3:6] * L.accel_lsb
-        out["temperature"] = raw[:, 6] * L.temp_lsb
-        out["temperature_accel"] = raw[:, 7] * L.temp_lsb
-        out["status"] = raw[:, 8]
-        out["valid"] = status_valid(raw[:, 8])
-        return out
+        return rows_from_signals(raw, t, L)
 
 
 def feed_blocks(asm: CanAssembler, blocks: Sequence[tuple[float, Sequence[Any]]]) -> list[Piece]:

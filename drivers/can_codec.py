@@ -193,6 +193,21 @@ class CanEncoder:
         return out
 
 
+def rows_from_signals(raw: np.ndarray, t_host: np.ndarray, L: FogqCanLayout) -> np.ndarray:
+    """Sample rows from raw signal integers, one row per sample, columns dtheta x/y/z,
+    dv x/y/z, temp gyro, temp accel, status, counter (the per-message and batch decoders)."""
+    out = np.zeros(raw.shape[0], SAMPLE_DTYPE)
+    out["seq"] = raw[:, 9]
+    out["t_host"] = t_host
+    out["gyro"] = raw[:, 0:3] * L.gyro_lsb
+    out["accel"] = raw[:, 3:6] * L.accel_lsb
+    out["temperature"] = raw[:, 6] * L.temp_lsb
+    out["temperature_accel"] = raw[:, 7] * L.temp_lsb
+    out["status"] = raw[:, 8]
+    out["valid"] = status_valid(raw[:, 8])
+    return out
+
+
 class CanAssembler:
     """CAN messages -> SAMPLE_DTYPE rows (raw 8-bit counter in ``seq``, t_host = time of the
     sample's last message).  See the module docstring for the rules."""
@@ -294,12 +309,4 @@ class CanAssembler:
             ],
             np.int64,
         )
-        out["seq"] = raw[:, 9]
-        out["t_host"] = [t for _, t in done]
-        out["gyro"] = raw[:, 0:3] * L.gyro_lsb
-        out["accel"] = raw[:, 3:6] * L.accel_lsb
-        out["temperature"] = raw[:, 6] * L.temp_lsb
-        out["temperature_accel"] = raw[:, 7] * L.temp_lsb
-        out["status"] = raw[:, 8]
-        out["valid"] = status_valid(raw[:, 8])
-        return out
+        return rows_from_signals(raw, np.array([t for _, t in done], float), L)

@@ -21,8 +21,10 @@ Tables
                  issued, who and when), validity from the result's verdict, the certificate
                  it supersedes; an issued one keeps its frozen HTML and its sha256.
 
-The schema is created at start with ``create_all``, which adds missing tables to a database
-of an earlier schema (no column of an existing table changes).
+Every change of these tables ships with an Alembic revision in benchd/migrations/versions
+(``benchd db upgrade``; see benchd/dbmigrate.py).  An empty database is created from these
+tables and stamped at the head; tests/test_migrations.py checks that the revisions build
+exactly these tables, on SQLite and PostgreSQL.
 """
 
 from __future__ import annotations

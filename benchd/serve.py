@@ -45,6 +45,18 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as err:
         print(f"benchd serve: {err}", file=sys.stderr)
         return 2
+    # The schema first: a database behind the migrations is refused here with the command
+    # that upgrades it, not as a traceback from the server's start-up.
+    from benchd.dbmigrate import SchemaError
+    from benchd.storage import Storage
+
+    settings.data_dir.mkdir(parents=True, exist_ok=True)
+    try:
+        Storage(settings.resolved_database_url, data_dir=settings.data_dir,
+                busy_timeout_s=settings.db_busy_timeout_s).close()
+    except SchemaError as err:
+        print(f"benchd serve: {err}", file=sys.stderr)
+        return 1
     app = create_app(settings)
     config = uvicorn.Config(app, host=settings.host, port=settings.port, log_level="warning",
                             access_log=False)

@@ -206,7 +206,15 @@ class Storage:
         self._wlock: threading.RLock | None = (
             threading.RLock() if self.dialect == "sqlite" else None
         )
-        S.metadata.create_all(self.engine)
+        # An empty database gets the schema; one behind the migrations is refused (naming
+        # `benchd db upgrade`), as is one migrated by a newer benchd (benchd.dbmigrate).
+        from benchd.dbmigrate import check_schema
+
+        try:
+            self.schema_action = check_schema(self.engine)
+        except BaseException:
+            self.engine.dispose()
+            raise
         self._db_file = self._sqlite_file()
         self._db_identity = self._identity()
 

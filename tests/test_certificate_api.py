@@ -176,7 +176,11 @@ def test_pdf_without_chromium_says_why(tmp_path) -> None:
 
 
 def test_database_of_the_previous_schema_opens(tmp_path) -> None:
-    """A database created before the certificates table existed gains it at start."""
+    """A database created before the certificates table existed (and before Alembic) is
+    refused at start, naming `benchd db upgrade`; the upgrade gives it the table."""
+    from sqlalchemy import create_engine
+
+    from benchd.dbmigrate import SchemaBehind, upgrade
     from benchd.storage import Storage
 
     url = f"sqlite:///{tmp_path / 'old.sqlite'}"
@@ -184,8 +188,14 @@ def test_database_of_the_previous_schema_opens(tmp_path) -> None:
     st.close()
     con = sqlite3.connect(tmp_path / "old.sqlite")
     con.execute("DROP TABLE certificates")
+    con.execute("DROP TABLE alembic_version")
     con.commit()
     con.close()
+    with pytest.raises(SchemaBehind, match="benchd db upgrade"):
+        Storage(url, data_dir=tmp_path)
+    engine = create_engine(url)
+    upgrade(engine)
+    engine.dispose()
     st = Storage(url, data_dir=tmp_path)
     from benchd.certificates_store import CertificateStore
 

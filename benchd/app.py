@@ -142,9 +142,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         storage = Storage(settings.resolved_database_url, data_dir=settings.data_dir,
-                          busy_timeout_s=settings.db_busy_timeout_s)
+                          busy_timeout_s=settings.db_busy_timeout_s, bench_id=settings.bench_id)
         app.state.paths_normalized = storage.normalize_sample_paths()
-        app.state.recovered = storage.recover_after_crash()
+        queue = storage.dialect == "postgresql"  # solves through the lab's queue
+        app.state.recovered = storage.recover_after_crash(solve_queue=queue)
         from benchd.campaign_zip import clean_orphan_imports
 
         app.state.orphans_removed = clean_orphan_imports(storage, settings.data_dir / "samples")
@@ -153,7 +154,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.seals.start()
         app.state.downloads = DownloadSlots(settings.max_downloads)
         hub = EventHub(settings.sse_queue)
-        jobs = JobManager(settings.solve_workers, on_update=_solve_listener(storage, hub))
+        jobs: Any
+        if queue:
+            from benchd.solve_queue import QueueJobs
+
+            jobs = QueueJobs(storage, run_worker=settings.solve_worker == "daemon",
+                             lease_s=settings.solve_lease_s,
+                             on_change=lambda s: hub.publish("solve", {
+                                 k: s[k] for k in ("id", "status", "progress", "message",
+                                                   "error")}))
+        else:
+            jobs = JobManager(settings.solve_workers, on_update=_solve_listener(storage, hub))
         bench = Bench(settings, storage, hub)
         app.state.storage, app.state.hub, app.state.jobs, app.state.bench = (
             storage, hub, jobs, bench)

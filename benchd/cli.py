@@ -20,6 +20,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "capture": ("drivers.cli_capture", "record raw bytes or CAN frames from a device"),
     "serve": ("benchd.serve", "run the bench daemon (simulated IMU by default)"),
     "run-demo": ("benchd.demo", "what `make run` starts"),
+    "worker": ("benchd.worker_cli", "run the lab's solves from the PostgreSQL queue"),
     "db": ("benchd.db_cli", "database schema: `benchd db upgrade`, `benchd db current`"),
 }
 

@@ -23,6 +23,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                        help="data directory (./var; the SQLite file is under it)")
         q.add_argument("--database-url", dest="database_url",
                        help="SQLAlchemy URL (default sqlite under the data directory)")
+        if name == "upgrade":
+            q.add_argument("--bench-id", dest="bench_id",
+                           help="the bench that recorded the existing rows, when a revision "
+                           "adds bench ids (default: the settings' bench_id)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,7 +38,8 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         settings = load_settings(args.config, data_dir=args.data_dir,
-                                 database_url=args.database_url)
+                                 database_url=args.database_url,
+                                 bench_id=getattr(args, "bench_id", None))
     except ValueError as err:
         print(f"benchd db: {err}", file=sys.stderr)
         return 2
@@ -50,8 +55,7 @@ def run(args: argparse.Namespace) -> int:
         if args.db_command == "current":
             print(dbmigrate.describe(engine))
             return 0
-        bench_id = getattr(settings, "bench_id", None)
-        applied = dbmigrate.upgrade(engine, bench_id=bench_id)
+        applied = dbmigrate.upgrade(engine, bench_id=settings.bench_id)
         where = engine.url.render_as_string(hide_password=True)
         if applied:
             print(f"{where}: applied {', '.join(applied)}; now at {dbmigrate.head()}")

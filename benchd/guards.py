@@ -138,3 +138,16 @@ def crashpoint(name: str) -> None:
         import signal
 
         os.kill(os.getpid(), signal.SIGKILL)
+
+
+def holdpoint(name: str) -> None:
+    """``BENCHD_HOLD_AT=<name>`` blocks the calling thread here for good: how the lab
+    acceptance test holds a ``benchd worker`` mid-solve (``worker_progress``: a progress
+    above 0 stored with its lease) until it SIGKILLs it, with no race against the solve
+    finishing.  Unset in production: one dictionary lookup."""
+    import os
+
+    if os.environ.get("BENCHD_HOLD_AT") == name:
+        import threading
+
+        threading.Event().wait()

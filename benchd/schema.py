@@ -7,6 +7,12 @@ quality figures, options, results) are JSON columns: the campaign.json field nam
 
 Tables
 ------
+Lab-wide: ``imus``, ``campaigns``, ``solves`` and ``certificates`` (any bench or worker
+reads them).  Bench-owned: every row a bench records carries the ``bench_id`` of the daemon
+that wrote it (settings ``bench_id``): ``datasets`` (and so their sample files),
+``transitions`` and ``audit``; a solve names the bench that submitted it.  A daemon changes
+and recovers only its own bench's datasets (benchd/storage.py).
+
 ``imus``         one row per IMU serial number.
 ``campaigns``    IMU, site, plates, initial calibration, noise model, sample kind and rate,
                  ``spec`` = the campaign.json document without ``datasets`` (extra keys kept).
@@ -15,7 +21,8 @@ Tables
 ``transitions``  every protocol transition of a dataset (device time, host time, from, to,
                  reason, actor), ordered by ``seq`` within the dataset.
 ``solves``       status, progress, options, inputs (dataset ids + checksums), software
-                 version, result JSON, error.
+                 version, result JSON, error; and the queue: the job document, the worker
+                 holding its lease and until when, the number of starts.
 ``audit``        every mutating action: time, actor, action, target, detail.
 ``certificates`` one row per certificate of a solve: number, lifecycle (draft -> reviewed ->
                  issued, who and when), validity from the result's verdict, the certificate
@@ -41,6 +48,7 @@ from sqlalchemy import (
     Table,
     Text,
     UniqueConstraint,
+    text,
 )
 
 metadata = MetaData()
@@ -90,8 +98,10 @@ datasets = Table(
     Column("updated_at", Float, nullable=False),
     Column("sealed_at", Float, nullable=True),
     Column("created_by", String(200), nullable=False),
+    Column("bench_id", String(100), nullable=False),
     Index("ix_datasets_campaign", "campaign_id"),
     Index("ix_datasets_state", "state"),
+    Index("ix_datasets_bench_state", "bench_id", "state"),
 )
 
 transitions = Table(
@@ -106,6 +116,7 @@ transitions = Table(
     Column("to_state", String(20), nullable=False),
     Column("reason", Text, nullable=False),
     Column("actor", String(200), nullable=False),
+    Column("bench_id", String(100), nullable=False),
     UniqueConstraint("dataset_id", "seq", name="uq_transitions_dataset_seq"),
 )
 
@@ -126,7 +137,14 @@ solves = Table(
     Column("started_at", Float, nullable=True),
     Column("finished_at", Float, nullable=True),
     Column("created_by", String(200), nullable=False),
+    Column("bench_id", String(100), nullable=False),  # the bench that submitted it
+    # The queue (benchd/solve_queue.py): the worker's input, its lease, starts so far.
+    Column("job", JSON, nullable=True),
+    Column("lease_owner", String(200), nullable=True),
+    Column("lease_until", Float, nullable=True),  # database clock, unix seconds
+    Column("attempts", Integer, nullable=False, server_default=text("0")),
     Index("ix_solves_campaign", "campaign_id"),
+    Index("ix_solves_status", "status"),
 )
 
 audit = Table(
@@ -138,6 +156,7 @@ audit = Table(
     Column("action", String(100), nullable=False),
     Column("target", String(200), nullable=False, default=""),
     Column("detail", JSON, nullable=False),
+    Column("bench_id", String(100), nullable=False),
 )
 
 certificates = Table(

@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
     settings.data_dir.mkdir(parents=True, exist_ok=True)
     try:
         Storage(settings.resolved_database_url, data_dir=settings.data_dir,
-                busy_timeout_s=settings.db_busy_timeout_s).close()
+                busy_timeout_s=settings.db_busy_timeout_s, bench_id=settings.bench_id).close()
     except SchemaError as err:
         print(f"benchd serve: {err}", file=sys.stderr)
         return 1

@@ -22,7 +22,7 @@ from pydantic_settings import (
 )
 
 from benchd.protocol import ProtocolConfig
-from benchd.storage import SQLITE_NAME
+from benchd.storage import DEFAULT_BENCH_ID, SQLITE_NAME
 
 # Protocol limits: names, defaults and rules are ProtocolConfig's (written once, there); the
 # settings fields below only expose them to the environment and the TOML file.
@@ -62,6 +62,10 @@ class Settings(BaseSettings):
     sim_seed: int = 0
     sim_plan: str = "standard"
     # --- storage -------------------------------------------------------------------------
+    bench_id: str = Field(
+        DEFAULT_BENCH_ID, pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$",
+        description="this bench's id, on every dataset, transition and audit row it writes; "
+        "each daemon on a shared PostgreSQL needs its own (letters, digits, . _ -)")
     data_dir: Path = Path("var")
     database_url: str | None = Field(None, description="None = sqlite file under data_dir")
     db_busy_timeout_s: float = Field(
@@ -108,6 +112,13 @@ class Settings(BaseSettings):
     ring_seconds: float = Field(600.0, gt=1)
     # --- solve jobs ----------------------------------------------------------------------
     solve_workers: int = Field(1, ge=1, le=16)
+    solve_worker: Literal["daemon", "external"] = Field(
+        "daemon", description="PostgreSQL: 'daemon' also runs a queue worker in the daemon; "
+        "'external' leaves the lab's solves to `benchd worker` processes (SQLite: the daemon "
+        "always runs its own solves)")
+    solve_lease_s: float = Field(
+        30.0, ge=1, le=3600, description="PostgreSQL queue: a worker's lease on a solve; "
+        "renewed while it runs, another worker retries the solve once it expires")
     # --- certificate (ISO/IEC 17025 section 7.8) -----------------------------------------
     lab: LabSettings = Field(default_factory=LabSettings)
     # The flat keys of earlier configuration files; a [lab] value wins when both are set.

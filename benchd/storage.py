@@ -14,7 +14,7 @@ a transition whose ``from`` is not the dataset's state; 409).
 
 Public API (ids are integers)::
 
-    Storage(url=None, data_dir="var")          .url  .dialect  .close()
+    Storage(url=None, data_dir="var", bench_id="bench-1")   .url  .dialect  .bench_id  .close()
     create_campaign(spec, actor) -> campaign    spec = campaign.json fields (no datasets)
     import_campaign(spec, datasets, actor) -> campaign   (sealed datasets, one transaction)
     list_campaigns() / get_campaign(id)
@@ -30,6 +30,13 @@ Public API (ids are integers)::
     audit(actor, action, target="", detail=None) / list_audit(limit=100)
     recover_after_crash() -> {"datasets": [...], "solves": [...]}
     verify_sealed(campaign_id=None) -> [{"id", "ok", "problem"}]
+
+Benches: every dataset, transition and audit row carries this store's ``bench_id`` (a solve
+the bench that submitted it).  Several daemons share one PostgreSQL database, each with its
+own bench id: campaigns, solves and results are lab-wide (read and written by any), while a
+dataset is changed only by the bench that recorded it (:class:`NotYourBench`, 409) and crash
+recovery, path normalization and the seal check at start-up look at this bench's datasets
+only.
 """
 
 from __future__ import annotations
@@ -49,6 +56,7 @@ from benchd import schema as S
 from benchd.protocol import ACTIVE_STATES, INTERRUPTED, STATES, TERMINAL_STATES, Transition
 
 SQLITE_NAME = "benchd.sqlite"  # the one default database file name (settings uses it too)
+DEFAULT_BENCH_ID = "bench-1"  # a lone bench's id (settings and migration 0002 use it too)
 
 
 class StorageError(Exception):
@@ -67,6 +75,10 @@ class InvalidInput(StorageError, ValueError):
 
 class StateConflict(StorageError):
     """The change does not fit the stored state."""
+
+
+class NotYourBench(StateConflict):
+    """A change of a dataset recorded by another bench (another daemon owns it)."""
 
 
 class DatabaseGone(StorageError):
@@ -186,8 +198,9 @@ def _row(r: Any) -> dict[str, Any]:
 class Storage:
     def __init__(
         self, url: str | None = None, data_dir: str | os.PathLike[str] = "var", echo: bool = False,
-        busy_timeout_s: float = 30.0,
+        busy_timeout_s: float = 30.0, bench_id: str = DEFAULT_BENCH_ID,
     ) -> None:
+        self.bench_id = bench_id
         self.url = resolve_url(url, data_dir)
         # Sample paths are stored relative to it (resolved once, at start-up).
         self.data_dir = Path(data_dir).resolve()
@@ -304,7 +317,8 @@ class Storage:
         n = 0
         with self.engine.connect() as conn:
             rows = list(conn.execute(select(S.datasets.c.id, S.datasets.c.sample_path)
-                                     .where(S.datasets.c.sample_path.is_not(None))))
+                                     .where(S.datasets.c.sample_path.is_not(None),
+                                            S.datasets.c.bench_id == self.bench_id)))
         for did, stored in rows:
             found = self.resolve_sample_path(stored)
             if found is None or not Path(found).exists():
@@ -324,7 +338,8 @@ class Storage:
     ) -> None:
         conn.execute(
             insert(S.audit).values(
-                at=now, actor=actor, action=action, target=target, detail=detail or {}
+                at=now, actor=actor, action=action, target=target, detail=detail or {},
+                bench_id=self.bench_id,
             )
         )
 
@@ -435,12 +450,13 @@ class Storage:
                     sample_path=self.stored_path(d["sample_path"]),
                     n_samples=int(d["n_samples"]),
                     checksum=d["checksum"], created_at=t, updated_at=t, sealed_at=t,
-                    created_by=actor,
+                    created_by=actor, bench_id=self.bench_id,
                 ))
                 did = int(res.inserted_primary_key[0])
                 conn.execute(insert(S.transitions).values(
                     dataset_id=did, seq=1, device_t=None, host_t=t, from_state="armed",
                     to_state="complete", reason=d.get("reason", "imported"), actor=actor,
+                    bench_id=self.bench_id,
                 ))
             self._audit(conn, actor, "import_campaign", f"campaign:{cid}",
                         {"imu_serial": header["imu_serial"], "datasets": len(items)}, t)
@@ -489,7 +505,7 @@ class Storage:
                     counts={}, quality={},
                     sample_path=None if sample_path is None else self.stored_path(sample_path),
                     n_samples=0,
-                    created_at=t, updated_at=t, created_by=actor,
+                    created_at=t, updated_at=t, created_by=actor, bench_id=self.bench_id,
                 )
             )
             did = int(res.inserted_primary_key[0])
@@ -502,6 +518,15 @@ class Storage:
         if r is None:
             raise NotFound("dataset", dataset_id)
         return self._ds_row(r)
+
+    def _own_dataset(self, conn: Connection, dataset_id: int) -> dict[str, Any]:
+        """The dataset, for a change: only the bench that recorded it may change it."""
+        cur = self._dataset(conn, dataset_id)
+        if cur["bench_id"] != self.bench_id:
+            raise NotYourBench(
+                f"dataset {dataset_id} was recorded by bench {cur['bench_id']!r}; this daemon "
+                f"is bench {self.bench_id!r} and changes only its own datasets")
+        return cur
 
     def get_dataset(self, dataset_id: int, with_transitions: bool = True) -> dict[str, Any]:
         with self.engine.connect() as conn:
@@ -516,9 +541,13 @@ class Storage:
         return out
 
     def list_datasets(
-        self, campaign_id: int | None = None, states: Iterable[str] | None = None
+        self, campaign_id: int | None = None, states: Iterable[str] | None = None,
+        bench_id: str | None = None,
     ) -> list[dict[str, Any]]:
+        """Datasets of every bench (campaigns are lab-wide), or of ``bench_id`` only."""
         q = select(S.datasets).order_by(S.datasets.c.id)
+        if bench_id is not None:
+            q = q.where(S.datasets.c.bench_id == bench_id)
         if campaign_id is not None:
             q = q.where(S.datasets.c.campaign_id == campaign_id)
         if states is not None:
@@ -528,7 +557,7 @@ class Storage:
 
     def set_sample_path(self, dataset_id: int, path: str, now: float | None = None) -> None:
         with self._tx() as conn:
-            self._dataset(conn, dataset_id)
+            self._own_dataset(conn, dataset_id)
             conn.execute(update(S.datasets).where(S.datasets.c.id == dataset_id)
                          .values(sample_path=self.stored_path(path), updated_at=_now(now)))
 
@@ -545,7 +574,7 @@ class Storage:
         self._check_state(state)
         t = _now(now)
         with self._tx() as conn:
-            cur = self._dataset(conn, dataset_id)
+            cur = self._own_dataset(conn, dataset_id)
             if cur["state"] in TERMINAL_STATES and state != cur["state"]:
                 raise StateConflict(
                     f"dataset {dataset_id} is {cur['state']} (final); cannot become {state}"
@@ -577,6 +606,7 @@ class Storage:
         conn.execute(insert(S.transitions).values(
             dataset_id=dataset_id, seq=int(seq) + 1, device_t=tr.device_t, host_t=tr.host_t,
             from_state=tr.from_state, to_state=tr.to_state, reason=tr.reason, actor=tr.actor,
+            bench_id=self.bench_id,
         ))
         values: dict[str, Any] = dict(state=tr.to_state, updated_at=now, **extra)
         if tr.from_state == "armed":
@@ -612,7 +642,7 @@ class Storage:
             extra["quality"] = dict(quality)
         t = _now(now)
         with self._tx() as conn:
-            cur = self._dataset(conn, dataset_id)
+            cur = self._own_dataset(conn, dataset_id)
             self._insert_transition(conn, dataset_id, cur, tr, extra, t)
         return self.get_dataset(dataset_id)
 
@@ -634,7 +664,7 @@ class Storage:
         if quality is not None:
             extra["quality"] = dict(quality)
         with self._tx() as conn:
-            cur = self._dataset(conn, dataset_id)
+            cur = self._own_dataset(conn, dataset_id)
             if cur["checksum"] is not None:
                 raise StateConflict(f"dataset {dataset_id} is already sealed")
             if transition is not None:
@@ -669,7 +699,7 @@ class Storage:
             raise InvalidInput(f"to_state: {to_state!r} is not a final state")
         t = _now(now)
         with self._tx() as conn:
-            cur = self._dataset(conn, dataset_id)
+            cur = self._own_dataset(conn, dataset_id)
             if cur["state"] in TERMINAL_STATES:
                 return cur
             extra: dict[str, Any] = {"n_samples": int(n_samples)}
@@ -693,7 +723,7 @@ class Storage:
             res = conn.execute(insert(S.solves).values(
                 campaign_id=campaign_id, status="queued", progress=0.0, message="",
                 options=dict(options), inputs=inputs, software_version=software_version,
-                created_at=t, created_by=actor,
+                created_at=t, created_by=actor, bench_id=self.bench_id,
             ))
             sid = int(res.inserted_primary_key[0])
             self._audit(conn, actor, "create_solve", f"solve:{sid}",
@@ -726,15 +756,20 @@ class Storage:
                             {"from": cur[0], "to": status, "error": fields.get("error")}, t)
         return self.get_solve(solve_id)
 
+    # The queue's job document (benchd/solve_queue.py) is the worker's input, not a field
+    # of the solve as the API shows it.
+    _SOLVE_COLUMNS = [c for c in S.solves.c if c.name != "job"]
+
     def get_solve(self, solve_id: int) -> dict[str, Any]:
         with self.engine.connect() as conn:
-            r = conn.execute(select(S.solves).where(S.solves.c.id == solve_id)).first()
+            r = conn.execute(select(*self._SOLVE_COLUMNS)
+                             .where(S.solves.c.id == solve_id)).first()
         if r is None:
             raise NotFound("solve", solve_id)
         return _row(r)
 
     def list_solves(self, campaign_id: int | None = None) -> list[dict[str, Any]]:
-        q = select(S.solves).order_by(S.solves.c.id)
+        q = select(*self._SOLVE_COLUMNS).order_by(S.solves.c.id)
         if campaign_id is not None:
             q = q.where(S.solves.c.campaign_id == campaign_id)
         with self.engine.connect() as conn:
@@ -742,15 +777,20 @@ class Storage:
 
     # -- recovery -------------------------------------------------------------------------
 
-    def recover_after_crash(self, now: float | None = None) -> dict[str, list[dict[str, Any]]]:
-        """At startup: every dataset left armed or recording becomes ``interrupted`` (its
-        samples kept; a torn last record is cut off and reported), every queued or running
-        solve becomes ``failed``.  Returns what was changed."""
+    def recover_after_crash(
+        self, now: float | None = None, solve_queue: bool = False,
+    ) -> dict[str, list[dict[str, Any]]]:
+        """At startup: every dataset of this bench left armed or recording becomes
+        ``interrupted`` (its samples kept; a torn last record is cut off and reported; other
+        benches' active datasets are theirs: never touched), every queued or running solve
+        this bench submitted becomes ``failed`` -- except, with ``solve_queue`` (PostgreSQL,
+        benchd/solve_queue.py), those in the queue: a worker runs or re-runs them.  Returns
+        what was changed."""
         from benchd.samplefile import SampleFileError, recover
 
         t = _now(now)
         changed: list[dict[str, Any]] = []
-        for ds in self.list_datasets(states=sorted(ACTIVE_STATES)):
+        for ds in self.list_datasets(states=sorted(ACTIVE_STATES), bench_id=self.bench_id):
             extra: dict[str, Any] = {}
             note = "no samples were recorded"
             path = ds["sample_path"]
@@ -768,14 +808,20 @@ class Storage:
             reason = f"daemon stopped unexpectedly while {ds['state']}; {note}"
             tr = Transition(ds["end_device_t"], t, ds["state"], INTERRUPTED, reason, "recovery")
             with self._tx() as conn:
-                cur = self._dataset(conn, ds["id"])
+                cur = self._own_dataset(conn, ds["id"])
                 if cur["state"] != ds["state"]:
                     continue  # changed meanwhile
                 self._insert_transition(conn, ds["id"], cur, tr, extra, t)
             changed.append(self.get_dataset(ds["id"], with_transitions=False))
         solves = []
+        queued: set[int] = set()
+        if solve_queue:
+            with self.engine.connect() as conn:
+                queued = {int(i) for i, in conn.execute(
+                    select(S.solves.c.id).where(S.solves.c.job.is_not(None)))}
         for sv in self.list_solves():
-            if sv["status"] in ("queued", "running"):
+            if (sv["status"] in ("queued", "running") and sv["bench_id"] == self.bench_id
+                    and sv["id"] not in queued):
                 solves.append(self.update_solve(
                     sv["id"], actor="recovery", now=t, status="failed", finished_at=t,
                     error=f"daemon restarted while the solve was {sv['status']}",
@@ -783,11 +829,12 @@ class Storage:
         return {"datasets": changed, "solves": solves}
 
     def verify_sealed(self, campaign_id: int | None = None) -> list[dict[str, Any]]:
-        """Recompute the sha256 of every checksummed dataset's sample file."""
+        """Recompute the sha256 of every checksummed sample file of this bench's datasets
+        (another bench's files are on that bench's disk)."""
         from benchd.samplefile import file_sha256
 
         out = []
-        for ds in self.list_datasets(campaign_id):
+        for ds in self.list_datasets(campaign_id, bench_id=self.bench_id):
             if ds["checksum"] is None:
                 continue
             path = ds["sample_path"]

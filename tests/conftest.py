@@ -5,6 +5,13 @@ from settings under the test's ``tmp_path``.
 ``client`` is one app on the simulated bench at 100 Hz with :data:`TOKEN`.  Modules that
 need their own device or token pass settings to ``make_client`` instead of declaring their
 own ``create_app`` fixture.
+
+Backends: the apps run on SQLite unless the test module lists more in a module-level
+``BACKENDS`` tuple, e.g. ``BACKENDS = ("sqlite", "postgresql")``: each of its tests then runs
+once per backend (the ``backend`` fixture; ``db_url`` is the test's database: None = SQLite
+under ``tmp_path``, else a fresh database on the real PostgreSQL server of conftest_pg that
+every app of the test shares, as they share the SQLite file).  Which modules do so, and why
+those: docs/lab.md.
 """
 
 from __future__ import annotations
@@ -16,6 +23,7 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
+from conftest_pg import pg_server, pg_url  # noqa: F401  (fixtures, one server per session)
 from fastapi.testclient import TestClient
 
 from benchd.app import create_app
@@ -33,8 +41,24 @@ AUTH = {"Authorization": f"Bearer {TOKEN}"}
 MakeClient = Callable[..., TestClient]
 
 
+def pytest_generate_tests(metafunc: pytest.Metafunc) -> None:
+    if "backend" in metafunc.fixturenames:
+        backends = getattr(metafunc.module, "BACKENDS", ("sqlite",))
+        metafunc.parametrize("backend", backends, scope="function")
+
+
 @pytest.fixture
-def make_client(tmp_path) -> Iterator[MakeClient]:
+def db_url(request: pytest.FixtureRequest, backend: str) -> str | None:
+    """The test's database URL (None: SQLite under tmp_path) for its ``backend``."""
+    if backend == "sqlite":
+        return None
+    if backend == "postgresql":
+        return request.getfixturevalue("pg_url")
+    raise ValueError(f"BACKENDS: unknown backend {backend!r} (sqlite, postgresql)")
+
+
+@pytest.fixture
+def make_client(tmp_path, db_url) -> Iterator[MakeClient]:
     """``make_client(**settings) -> TestClient``: the app with ``load_settings(None,
     data_dir=tmp_path, token=TOKEN, **settings)``, started; every one is closed at teardown
     (in reverse order)."""
@@ -42,6 +66,8 @@ def make_client(tmp_path) -> Iterator[MakeClient]:
 
         def make(**settings: Any) -> TestClient:
             settings.setdefault("data_dir", tmp_path)
+            if db_url is not None:
+                settings.setdefault("database_url", db_url)
             settings.setdefault("token", TOKEN)
             client = TestClient(create_app(load_settings(None, **settings)))
             return stack.enter_context(client)

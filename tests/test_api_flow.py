@@ -14,6 +14,8 @@ from drivers.sim_device import SimSerialDevice
 TOKEN = "flow-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 RATE = 200.0
+# The whole REST flow on SQLite and on the real PostgreSQL server (conftest.py; docs/lab.md)
+BACKENDS = ("sqlite", "postgresql")
 
 
 def campaign_spec(imu, rate=RATE) -> dict:

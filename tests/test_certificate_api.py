@@ -7,6 +7,7 @@ from __future__ import annotations
 import hashlib
 import sqlite3
 import time
+from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
@@ -184,11 +185,12 @@ def test_database_of_the_previous_schema_opens(tmp_path) -> None:
     from benchd.storage import Storage
 
     url = f"sqlite:///{tmp_path / 'old.sqlite'}"
-    st = Storage(url, data_dir=tmp_path)
-    st.close()
+    # release 0.1.0's frozen DDL without its certificates table: a release before that one
+    ddl = (Path(__file__).parent / "data" / "schema_v0" / "sqlite.sql").read_text()
     con = sqlite3.connect(tmp_path / "old.sqlite")
-    con.execute("DROP TABLE certificates")
-    con.execute("DROP TABLE alembic_version")
+    con.executescript(ddl.replace("CREATE TABLE certificates", "CREATE TEMP TABLE certificates")
+                      .replace("CREATE INDEX ix_certificates_solve",
+                               "CREATE INDEX temp.ix_certificates_solve"))
     con.commit()
     con.close()
     with pytest.raises(SchemaBehind, match="benchd db upgrade"):

@@ -15,7 +15,6 @@ import pytest
 from alembic import command
 from alembic.autogenerate import compare_metadata
 from alembic.runtime.migration import MigrationContext
-from conftest_pg import pg_server, pg_url  # noqa: F401  (fixtures)
 from sqlalchemy import MetaData, create_engine, insert, select, text
 
 from benchd import dbmigrate
@@ -138,10 +137,10 @@ def test_previous_release_database_upgrades_in_place(db_url, tmp_path, capsys) -
     assert cli_main(["db", "current", "--database-url", db_url]) == 0
     assert "release 0.1.0" in capsys.readouterr().out
     assert cli_main(["db", "upgrade", "--database-url", db_url, "--data-dir",
-                     str(tmp_path)]) == 0
+                     str(tmp_path), "--bench-id", "bench-7"]) == 0
     out = capsys.readouterr().out
     assert f"now at {dbmigrate.head()}" in out and "0001" in out
-    st = Storage(db_url, data_dir=tmp_path)
+    st = Storage(db_url, data_dir=tmp_path, bench_id="bench-7")
     try:
         assert st.schema_action == "current"
         with st.engine.connect() as conn:
@@ -150,13 +149,16 @@ def test_previous_release_database_upgrades_in_place(db_url, tmp_path, capsys) -
                                    .where(S.metadata.tables[name].c.id == 1)).one()._mapping
                 for k, v in row.items():
                     assert got[k] == v, f"{name}.{k}: {got[k]!r} != {v!r} after the upgrade"
+                if "bench_id" in got:  # the bench that recorded them, as the upgrade was told
+                    assert got["bench_id"] == "bench-7", name
         # ... and the store works on them: the next ids follow the old rows.
         camp = st.get_campaign(1)
         assert camp["imu_serial"] == "SN-OLD" and camp["dataset_states"] == {"complete": 1}
         assert st.get_dataset(1)["transitions"][0]["to_state"] == "complete"
         assert st.get_solve(1)["result"] == {"verdict": "ok"}
         ds = st.create_dataset(1, "level", actor="ann")
-        assert ds["id"] == 2
+        assert ds["id"] == 2 and ds["bench_id"] == "bench-7"
+        st.update_dataset_state(1, "complete", reason="locked")  # its own, after the upgrade
     finally:
         st.close()
     # Once more is a no-op.

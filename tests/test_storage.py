@@ -17,6 +17,7 @@ from benchd.storage import (
     SQLITE_NAME,
     InvalidInput,
     NotFound,
+    NotYourBench,
     StateConflict,
     Storage,
     normalize_url,
@@ -222,6 +223,51 @@ def test_recover_after_crash(store, tmp_path):
     assert sv["status"] == "failed" and "restarted" in sv["error"]
     assert store.recover_after_crash() == {"datasets": [], "solves": []}  # idempotent
     w.close()
+
+
+def test_benches_sharing_a_database_own_their_datasets(store, tmp_path):
+    """Two daemons on one database (bench ids "bench-1" and "bench-2"): campaigns and solves
+    are lab-wide, each dataset is changed and recovered only by the bench that recorded it,
+    and every row names its bench."""
+    other = Storage(store.url, data_dir=tmp_path / "bench2", bench_id="bench-2")
+    try:
+        c = store.create_campaign(spec())
+        assert [x["id"] for x in other.list_campaigns()] == [c["id"]]  # lab-wide
+        mine = store.create_dataset(c["id"], "level", actor="ann")
+        theirs = other.create_dataset(c["id"], "side", actor="bob")
+        assert (mine["bench_id"], theirs["bench_id"]) == ("bench-1", "bench-2")
+        # bench 1 never touches bench 2's active dataset, whatever the call
+        p = DatasetProtocol("side")
+        tr = p.handle(Action("locked"), 1.0)[0]
+        for change in (lambda: store.record_transition(theirs["id"], tr),
+                       lambda: store.update_dataset_state(theirs["id"], "aborted"),
+                       lambda: store.set_sample_path(theirs["id"], str(tmp_path / "x")),
+                       lambda: store.settle_dataset(theirs["id"], "interrupted", "x", None,
+                                                    None, 0)):
+            with pytest.raises(NotYourBench, match="recorded by bench 'bench-2'"):
+                change()
+        assert other.get_dataset(theirs["id"])["state"] == "armed"
+        other.record_transition(theirs["id"], tr)  # its own bench may
+        sv = other.create_solve(c["id"], {}, [], "0.1.0")
+        assert sv["bench_id"] == "bench-2" and store.get_solve(sv["id"])["status"] == "queued"
+        # bench 1 restarts after a crash: only its own dataset and solves are recovered
+        out = store.recover_after_crash(now=5.0)
+        assert [d["id"] for d in out["datasets"]] == [mine["id"]] and out["solves"] == []
+        assert other.get_dataset(theirs["id"])["state"] == tr.to_state
+        assert store.get_solve(sv["id"])["status"] == "queued"
+        out = other.recover_after_crash(now=6.0)
+        assert [d["id"] for d in out["datasets"]] == [theirs["id"]]
+        assert [s["id"] for s in out["solves"]] == [sv["id"]]
+        t = other.get_dataset(theirs["id"])["transitions"]
+        assert {x["bench_id"] for x in t} == {"bench-2"} and t[-1]["actor"] == "recovery"
+        assert {d["id"]: d["bench_id"] for d in store.list_datasets(bench_id="bench-2")} == {
+            theirs["id"]: "bench-2"}
+        audit = {(a["target"], a["action"]): a["bench_id"] for a in store.list_audit(500)}
+        assert audit[(f"dataset:{mine['id']}", "create_dataset")] == "bench-1"
+        assert audit[(f"dataset:{theirs['id']}", "create_dataset")] == "bench-2"
+        assert audit[(f"campaign:{c['id']}", "create_campaign")] == "bench-1"
+    finally:
+        other.close()
 
 
 def test_verify_sealed_detects_corruption(store, tmp_path):

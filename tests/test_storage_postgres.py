@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import pytest
-from conftest_pg import pg_server, pg_url  # noqa: F401  (fixtures)
 from test_storage import (  # noqa: F401  (collected again here with the PostgreSQL store)
+    test_benches_sharing_a_database_own_their_datasets,
     test_campaign_bad_fields_are_named,
     test_campaign_create_list_get,
     test_concurrent_threads,
@@ -19,14 +19,14 @@ from benchd.storage import Storage
 
 
 @pytest.fixture
-def store(pg_url):  # noqa: F811
+def store(pg_url):
     s = Storage(url=pg_url)
     assert s.dialect == "postgresql" and s.url.startswith("postgresql+psycopg://")
     yield s
     s.close()
 
 
-def test_postgres_url_from_environment(monkeypatch, pg_url):  # noqa: F811
+def test_postgres_url_from_environment(monkeypatch, pg_url):
     monkeypatch.setenv("BENCHD_DATABASE_URL", pg_url)
     s = Storage()
     try:

@@ -215,3 +215,21 @@ def test_deploy_readme_covers_every_file_and_the_lab_note():
             assert f"`{f.name}`" in text, f"deploy/README.md does not mention {f.name}"
     for needle in ("BENCHD_DATABASE_URL", "PostgreSQL", "pg_dump", "benchNN", "dialout"):
         assert needle in text, needle
+
+
+def test_worker_unit_execstart_is_a_valid_benchd_worker_command():
+    """deploy/benchd-worker@.service runs `benchd worker` with options it accepts."""
+    import argparse
+    import shlex
+
+    from benchd.worker_cli import add_arguments as worker_arguments
+
+    text = (DEPLOY / "benchd-worker@.service").read_text()
+    (line,) = [ln for ln in text.splitlines() if ln.startswith("ExecStart=")]
+    argv = shlex.split(line.removeprefix("ExecStart="))
+    assert argv[0] == "/opt/benchd/.venv/bin/benchd" and argv[1] == "worker"
+    p = argparse.ArgumentParser()
+    worker_arguments(p)
+    args = p.parse_args(argv[2:])
+    assert args.config == Path("/etc/benchd/benchd.toml") and args.name == "%H-%i"
+    assert "KillSignal=SIGTERM" in text  # the solve goes back to the queue at once

@@ -204,6 +204,11 @@ def rig(tmp_path):
     r.close()
 
 
+def _slow_rig(tmp_path, **settings: Any) -> Rig:
+    return Rig(tmp_path, f"sim://?format=kvh1750&rate={RATE:g}&speed=2&seed=7", min_rest_s=4.0,
+               **settings)
+
+
 @pytest.fixture
 def slow_rig(tmp_path):
     """The device at 2x (not 10x) and rests of 4 s of device time (2 s of wall time): a cut
@@ -212,14 +217,28 @@ def slow_rig(tmp_path):
     re-opened stay below one wrap of the KVH's 8-bit counter (256 samples = 0.64 s of wall
     time here) on a loaded machine: at 10x, host time had to resolve the wraps and a late
     reconnect was miscounted by 10 x 256 samples."""
-    r = Rig(tmp_path, f"sim://?format=kvh1750&rate={RATE:g}&speed=2&seed=7", min_rest_s=4.0)
+    r = _slow_rig(tmp_path)
     yield r
     r.close()
 
 
 @pytest.mark.parametrize("when", ["plate_start", "motion", "plate_stop"])
 def test_unplug_replug_interrupts_with_the_reason(slow_rig, when):
-    rig = slow_rig
+    _unplug_case(slow_rig, when)
+
+
+def test_unplug_replug_during_motion_on_postgresql(tmp_path, pg_url):
+    """The same fault with the daemon on the real PostgreSQL server (conftest_pg): the
+    interrupted dataset's transitions, counts and seal are stored there (docs/lab.md)."""
+    r = _slow_rig(tmp_path, database_url=pg_url)
+    try:
+        assert r.c.app.state.storage.dialect == "postgresql"
+        _unplug_case(r, "motion")
+    finally:
+        r.close()
+
+
+def _unplug_case(rig: Rig, when: str) -> None:
     out: dict[str, tuple[int, int]] = {}
     after = 1.5 if when == "motion" else 0.8
     did = rig.run({when: lambda: out.setdefault("cut", rig.unplug(after, 0.5))})

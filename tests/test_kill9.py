@@ -20,6 +20,15 @@ from drivers.sim_device import SimSerialDevice
 
 RATE = 200.0
 BENCHD = str(Path(sys.executable).with_name("benchd"))
+# The tests that take ``db_url`` run on SQLite and on the real PostgreSQL server (conftest.py):
+# a kill while recording, and in the seal's window between the file and the database commit.
+# The solve-result window is SQLite's in-daemon pool; on PostgreSQL a solve dies with its
+# worker and is retried (test_lab_acceptance).
+BACKENDS = ("sqlite", "postgresql")
+
+
+def _db_env(db_url: str | None) -> dict[str, str]:
+    return {} if db_url is None else {"BENCHD_DATABASE_URL": db_url}
 
 
 def start_daemon(tmp_path: Path, dev: SimSerialDevice, crash_at: str | None = None,
@@ -53,12 +62,12 @@ def sha256(path: str) -> str:
 
 
 @pytest.mark.slow
-def test_kill9_during_recording_then_restart(tmp_path):
+def test_kill9_during_recording_then_restart(tmp_path, db_url):
     dev = SimSerialDevice("kvh1750", rate_hz=RATE, speed=20.0, seed=2)
     dev.start()
     proc = None
     try:
-        proc, base = start_daemon(tmp_path, dev)
+        proc, base = start_daemon(tmp_path, dev, **_db_env(db_url))
         c = httpx.Client(base_url=base, headers=AUTH, timeout=30)
         wait_for(lambda: c.get("/api/device").json()["samples"] > 0, 30)
         cid = c.post("/api/campaigns", json=campaign_spec(dev.imu)).json()["id"]
@@ -92,7 +101,7 @@ def test_kill9_during_recording_then_restart(tmp_path):
         proc.wait(10)
         c.close()
 
-        proc, base = start_daemon(tmp_path, dev)
+        proc, base = start_daemon(tmp_path, dev, **_db_env(db_url))
         c = httpx.Client(base_url=base, headers=AUTH, timeout=30)
         assert c.get("/api/health").json()["status"] == "ok"
         a = c.get(f"/api/datasets/{d1}").json()
@@ -133,7 +142,7 @@ def wait_dead(proc: subprocess.Popen) -> None:
     assert proc.wait(30) == -signal.SIGKILL
 
 
-def _restart_case(tmp_path, crash_at, scenario, check):
+def _restart_case(tmp_path, crash_at, scenario, check, db_url=None):
     dev = SimSerialDevice("kvh1750", rate_hz=RATE, speed=20.0, seed=2)
     dev.start()
     proc = None
@@ -141,12 +150,12 @@ def _restart_case(tmp_path, crash_at, scenario, check):
         # A long first rest (60 s of device time, 3 s of wall time): plate_start lasts
         # long enough to be killed in, whatever the machine's load.
         proc, base = start_daemon(tmp_path, dev, crash_at, BENCHD_MIN_REST_S="60",
-                                  BENCHD_REST_TIMEOUT_S="120")
+                                  BENCHD_REST_TIMEOUT_S="120", **_db_env(db_url))
         c = httpx.Client(base_url=base, headers=AUTH, timeout=30)
         wait_for(lambda: c.get("/api/device").json()["samples"] > 0, 30)
         info = scenario(c, proc, dev)
         c.close()
-        proc, base = start_daemon(tmp_path, dev)
+        proc, base = start_daemon(tmp_path, dev, **_db_env(db_url))
         c = httpx.Client(base_url=base, headers=AUTH, timeout=30)
         check(c, info)
         c.close()
@@ -184,7 +193,7 @@ def test_kill9_during_plate_start(tmp_path):
 
 
 @pytest.mark.slow
-def test_kill9_between_the_file_fsync_and_the_database_commit_of_a_seal(tmp_path):
+def test_kill9_between_the_file_fsync_and_the_database_commit_of_a_seal(tmp_path, db_url):
     def scenario(c, proc, dev):
         cid = c.post("/api/campaigns", json=campaign_spec(dev.imu)).json()["id"]
         plate = dev.imu.expected_next()[0]
@@ -204,7 +213,7 @@ def test_kill9_between_the_file_fsync_and_the_database_commit_of_a_seal(tmp_path
         assert d["n_samples"] > 50 and sha256(d["sample_path"]) == d["checksum"]
         seals_all_ok(c, 1)
 
-    _restart_case(tmp_path, "seal", scenario, check)
+    _restart_case(tmp_path, "seal", scenario, check, db_url)
 
 
 def _small_campaign_zip() -> bytes:

@@ -289,6 +289,58 @@ def test_2_4_7_campaign_from_the_form_records_without_edits(page: Page, api: Api
     assert p.is_disabled("#arm-btn")
 
 
+def test_2_a_late_campaign_list_does_not_undo_a_new_campaign(
+        browser: object, daemon: Daemon, api: Api) -> None:
+    """The page's first GET /api/campaigns is held until the technician has created a campaign:
+    that list, older than the creation, must neither select an older campaign nor drop the new
+    one from the dropdown (CI failed once on this race under load)."""
+    _template_campaign(api)  # an older campaign the stale list would fall back to
+    ctx = browser.new_context(viewport={"width": 1366, "height": 900})
+    held: list[object] = []
+    first = [True]
+
+    def hold_first_list(route: object) -> None:
+        if route.request.method == "GET" and first[0]:
+            first[0] = False
+            held.append((route, route.fetch()))  # answered now, delivered later: a stale list
+        else:
+            route.continue_()
+
+    try:
+        p = ctx.new_page()
+        errors: list[str] = []
+        p.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
+        p.route(re.compile(r".*/api/campaigns$"), hold_first_list)
+        p.goto(daemon.url)
+        p.wait_for_function(
+            "document.querySelector('input[name=\"imu.serial\"]').value !== ''", timeout=15000)
+        deadline = time.monotonic() + 15
+        while not held and time.monotonic() < deadline:
+            p.wait_for_timeout(50)  # the route handler's fetch completes on this thread
+        assert len(held) == 1, "the page's first campaign list was not requested"
+        before = sorted(c["id"] for c in api.get("/api/campaigns"))
+        p.click("#new-campaign summary")
+        p.click("#create-campaign")
+        p.wait_for_function(
+            "ids => { const v = document.getElementById('campaign-select').value;"
+            " return v !== '' && !ids.includes(Number(v)) &&"
+            " document.getElementById('campaign-summary')?.dataset.campaignId === v; }",
+            arg=before, timeout=10000)
+        new_id = p.input_value("#campaign-select")
+        with p.expect_request_finished(lambda r: r.url.endswith("/api/campaigns")):
+            held[0][0].fulfill(response=held[0][1])
+        # Let the page act on the stale answer (and fetch whatever it would select).
+        p.evaluate("() => new Promise((r) => setTimeout(r, 500))")
+        assert p.input_value("#campaign-select") == new_id
+        assert p.evaluate("document.getElementById('campaign-summary').dataset.campaignId") \
+            == new_id
+        assert new_id in p.eval_on_selector_all(
+            "#campaign-select option", "os => os.map(o => o.value)")
+        assert errors == []
+    finally:
+        ctx.close()
+
+
 # --- 3. history; 4. names in the certificate ---------------------------------------------------
 
 

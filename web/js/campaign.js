@@ -110,8 +110,19 @@ export class Campaigns {
   }
 
   async sync() {
+    const seq0 = this.seq;
     const list = await getJSON("/api/campaigns");
     this.store.campaigns = Array.isArray(list) ? list : (list.campaigns ?? list.items ?? []);
+    // A list fetched before a campaign was created can arrive after it was selected: keep the
+    // selected campaign in it, and let a selection made meanwhile win over this list's default.
+    const cur = this.store.campaign;
+    if (cur && !this.store.campaigns.some((x) => String(x.id) === String(cur.id))) {
+      this.store.campaigns = [...this.store.campaigns, cur];
+    }
+    if (this.seq !== seq0) {
+      this.renderOptions();
+      return;
+    }
     const ids = this.store.campaigns.map((c) => String(c.id));
     const last = localStorage.getItem(LAST_KEY);
     const pick = [this.wanted?.id, this.store.campaign?.id, last, ids.at(-1)]

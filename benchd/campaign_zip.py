@@ -61,6 +61,7 @@ from solver.io.campaign import (
     dataset_file_names,
     load_json,
     read_campaign,
+    resolve_noise_report,
 )
 from solver.io.files import json_bytes
 
@@ -243,7 +244,13 @@ def read_campaign_zip(
         progress("validate", 0, 1)
         try:
             campaign = read_campaign(root)
-            doc = load_json(root / CAMPAIGN_FILE)
+            # a noise_report file reference is stored as the (compact) document it names
+            doc = resolve_noise_report(load_json(root / CAMPAIGN_FILE), root,
+                                       root / CAMPAIGN_FILE)
+            if isinstance(doc.get("noise_report"), dict):
+                from solver.noise import compact_report
+
+                doc["noise_report"] = compact_report(doc["noise_report"])
         except CampaignError as err:
             # Name files relative to the zip, not the temporary directory.
             raise CampaignZipError(str(err).replace(str(root) + os.sep, "")) from None

@@ -10,6 +10,7 @@ Sample timing (both kinds uniformly spaced by h = 1/rate_hz, t = 0 at the datase
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
@@ -19,12 +20,20 @@ import numpy as np
 from solver.earth import Site
 from solver.model import Calibration
 from solver.rotation import plate_dcm
-from solver.units import ARCSEC, DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H
+from solver.units import ARCSEC, DEG_PER_H, DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H, UG
 
 if TYPE_CHECKING:
     from solver.plans import Plan
 
 SAMPLE_KINDS = ("rate", "increment")
+# campaign.json ``noise`` keys of the optional bias-noise terms: field -> (key, SI per unit).
+BIAS_NOISE_KEYS = {
+    "gyro_bias_instability": ("gyro_bias_instability_deg_per_h", DEG_PER_H),
+    "gyro_rate_random_walk": ("gyro_rate_random_walk_deg_per_h_per_sqrt_h", DEG_PER_H / 60.0),
+    "accel_bias_instability": ("accel_bias_instability_ug", UG),
+    "accel_random_walk": ("accel_random_walk_m_per_s2_per_sqrt_s", 1.0),
+}
+BIAS_NOISE_FIELDS = tuple(BIAS_NOISE_KEYS)
 
 
 @dataclass(frozen=True)
@@ -63,6 +72,24 @@ class NoiseModel:
     vrw: float
     plate_sigma: float
     relock_sigma: float = 0.0
+    # Bias noise per body axis (x, y, z), SI; zero = not modelled (:mod:`solver.bias_noise`):
+    # bias instability B (the flicker floor of a noise report) [rad/s, m/s^2] and the random
+    # walk of the bias K [rad/s/sqrt(s), m/s^2/sqrt(s)].
+    gyro_bias_instability: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gyro_rate_random_walk: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    accel_bias_instability: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    accel_random_walk: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def __post_init__(self) -> None:
+        for name in BIAS_NOISE_FIELDS:
+            v = tuple(float(x) for x in getattr(self, name))
+            if len(v) != 3 or not all(math.isfinite(x) and x >= 0.0 for x in v):
+                raise ValueError(f"noise.{name}: expected 3 finite values >= 0, got {v!r}")
+            object.__setattr__(self, name, v)
+
+    @property
+    def has_bias_noise(self) -> bool:
+        return any(any(getattr(self, n)) for n in BIAS_NOISE_FIELDS)
 
     @classmethod
     def from_human(
@@ -82,6 +109,9 @@ class NoiseModel:
         }
         if self.relock_sigma > 0.0:
             out["relock_repeatability_arcsec"] = self.relock_sigma / ARCSEC
+        for name, (key, unit) in BIAS_NOISE_KEYS.items():
+            if any(getattr(self, name)):
+                out[key] = [x / unit for x in getattr(self, name)]
         return out
 
 

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from solver.bias_noise import with_bias_noise
 from solver.campaign import Campaign, Dataset, NoiseModel
 from solver.earth import NORMAL_GRAVITY_FORMULA
 from solver.model import HUMAN_UNIT, N_PARAMS, PARAM_NAMES, Calibration
@@ -255,7 +256,9 @@ class _Problem:
                         # Weights from the noise covariance along the initial trajectories;
                         # the trajectory barely changes with the calibration: kept fixed.
                         Wd = None if self.W is None else self.W[d][self.sel, self.sel]
-                        self.R[d] = _whitener(lin.covariance[self.sel, self.sel], Wd, ds.name)
+                        cov = with_bias_noise(lin.covariance, lin.jacobian, nav.A, ds.duration,
+                                              c.site, self.noise)
+                        self.R[d] = _whitener(cov[self.sel, self.sel], Wd, ds.name)
             else:
                 for q, (n_rows, prep_q) in enumerate(zip(self.rest_cuts[d],
                                                          self.prepared_cuts[d], strict=True)):

@@ -157,12 +157,49 @@ def kalibr(doc: dict[str, Any]) -> dict[str, tuple[float, str]]:
     return out
 
 
+# report key -> NoiseModel bias field (SI per unit from GYRO_KEYS / ACCEL_KEYS)
+BIAS_REPORT_KEYS = (
+    ("gyro", "bias_instability_deg_per_h", "gyro_bias_instability"),
+    ("gyro", "rate_random_walk_deg_per_h_per_sqrt_h", "gyro_rate_random_walk"),
+    ("accel", "bias_instability_ug", "accel_bias_instability"),
+    ("accel", "random_walk_m_per_s2_per_sqrt_s", "accel_random_walk"),
+)
+
+
+def _bias_term(doc: dict[str, Any], sensor: str, key: str, where: str) -> tuple[float, ...]:
+    """Per-axis SI values of one bias term; an axis the record does not resolve (null)
+    takes the report's upper bound (too large a sigma is safer than too small), else 0."""
+    scale = (GYRO_KEYS if sensor == "gyro" else ACCEL_KEYS)[key][1]
+    vals = (doc.get(sensor) or {}).get(key)
+    if vals is None:
+        return (0.0, 0.0, 0.0)
+    if not isinstance(vals, list) or len(vals) != 3:
+        raise ValueError(f"{where}.{sensor}.{key}: expected 3 values (x, y, z) or null")
+    upper = (doc.get("upper_bounds") or {}).get(key)
+    out = []
+    for i, v in enumerate(vals):
+        if v is None and isinstance(upper, list) and len(upper) == 3:
+            v = upper[i]
+        if v is None:
+            v = 0.0
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or v < 0:
+            raise ValueError(f"{where}.{sensor}.{key}[{i}]: expected a finite number >= 0 or "
+                             f"null, got {v!r}")
+        out.append(float(v) * scale)
+    return tuple(out)
+
+
 def noise_model_from_report(doc: Any, plate_repeatability_arcsec: float,
-                            where: str = "noise report") -> Any:
-    """The solver's white-noise model (:class:`solver.campaign.NoiseModel`) from a
-    ``benchd-noise/1`` report: ARW and VRW of the worst axis (the model is isotropic, and a
-    too-small σ is worse than a too-large one).  Bad or unresolved input raises ValueError
-    naming the field.  (Bias instability and rate random walk are not in the model yet.)"""
+                            where: str = "noise report", relock_arcsec: float = 0.0) -> Any:
+    """The solver's noise model (:class:`solver.campaign.NoiseModel`) from a
+    ``benchd-noise/1`` report: ARW and VRW of the worst axis (the white-noise model is
+    isotropic, and a too-small σ is worse than a too-large one), and per axis the bias
+    instability and bias random walk (:mod:`solver.bias_noise`; an axis the record does not
+    resolve takes the report's upper bound).  Bad or unresolved ARW/VRW raises ValueError
+    naming the field."""
+    from dataclasses import replace
+
     from solver.campaign import NoiseModel
 
     if not isinstance(doc, dict) or doc.get("format") != FORMAT:
@@ -179,4 +216,17 @@ def noise_model_from_report(doc: Any, plate_repeatability_arcsec: float,
         if not all(isinstance(v, (int, float)) and math.isfinite(v) and v > 0 for v in vals):
             raise ValueError(f"{where}.{sensor}.{key}: values must be finite and > 0")
         out.append(max(float(v) for v in vals))
-    return NoiseModel.from_human(out[0], out[1], plate_repeatability_arcsec)
+    model = NoiseModel.from_human(out[0], out[1], plate_repeatability_arcsec)
+    bias = {field: _bias_term(doc, sensor, key, where) for sensor, key, field in BIAS_REPORT_KEYS}
+    return replace(model, relock_sigma=relock_arcsec * ARCSEC, **bias)
+
+
+# The parts of a report a campaign keeps inline (the daemon stores it with the campaign).
+COMPACT_KEYS = ("format", "source", "dataset_id", "sha256", "sample_kind", "sample_rate_hz",
+                "n_samples", "duration_s", "confidence", "gyro", "accel", "intervals",
+                "upper_bounds", "warnings")
+
+
+def compact_report(doc: dict[str, Any]) -> dict[str, Any]:
+    """A report without its Allan curves: what a solve needs and where it came from."""
+    return {k: doc[k] for k in COMPACT_KEYS if k in doc}

@@ -18,7 +18,7 @@ block passes with probability > 1 - 1e-4 even at 10 Hz).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy.stats import chi2
@@ -53,10 +53,10 @@ class MeasuredNoise:
         }
 
     def model(self, declared: NoiseModel) -> NoiseModel:
-        """Isotropic model for the weights (RMS over axes), plate terms as declared."""
-        return NoiseModel(float(np.sqrt(np.mean(self.arw**2))),
-                          float(np.sqrt(np.mean(self.vrw**2))),
-                          declared.plate_sigma, declared.relock_sigma)
+        """Isotropic model for the weights (RMS over axes), plate and bias terms as
+        declared (white noise is all a rest window measures)."""
+        return replace(declared, arw=float(np.sqrt(np.mean(self.arw**2))),
+                       vrw=float(np.sqrt(np.mean(self.vrw**2))))
 
 
 def rest_windows(ds: Dataset) -> list[slice]:

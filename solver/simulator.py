@@ -135,6 +135,25 @@ class BiasInstability:
 
 
 @dataclass(frozen=True)
+class BiasRandomWalk:
+    """Random walk of the bias, per axis (a number or [x, y, z]): gyro rate random walk
+    [rad/s/sqrt(s)], accel random walk [m/s^2/sqrt(s)].  The walk starts at zero with the
+    stream: in a simulated campaign every dataset starts at the calibration's bias and
+    wanders from there (what :mod:`solver.bias_noise` models); the streaming device walks on
+    over its whole life."""
+
+    gyro_k: float | tuple[float, float, float]
+    accel_k: float | tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        for name in ("gyro_k", "accel_k"):
+            v = np.broadcast_to(np.asarray(getattr(self, name), dtype=float), (3,))
+            if not np.all(np.isfinite(v)) or np.any(v < 0):
+                raise ValueError(f"BiasRandomWalk.{name}: expected values >= 0, got {v}")
+            object.__setattr__(self, name, tuple(float(x) for x in v))
+
+
+@dataclass(frozen=True)
 class Quantization:
     """Quantum of the raw increment outputs (increment kind only)."""
 
@@ -159,6 +178,7 @@ class SensorErrors:
         rng: np.random.Generator,
         bias_instability: BiasInstability | None = None,
         quantization: Quantization | None = None,
+        bias_random_walk: BiasRandomWalk | None = None,
     ) -> None:
         check_kind_rate(kind, rate_hz)
         if quantization is not None and kind != "increment":
@@ -167,7 +187,9 @@ class SensorErrors:
         self.h = 1.0 / self.rate_hz
         self.noise, self.bias_instability, self.quantization = noise, bias_instability, quantization
         # Separate streams: adding an option never changes the white noise of a seed.
-        self._rng_white, self._rng_gm = rng.spawn(2)
+        self._rng_white, self._rng_gm, self._rng_rw = rng.spawn(3)
+        self.bias_random_walk = bias_random_walk
+        self._rw_state: np.ndarray | None = None
         per = np.sqrt(self.h) if kind == "increment" else np.sqrt(self.rate_hz)
         self._sigma = (
             np.zeros(6) if noise is None else np.repeat([noise.arw * per, noise.vrw * per], 3)
@@ -184,6 +206,8 @@ class SensorErrors:
             x = x + self._rng_white.standard_normal((n, 6)) * self._sigma
         if self.bias_instability is not None:
             x = x + self._gauss_markov(n) * (self.h if self.kind == "increment" else 1.0)
+        if self.bias_random_walk is not None:
+            x = x + self._random_walk(n) * (self.h if self.kind == "increment" else 1.0)
         g, a = invert_rows(self.truth, x[:, :3], x[:, 3:], self.kind, self.h)
         if self.quantization is not None:
             g, a = self._quantize(np.concatenate([g, a], axis=1))
@@ -200,6 +224,20 @@ class SensorErrors:
         # b_k = phi b_{k-1} + drive_k, with b_{-1} the carried state.
         out, _ = lfilter([1.0], [1.0, -phi], drive, axis=0, zi=(phi * self._gm_state)[None, :])
         self._gm_state = out[-1].copy()
+        return out
+
+    def _random_walk(self, n: int) -> np.ndarray:
+        rw = self.bias_random_walk
+        assert rw is not None
+        step = np.sqrt(self.h) * np.array([*rw.gyro_k, *rw.accel_k])
+        drive = self._rng_rw.standard_normal((n, 6)) * step
+        if self._rw_state is None:  # the walk is zero at the first sample
+            drive[0] = 0.0
+            self._rw_state = np.zeros(6)
+        # Running sum seeded with the carried state: the same additions in the same order
+        # however the stream is cut.
+        out = np.cumsum(np.vstack([self._rw_state[None, :], drive]), axis=0)[1:]
+        self._rw_state = out[-1].copy()
         return out
 
     def _quantize(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -258,6 +296,7 @@ def simulate_dataset(
     end_lock_error: tuple[str, float] | None = None,
     true_plate: Plate | None = None,
     rest_end_s: float | None = None,
+    bias_random_walk: BiasRandomWalk | None = None,
 ) -> tuple[Dataset, DatasetInfo]:
     """One dataset: rest ``rest_s``, ``motion``, rest ``rest_end_s`` (default ``rest_s``),
     starting on ``plate`` with a plate repeatability error eps ~ N(0, plate_sigma^2 I) shared by
@@ -277,7 +316,8 @@ def simulate_dataset(
                            Rest(rest_s if rest_end_s is None else rest_end_s)))
     n = n_samples(traj.duration, kind, rate_hz)
     g_true, a_true = true_samples(traj, site, kind, rate_hz, n)
-    errs = SensorErrors(truth, kind, rate_hz, noise, rng_sensor, bias_instability, quantization)
+    errs = SensorErrors(truth, kind, rate_hz, noise, rng_sensor, bias_instability, quantization,
+                        bias_random_walk)
     g_raw, a_raw = errs.apply(g_true, a_true)
     ds = Dataset(name=name, plate=plate.name, kind=kind, rate_hz=float(rate_hz),
                  gyro=g_raw, accel=a_raw)
@@ -340,6 +380,7 @@ def simulate_campaign(
     plate_offsets_arcsec: Mapping[str, Sequence[float]] | None = None,
     plate_sigma_arcsec: Mapping[str, Sequence[float]] | None = None,
     max_datasets: int | None = None,
+    bias_random_walk: BiasRandomWalk | None = None,
 ) -> SimulatedCampaign:
     """A whole simulated campaign of ``plan`` (a :class:`Plan` or a built-in plan's name),
     deterministic for ``seed``.  Each dataset rests as its plan says unless ``rest_s`` is
@@ -381,6 +422,7 @@ def simulate_campaign(
             np.random.default_rng(s), dp.rest_start_s if rest_s is None else rest_s,
             bias_instability, quantization, dp.name, locks.get(i), true_plate,
             rest_end_s=dp.rest_end_s if rest_s is None else rest_s,
+            bias_random_walk=bias_random_walk,
         )
         datasets.append(ds)
         infos.append(info)

@@ -130,3 +130,13 @@ def test_static_run_through_the_daemon_gives_report_and_yaml(make_client):
     stop = c.post(f"/api/datasets/{pid}/actions", json={"action": "stop"}, headers=AUTH)
     assert stop.status_code == 409
     c.post(f"/api/datasets/{pid}/actions", json={"action": "abort"}, headers=AUTH)
+
+    # the static run's report as a campaign's noise model (issue 14 item 3)
+    r = c.post("/api/campaigns", json={**spec, "noise_report": {"dataset_id": did}}, headers=AUTH)
+    assert r.status_code == 201, r.text
+    stored = r.json()["spec"]["noise_report"]
+    assert stored["dataset_id"] == did and stored["format"] == "benchd-noise/1"
+    assert "allan" not in stored  # kept compact
+    assert stored["gyro"] == doc["gyro"]
+    r = c.post("/api/campaigns", json={**spec, "noise_report": {"dataset_id": pid}}, headers=AUTH)
+    assert r.status_code == 409 and "static runs" in r.json()["detail"]

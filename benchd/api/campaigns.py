@@ -39,10 +39,19 @@ class PlateIn(BaseModel):
     yaw_deg: float
 
 
+Axes3 = list[float] | None
+
+
 class NoiseIn(BaseModel):
     arw_deg_per_sqrt_h: float = Field(ge=0)
     vrw_m_per_s_per_sqrt_h: float = Field(ge=0)
     plate_repeatability_arcsec: float = Field(ge=0)
+    relock_repeatability_arcsec: float | None = Field(None, ge=0)
+    # optional bias noise per axis [x, y, z] (docs/formats.md); checked by the solver's parser
+    gyro_bias_instability_deg_per_h: Axes3 = None
+    gyro_rate_random_walk_deg_per_h_per_sqrt_h: Axes3 = None
+    accel_bias_instability_ug: Axes3 = None
+    accel_random_walk_m_per_s2_per_sqrt_s: Axes3 = None
 
 
 class CampaignIn(BaseModel):
@@ -61,6 +70,10 @@ class CampaignIn(BaseModel):
     plan: dict[str, Any] | str | None = Field(
         None, description="the plan the campaign follows: a benchd-plan/1 document, or the "
         "name of a built-in plan (stored as its document); its plates must be campaign plates")
+    noise_report: dict[str, Any] | None = Field(
+        None, description="the noise model from a noise report: a benchd-noise/1 document "
+        "(uploaded), or {\"dataset_id\": N} for the report of a complete static run stored "
+        "here; stored with the campaign (without its Allan curves)")
 
 
 def reject_datasets(spec: dict[str, Any]) -> None:
@@ -89,6 +102,27 @@ def _resolve_plan(spec: dict[str, Any]) -> None:
         spec["plan"] = plan_to_dict(read_builtin(plan))
 
 
+def _resolve_noise_report(storage: Any, spec: dict[str, Any]) -> None:
+    """No report: no key (stored as before); ``{"dataset_id": N}``: that static run's
+    report; a document: kept.  Either is stored compact and checked by the storage."""
+    from solver.noise import compact_report
+
+    rep = spec.get("noise_report")
+    if rep is None:
+        spec.pop("noise_report", None)
+        return
+    if set(rep) == {"dataset_id"}:
+        did = rep["dataset_id"]
+        if isinstance(did, bool) or not isinstance(did, int) or did < 1:
+            raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
+                                detail=f"campaign.noise_report.dataset_id: expected a dataset "
+                                       f"id (integer >= 1), got {did!r}")
+        from benchd.api.noise import static_run_report
+
+        rep = static_run_report(storage, did)[0]
+    spec["noise_report"] = compact_report(rep)
+
+
 def _campaign_or_404(storage: Any, campaign_id: int) -> dict[str, Any]:
     return storage.get_campaign(campaign_id)  # NotFound -> 404 (app exception handler)
 
@@ -98,6 +132,8 @@ def create_campaign(body: CampaignIn, storage: StorageDep, actor: Actor) -> dict
     spec = body.model_dump()
     reject_datasets(spec)
     _resolve_plan(spec)
+    _resolve_noise_report(storage, spec)
+    spec["noise"] = {k: v for k, v in spec["noise"].items() if v is not None}
     # The storage validates the meaning with the solver's own parser (InvalidInput -> 422).
     return storage.create_campaign(spec, actor=actor)
 

@@ -23,6 +23,11 @@ router = APIRouter(tags=["noise"])
 
 
 async def _report(storage: Any, dataset_id: int) -> tuple[dict[str, Any], str]:
+    return await run_in_threadpool(static_run_report, storage, dataset_id)
+
+
+def static_run_report(storage: Any, dataset_id: int) -> tuple[dict[str, Any], str]:
+    """(report, YAML) of a complete static run; HTTP errors naming what is wrong."""
     row = storage.get_dataset(dataset_id, with_transitions=False)  # 404
     kind = dataset_kind(row)
     if kind != "static":
@@ -38,7 +43,7 @@ async def _report(storage: Any, dataset_id: int) -> tuple[dict[str, Any], str]:
     site = storage.get_campaign(row["campaign_id"])["site"]
     gravity = float(Site(**site).gravity)
     try:
-        return await run_in_threadpool(noise_report, row, gravity)
+        return noise_report(row, gravity)
     except (SampleFileError, ValueError) as err:
         raise HTTPException(status.HTTP_422_UNPROCESSABLE_ENTITY,
                             detail=f"dataset {dataset_id}: {err}") from None

@@ -10,6 +10,11 @@ Layout of a campaign directory::
                        listed as the dataset's ``binary`` {file, sha256, csv_sha256}; read
                        instead of the CSV only while the CSV still has ``csv_sha256``
 
+Optional ``noise_report`` (extension): a ``benchd-noise/1`` report of the IMU's static run,
+as a file name relative to the campaign directory or the document inline; it gives the
+noise model's ARW, VRW and bias terms (``noise`` keeps the plate repeatability).  ``noise``
+may carry the bias terms itself (``gyro_bias_instability_deg_per_h`` ... see docs/formats.md).
+
 Extension files (e.g. the simulator's ``truth.json``) may sit beside campaign.json; unknown
 JSON keys are accepted so that the contract can be extended without breaking readers.
 
@@ -29,12 +34,13 @@ import shutil
 import tempfile
 import warnings
 from collections.abc import Mapping
+from dataclasses import replace
 from pathlib import Path, PurePosixPath
 from typing import Any
 
 import numpy as np
 
-from solver.campaign import SAMPLE_KINDS, Campaign, Dataset, NoiseModel, Plate
+from solver.campaign import BIAS_NOISE_KEYS, SAMPLE_KINDS, Campaign, Dataset, NoiseModel, Plate
 from solver.earth import Site
 from solver.io.files import fsync_dir, fsync_write, json_bytes
 from solver.model import Calibration
@@ -228,6 +234,15 @@ def parse_campaign_json(doc: Any, where: str = CAMPAIGN_FILE) -> tuple[dict[str,
     relock = _optional_number(noise_d, "relock_repeatability_arcsec", nw, nonnegative=True)
     if relock:
         noise = NoiseModel(noise.arw, noise.vrw, noise.plate_sigma, relock * np.pi / 648000.0)
+    bias = {}
+    for name, (key, unit) in BIAS_NOISE_KEYS.items():
+        v = _optional_list(noise_d, key, nw, 3, nonnegative=True)
+        if v is not None:
+            bias[name] = tuple(x * unit for x in v)
+    noise = replace(noise, **bias)
+    if doc.get("noise_report") is not None:
+        noise = parse_noise_report_field(doc["noise_report"], noise_d, f"{where}.noise_report",
+                                         relock or 0.0)
     if "initial_calibration" not in doc:
         raise CampaignError(f"{where}.initial_calibration: missing (expected a CAL object)")
     initial = parse_calibration(doc["initial_calibration"], f"{where}.initial_calibration")
@@ -260,6 +275,36 @@ def parse_campaign_json(doc: Any, where: str = CAMPAIGN_FILE) -> tuple[dict[str,
         initial_calibration=initial,
     )
     return header, datasets
+
+
+def parse_noise_report_field(rep: Any, noise_d: Mapping[str, Any], where: str,
+                             relock_arcsec: float) -> NoiseModel:
+    """The optional ``noise_report``: a ``benchd-noise/1`` document (inline; a file
+    reference has been read by :func:`read_campaign`).  It gives ARW, VRW and the bias terms;
+    the plate and re-lock repeatability stay those of ``noise``."""
+    from solver.noise import noise_model_from_report
+
+    if isinstance(rep, str):
+        raise CampaignError(f"{where}: {rep!r} is a file reference, read only from a campaign "
+                            "directory; give the benchd-noise/1 document itself here")
+    try:
+        return noise_model_from_report(rep, float(noise_d["plate_repeatability_arcsec"]),
+                                       where, relock_arcsec)
+    except ValueError as err:
+        raise CampaignError(str(err)) from None
+
+
+def resolve_noise_report(doc: Any, root: Path, jpath: Path) -> Any:
+    """campaign.json with a ``noise_report`` file reference (relative to the campaign
+    directory) replaced by the document it names."""
+    if not isinstance(doc, Mapping) or not isinstance(doc.get("noise_report"), str):
+        return doc
+    name = safe_relative(doc["noise_report"], f"{jpath}.noise_report")
+    path = root / name
+    if root.resolve() not in path.resolve().parents:
+        raise CampaignError(f"{jpath}.noise_report: {name!r} resolves outside the campaign "
+                            "directory (symbolic link?)")
+    return {**doc, "noise_report": load_json(path)}
 
 
 def parse_campaign_plan(doc: Any, plates: Mapping[str, Plate], where: str):
@@ -572,7 +617,7 @@ def read_campaign(directory: str | os.PathLike[str]) -> Campaign:
     if not root.is_dir():
         raise CampaignError(f"{root}: not a campaign directory (no such directory)")
     jpath = root / CAMPAIGN_FILE
-    doc = load_json(jpath)
+    doc = resolve_noise_report(load_json(jpath), root, jpath)
     header, entries = parse_campaign_json(doc, where=str(jpath))
     binaries = binary_entries(doc, str(jpath), [f for f, _ in entries])
     real_root = root.resolve()
@@ -596,9 +641,12 @@ def read_campaign(directory: str | os.PathLike[str]) -> Campaign:
 def campaign_digests(directory: str | os.PathLike[str]) -> list[dict[str, str]]:
     """sha256 of campaign.json and of every dataset file it lists, in that order."""
     root = Path(directory)
-    _, entries = parse_campaign_json(load_json(root / CAMPAIGN_FILE), str(root / CAMPAIGN_FILE))
+    raw = load_json(root / CAMPAIGN_FILE)
+    doc = resolve_noise_report(raw, root, root / CAMPAIGN_FILE)
+    _, entries = parse_campaign_json(doc, str(root / CAMPAIGN_FILE))
+    report = [raw["noise_report"]] if isinstance(raw.get("noise_report"), str) else []
     out = []
-    for name in [CAMPAIGN_FILE] + [f for f, _ in entries]:
+    for name in [CAMPAIGN_FILE] + [f for f, _ in entries] + report:
         h = hashlib.sha256()
         with (root / name).open("rb") as fh:
             for chunk in iter(lambda: fh.read(1 << 20), b""):

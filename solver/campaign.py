@@ -24,6 +24,7 @@ from solver.units import ARCSEC, DEG_PER_H, DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H, 
 
 if TYPE_CHECKING:
     from solver.plans import Plan
+    from solver.thermal import ThermalOptions
 
 SAMPLE_KINDS = ("rate", "increment")
 # campaign.json ``noise`` keys of the optional bias-noise terms: field -> (key, SI per unit).
@@ -176,6 +177,8 @@ class Campaign:
     initial_calibration: Calibration
     datasets: tuple[Dataset, ...] = field(default_factory=tuple)
     plan: Plan | None = None  # the plan the campaign follows (optional)
+    # temperature coefficients to estimate (campaign.json thermal; optional)
+    thermal: ThermalOptions | None = None
 
     def plate_of(self, ds: Dataset) -> Plate:
         try:

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from solver import thermal
 from solver.bias_noise import with_bias_noise
 from solver.campaign import Campaign, Dataset, NoiseModel
 from solver.earth import NORMAL_GRAVITY_FORMULA
@@ -226,6 +227,12 @@ class _Problem:
             [np.asarray(campaign.plates[n].sigma_arcsec, float) * ARCSEC for n in names]
         ) if names else np.zeros(0)
         self.nu_T = {n: campaign.plates[n].euler_to_rotvec() for n in names}
+        # Thermal coefficients (campaign.json thermal): more linear nuisance columns, after
+        # the plate offsets' (solver/thermal.py).
+        self.thermal = thermal.design_for(campaign.datasets, campaign.thermal, self.q)
+        if self.thermal is not None:
+            self.q += self.thermal.q
+            self.nu_sigma = np.concatenate([self.nu_sigma, self.thermal.prior_sigma])
 
     def evaluate(
         self, cal: Calibration, active: Sequence[int], jacobian: bool,
@@ -293,15 +300,19 @@ class _Problem:
         e[5] = -self.prepared[d].duration
         return e[self.sel]
 
-    def nuisance_design(self, active: Sequence[int], P: np.ndarray) -> np.ndarray:
+    def nuisance_design(self, active: Sequence[int], P: np.ndarray, J: np.ndarray
+                        ) -> np.ndarray:
         """(m, k, q): minus the measurement sensitivity to the plate survey offsets (roll,
-        pitch, yaw): the modelled residual is E - P T nu, nu the pose's true offset."""
+        pitch, yaw): the modelled residual is E - P T nu, nu the pose's true offset; then
+        the thermal coefficients' columns (from the calibration sensitivity J)."""
         D = np.zeros((len(active), P.shape[1], self.q))
         for j, d in enumerate(active):
             name = self.plate_objs[d].name
             if name in self.nu_col:
                 c0 = self.nu_col[name]
                 D[j, :, c0:c0 + 3] = -P[j] @ self.nu_T[name]
+        if self.thermal is not None:
+            D[:, :, self.thermal.cols] = self.thermal.design(active, J)
         return D
 
     def stack(self, active: Sequence[int], Y: np.ndarray, JY: np.ndarray, D: np.ndarray,
@@ -376,8 +387,8 @@ def _iterate(prob: _Problem, active: list[int], cal: Calibration, nu: np.ndarray
         new = prob.evaluate(cal, active, relinearize, progress, *window(it), f"iteration {it}")
         if lin is None or new.J is not None:
             lin = new
-            D = prob.nuisance_design(active, new.PY)
-            D6 = prob.nuisance_design(active, new.P)
+            D = prob.nuisance_design(active, new.PY, new.JY)
+            D6 = prob.nuisance_design(active, new.P, new.J)
         else:
             lin = _Lin(new.E, lin.J, lin.P, new.Y, lin.JY, lin.PY)
         if E_first is None:
@@ -600,7 +611,12 @@ def _assemble(campaign: Campaign, options: SolveOptions, prob: _Problem, fit: _F
     # The IMU's temperature over the campaign (when recorded): a span beyond the limit means
     # the estimate averages temperature-dependent errors; said with the verdict.
     temp = temperature_section(campaign.datasets, options.max_temperature_span_c)
-    if temp is not None:
+    thermal_doc = None
+    if prob.thermal is not None:  # modelled: the coefficients and their own reasons instead
+        thermal_doc, th_notes = thermal.section(prob.thermal, fit.nu,
+                                                fit.step.nuisance_covariance)
+        notes += th_notes
+    elif temp is not None:
         notes += [w for w in temp["warnings"] if w.startswith(TEMPERATURE_SPAN_NOTE)]
     quality = assess(
         campaign, det, chi2_total, dof, options, fit.converged, outliers, plates, noise_doc,
@@ -630,6 +646,7 @@ def _assemble(campaign: Campaign, options: SolveOptions, prob: _Problem, fit: _F
         plates_estimated=plates,
         gravity=gravity,
         uncertainty_notes=tuple(notes),
+        thermal=thermal_doc,
     )
 
 
@@ -651,7 +668,7 @@ def linearized(campaign: Campaign, options: SolveOptions | None = None) -> Linea
     prob = _Problem(campaign, options, used)
     active = list(range(len(campaign.datasets)))
     lin = prob.evaluate(campaign.initial_calibration, active, True, None, 0, 0, "")
-    D = prob.nuisance_design(active, lin.PY)
+    D = prob.nuisance_design(active, lin.PY, lin.JY)
     _, A, N = prob.stack(active, lin.Y, lin.JY, D, np.zeros(prob.q))
     basis = determined_basis(reduce(A, N).A * HUMAN_UNIT, options.rcond,
                              options.undetermined_factor)[0]

@@ -24,6 +24,7 @@ from solver.observability import Observability
 from solver.rests import MeasuredNoise
 from solver.result import Outlier, PlateEstimate, Quality
 from solver.temperature import TEMPERATURE_SPAN_NOTE
+from solver.thermal import THERMAL_NOTE
 from solver.units import ARCSEC, DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H
 
 PLATE_WARN_FACTOR = 3.0
@@ -135,5 +136,6 @@ def assess(campaign: Campaign, determined: np.ndarray, chi2_total: float, dof: i
                             f"({v:.4g} on axis {'xyz'[a]}): the weights use the declared noise")
     # Informational: stated with the verdict, not changing it.
     reasons += [n for n in notes
-                if n.startswith(("normal gravity, not surveyed", TEMPERATURE_SPAN_NOTE))]
+                if n.startswith(("normal gravity, not surveyed", TEMPERATURE_SPAN_NOTE,
+                                 THERMAL_NOTE))]
     return Quality(verdict, tuple(reasons), p)

@@ -106,6 +106,9 @@ class SolveResult:
     plates_estimated: Mapping[str, PlateEstimate] = field(default_factory=dict)
     gravity: Mapping[str, Any] | None = None  # the result file's "gravity" object
     uncertainty_notes: tuple[str, ...] = ()
+    # the result file's "thermal" object (solver/thermal.py) when the campaign asks for
+    # temperature coefficients; the calibration is then the one at its reference temperature
+    thermal: Mapping[str, Any] | None = None
 
     @property
     def sigma_human(self) -> np.ndarray:

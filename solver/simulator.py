@@ -27,6 +27,7 @@ from solver.model import Calibration
 from solver.motion import Rest, Rotate, Segment, Trajectory
 from solver.plans import PLATES, REST_S, DatasetPlan, Plan, builtin_plan, get_plan, plan_plates
 from solver.rotation import exp_so3
+from solver.thermal import ThermalOptions
 from solver.units import ARCSEC, DEG_PER_H, MM, PPM, UG
 
 DEFAULT_SITE = Site(latitude_deg=35.7, longitude_deg=51.4, height_m=1200.0)
@@ -67,6 +68,52 @@ def invert_rows(cal: Calibration, gyro: np.ndarray, accel: np.ndarray, kind: str
     cent = (s[:, 0:1] + s[:, 1:2] + s[:, 2:3]) - s
     f_r = _rows_times(f_t - cal.accel_bias - cal.lever_arm * cent, Ai)
     return w_r * scale, f_r * scale
+
+
+def invert_rows_varying(V: np.ndarray, gyro: np.ndarray, accel: np.ndarray, kind: str,
+                        dt: float):
+    """``invert_rows`` with a calibration vector per row, ``V`` (N, 30) (a calibration that
+    moves with temperature): the same formulas, per-row matrices."""
+    scale = dt if kind == "increment" else 1.0
+    w_t, f_t = gyro / scale, accel / scale
+    gi = [5 * i + j for i in range(3) for j in range(3)]
+    Mg = V[:, gi].reshape(-1, 3, 3)
+    Ma = V[:, [15 + k for k in gi]].reshape(-1, 3, 3)
+    b, e = V[:, [3, 8, 13]], V[:, [4, 9, 14]]
+    Mgi, Mai = np.linalg.inv(Mg), np.linalg.inv(Ma)
+    w_r = np.einsum("nij,nj->ni", Mgi, w_t - b)
+    for _ in range(4):
+        w_r = np.einsum("nij,nj->ni", Mgi, w_t - b - e * w_r**2)
+    s = w_t * w_t
+    cent = (s[:, 0:1] + s[:, 1:2] + s[:, 2:3]) - s
+    f_r = np.einsum("nij,nj->ni", Mai, f_t - V[:, [18, 23, 28]] - V[:, [19, 24, 29]] * cent)
+    return w_r * scale, f_r * scale
+
+
+@dataclass(frozen=True)
+class ThermalTruth:
+    """Temperature dependence of the true calibration (SI per degC^p, rows p = 1, 2, ...):
+    k(T) = k + sum_p coefficients[p-1] (T - reference_c)^p, k the campaign's truth."""
+
+    coefficients: np.ndarray  # (order, 30)
+    reference_c: float = 25.0
+
+    def __post_init__(self) -> None:
+        c = np.atleast_2d(np.asarray(self.coefficients, dtype=float))
+        if c.ndim != 2 or c.shape[1] != 30 or not np.all(np.isfinite(c)):
+            raise ValueError("ThermalTruth.coefficients: expected finite (order, 30)")
+        object.__setattr__(self, "coefficients", c)
+
+    def vectors(self, base: Calibration, temp_c: np.ndarray) -> np.ndarray:
+        """(N, 30) calibration vectors at temperatures ``temp_c`` (N,)."""
+        dT = np.asarray(temp_c, dtype=float)[:, None] - self.reference_c
+        V = np.repeat(base.vector[None, :], dT.shape[0], axis=0)
+        for p, row in enumerate(self.coefficients, start=1):
+            V = V + row[None, :] * dT**p
+        return V
+
+    def at(self, base: Calibration, temp_c: float) -> Calibration:
+        return Calibration(self.vectors(base, np.array([temp_c]))[0])
 
 
 def true_increments(
@@ -197,7 +244,10 @@ class SensorErrors:
         self._gm_state: np.ndarray | None = None
         self._q_residual = np.zeros(6)
 
-    def apply(self, gyro_true: np.ndarray, accel_true: np.ndarray):
+    def apply(self, gyro_true: np.ndarray, accel_true: np.ndarray,
+              truth_rows: np.ndarray | None = None):
+        """Raw samples; ``truth_rows`` (n, 30) replaces the truth calibration row by row (a
+        temperature-dependent calibration)."""
         n = gyro_true.shape[0]
         if n == 0:
             return np.zeros((0, 3)), np.zeros((0, 3))
@@ -208,7 +258,10 @@ class SensorErrors:
             x = x + self._gauss_markov(n) * (self.h if self.kind == "increment" else 1.0)
         if self.bias_random_walk is not None:
             x = x + self._random_walk(n) * (self.h if self.kind == "increment" else 1.0)
-        g, a = invert_rows(self.truth, x[:, :3], x[:, 3:], self.kind, self.h)
+        if truth_rows is None:
+            g, a = invert_rows(self.truth, x[:, :3], x[:, 3:], self.kind, self.h)
+        else:
+            g, a = invert_rows_varying(truth_rows, x[:, :3], x[:, 3:], self.kind, self.h)
         if self.quantization is not None:
             g, a = self._quantize(np.concatenate([g, a], axis=1))
         return g, a
@@ -297,10 +350,16 @@ def simulate_dataset(
     true_plate: Plate | None = None,
     rest_end_s: float | None = None,
     bias_random_walk: BiasRandomWalk | None = None,
+    temperature: tuple[float, float] | None = None,
+    thermal_truth: ThermalTruth | None = None,
 ) -> tuple[Dataset, DatasetInfo]:
     """One dataset: rest ``rest_s``, ``motion``, rest ``rest_end_s`` (default ``rest_s``),
     starting on ``plate`` with a plate repeatability error eps ~ N(0, plate_sigma^2 I) shared by
     start and end.
+
+    ``temperature`` (start deg C, ramp deg C/h) gives the IMU's temperature per sample (the
+    dataset's ``temp_c``); with ``thermal_truth`` the true calibration follows it sample by
+    sample.
 
     Departures: ``end_lock_error`` (axis, arcsec) re-locks the IMU that far off its start
     pose (a 0.25 s rotation before the final rest: the gyro sees it, the plate does not);
@@ -318,9 +377,16 @@ def simulate_dataset(
     g_true, a_true = true_samples(traj, site, kind, rate_hz, n)
     errs = SensorErrors(truth, kind, rate_hz, noise, rng_sensor, bias_instability, quantization,
                         bias_random_walk)
-    g_raw, a_raw = errs.apply(g_true, a_true)
+    temp = None
+    if temperature is not None:
+        t = (np.arange(n) + (1.0 if kind == "increment" else 0.0)) / rate_hz
+        temp = temperature[0] + temperature[1] * t / 3600.0
+    elif thermal_truth is not None:
+        raise ValueError("thermal_truth needs a temperature (start deg C, ramp deg C/h)")
+    rows = None if thermal_truth is None else thermal_truth.vectors(truth, temp)
+    g_raw, a_raw = errs.apply(g_true, a_true, rows)
     ds = Dataset(name=name, plate=plate.name, kind=kind, rate_hz=float(rate_hz),
-                 gyro=g_raw, accel=a_raw)
+                 gyro=g_raw, accel=a_raw, temperature=temp)
     info = DatasetInfo(name, plate.name, eps, C0, traj.C_end, traj, motion_name)
     return ds, info
 
@@ -381,6 +447,10 @@ def simulate_campaign(
     plate_sigma_arcsec: Mapping[str, Sequence[float]] | None = None,
     max_datasets: int | None = None,
     bias_random_walk: BiasRandomWalk | None = None,
+    temperature_c: float | Sequence[float] | None = None,
+    temperature_ramp_c_per_h: float = 0.0,
+    thermal_truth: ThermalTruth | None = None,
+    thermal: ThermalOptions | None = None,
 ) -> SimulatedCampaign:
     """A whole simulated campaign of ``plan`` (a :class:`Plan` or a built-in plan's name),
     deterministic for ``seed``.  Each dataset rests as its plan says unless ``rest_s`` is
@@ -396,6 +466,12 @@ def simulate_campaign(
     errors common to a pose's datasets (``plate_sigma_arcsec`` declares their 1 sigma in
     campaign.json); ``max_datasets`` keeps only the plan's first datasets; ``declared_noise``
     a wrong noise model.
+
+    Temperature: ``temperature_c`` one start value (then ``temperature_ramp_c_per_h`` runs
+    through the campaign, datasets back to back) or one per dataset (soaks; the ramp then
+    runs within each dataset); ``thermal_truth`` makes the truth follow it sample by sample
+    (``truth`` stays the calibration at ``thermal_truth.reference_c``); ``thermal`` is the
+    campaign's request for coefficients (campaign.json ``thermal``).
     """
     check_kind_rate(kind, rate_hz)
     plan_obj = plan if isinstance(plan, Plan) else builtin_plan(plan)
@@ -411,7 +487,17 @@ def simulate_campaign(
     if truth is None:
         truth = default_truth(np.random.default_rng(ss_truth))
     datasets, infos = [], []
+    elapsed = 0.0  # device time at each dataset's start (datasets back to back)
+    if temperature_c is not None and not np.isscalar(temperature_c) and \
+            len(temperature_c) != len(datasets_plan):  # type: ignore[arg-type]
+        raise ValueError(f"temperature_c: one start temperature per dataset "
+                         f"({len(datasets_plan)}), got {len(temperature_c)}")  # type: ignore
     for i, (dp, s) in enumerate(zip(datasets_plan, ss_ds, strict=True)):
+        temp = None
+        if temperature_c is not None:
+            start = (float(temperature_c) + temperature_ramp_c_per_h * elapsed / 3600.0
+                     if np.isscalar(temperature_c) else float(temperature_c[i]))  # type: ignore
+            temp = (start, float(temperature_ramp_c_per_h))
         p = dp.plate
         off = offsets.get(p.name)
         true_plate = None if off is None else Plate(
@@ -422,8 +508,9 @@ def simulate_campaign(
             np.random.default_rng(s), dp.rest_start_s if rest_s is None else rest_s,
             bias_instability, quantization, dp.name, locks.get(i), true_plate,
             rest_end_s=dp.rest_end_s if rest_s is None else rest_s,
-            bias_random_walk=bias_random_walk,
+            bias_random_walk=bias_random_walk, temperature=temp, thermal_truth=thermal_truth,
         )
+        elapsed += ds.duration
         datasets.append(ds)
         infos.append(info)
     if declared_noise is None:
@@ -437,7 +524,7 @@ def simulate_campaign(
         imu_serial=imu_serial, imu_model=imu_model, site=site, sample_kind=kind,
         sample_rate_hz=float(rate_hz), plates=plates, noise=declared_noise,
         initial_calibration=Calibration.nominal() if initial is None else initial,
-        datasets=tuple(datasets), plan=plan_obj,
+        datasets=tuple(datasets), plan=plan_obj, thermal=thermal,
     )
     return SimulatedCampaign(camp, truth, tuple(infos), plan if isinstance(plan, str)
                              else plan.name)

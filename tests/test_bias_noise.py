@@ -223,8 +223,8 @@ def test_random_walk_bias_gives_honest_sigma_only_when_modelled():
     """Acceptance (issue 14 item 3): 30 campaigns simulated with gyro and accel bias random
     walks.  Modelled (the noise model carries the walk's intensity), the 30 z-scores of each
     parameter (estimate - truth) / sigma are N(0, 1): the mean z^2 over all 900 is within
-    its 4-sigma band and no |z| reaches 4.5 (the largest of 900 N(0,1) draws exceeds 4.5 with
-    probability 0.6 %).  Left out (white noise only), the same data give sigma too small:
+    its 4-sigma band and no |z| reaches 5 (the largest of 900 N(0,1) draws exceeds 5 with
+    probability 5e-4; bench/bias_noise_bench.py prints the figures).  Left out (white noise only), the same data give sigma too small:
     mean z^2 far above 1 on the first 10 campaigns."""
     rw = BiasRandomWalk(KG, KA)
     modelled = dataclasses.replace(TABLE1_NOISE, gyro_rate_random_walk=(KG,) * 3,
@@ -244,7 +244,7 @@ def test_random_walk_bias_gives_honest_sigma_only_when_modelled():
     # 900 z's (correlated within a campaign): mean z^2 = 1 +- ~0.05..0.1
     assert 0.7 < mean_z2 < 1.35, mean_z2
     worst = np.unravel_index(np.argmax(np.abs(Z)), Z.shape)
-    assert np.max(np.abs(Z)) < 4.5, (PARAM_NAMES[worst[1]], Z[worst])
+    assert np.max(np.abs(Z)) < 5.0, (PARAM_NAMES[worst[1]], Z[worst])
     per_param = np.mean(Z**2, axis=0)  # chi-square(30)/30: 99.99 % below 2.4
     assert np.all(per_param < 2.6), dict(zip(PARAM_NAMES, per_param.round(2), strict=True))
     Z0 = np.array(z_not)

@@ -269,12 +269,38 @@ def parse_campaign_json(doc: Any, where: str = CAMPAIGN_FILE) -> tuple[dict[str,
         datasets.append((file, plate))
     header = dict(
         plan=parse_campaign_plan(doc["plan"], plates, f"{where}.plan") if "plan" in doc else None,
+        thermal=parse_thermal(doc.get("thermal"), f"{where}.thermal"),
         imu_serial=_string(imu, "serial", f"{where}.imu"),
         imu_model=_string(imu, "model", f"{where}.imu"),
         site=site, sample_kind=kind, sample_rate_hz=rate, plates=plates, noise=noise,
         initial_calibration=initial,
     )
     return header, datasets
+
+
+def parse_thermal(d: Any, where: str) -> Any:
+    """The optional ``thermal`` object: ``{"order": 1 | 2, "reference_temp_c": number
+    (optional), "min_span_c": number > 0 (optional)}``; None when absent."""
+    from solver.thermal import ORDERS, ThermalOptions
+
+    if d is None:
+        return None
+    if not isinstance(d, Mapping):
+        raise CampaignError(f"{where}: expected an object {{\"order\": 1, "
+                            '"reference_temp_c": 25}')
+    extra = set(d) - {"order", "reference_temp_c", "min_span_c"}
+    if extra:
+        raise CampaignError(f"{where}: unknown field(s) {sorted(extra)}; allowed order, "
+                            "reference_temp_c, min_span_c")
+    order = d.get("order", 1)
+    if isinstance(order, bool) or order not in ORDERS:
+        raise CampaignError(f"{where}.order: expected one of {list(ORDERS)}, got {order!r}")
+    t0 = _optional_number(d, "reference_temp_c", where)
+    if t0 is not None and not -100.0 <= t0 <= 200.0:
+        raise CampaignError(f"{where}.reference_temp_c: expected deg C within [-100, 200], "
+                            f"got {t0}")
+    span = _optional_number(d, "min_span_c", where, positive=True)
+    return ThermalOptions(int(order), t0, *([] if span is None else [span]))
 
 
 def parse_noise_report_field(rep: Any, noise_d: Mapping[str, Any], where: str,
@@ -673,6 +699,7 @@ def campaign_to_dict(campaign: Campaign, files: list[str],
             for i, (f, ds) in enumerate(zip(files, campaign.datasets, strict=True))
         ],
         **_plan_field(campaign),
+        **({} if campaign.thermal is None else {"thermal": campaign.thermal.to_dict()}),
     }
 
 

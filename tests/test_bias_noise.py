@@ -224,8 +224,9 @@ def test_random_walk_bias_gives_honest_sigma_only_when_modelled():
     walks.  Modelled (the noise model carries the walk's intensity), the 30 z-scores of each
     parameter (estimate - truth) / sigma are N(0, 1): the mean z^2 over all 900 is within
     its 4-sigma band and no |z| reaches 5 (the largest of 900 N(0,1) draws exceeds 5 with
-    probability 5e-4; bench/bias_noise_bench.py prints the figures).  Left out (white noise only), the same data give sigma too small:
-    mean z^2 far above 1 on the first 10 campaigns."""
+    probability 5e-4; bench/bias_noise_bench.py prints the figures).  Left out (white noise
+    only), the same data give sigma too small: mean z^2 far above 1 on the first 10
+    campaigns."""
     rw = BiasRandomWalk(KG, KA)
     modelled = dataclasses.replace(TABLE1_NOISE, gyro_rate_random_walk=(KG,) * 3,
                                    accel_random_walk=(KA,) * 3)

@@ -16,6 +16,8 @@ import signal
 import subprocess
 import sys
 import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
@@ -29,6 +31,12 @@ from benchd.storage import normalize_url
 from drivers.sim_device import SimSerialDevice
 
 LEASE_S = 3  # the workers' lease: the second worker takes over this long after the kill
+T0 = time.monotonic()
+
+
+def phase(what: str) -> None:
+    """Wall time of each phase in the test's output (the suite's budget is watched)."""
+    print(f"[lab acceptance {time.monotonic() - T0:7.1f} s] {what}", flush=True)
 
 
 def _bench(tmp_path: Path, pg: str, bench_id: str, dev: SimSerialDevice):
@@ -58,18 +66,24 @@ def _stop(proc: subprocess.Popen | None) -> None:
 
 @pytest.mark.slow
 def test_two_benches_and_workers_on_one_postgresql(tmp_path, pg_url) -> None:
+    global T0
+    T0 = time.monotonic()
     engine = create_engine(normalize_url(pg_url))
     devs = [SimSerialDevice("kvh1750", rate_hz=RATE, speed=10.0, seed=s) for s in (31, 32)]
     procs: list[subprocess.Popen | None] = []
     try:
         for d in devs:
             d.start()
-        (p1, u1), (p2, u2) = (_bench(tmp_path, pg_url, "bench-1", devs[0]),
-                              _bench(tmp_path, pg_url, "bench-2", devs[1]))
+        # both start at once (the schema is created once: dbmigrate's advisory lock)
+        with ThreadPoolExecutor(2) as ex:
+            started = list(ex.map(lambda a: _bench(tmp_path, pg_url, *a),
+                                  (("bench-1", devs[0]), ("bench-2", devs[1]))))
+        (p1, u1), (p2, u2) = started
         procs += [p1, p2]
         c1, c2 = (httpx.Client(base_url=u, headers=AUTH, timeout=30) for u in (u1, u2))
         for c in (c1, c2):
             wait_for(lambda c=c: c.get("/api/device").json()["samples"] > 0, 30)
+        phase("two benches up")
         cids = [c.post("/api/campaigns", json=campaign_spec(d.imu)).json()["id"]
                 for c, d in ((c1, devs[0]), (c2, devs[1]))]
 
@@ -91,6 +105,7 @@ def test_two_benches_and_workers_on_one_postgresql(tmp_path, pg_url) -> None:
             t.join(300)
         assert not errors, errors
         assert set(recorded) == {"bench-1", "bench-2"}
+        phase("both datasets recorded")
 
         # a solve submitted on bench 1 waits in the queue: no daemon runs solves here
         blob = _small_campaign_zip()
@@ -107,6 +122,7 @@ def test_two_benches_and_workers_on_one_postgresql(tmp_path, pg_url) -> None:
                 return dict(conn.execute(select(S.solves).where(S.solves.c.id == sid))
                             .one()._mapping)
 
+        phase("solve queued")
         w1 = _worker(tmp_path, pg_url, "worker-1", BENCHD_HOLD_AT="worker_progress")
         procs.append(w1)
         held = wait_for(lambda: (lambda s: s if s["lease_owner"] == "worker-1"
@@ -117,11 +133,13 @@ def test_two_benches_and_workers_on_one_postgresql(tmp_path, pg_url) -> None:
         s = row()
         assert (s["status"], s["lease_owner"], s["result"]) == ("running", "worker-1", None)
 
+        phase("worker 1 killed mid-solve")
         w2 = _worker(tmp_path, pg_url, "worker-2")
         procs.append(w2)
         done = wait_for(lambda: (lambda j: j if j["status"] in ("done", "failed") else None)(
             c1.get(f"/api/solves/{sid}").json()), 300, 0.2)
         assert done["status"] == "done", done["error"]
+        phase("worker 2 finished the solve")
         s = row()
         assert s["lease_owner"] == "worker-2" and s["attempts"] == 2
         assert {i["dataset_id"] for i in s["result"]["inputs"]} == {
@@ -156,6 +174,7 @@ def test_two_benches_and_workers_on_one_postgresql(tmp_path, pg_url) -> None:
         r = c1.post(f"/api/datasets/{armed['id']}/actions", json={"action": "abort"})
         assert r.status_code == 409, r.text
         assert c2.get(f"/api/datasets/{armed['id']}").json()["state"] == "armed"
+        phase("bench 1 restarted")
         c1.close()
         c2.close()
     finally:

@@ -13,6 +13,9 @@ from benchd import schema as S
 from benchd.solve_queue import QueueJobs, SolveQueue
 from benchd.storage import StateConflict, Storage
 
+# make_client's apps here run on the real PostgreSQL server (conftest.py): the queue's daemon
+BACKENDS = ("postgresql",)
+
 
 @pytest.fixture(params=["sqlite", "postgresql"])
 def store(request, tmp_path):
@@ -129,3 +132,29 @@ def test_skip_locked_two_workers_claim_side_by_side(pg_url, tmp_path) -> None:
         assert got is not None and got.solve_id == s1
     finally:
         store.close()
+
+
+def test_the_daemon_runs_queued_solves_itself_on_postgresql(make_client) -> None:
+    """solve_worker = "daemon" (the default): a daemon on PostgreSQL queues the solve in the
+    database and its own queue worker runs it; a second solve is cancelled while queued or
+    running; the API shows the lease."""
+    from test_api_flow import AUTH, TOKEN, wait_for
+    from test_kill9 import _small_campaign_zip
+
+    c = make_client(token=TOKEN, sim_rate_hz=100.0)
+    assert c.app.state.storage.dialect == "postgresql"
+    r = c.post("/api/campaigns/import", headers=AUTH,
+               files={"file": ("c.zip", _small_campaign_zip(), "application/zip")})
+    assert r.status_code == 201, r.text
+    cid = r.json()["id"]
+    sid = c.post(f"/api/campaigns/{cid}/solves", json={}, headers=AUTH).json()["id"]
+    other = c.post(f"/api/campaigns/{cid}/solves", json={}, headers=AUTH).json()["id"]
+    r = c.post(f"/api/solves/{other}/cancel", headers=AUTH)
+    assert r.status_code == 200 and r.json()["status"] == "cancelled", r.text
+    assert c.post(f"/api/solves/{other}/cancel", headers=AUTH).status_code == 409
+    done = wait_for(lambda: (lambda j: j if j["status"] in ("done", "failed") else None)(
+        c.get(f"/api/solves/{sid}").json()), 300, 0.2)
+    assert done["status"] == "done", done["error"]
+    assert done["attempts"] == 1 and done["lease_owner"].startswith("bench-1@")
+    assert done["result"]["inputs"] and "job" not in done
+    assert c.get(f"/api/solves/{other}").json()["status"] == "cancelled"

@@ -57,6 +57,8 @@ class IntervalInterpolator:
         # Only a few distinct stencil offsets exist (interior plus the two ends).
         offsets = j - self.start
         uniq, inv = np.unique(offsets, return_inverse=True)
+        self.offset_index = inv.astype(np.int64)  # interval -> row of ``table``
+        table = []
         for c in self.fractions:
             if kind == "rate":
                 w_u = _lagrange(uniq + c, derivative=False)
@@ -64,7 +66,12 @@ class IntervalInterpolator:
                 wd = _lagrange(uniq + c, derivative=True)
                 # Cumulative-integral nodes -> weights on the mean rates x_{s..s+4}.
                 w_u = np.cumsum(wd[:, ::-1], axis=1)[:, ::-1][:, 1:]
+            table.append(w_u)
             self.weights.append(w_u[inv])
+        # (distinct offsets, fractions, width): the weights of interval j at fraction k are
+        # table[offset_index[j], k] (for the compiled navigation, :mod:`solver.navkernel`).
+        self.table = np.ascontiguousarray(np.stack(table, axis=1))
+        self.start = self.start.astype(np.int64)
         self.width = STENCIL if kind == "rate" else STENCIL - 1
 
     def __call__(self, x: np.ndarray) -> np.ndarray:

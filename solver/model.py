@@ -4,9 +4,12 @@ Gyro (Eq 6):   w_c = M_g w_r + b_g + diag(e) (w_r * w_r)                     (ra
 Accel (Eq 1):  f_c = M_a f_r + b_a + diag(r) [w_cy^2 + w_cz^2, w_cx^2 + w_cz^2, w_cx^2 + w_cy^2]
                (lever arm multiplies the squared *calibrated* rates).
 
-Increment samples are calibrated through their mean rates over the sample interval h:
-w_r = dtheta_r / h, f_r = dv_r / h, and the calibrated increment is h times the model above.
-The simulator inverts exactly this, so model and data agree to rounding for both kinds.
+The model acts on instantaneous rates.  An integrating sensor's increments are the integrals
+of its instantaneous raw output, so the navigation evaluates the model on the reconstructed
+instantaneous raw rate at its quadrature nodes (:mod:`solver.strapdown`), and the simulator
+integrates the instantaneous model over each interval.  ``apply``/``invert`` below act on
+mean rates (w_r = dtheta_r / h), which is exact for the linear terms only (for rests and
+tables).
 
 Vector order (Eq 8, Eq 5, Eq 26): index ``5*i + j`` for gyro row i in (x, y, z):
 j = 0..2 -> M_g[i, j] (diagonal = scale, off-diagonal = misalignment ``ij``), 3 -> bias_i,

@@ -7,7 +7,10 @@ every interval, split where the motion is only piecewise smooth).
 
 Raw outputs: white noise is added to the *true* samples, then the truth calibration is
 inverted (``Calibration.invert``'s formulas, row-independent), so ``truth.apply(raw)`` gives
-true + noise to rounding and the noise model holds exactly in the navigation frame.  Optional
+true + noise to rounding and the noise model holds exactly in the navigation frame.
+Increments integrate the raw sensor's *instantaneous* output (the model inverted at every
+quadrature node), as an integrating sensor does; their noise goes through the model's
+linear part.  Optional
 Gauss-Markov bias instability is added the same way; optional quantization acts on the raw
 increments with the residual carried, so it never accumulates.  :class:`SimulatedImu` (the
 streaming model behind the simulated serial/CAN devices) uses the same truth and chain.
@@ -70,9 +73,15 @@ def invert_rows(cal: Calibration, gyro: np.ndarray, accel: np.ndarray, kind: str
 
 
 def true_increments(
-    traj: Trajectory, site: Site, rate_hz: float, n: int, first: int = 0, nodes: int = GL_NODES
+    traj: Trajectory, site: Site, rate_hz: float, n: int, first: int = 0, nodes: int = GL_NODES,
+    raw: Calibration | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact (dtheta (n,3), dv (n,3)) over ((first+j) h, (first+j+1) h], j = 0..n-1.
+
+    ``raw``: integrate instead the raw instantaneous outputs of a sensor with that
+    calibration (its model inverted at every quadrature node): an integrating sensor
+    integrates its instantaneous output, so the gyro quadratic and the accelerometer size
+    effect act on the instantaneous rate, not on the interval's mean rate.
 
     Interval edges are computed from integer indices, so a stream cut into chunks gets the
     same numbers bit for bit.
@@ -84,7 +93,7 @@ def true_increments(
     b = (j + 1.0) * h
     # Midpoints and the exact half-width h/2 (not (b - a)/2, which carries the rounding of
     # t ~ 56 s into the width: 1e-13 relative at 100 Hz).
-    out = _gl(traj, site, (j + 0.5) * h, np.full(n, 0.5 * h), x, wts)
+    out = _gl(traj, site, (j + 0.5) * h, np.full(n, 0.5 * h), x, wts, raw)
     # Intervals holding breakpoints (integrand only C^1 or C^2 there): integrate piecewise.
     cuts: dict[int, list[float]] = {}
     for bp in traj.breakpoints:
@@ -95,14 +104,18 @@ def true_increments(
     for kk, pts in cuts.items():
         edges = np.array([a[kk], *sorted(pts), b[kk]])
         mids, halves = 0.5 * (edges[:-1] + edges[1:]), 0.5 * np.diff(edges)
-        out[kk] = _gl(traj, site, mids, halves, x, wts).sum(axis=0)
+        out[kk] = _gl(traj, site, mids, halves, x, wts, raw).sum(axis=0)
     return out[:, :3].copy(), out[:, 3:].copy()
 
 
-def _gl(traj: Trajectory, site: Site, mid: np.ndarray, half: np.ndarray, x, wts) -> np.ndarray:
-    """Gauss-Legendre integral of [omega_ib_b, f_b] over each [mid - half, mid + half]."""
+def _gl(traj: Trajectory, site: Site, mid: np.ndarray, half: np.ndarray, x, wts,
+        raw: Calibration | None = None) -> np.ndarray:
+    """Gauss-Legendre integral of [omega_ib_b, f_b] (or the raw outputs of a sensor with
+    calibration ``raw``) over each [mid - half, mid + half]."""
     t = (mid[:, None] + half[:, None] * x[None, :]).ravel()
     om, f = true_imu(traj, site, t)
+    if raw is not None:
+        om, f = invert_rows(raw, om, f, "rate", 1.0)
     vals = np.concatenate([om, f], axis=1).reshape(mid.shape[0], x.shape[0], 6)
     acc = wts[0] * vals[:, 0]
     for k in range(1, x.shape[0]):
@@ -111,13 +124,15 @@ def _gl(traj: Trajectory, site: Site, mid: np.ndarray, half: np.ndarray, x, wts)
 
 
 def true_samples(
-    traj: Trajectory, site: Site, kind: str, rate_hz: float, n: int, first: int = 0
+    traj: Trajectory, site: Site, kind: str, rate_hz: float, n: int, first: int = 0,
+    raw: Calibration | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """True samples of either kind (timing as in :mod:`solver.campaign`)."""
+    """True samples of either kind (timing as in :mod:`solver.campaign`); ``raw`` as in
+    :func:`true_increments` (increment kind only)."""
     if kind == "rate":
         t = np.arange(first, first + n, dtype=float) / rate_hz
         return true_imu(traj, site, t)
-    return true_increments(traj, site, rate_hz, n, first)
+    return true_increments(traj, site, rate_hz, n, first, raw=raw)
 
 
 # --- sensor error options -------------------------------------------------------------------
@@ -175,16 +190,36 @@ class SensorErrors:
         self._gm_state: np.ndarray | None = None
         self._q_residual = np.zeros(6)
 
-    def apply(self, gyro_true: np.ndarray, accel_true: np.ndarray):
+    def sample(self, traj: Trajectory, site: Site, n: int, first: int = 0):
+        """The next ``n`` raw samples along ``traj`` (sample indices from ``first``).  Rate
+        kind: the truth inverted per sample.  Increment kind: the integrals of the raw
+        instantaneous outputs (:func:`true_increments` with ``raw``), then the noise
+        through the linear part of the inverted model (the quadratic term's share of the
+        noise is ~1e-6 of it)."""
+        if self.kind == "rate":
+            return self.apply(*true_samples(traj, site, "rate", self.rate_hz, n, first))
+        g, a = true_increments(traj, site, self.rate_hz, n, first, raw=self.truth)
+        return self.apply(g, a, integrated=True)
+
+    def apply(self, gyro_true: np.ndarray, accel_true: np.ndarray, integrated: bool = False):
+        """Raw samples from true ones; ``integrated``: the inputs are already the raw
+        sensor's increments without noise (see :meth:`sample`)."""
         n = gyro_true.shape[0]
         if n == 0:
             return np.zeros((0, 3)), np.zeros((0, 3))
         x = np.concatenate([gyro_true, accel_true], axis=1)
+        dx = np.zeros_like(x) if integrated else x
         if self.noise is not None:
-            x = x + self._rng_white.standard_normal((n, 6)) * self._sigma
+            dx = dx + self._rng_white.standard_normal((n, 6)) * self._sigma
         if self.bias_instability is not None:
-            x = x + self._gauss_markov(n) * (self.h if self.kind == "increment" else 1.0)
-        g, a = invert_rows(self.truth, x[:, :3], x[:, 3:], self.kind, self.h)
+            dx = dx + self._gauss_markov(n) * (self.h if self.kind == "increment" else 1.0)
+        if integrated:
+            Mi = np.linalg.inv(self.truth.gyro_matrix).T
+            Ai = np.linalg.inv(self.truth.accel_matrix).T
+            g = x[:, :3] + _rows_times(dx[:, :3], Mi)
+            a = x[:, 3:] + _rows_times(dx[:, 3:], Ai)
+        else:
+            g, a = invert_rows(self.truth, dx[:, :3], dx[:, 3:], self.kind, self.h)
         if self.quantization is not None:
             g, a = self._quantize(np.concatenate([g, a], axis=1))
         return g, a
@@ -276,9 +311,8 @@ def simulate_dataset(
     traj = Trajectory(C0, (Rest(rest_s), *motion, *lock,
                            Rest(rest_s if rest_end_s is None else rest_end_s)))
     n = n_samples(traj.duration, kind, rate_hz)
-    g_true, a_true = true_samples(traj, site, kind, rate_hz, n)
     errs = SensorErrors(truth, kind, rate_hz, noise, rng_sensor, bias_instability, quantization)
-    g_raw, a_raw = errs.apply(g_true, a_true)
+    g_raw, a_raw = errs.sample(traj, site, n)
     ds = Dataset(name=name, plate=plate.name, kind=kind, rate_hz=float(rate_hz),
                  gyro=g_raw, accel=a_raw)
     info = DatasetInfo(name, plate.name, eps, C0, traj.C_end, traj, motion_name)
@@ -571,6 +605,6 @@ class SimulatedImu:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"generate: n must be a non-negative integer, got {n!r}")
         n = int(n)
-        g, a = true_samples(self._traj, self.site, self.kind, self.rate_hz, n, self._k - self._k0)
+        out = self._errors.sample(self._traj, self.site, n, self._k - self._k0)
         self._k += n
-        return self._errors.apply(g, a)
+        return out

@@ -56,16 +56,15 @@ def _magnus(w_a: np.ndarray, w_b: np.ndarray, tau: float | np.ndarray) -> np.nda
 class Prepared:
     """What depends only on a dataset's raw samples and site, reused across iterations.
 
-    Interpolation is linear, so the calibrated rates at any node are exactly
-    M I(w_r) + b + e I(w_r^2) from the interpolated raw series I(.)."""
+    The raw series themselves (per-sample rates and forces; mean rates for increments) and
+    their values at the interval boundaries for the error model; the values at the
+    quadrature nodes are interpolated inside the navigation (:mod:`solver.navkernel`), so
+    nothing larger than the dataset is kept."""
 
     kind: str
     n_samples: int
     h: float
     duration: float
-    w_r: np.ndarray  # (6, n, 3) raw rates at the six fractions
-    w2_r: np.ndarray  # (6, n, 3) raw squared rates at the six fractions
-    f_r: np.ndarray  # (2, n, 3) raw forces at the two Gauss points
     node_t: np.ndarray  # (n, 2)
     E1T: np.ndarray  # (3, 3) exp(-[w_ie x] T)
     E2T: np.ndarray  # (3, 3) exp(-2 [w_ie x] T)
@@ -76,7 +75,8 @@ class Prepared:
     cos1_a: np.ndarray  # (n, 2) 1 - cos(a)
     raw_rates: np.ndarray  # (N, 3) per-sample raw (mean) rates
     # Raw rates, squared rates and forces at the interval boundaries t_0..t_n (the samples
-    # themselves for the rate kind; interpolated for increments), for the error model.
+    # themselves for the rate kind; the reconstructed instantaneous values for increments),
+    # for the error model.
     b_w: np.ndarray  # (n + 1, 3)
     b_w2: np.ndarray  # (n + 1, 3)
     b_f: np.ndarray  # (n + 1, 3)
@@ -119,9 +119,7 @@ def prepare(ds: Dataset, site: Site) -> Prepared:
     scale = h if ds.kind == "increment" else 1.0
     w_r = ds.gyro / scale
     f_r = ds.accel / scale
-    interp = interpolator(ds.n, ds.kind, tuple(FRACTIONS))
-    interp2 = interpolator(ds.n, ds.kind, tuple(FRACTIONS[:2]))
-    n = interp.n_intervals
+    n = interpolator(ds.n, ds.kind, tuple(FRACTIONS)).n_intervals
     node_t, E1T, E2T, E2g, Ku, sin_a, cos1_a, b_sin = _earth_factors(n, h, site)
     if ds.kind == "rate":
         b_w, b_w2, b_f = w_r, w_r * w_r, f_r
@@ -132,12 +130,19 @@ def prepare(ds: Dataset, site: Site) -> Prepared:
             v = ends(x)
             return np.vstack([v[0], v[1][-1:]])
 
-        b_w, b_w2, b_f = at_bounds(w_r), at_bounds(w_r * w_r), at_bounds(f_r)
+        b_w, b_f = at_bounds(w_r), at_bounds(f_r)
+        # The quadratic term's integrand w^2 as the navigation integrates it (Gauss means of
+        # the reconstructed rate squared per interval), centred on the boundaries: the
+        # error model's trapezoid sum then equals the navigation's quadrature, also where
+        # the reconstruction rings at a kink of the motion's rate.
+        g = interpolator(ds.n, ds.kind, (G1, G2))(w_r)
+        m = 0.5 * (g[0] * g[0] + g[1] * g[1])
+        b_w2 = np.vstack([m[:1], 0.5 * (m[:-1] + m[1:]), m[-1:]])
     return Prepared(
         kind=ds.kind, n_samples=ds.n, h=h, duration=n * h,
-        w_r=interp(w_r), w2_r=interp(w_r * w_r), f_r=interp2(f_r),
         node_t=node_t, E1T=E1T, E2T=E2T, E2g=E2g, Ku=Ku, sin_a=sin_a,
-        cos1_a=cos1_a, raw_rates=w_r, raw_forces=f_r, b_w=b_w, b_w2=b_w2, b_f=b_f, b_sin=b_sin,
+        cos1_a=cos1_a, raw_rates=w_r, raw_forces=f_r, b_w=b_w, b_w2=b_w2, b_f=b_f,
+        b_sin=b_sin,
     )
 
 
@@ -188,27 +193,61 @@ def navigate(
     site: Site,
     keep_trace: bool = False,
     prepared: Prepared | None = None,
+    engine: str = "compiled",
 ) -> NavResult:
     """Navigate dataset ``ds`` with calibration ``cal`` from attitude ``C0`` and zero velocity.
 
-    Pass ``prepared = prepare(ds, site)`` to reuse the raw-data work across calls."""
+    Pass ``prepared = prepare(ds, site)`` to reuse the raw-data work across calls.
+    ``engine="numpy"`` runs the array-at-a-time reference of the compiled loop (the same
+    formulas; the tests hold the two together)."""
     p = prepared if prepared is not None else prepare(ds, site)
     h, n = p.h, p.n
-    M, b, e = cal.gyro_matrix, cal.gyro_bias, cal.gyro_quadratic
-    Ma, ba, r = cal.accel_matrix, cal.accel_bias, cal.lever_arm
-    # Lever-arm term uses squared calibrated rates per sample, then interpolated.
-    w_samples = cal.gyro_rates(p.raw_rates)
-    H = interpolator(p.n_samples, p.kind, tuple(FRACTIONS[:2]))(centripetal(w_samples))
     A_bound = np.empty((n + 1, 3, 3))  # A at the interval boundaries t_j
     contrib = np.empty((n, 3))
     q = dcm_to_quat(np.asarray(C0, dtype=float))
+    if engine == "compiled":
+        from solver.navkernel import navigate_kernel
+
+        it = interpolator(p.n_samples, p.kind, tuple(FRACTIONS))
+        navigate_kernel(p.raw_rates, p.raw_forces, it.start, it.offset_index, it.table, h, q,
+                        cal.gyro_matrix, cal.gyro_bias, cal.gyro_quadratic, cal.accel_matrix,
+                        cal.accel_bias, cal.lever_arm, p.sin_a, p.cos1_a, p.Ku, p.E2g,
+                        A_bound, contrib)
+    elif engine == "numpy":
+        _navigate_numpy(p, cal, q, A_bound, contrib)
+    else:
+        raise ValueError(f"engine must be 'compiled' or 'numpy', got {engine!r}")
+    v_end = p.E2T @ contrib.sum(axis=0)
+    C_end = p.E1T @ A_bound[-1]
+
+    v_t = v = C = None
+    if keep_trace:
+        v_t = np.arange(n + 1) * h
+        cum = np.vstack([np.zeros(3), np.cumsum(contrib, axis=0)])
+        v = (earth_rotation(site, v_t, -2.0) @ cum[..., None])[..., 0]
+        C = earth_rotation(site, v_t, -1.0) @ A_bound
+    return NavResult(C_end, v_end, A_bound, v_t, v, C)
+
+
+def _navigate_numpy(p: Prepared, cal: Calibration, q: np.ndarray, A_bound: np.ndarray,
+                    contrib: np.ndarray) -> None:
+    """The reference of :func:`solver.navkernel.navigate_kernel` in array passes."""
+    h, n = p.h, p.n
+    M, b, e = cal.gyro_matrix, cal.gyro_bias, cal.gyro_quadratic
+    Ma, ba, r = cal.accel_matrix, cal.accel_bias, cal.lever_arm
+    # The model acts on the instantaneous raw rate at each node (interpolated samples, or the
+    # derivative of the interpolated cumulative increments), the size effect on the
+    # calibrated rates there.
+    w_nodes = interpolator(p.n_samples, p.kind, tuple(FRACTIONS))(p.raw_rates)
+    f_nodes = interpolator(p.n_samples, p.kind, tuple(FRACTIONS[:2]))(p.raw_forces)
     A_bound[0] = quat_to_dcm(q)
     Ku, Ku2 = p.Ku, p.Ku @ p.Ku
     # Chunks of CHUNK intervals keep every temporary in cache; the attitude carries over.
     for a in range(0, n, CHUNK):
         z = min(n, a + CHUNK)
-        w = _mul3(p.w_r[:, a:z], M) + b + e * p.w2_r[:, a:z]  # (6, c, 3) calibrated rates
-        f = _mul3(p.f_r[:, a:z], Ma) + ba + r * H[:, a:z]  # (2, c, 3)
+        wr = w_nodes[:, a:z]
+        w = _mul3(wr, M) + b + e * (wr * wr)  # (6, c, 3) calibrated rates
+        f = _mul3(f_nodes[:, a:z], Ma) + ba + r * centripetal(w[:2])  # (2, c, 3)
         # Attitude: interval rotations (fourth-order Magnus), then their running product.
         qc = quat_mul(q[None, :], quat_cumprod(quat_from_rotvec(_magnus(w[0], w[1], h))))
         A_bound[a + 1 : z + 1] = quat_to_dcm(qc)
@@ -224,13 +263,3 @@ def navigate(
         sa, ca = p.sin_a[a:z, :, None], p.cos1_a[a:z, :, None]
         integrand = Ax + sa * _mul3(Ax, Ku) + ca * _mul3(Ax, Ku2) + p.E2g[a:z]
         contrib[a:z] = 0.5 * h * integrand.sum(axis=1)
-    v_end = p.E2T @ contrib.sum(axis=0)
-    C_end = p.E1T @ A_bound[-1]
-
-    v_t = v = C = None
-    if keep_trace:
-        v_t = np.arange(n + 1) * h
-        cum = np.vstack([np.zeros(3), np.cumsum(contrib, axis=0)])
-        v = (earth_rotation(site, v_t, -2.0) @ cum[..., None])[..., 0]
-        C = earth_rotation(site, v_t, -1.0) @ A_bound
-    return NavResult(C_end, v_end, A_bound, v_t, v, C)

@@ -87,9 +87,19 @@ def test_apply_recovers_true_samples(kind: str) -> None:
     ds, info = simulate_dataset("ds05.csv", dp.plate, dp.motion, SITE, truth, kind, 100.0,
                                 None, np.random.default_rng(0))
     g_true, a_true = true_samples(info.trajectory, SITE, kind, 100.0, ds.n)
-    g, a = truth.apply(ds.gyro, ds.accel, kind, ds.dt)
-    assert np.abs(g - g_true).max() < 1e-12 * np.abs(g_true).max()
-    assert np.abs(a - a_true).max() < 1e-12 * np.abs(a_true).max()
+    if kind == "increment":
+        # The raw increments integrate the sensor's instantaneous output (issue 15) ...
+        g_raw, a_raw = true_increments(info.trajectory, SITE, 100.0, ds.n, raw=truth)
+        assert np.array_equal(g_raw, ds.gyro) and np.array_equal(a_raw, ds.accel)
+        # ... so the model applied to the mean rates recovers the linear terms only: the
+        # size effect on the mean rate misses the rate's variation inside each interval.
+        g, a = truth.apply(ds.gyro, ds.accel, kind, ds.dt)
+        assert np.abs(g - g_true).max() < 1e-11 * np.abs(g_true).max()
+        assert 1e-10 < np.abs(a - a_true).max() / np.abs(a_true).max() < 1e-7
+    else:
+        g, a = truth.apply(ds.gyro, ds.accel, kind, ds.dt)
+        assert np.abs(g - g_true).max() < 1e-12 * np.abs(g_true).max()
+        assert np.abs(a - a_true).max() < 1e-12 * np.abs(a_true).max()
     # ... and the raw data really differ from the truth (errors were injected).
     assert np.abs(ds.accel - a_true).max() > 1e-4 * np.abs(a_true).max()
     assert ds.duration == pytest.approx(56.0) and ds.name == "ds05.csv"

@@ -16,10 +16,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "solve": ("solver.cli.solve", "solve a campaign directory, write a result file"),
     "plan": ("solver.cli.plan", "list, show, check, predict and design calibration plans"),
     "noise": ("solver.cli.noise", "Allan deviation and noise terms of a static record"),
+    "export": ("solver.cli.export", "a result's compensation for navigation software"),
+    "apply": ("solver.cli.apply", "apply a calibration to raw samples"),
+    "compare": ("solver.cli.compare", "each parameter's change between two results"),
     "decode": ("drivers.cli_decode", "decode a raw capture to JSON lines"),
     "capture": ("drivers.cli_capture", "record raw bytes or CAN frames from a device"),
     "serve": ("benchd.serve", "run the bench daemon (simulated IMU by default)"),
     "run-demo": ("benchd.demo", "what `make run` starts"),
+    "db": ("benchd.db_cli", "database schema: `benchd db upgrade`, `benchd db current`"),
 }
 
 

@@ -30,6 +30,7 @@ from solver.model import Calibration
 from solver.motion import Rest, Rotate, Segment, Trajectory
 from solver.plans import PLATES, REST_S, DatasetPlan, Plan, builtin_plan, get_plan, plan_plates
 from solver.rotation import exp_so3
+from solver.thermal import ThermalOptions
 from solver.units import ARCSEC, DEG_PER_H, MM, PPM, UG
 
 DEFAULT_SITE = Site(latitude_deg=35.7, longitude_deg=51.4, height_m=1200.0)
@@ -72,14 +73,61 @@ def invert_rows(cal: Calibration, gyro: np.ndarray, accel: np.ndarray, kind: str
     return w_r * scale, f_r * scale
 
 
+def invert_rows_varying(V: np.ndarray, gyro: np.ndarray, accel: np.ndarray, kind: str,
+                        dt: float):
+    """``invert_rows`` with a calibration vector per row, ``V`` (N, 30) (a calibration that
+    moves with temperature): the same formulas, per-row matrices."""
+    scale = dt if kind == "increment" else 1.0
+    w_t, f_t = gyro / scale, accel / scale
+    gi = [5 * i + j for i in range(3) for j in range(3)]
+    Mg = V[:, gi].reshape(-1, 3, 3)
+    Ma = V[:, [15 + k for k in gi]].reshape(-1, 3, 3)
+    b, e = V[:, [3, 8, 13]], V[:, [4, 9, 14]]
+    Mgi, Mai = np.linalg.inv(Mg), np.linalg.inv(Ma)
+    w_r = np.einsum("nij,nj->ni", Mgi, w_t - b)
+    for _ in range(4):
+        w_r = np.einsum("nij,nj->ni", Mgi, w_t - b - e * w_r**2)
+    s = w_t * w_t
+    cent = (s[:, 0:1] + s[:, 1:2] + s[:, 2:3]) - s
+    f_r = np.einsum("nij,nj->ni", Mai, f_t - V[:, [18, 23, 28]] - V[:, [19, 24, 29]] * cent)
+    return w_r * scale, f_r * scale
+
+
+@dataclass(frozen=True)
+class ThermalTruth:
+    """Temperature dependence of the true calibration (SI per degC^p, rows p = 1, 2, ...):
+    k(T) = k + sum_p coefficients[p-1] (T - reference_c)^p, k the campaign's truth."""
+
+    coefficients: np.ndarray  # (order, 30)
+    reference_c: float = 25.0
+
+    def __post_init__(self) -> None:
+        c = np.atleast_2d(np.asarray(self.coefficients, dtype=float))
+        if c.ndim != 2 or c.shape[1] != 30 or not np.all(np.isfinite(c)):
+            raise ValueError("ThermalTruth.coefficients: expected finite (order, 30)")
+        object.__setattr__(self, "coefficients", c)
+
+    def vectors(self, base: Calibration, temp_c: np.ndarray) -> np.ndarray:
+        """(N, 30) calibration vectors at temperatures ``temp_c`` (N,)."""
+        dT = np.asarray(temp_c, dtype=float)[:, None] - self.reference_c
+        V = np.repeat(base.vector[None, :], dT.shape[0], axis=0)
+        for p, row in enumerate(self.coefficients, start=1):
+            V = V + row[None, :] * dT**p
+        return V
+
+    def at(self, base: Calibration, temp_c: float) -> Calibration:
+        return Calibration(self.vectors(base, np.array([temp_c]))[0])
+
+
 def true_increments(
     traj: Trajectory, site: Site, rate_hz: float, n: int, first: int = 0, nodes: int = GL_NODES,
-    raw: Calibration | None = None,
+    raw: Calibration | np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Exact (dtheta (n,3), dv (n,3)) over ((first+j) h, (first+j+1) h], j = 0..n-1.
 
     ``raw``: integrate instead the raw instantaneous outputs of a sensor with that
-    calibration (its model inverted at every quadrature node): an integrating sensor
+    calibration (its model inverted at every quadrature node; an (n, 30) array: one
+    calibration vector per interval, as ``invert_rows_varying``): an integrating sensor
     integrates its instantaneous output, so the gyro quadratic and the accelerometer size
     effect act on the instantaneous rate, not on the interval's mean rate.
 
@@ -104,17 +152,20 @@ def true_increments(
     for kk, pts in cuts.items():
         edges = np.array([a[kk], *sorted(pts), b[kk]])
         mids, halves = 0.5 * (edges[:-1] + edges[1:]), 0.5 * np.diff(edges)
-        out[kk] = _gl(traj, site, mids, halves, x, wts, raw).sum(axis=0)
+        raw_k = raw[kk:kk + 1].repeat(mids.size, axis=0) if isinstance(raw, np.ndarray) else raw
+        out[kk] = _gl(traj, site, mids, halves, x, wts, raw_k).sum(axis=0)
     return out[:, :3].copy(), out[:, 3:].copy()
 
 
 def _gl(traj: Trajectory, site: Site, mid: np.ndarray, half: np.ndarray, x, wts,
-        raw: Calibration | None = None) -> np.ndarray:
+        raw: Calibration | np.ndarray | None = None) -> np.ndarray:
     """Gauss-Legendre integral of [omega_ib_b, f_b] (or the raw outputs of a sensor with
     calibration ``raw``) over each [mid - half, mid + half]."""
     t = (mid[:, None] + half[:, None] * x[None, :]).ravel()
     om, f = true_imu(traj, site, t)
-    if raw is not None:
+    if isinstance(raw, np.ndarray):
+        om, f = invert_rows_varying(np.repeat(raw, x.shape[0], axis=0), om, f, "rate", 1.0)
+    elif raw is not None:
         om, f = invert_rows(raw, om, f, "rate", 1.0)
     vals = np.concatenate([om, f], axis=1).reshape(mid.shape[0], x.shape[0], 6)
     acc = wts[0] * vals[:, 0]
@@ -125,7 +176,7 @@ def _gl(traj: Trajectory, site: Site, mid: np.ndarray, half: np.ndarray, x, wts,
 
 def true_samples(
     traj: Trajectory, site: Site, kind: str, rate_hz: float, n: int, first: int = 0,
-    raw: Calibration | None = None,
+    raw: Calibration | np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """True samples of either kind (timing as in :mod:`solver.campaign`); ``raw`` as in
     :func:`true_increments` (increment kind only)."""
@@ -147,6 +198,25 @@ class BiasInstability:
     def __post_init__(self) -> None:
         if not (self.gyro_sigma >= 0 and self.accel_sigma >= 0 and self.tau_s > 0):
             raise ValueError("BiasInstability: sigmas must be >= 0 and tau_s > 0")
+
+
+@dataclass(frozen=True)
+class BiasRandomWalk:
+    """Random walk of the bias, per axis (a number or [x, y, z]): gyro rate random walk
+    [rad/s/sqrt(s)], accel random walk [m/s^2/sqrt(s)].  The walk starts at zero with the
+    stream: in a simulated campaign every dataset starts at the calibration's bias and
+    wanders from there (what :mod:`solver.bias_noise` models); the streaming device walks on
+    over its whole life."""
+
+    gyro_k: float | tuple[float, float, float]
+    accel_k: float | tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        for name in ("gyro_k", "accel_k"):
+            v = np.broadcast_to(np.asarray(getattr(self, name), dtype=float), (3,))
+            if not np.all(np.isfinite(v)) or np.any(v < 0):
+                raise ValueError(f"BiasRandomWalk.{name}: expected values >= 0, got {v}")
+            object.__setattr__(self, name, tuple(float(x) for x in v))
 
 
 @dataclass(frozen=True)
@@ -174,6 +244,7 @@ class SensorErrors:
         rng: np.random.Generator,
         bias_instability: BiasInstability | None = None,
         quantization: Quantization | None = None,
+        bias_random_walk: BiasRandomWalk | None = None,
     ) -> None:
         check_kind_rate(kind, rate_hz)
         if quantization is not None and kind != "increment":
@@ -182,7 +253,9 @@ class SensorErrors:
         self.h = 1.0 / self.rate_hz
         self.noise, self.bias_instability, self.quantization = noise, bias_instability, quantization
         # Separate streams: adding an option never changes the white noise of a seed.
-        self._rng_white, self._rng_gm = rng.spawn(2)
+        self._rng_white, self._rng_gm, self._rng_rw = rng.spawn(3)
+        self.bias_random_walk = bias_random_walk
+        self._rw_state: np.ndarray | None = None
         per = np.sqrt(self.h) if kind == "increment" else np.sqrt(self.rate_hz)
         self._sigma = (
             np.zeros(6) if noise is None else np.repeat([noise.arw * per, noise.vrw * per], 3)
@@ -190,19 +263,24 @@ class SensorErrors:
         self._gm_state: np.ndarray | None = None
         self._q_residual = np.zeros(6)
 
-    def sample(self, traj: Trajectory, site: Site, n: int, first: int = 0):
+    def sample(self, traj: Trajectory, site: Site, n: int, first: int = 0,
+               truth_rows: np.ndarray | None = None):
         """The next ``n`` raw samples along ``traj`` (sample indices from ``first``).  Rate
         kind: the truth inverted per sample.  Increment kind: the integrals of the raw
         instantaneous outputs (:func:`true_increments` with ``raw``), then the noise
         through the linear part of the inverted model (the quadratic term's share of the
-        noise is ~1e-6 of it)."""
+        noise is ~1e-6 of it).  ``truth_rows`` as in :meth:`apply`."""
         if self.kind == "rate":
-            return self.apply(*true_samples(traj, site, "rate", self.rate_hz, n, first))
-        g, a = true_increments(traj, site, self.rate_hz, n, first, raw=self.truth)
-        return self.apply(g, a, integrated=True)
+            g, a = true_samples(traj, site, "rate", self.rate_hz, n, first)
+            return self.apply(g, a, truth_rows)
+        raw = self.truth if truth_rows is None else truth_rows
+        g, a = true_increments(traj, site, self.rate_hz, n, first, raw=raw)
+        return self.apply(g, a, truth_rows, integrated=True)
 
-    def apply(self, gyro_true: np.ndarray, accel_true: np.ndarray, integrated: bool = False):
-        """Raw samples from true ones; ``integrated``: the inputs are already the raw
+    def apply(self, gyro_true: np.ndarray, accel_true: np.ndarray,
+              truth_rows: np.ndarray | None = None, integrated: bool = False):
+        """Raw samples; ``truth_rows`` (n, 30) replaces the truth calibration row by row (a
+        temperature-dependent calibration).  ``integrated``: the inputs are already the raw
         sensor's increments without noise (see :meth:`sample`)."""
         n = gyro_true.shape[0]
         if n == 0:
@@ -213,13 +291,19 @@ class SensorErrors:
             dx = dx + self._rng_white.standard_normal((n, 6)) * self._sigma
         if self.bias_instability is not None:
             dx = dx + self._gauss_markov(n) * (self.h if self.kind == "increment" else 1.0)
+        if self.bias_random_walk is not None:
+            dx = dx + self._random_walk(n) * (self.h if self.kind == "increment" else 1.0)
         if integrated:
+            # The noise through the model's linear part (the nominal truth's matrices: a
+            # temperature-dependent part changes them by ppm, negligible for the noise).
             Mi = np.linalg.inv(self.truth.gyro_matrix).T
             Ai = np.linalg.inv(self.truth.accel_matrix).T
             g = x[:, :3] + _rows_times(dx[:, :3], Mi)
             a = x[:, 3:] + _rows_times(dx[:, 3:], Ai)
-        else:
+        elif truth_rows is None:
             g, a = invert_rows(self.truth, dx[:, :3], dx[:, 3:], self.kind, self.h)
+        else:
+            g, a = invert_rows_varying(truth_rows, dx[:, :3], dx[:, 3:], self.kind, self.h)
         if self.quantization is not None:
             g, a = self._quantize(np.concatenate([g, a], axis=1))
         return g, a
@@ -235,6 +319,20 @@ class SensorErrors:
         # b_k = phi b_{k-1} + drive_k, with b_{-1} the carried state.
         out, _ = lfilter([1.0], [1.0, -phi], drive, axis=0, zi=(phi * self._gm_state)[None, :])
         self._gm_state = out[-1].copy()
+        return out
+
+    def _random_walk(self, n: int) -> np.ndarray:
+        rw = self.bias_random_walk
+        assert rw is not None
+        step = np.sqrt(self.h) * np.array([*rw.gyro_k, *rw.accel_k])
+        drive = self._rng_rw.standard_normal((n, 6)) * step
+        if self._rw_state is None:  # the walk is zero at the first sample
+            drive[0] = 0.0
+            self._rw_state = np.zeros(6)
+        # Running sum seeded with the carried state: the same additions in the same order
+        # however the stream is cut.
+        out = np.cumsum(np.vstack([self._rw_state[None, :], drive]), axis=0)[1:]
+        self._rw_state = out[-1].copy()
         return out
 
     def _quantize(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -293,10 +391,17 @@ def simulate_dataset(
     end_lock_error: tuple[str, float] | None = None,
     true_plate: Plate | None = None,
     rest_end_s: float | None = None,
+    bias_random_walk: BiasRandomWalk | None = None,
+    temperature: tuple[float, float] | None = None,
+    thermal_truth: ThermalTruth | None = None,
 ) -> tuple[Dataset, DatasetInfo]:
     """One dataset: rest ``rest_s``, ``motion``, rest ``rest_end_s`` (default ``rest_s``),
     starting on ``plate`` with a plate repeatability error eps ~ N(0, plate_sigma^2 I) shared by
     start and end.
+
+    ``temperature`` (start deg C, ramp deg C/h) gives the IMU's temperature per sample (the
+    dataset's ``temp_c``); with ``thermal_truth`` the true calibration follows it sample by
+    sample.
 
     Departures: ``end_lock_error`` (axis, arcsec) re-locks the IMU that far off its start
     pose (a 0.25 s rotation before the final rest: the gyro sees it, the plate does not);
@@ -311,10 +416,18 @@ def simulate_dataset(
     traj = Trajectory(C0, (Rest(rest_s), *motion, *lock,
                            Rest(rest_s if rest_end_s is None else rest_end_s)))
     n = n_samples(traj.duration, kind, rate_hz)
-    errs = SensorErrors(truth, kind, rate_hz, noise, rng_sensor, bias_instability, quantization)
-    g_raw, a_raw = errs.sample(traj, site, n)
+    errs = SensorErrors(truth, kind, rate_hz, noise, rng_sensor, bias_instability, quantization,
+                        bias_random_walk)
+    temp = None
+    if temperature is not None:
+        t = (np.arange(n) + (1.0 if kind == "increment" else 0.0)) / rate_hz
+        temp = temperature[0] + temperature[1] * t / 3600.0
+    elif thermal_truth is not None:
+        raise ValueError("thermal_truth needs a temperature (start deg C, ramp deg C/h)")
+    rows = None if thermal_truth is None else thermal_truth.vectors(truth, temp)
+    g_raw, a_raw = errs.sample(traj, site, n, truth_rows=rows)
     ds = Dataset(name=name, plate=plate.name, kind=kind, rate_hz=float(rate_hz),
-                 gyro=g_raw, accel=a_raw)
+                 gyro=g_raw, accel=a_raw, temperature=temp)
     info = DatasetInfo(name, plate.name, eps, C0, traj.C_end, traj, motion_name)
     return ds, info
 
@@ -374,6 +487,11 @@ def simulate_campaign(
     plate_offsets_arcsec: Mapping[str, Sequence[float]] | None = None,
     plate_sigma_arcsec: Mapping[str, Sequence[float]] | None = None,
     max_datasets: int | None = None,
+    bias_random_walk: BiasRandomWalk | None = None,
+    temperature_c: float | Sequence[float] | None = None,
+    temperature_ramp_c_per_h: float = 0.0,
+    thermal_truth: ThermalTruth | None = None,
+    thermal: ThermalOptions | None = None,
 ) -> SimulatedCampaign:
     """A whole simulated campaign of ``plan`` (a :class:`Plan` or a built-in plan's name),
     deterministic for ``seed``.  Each dataset rests as its plan says unless ``rest_s`` is
@@ -389,6 +507,12 @@ def simulate_campaign(
     errors common to a pose's datasets (``plate_sigma_arcsec`` declares their 1 sigma in
     campaign.json); ``max_datasets`` keeps only the plan's first datasets; ``declared_noise``
     a wrong noise model.
+
+    Temperature: ``temperature_c`` one start value (then ``temperature_ramp_c_per_h`` runs
+    through the campaign, datasets back to back) or one per dataset (soaks; the ramp then
+    runs within each dataset); ``thermal_truth`` makes the truth follow it sample by sample
+    (``truth`` stays the calibration at ``thermal_truth.reference_c``); ``thermal`` is the
+    campaign's request for coefficients (campaign.json ``thermal``).
     """
     check_kind_rate(kind, rate_hz)
     plan_obj = plan if isinstance(plan, Plan) else builtin_plan(plan)
@@ -404,7 +528,17 @@ def simulate_campaign(
     if truth is None:
         truth = default_truth(np.random.default_rng(ss_truth))
     datasets, infos = [], []
+    elapsed = 0.0  # device time at each dataset's start (datasets back to back)
+    if temperature_c is not None and not np.isscalar(temperature_c) and \
+            len(temperature_c) != len(datasets_plan):  # type: ignore[arg-type]
+        raise ValueError(f"temperature_c: one start temperature per dataset "
+                         f"({len(datasets_plan)}), got {len(temperature_c)}")  # type: ignore
     for i, (dp, s) in enumerate(zip(datasets_plan, ss_ds, strict=True)):
+        temp = None
+        if temperature_c is not None:
+            start = (float(temperature_c) + temperature_ramp_c_per_h * elapsed / 3600.0
+                     if np.isscalar(temperature_c) else float(temperature_c[i]))  # type: ignore
+            temp = (start, float(temperature_ramp_c_per_h))
         p = dp.plate
         off = offsets.get(p.name)
         true_plate = None if off is None else Plate(
@@ -415,7 +549,9 @@ def simulate_campaign(
             np.random.default_rng(s), dp.rest_start_s if rest_s is None else rest_s,
             bias_instability, quantization, dp.name, locks.get(i), true_plate,
             rest_end_s=dp.rest_end_s if rest_s is None else rest_s,
+            bias_random_walk=bias_random_walk, temperature=temp, thermal_truth=thermal_truth,
         )
+        elapsed += ds.duration
         datasets.append(ds)
         infos.append(info)
     if declared_noise is None:
@@ -429,7 +565,7 @@ def simulate_campaign(
         imu_serial=imu_serial, imu_model=imu_model, site=site, sample_kind=kind,
         sample_rate_hz=float(rate_hz), plates=plates, noise=declared_noise,
         initial_calibration=Calibration.nominal() if initial is None else initial,
-        datasets=tuple(datasets), plan=plan_obj,
+        datasets=tuple(datasets), plan=plan_obj, thermal=thermal,
     )
     return SimulatedCampaign(camp, truth, tuple(infos), plan if isinstance(plan, str)
                              else plan.name)

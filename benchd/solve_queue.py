@@ -159,8 +159,10 @@ class SolveQueue:
     def release(self, solve_id: int) -> bool:
         """Give a running solve back to the queue at once (this worker is stopping)."""
         with self.storage._tx() as conn:
+            # A hand-back is not a failed start: it does not count towards max_attempts.
             res = conn.execute(update(S.solves).where(self._mine(solve_id)).values(
-                status="queued", lease_owner=None, lease_until=None,
+                status="queued", lease_owner=None, lease_until=None, progress=0.0,
+                attempts=S.solves.c.attempts - 1,
                 message=f"released by {self.owner} (stopping)"))
             return res.rowcount == 1
 
@@ -324,25 +326,32 @@ class QueueJobs:
             time.sleep(0.05)
 
     def _watch(self) -> None:
+        """Every change of an unfinished solve, and every solve finished since the last
+        poll (even one never seen unfinished), is passed to ``on_change`` once."""
+        since: float | None = None
         while not self._stop.wait(0.5):
             if self._on_change is None:
                 continue
             c = S.solves.c
-            q = select(c.id, c.status, c.progress, c.message, c.error).where(
-                or_(c.status.in_(["queued", "running"]), c.id.in_(list(self._seen))))
             try:
                 with self.storage.engine.connect() as conn:
-                    rows = [dict(r._mapping) for r in conn.execute(q)]
+                    now = db_now(conn)
+                    recent = c.finished_at >= (now - 5.0 if since is None else since - 1.0)
+                    rows = [dict(r._mapping) for r in conn.execute(
+                        select(c.id, c.status, c.progress, c.message, c.error).where(
+                            or_(c.status.in_(["queued", "running"]), recent)))]
             except Exception:  # the database is away for a moment: the next poll sees it
                 continue
+            since = now
+            live = set()
             for s in rows:
+                live.add(s["id"])
                 key = (s["status"], s["progress"])
                 if self._seen.get(s["id"]) != key:
                     self._on_change(s)
-                if s["status"] in FINAL:
-                    self._seen.pop(s["id"], None)
-                else:
                     self._seen[s["id"]] = key
+            for sid in set(self._seen) - live:  # finished before the overlap: forget it
+                del self._seen[sid]
 
     def shutdown(self) -> None:
         self._stop.set()

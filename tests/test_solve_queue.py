@@ -101,6 +101,19 @@ def test_cancel_queued_and_running(store) -> None:
     assert q.claim() is None
 
 
+def test_a_stopping_worker_hands_its_solve_back_at_once(store) -> None:
+    """SIGTERM: the worker releases the solve; the next worker takes it without waiting for
+    the lease, and the hand-back is not counted as a failed start."""
+    (sid,) = _queued(store)
+    a, b = SolveQueue(store, "a", lease_s=600), SolveQueue(store, "b", lease_s=600)
+    assert a.claim() is not None and b.claim() is None
+    assert a.release(sid) and not a.release(sid)
+    row = store.get_solve(sid)
+    assert (row["status"], row["lease_owner"], row["attempts"]) == ("queued", None, 0)
+    got = b.claim()
+    assert got is not None and got.attempt == 1 and not a.renew(sid)
+
+
 def test_a_solve_without_its_job_is_not_claimed(store) -> None:
     c = store.create_campaign(spec())
     sid = store.create_solve(c["id"], {}, [], "0.1.0")["id"]
@@ -143,6 +156,15 @@ def test_the_daemon_runs_queued_solves_itself_on_postgresql(make_client) -> None
 
     c = make_client(token=TOKEN, sim_rate_hz=100.0)
     assert c.app.state.storage.dialect == "postgresql"
+    hub, events = c.app.state.hub, []
+    publish = hub.publish
+
+    def spy(cls, payload=None):
+        if cls == "solve":
+            events.append(dict(payload))
+        return publish(cls, payload)
+
+    hub.publish = spy  # the page's SSE "solve" events, from the queue's watcher
     r = c.post("/api/campaigns/import", headers=AUTH,
                files={"file": ("c.zip", _small_campaign_zip(), "application/zip")})
     assert r.status_code == 201, r.text
@@ -158,3 +180,6 @@ def test_the_daemon_runs_queued_solves_itself_on_postgresql(make_client) -> None
     assert done["attempts"] == 1 and done["lease_owner"].startswith("bench-1@")
     assert done["result"]["inputs"] and "job" not in done
     assert c.get(f"/api/solves/{other}").json()["status"] == "cancelled"
+    wait_for(lambda: any(e["id"] == sid and e["status"] == "done" for e in events), 30)
+    mine = [e["status"] for e in events if e["id"] == sid]
+    assert mine.count("done") == 1 and mine[-1] == "done", mine

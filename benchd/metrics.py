@@ -48,9 +48,11 @@ class BenchCollector(Collector):
         c = CounterMetricFamily("benchd_sse_events_dropped", "events dropped for slow clients")
         c.add_metric([], float(self.hub.dropped))
         yield c
-        g = GaugeMetricFamily("benchd_datasets", "datasets by state", labels=["state"])
+        # This bench's own (on a shared database each bench's daemon is scraped).
+        g = GaugeMetricFamily("benchd_datasets", "this bench's datasets by state",
+                              labels=["state"])
         counts: dict[str, int] = {}
-        for d in self.storage.list_datasets():
+        for d in self.storage.list_datasets(bench_id=self.storage.bench_id):
             counts[d["state"]] = counts.get(d["state"], 0) + 1
         for k, v in sorted(counts.items()):
             g.add_metric([k], float(v))

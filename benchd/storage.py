@@ -281,7 +281,12 @@ class Storage:
     # -- sample paths ---------------------------------------------------------------------
 
     def stored_path(self, path: str | os.PathLike[str]) -> str:
-        """How a sample path is stored: relative to the data directory when inside it."""
+        """How a sample path is stored: on SQLite relative to the data directory when inside
+        it (the database moves with its directory); on a shared database (PostgreSQL)
+        absolute, since every bench has its own data directory and a worker or another
+        bench reads the file at that path (the lab share mounted alike: deploy/README.md)."""
+        if self.dialect != "sqlite":
+            return str(Path(path).resolve())
         return _json_ready_path(Path(path), self.data_dir)
 
     def resolve_sample_path(self, stored: str | None) -> str | None:

@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "compare": ("solver.cli.compare", "each parameter's change between two results"),
     "decode": ("drivers.cli_decode", "decode a raw capture to JSON lines"),
     "capture": ("drivers.cli_capture", "record raw bytes or CAN frames from a device"),
+    "token": ("benchd.token_cli", "add, list and revoke people's API tokens (roles)"),
     "serve": ("benchd.serve", "run the bench daemon (simulated IMU by default)"),
     "run-demo": ("benchd.demo", "what `make run` starts"),
     "db": ("benchd.db_cli", "database schema: `benchd db upgrade`, `benchd db current`"),

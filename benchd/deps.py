@@ -7,7 +7,6 @@ settings.
 
 from __future__ import annotations
 
-import secrets
 from typing import TYPE_CHECKING, Annotated, Any
 
 from fastapi import Depends, HTTPException, Path, Request, status
@@ -45,11 +44,16 @@ _bearer = HTTPBearer(auto_error=False, description="the token printed by `benchd
 
 
 def require_token(
+    request: Request,
     settings: Annotated[Settings, Depends(get_settings)],
     creds: Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)],
 ) -> str:
-    """Every POST needs ``Authorization: Bearer <token>``; compared in constant time and
-    never logged.  Returns the actor name recorded in transitions and the audit log."""
+    """Every POST needs ``Authorization: Bearer <token>``: the shared token of a one-bench
+    setup or a person's own (:mod:`benchd.auth`), whose role must allow the route (403
+    naming the role).  Never logged.  Returns the actor name recorded in transitions and
+    the audit log (the person's name)."""
+    from benchd.auth import authenticate, authorize
+
     if creds is None or creds.scheme.lower() != "bearer":
         raise HTTPException(
             status.HTTP_401_UNAUTHORIZED,
@@ -57,14 +61,9 @@ def require_token(
             "`benchd serve` in the page URL)",
             headers={"WWW-Authenticate": "Bearer"},
         )
-    expected = (settings.token or "").encode()
-    if not expected or not secrets.compare_digest(creds.credentials.encode(), expected):
-        raise HTTPException(
-            status.HTTP_401_UNAUTHORIZED,
-            detail="invalid bearer token",
-            headers={"WWW-Authenticate": "Bearer"},
-        )
-    return "technician"
+    person = authenticate(request, creds.credentials, settings.token)
+    authorize(request, person)
+    return person.name
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]

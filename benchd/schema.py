@@ -17,6 +17,7 @@ Tables
 ``solves``       status, progress, options, inputs (dataset ids + checksums), software
                  version, result JSON, error.
 ``audit``        every mutating action: time, actor, action, target, detail.
+``tokens``       people's API tokens (argon2 hashes), their roles, who added/revoked them.
 ``certificates`` one row per certificate of a solve: number, lifecycle (draft -> reviewed ->
                  issued, who and when), validity from the result's verdict, the certificate
                  it supersedes; an issued one keeps its frozen HTML and its sha256.
@@ -162,6 +163,22 @@ certificates = Table(
     Column("html", Text, nullable=True),  # frozen at issue
     Column("sha256", String(64), nullable=True),  # of the frozen HTML (UTF-8)
     Index("ix_certificates_solve", "solve_id"),
+)
+
+# People's tokens (issue 13): the argon2 hash only, never the token; roles as a JSON list
+# (benchd.roles.ROLES); a revoked token keeps its row (the audit trail names its person).
+tokens = Table(
+    "tokens",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    Column("name", String(200), nullable=False),
+    Column("roles", JSON, nullable=False),
+    Column("hash", String(200), nullable=False),
+    Column("created_at", Float, nullable=False),
+    Column("created_by", String(200), nullable=False),
+    Column("revoked_at", Float, nullable=True),
+    Column("revoked_by", String(200), nullable=True),
+    Index("ix_tokens_name", "name"),
 )
 
 CERTIFICATE_STATUSES = ("draft", "reviewed", "issued", "superseded")

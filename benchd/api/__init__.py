@@ -12,6 +12,7 @@ from benchd.api import (
     noise,
     plans,
     solves,
+    tokens,
 )
 
 ROUTERS = (
@@ -24,6 +25,7 @@ ROUTERS = (
     history.router,  # before solves: /api/solves (list) next to /api/solves/{id}
     solves.router,
     certificates.router,
+    tokens.router,
     events.router,
     metrics.router,
 )

@@ -25,6 +25,7 @@ from test_certificate_api import _result
 
 from benchd.app import create_app
 from benchd.settings import load_settings
+from benchd.tokens_store import TokenStore
 from solver.io.campaign import write_campaign
 from solver.simulator import SimulatedImu, simulate_campaign
 
@@ -135,11 +136,27 @@ def _steer(case) -> None:
             if path.endswith("/issue"):
                 running_client().post(f"/api/certificates/{cid}/review", headers=AUTH)
             params["cert_id"] = cid
+    elif path == "/api/tokens" and method == "POST":
+        case.body = {"name": "fuzz", "roles": ["technician"]}
+    elif path == "/api/tokens/{token_id}/revoke":
+        # an admin's token, revoking itself: the bench returns to the single-token mode
+        row, tok = TokenStore(APP.state.storage).add("fuzz-admin", ["admin"], "fuzz")
+        params["token_id"] = row["id"]
+        OVERRIDE.append(tok)
     if params:
         case.path_parameters = params
 
 
+def _back_to_single_token_mode() -> None:
+    """A person's token ends the shared token's mode: revoke any the fuzzer made."""
+    ts = TokenStore(APP.state.storage)
+    for row in ts.list():
+        if row["active"]:
+            ts.revoke(row["id"], "fuzz")
+
+
 _CLIENT: list[TestClient] = []
+OVERRIDE: list[str] = []  # the token one steered case must use
 
 
 def running_client() -> TestClient:
@@ -153,9 +170,14 @@ def running_client() -> TestClient:
 @settings(max_examples=10, deadline=None,
           suppress_health_check=list(HealthCheck))
 def test_no_5xx_and_a_detail_on_every_4xx(case):
+    OVERRIDE.clear()
     _steer(case)
-    case.headers = {**(case.headers or {}), "Authorization": f"Bearer {TOKEN}"}
-    r = case.call()
+    token = OVERRIDE[0] if OVERRIDE else TOKEN
+    case.headers = {**(case.headers or {}), "Authorization": f"Bearer {token}"}
+    try:
+        r = case.call()
+    finally:
+        _back_to_single_token_mode()
     STATUS[(case.method.upper(), case.operation.path)].append(r.status_code)
     if r.status_code == 202 and case.operation.path.endswith("/solves"):
         # A real solve was queued: cancel it (the test is about the API, not the solver).

@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "token": ("benchd.token_cli", "add, list and revoke people's API tokens (roles)"),
     "serve": ("benchd.serve", "run the bench daemon (simulated IMU by default)"),
     "run-demo": ("benchd.demo", "what `make run` starts"),
+    "worker": ("benchd.worker_cli", "run the lab's solves from the PostgreSQL queue"),
     "db": ("benchd.db_cli", "database schema: `benchd db upgrade`, `benchd db current`"),
 }
 

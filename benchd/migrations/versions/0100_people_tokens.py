@@ -4,7 +4,7 @@ Only an argon2 hash of each token is stored.  A database without the table (ever
 revision) gains it empty: the bench stays in single-token mode until `benchd token add`.
 
 Revision ID: 0100_people_tokens
-Revises: 0001
+Revises: 0003_solve_queue
 Create Date: 2026-12-20
 """
 
@@ -14,7 +14,7 @@ import sqlalchemy as sa
 from alembic import op
 
 revision = "0100_people_tokens"
-down_revision = "0001"
+down_revision = "0003_solve_queue"
 branch_labels = None
 depends_on = None
 

@@ -136,6 +136,8 @@ def _steer(case) -> None:
             if path.endswith("/issue"):
                 running_client().post(f"/api/certificates/{cid}/review", headers=AUTH)
             params["cert_id"] = cid
+    elif path == "/api/imus/{serial}/calibrations":
+        params["serial"] = SPEC["imu"]["serial"]  # the recorded campaign's IMU
     elif path == "/api/tokens" and method == "POST":
         case.body = {"name": "fuzz", "roles": ["technician"]}
     elif path == "/api/tokens/{token_id}/revoke":

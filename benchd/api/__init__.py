@@ -8,6 +8,7 @@ from benchd.api import (
     events,
     health,
     history,
+    imus,
     metrics,
     noise,
     plans,
@@ -25,6 +26,7 @@ ROUTERS = (
     history.router,  # before solves: /api/solves (list) next to /api/solves/{id}
     solves.router,
     certificates.router,
+    imus.router,
     tokens.router,
     events.router,
     metrics.router,

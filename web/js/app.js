@@ -3,7 +3,8 @@
 // Live events (/api/events) are dispatched on `bus` (an EventTarget) as CustomEvents named by
 // their class ("sample", "dataset", "solve", ...); each section subscribes to what it needs.
 // Linkable views are hash routes: #/campaign/3, #/solve/7 (results), #/certificate/5,
-// #/noise/12 (a static run's noise report, web/js/noise.js).
+// #/noise/12 (a static run's noise report, web/js/noise.js), #/imu/SN-1 (an IMU's calibration
+// history, web/js/imu.js).
 
 import { getJSON, initToken } from "./api.js";
 import { Bench } from "./bench.js";
@@ -11,6 +12,7 @@ import { PlanGuide } from "./plan.js";
 import { Campaigns } from "./campaign.js";
 import { History } from "./history.js";
 import { connectEvents } from "./live.js";
+import "./imu.js"; // the #/imu/{serial} route (an IMU's calibration history) and #/imus
 import "./noise.js"; // the #/noise/{id} route (Allan plot of a static run)
 import { Solves } from "./results.js";
 

@@ -131,6 +131,42 @@ def _unit(u: str) -> str:
     return UNIT_WORDS.get(u, u)
 
 
+THERMAL_UNIT_WORDS = {"ppm": "ppm", "arcsec": "arcsec", "deg/h": "(°/h)", "ug": "µg",
+                      "mm": "mm", "ppm per rad/s": "(ppm/(rad/s))"}
+
+
+def thermal_unit(i: int, power: int) -> str:
+    """Unit words of temperature coefficient k<power> of parameter i: ppm/°C, arcsec/°C,
+    (°/h)/°C, µg/°C ... (°C² for k2)."""
+    return THERMAL_UNIT_WORDS[HUMAN_LABEL[i]] + ("/°C" if power == 1 else "/°C²")
+
+
+def thermal_html(result: Mapping[str, Any]) -> str:
+    """The temperature-coefficient section of a result with ``thermal`` (else empty)."""
+    th = result.get("thermal")
+    if not isinstance(th, Mapping):
+        return ""
+    order = int(th.get("order", 1))
+    rows = []
+    for i, name in enumerate(PARAM_NAMES):
+        sensor, kind = GROUP_WORDS[PARAM_GROUPS[i]]
+        cells = [f"{sensor} {kind}, {param_words(i)}"]
+        for p in range(1, order + 1):
+            c = th["coefficients"][f"k{p}"][name]
+            cells.append(f"{_num(c['value'])} ± {_num(c['sigma'], 2)} {thermal_unit(i, p)}"
+                         if c.get("determined") else "not determined")
+        rows.append(cells)
+    model = "k(T) = k0 + k1·(T − T0)" + (" + k2·(T − T0)²" if order == 2 else "")
+    head = (f"<p>{_e(model)} with T0 = {float(th['reference_temp_c']):.2f} °C; the results "
+            f"above are k0, the calibration at T0. The datasets' mean temperatures span "
+            f"{float(th['span_c']):.2f} °C. ± is the 1σ of the fit; a coefficient the "
+            "temperatures of these datasets do not determine is said so.</p>")
+    notes = "".join(f"<li>{_e(n)}</li>" for n in th.get("notes") or [])
+    return ("<h2>Temperature coefficients</h2>" + head
+            + _table(["parameter", *(f"k{p}" for p in range(1, order + 1))], rows)
+            + (f"<ul class='small warn'>{notes}</ul>" if notes else ""))
+
+
 def _css_string(text: str) -> str:
     """A CSS string literal safe inside <style> (no quote, backslash, newline or '<')."""
     out = text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", " ")
@@ -435,6 +471,7 @@ a normal distribution corresponds to a coverage probability of approximately 95 
 ({_e(inp['gravity_source'])}), noise model {_e(inp['noise_used'])}.</p>
 {budget_html}
 {f"<ul class='small'>{notes}</ul>" if notes else ""}
+{thermal_html(result)}
 <h2>Observability</h2>
 {obs_html}
 {out_html}

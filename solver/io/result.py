@@ -15,8 +15,9 @@ determined, ``note``), ``covariance`` ({names, values}, SI), ``dof``, ``mode``,
 ``velocity_only``, ``message``, ``software`` {name, version}, ``campaign`` (IMU, sample kind
 and rate, dataset count), ``inputs`` (files with sha256), and the trust fields ``quality``,
 ``outliers``, ``noise``, ``plates_estimated``, ``gravity``, ``uncertainty_notes`` (see
-docs/formats.md).  Non-finite numbers are written as ``null`` (JSON has no NaN) and read back
-as NaN.
+docs/formats.md), and ``thermal`` (temperature coefficients, :mod:`solver.thermal`; also
+appended to ``parameters`` as ``NAME.k1`` ...).  Non-finite numbers are written as
+``null`` (JSON has no NaN) and read back as NaN.
 
 :func:`read_result` gives back a :class:`solver.result.SolveResult`, the type the estimator
 returns: the reports take only that type.
@@ -153,7 +154,7 @@ def result_to_dict(result: SolveResult, campaign: Campaign,
                     "values": np.asarray(result.history, dtype=float).tolist()},
         "initial_calibration": result.initial.to_dict(),
         "parameters": [_parameter(i, h0, h1, hs, bool(result.determined[i]))
-                       for i in range(N_PARAMS)],
+                       for i in range(N_PARAMS)] + thermal_parameters(result.thermal),
         "covariance": {"names": list(PARAM_NAMES),
                        "values": np.asarray(result.covariance, dtype=float).tolist()},
         "dof": int(result.dof),
@@ -175,6 +176,8 @@ def result_to_dict(result: SolveResult, campaign: Campaign,
     if result.gravity is not None:
         doc["gravity"] = dict(result.gravity)
     doc["uncertainty_notes"] = list(result.uncertainty_notes)
+    if result.thermal is not None:
+        doc["thermal"] = dict(result.thermal)
     if inputs is not None:
         doc["inputs"] = [dict(x) for x in inputs]
     if validation and campaign.datasets:
@@ -186,6 +189,25 @@ def result_to_dict(result: SolveResult, campaign: Campaign,
     if temp is not None:
         doc["temperature"] = temp
     return _finite_or_none(doc)
+
+
+def thermal_parameters(thermal: Mapping[str, Any] | None) -> list[dict[str, Any]]:
+    """The temperature coefficients as extra ``parameters`` entries (``NAME.k1`` ...), human
+    units per degC (what the export passes through)."""
+    if thermal is None:
+        return []
+    t0 = thermal.get("reference_temp_c")
+    out = []
+    for key, block in thermal["coefficients"].items():
+        for name, c in block.items():
+            det = bool(c["determined"])
+            out.append({"name": f"{name}.{key}", "unit": c["unit"], "initial": 0.0,
+                        "estimate": c["value"], "correction": c["value"], "sigma": c["sigma"],
+                        "determined": det,
+                        "note": (f"temperature coefficient of (T - T0)^{key[1:]}, T0 = "
+                                 f"{t0:.2f} degC" if det else
+                                 "temperature coefficient not determined by these datasets")})
+    return out
 
 
 def _parameter(i: int, h0: np.ndarray, h1: np.ndarray, hs: np.ndarray,
@@ -275,10 +297,12 @@ def _read_trust(doc: Mapping[str, Any], where: str) -> dict[str, Any]:
     out: dict[str, Any] = {}
     params = doc.get("parameters")
     det = np.ones(N_PARAMS, dtype=bool)
-    if isinstance(params, list) and len(params) == N_PARAMS:
-        for i, p in enumerate(params):
+    if isinstance(params, list) and len(params) >= N_PARAMS:  # the 30, then any extra
+        for i, p in enumerate(params[:N_PARAMS]):
             if isinstance(p, Mapping) and p.get("determined") is False:
                 det[i] = False
+    if isinstance(doc.get("thermal"), Mapping):
+        out["thermal"] = doc["thermal"]
     out["determined"] = det
     q = doc.get("quality")
     if q is not None:

@@ -67,6 +67,7 @@ def format_table(result: SolveResult) -> str:
                                                                 pe.sigma_arcsec, strict=True))
         lines.append(f"plate {name} survey offset [roll, pitch, yaw]: [{off}] arcsec"
                      + (f" - {pe.warning}" if pe.warning else ""))
+    lines += format_thermal(result)
     lines.append("")
     if result.unobservable:
         lines.append("observability warnings:")
@@ -81,6 +82,33 @@ def format_table(result: SolveResult) -> str:
     lines.append(f"converged: {'yes' if result.converged else 'NO'}"
                  + (f" - {result.message}" if result.message else ""))
     return "\n".join(lines) + "\n"
+
+
+def format_thermal(result: SolveResult) -> list[str]:
+    """The temperature coefficients (campaign.json thermal), one line per parameter."""
+    th = result.thermal
+    if th is None:
+        return []
+    order = int(th["order"])
+    lines = ["", "temperature coefficients: k(T) = k0 + k1 (T - T0)"
+             + (" + k2 (T - T0)^2" if order == 2 else "")
+             + f", T0 = {th['reference_temp_c']:.2f} degC (the calibration above is k0); "
+             f"dataset temperatures span {th['span_c']:.2f} degC"]
+    head = f"{'parameter':<24} " + " ".join(f"{'k' + str(p):>16} {'1 sigma':>10} {'unit':<22}"
+                                              for p in range(1, order + 1))
+    lines += [head, "-" * len(head)]
+    for name in PARAM_NAMES:
+        cells = []
+        for p in range(1, order + 1):
+            c = th["coefficients"][f"k{p}"][name]
+            if c["determined"]:
+                d = _decimals(c["sigma"])
+                cells.append(f"{_fmt(c['value'], d, 16)} {_fmt(c['sigma'], d, 10)} "
+                             f"{c['unit']:<22}")
+            else:
+                cells.append(f"{'not determined':>27} {c['unit']:<22}")
+        lines.append(f"{name:<24} " + " ".join(cells))
+    return lines
 
 
 def _rms(rs: Sequence[Residual]) -> tuple[float, float]:

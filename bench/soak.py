@@ -29,6 +29,7 @@ import sys
 import tempfile
 import threading
 import time
+import tracemalloc
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +69,7 @@ class Soak:
         from benchd.settings import load_settings
 
         self.seconds, self.rate = seconds, rate
+        self.trace = 0  # --trace-malloc: report the N largest heap growths
         self.settings = load_settings(
             None, data_dir=data_dir, token=TOKEN, port=0, min_rest_s=3.0, max_motion_s=120.0,
             ring_seconds=20.0,  # a full ring before the RSS baseline (its pages are touched)
@@ -209,14 +211,24 @@ class Soak:
         series: list[tuple[float, int]] = []  # (seconds since start, RSS) every 10 s
         t_end = wall0 + self.seconds
         next_at = wall0
+        snap0 = None
         while True:
             now = time.monotonic()
+            if self.trace and snap0 is None and now - wall0 >= warm:
+                snap0 = tracemalloc.take_snapshot()
             if now >= next_at:
                 series.append((now - wall0, rss_bytes()))
                 next_at += min(10.0, self.seconds / 20)
             if now >= t_end:
                 break
             time.sleep(max(0.0, min(next_at, t_end) - now))
+        growth = []
+        if self.trace:
+            top = tracemalloc.take_snapshot().compare_to(snap0, "traceback")
+            growth = [f"{d.size_diff / 1024:+.0f} kB in {d.count_diff:+d} blocks: "
+                      + " <- ".join(f"{f.filename.rsplit('/', 2)[-1]}:{f.lineno}"
+                                    for f in d.traceback[:4])
+                      for d in top[: self.trace]]
         self.stop.set()
         tech.join(120)
         wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
@@ -277,6 +289,7 @@ class Soak:
             "cpu_share": round(cpu / wall, 3),
             "sse_events": list(self.sse_events),
             "errors": self.errors[:10], "thread_errors": len(bench.thread_errors),
+            "python_heap_growth": growth,
         }
 
 
@@ -301,11 +314,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=2000.0, help="simulated device rate [Hz]")
     ap.add_argument("--speed", type=float, default=1.0, help="simulated clock speed")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--trace-malloc", type=int, default=0, metavar="N",
+                    help="trace Python allocations (slower) and print the N places whose "
+                         "heap grew most from the end of the warm-up to the end")
     a = ap.parse_args(argv)
     if not a.seconds > 0:
         ap.error("--seconds must be > 0")
     with tempfile.TemporaryDirectory(prefix="benchd-soak-") as tmp:
-        r = Soak(a.seconds, a.rate, a.speed, Path(tmp)).run()
+        if a.trace_malloc:
+            tracemalloc.start(4)
+        soak = Soak(a.seconds, a.rate, a.speed, Path(tmp))
+        soak.trace = a.trace_malloc
+        r = soak.run()
     bad = goals_met(r)
     if a.json:
         print(json.dumps({**r, "goals_failed": bad}))
@@ -321,6 +341,8 @@ def main(argv: list[str] | None = None) -> int:
               f"slope {r['rss_slope_mb_per_min']} MB/min (RSS {r['rss_start_mb']} -> "
               f"{r['rss_after_warmup_mb']} -> {r['rss_mb']} MB)  CPU share {r['cpu_share']:.1%}")
         print(f"  simulator's record {r['sim_record_kb']} kB; reasons {r['reasons']}")
+        for line in r["python_heap_growth"]:
+            print(f"  heap {line}")
         print("  goals: " + ("all met" if not bad else "; ".join(bad)))
     return 0 if not bad else 1
 

@@ -19,6 +19,7 @@ from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
 
 from benchd.api import ROUTERS
+from benchd.api.events import QuietDisconnect
 from benchd.bench import Bench, BenchBusy, BenchLocked, RecordingError, StorageUnavailable
 from benchd.downloads import DownloadSlots
 from benchd.events import EventHub
@@ -175,6 +176,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
     )
     app.state.settings = settings
+    app.add_middleware(QuietDisconnect)  # innermost: a gone live-stream client is no error
     app.add_middleware(BodyLimit, default=settings.max_body_bytes,
                        per_path={"/api/campaigns/import": settings.max_import_bytes})
     trusted_hosts(app, settings.allowed_hosts)

@@ -7,6 +7,12 @@ quality figures, options, results) are JSON columns: the campaign.json field nam
 
 Tables
 ------
+Lab-wide: ``imus``, ``campaigns``, ``solves`` and ``certificates`` (any bench or worker
+reads them).  Bench-owned: every row a bench records carries the ``bench_id`` of the daemon
+that wrote it (settings ``bench_id``): ``datasets`` (and so their sample files),
+``transitions`` and ``audit``; a solve names the bench that submitted it.  A daemon changes
+and recovers only its own bench's datasets (benchd/storage.py).
+
 ``imus``         one row per IMU serial number.
 ``campaigns``    IMU, site, plates, initial calibration, noise model, sample kind and rate,
                  ``spec`` = the campaign.json document without ``datasets`` (extra keys kept).
@@ -15,8 +21,10 @@ Tables
 ``transitions``  every protocol transition of a dataset (device time, host time, from, to,
                  reason, actor), ordered by ``seq`` within the dataset.
 ``solves``       status, progress, options, inputs (dataset ids + checksums), software
-                 version, result JSON, error.
+                 version, result JSON, error; and the queue: the job document, the worker
+                 holding its lease and until when, the number of starts.
 ``audit``        every mutating action: time, actor, action, target, detail.
+``tokens``       people's API tokens (argon2 hashes), their roles, who added/revoked them.
 ``certificates`` one row per certificate of a solve: number, lifecycle (draft -> reviewed ->
                  issued, who and when), validity from the result's verdict, the certificate
                  it supersedes; an issued one keeps its frozen HTML and its sha256.
@@ -41,6 +49,7 @@ from sqlalchemy import (
     Table,
     Text,
     UniqueConstraint,
+    text,
 )
 
 metadata = MetaData()
@@ -90,8 +99,10 @@ datasets = Table(
     Column("updated_at", Float, nullable=False),
     Column("sealed_at", Float, nullable=True),
     Column("created_by", String(200), nullable=False),
+    Column("bench_id", String(100), nullable=False),
     Index("ix_datasets_campaign", "campaign_id"),
     Index("ix_datasets_state", "state"),
+    Index("ix_datasets_bench_state", "bench_id", "state"),
 )
 
 transitions = Table(
@@ -106,6 +117,7 @@ transitions = Table(
     Column("to_state", String(20), nullable=False),
     Column("reason", Text, nullable=False),
     Column("actor", String(200), nullable=False),
+    Column("bench_id", String(100), nullable=False),
     UniqueConstraint("dataset_id", "seq", name="uq_transitions_dataset_seq"),
 )
 
@@ -126,7 +138,14 @@ solves = Table(
     Column("started_at", Float, nullable=True),
     Column("finished_at", Float, nullable=True),
     Column("created_by", String(200), nullable=False),
+    Column("bench_id", String(100), nullable=False),  # the bench that submitted it
+    # The queue (benchd/solve_queue.py): the worker's input, its lease, starts so far.
+    Column("job", JSON, nullable=True),
+    Column("lease_owner", String(200), nullable=True),
+    Column("lease_until", Float, nullable=True),  # database clock, unix seconds
+    Column("attempts", Integer, nullable=False, server_default=text("0")),
     Index("ix_solves_campaign", "campaign_id"),
+    Index("ix_solves_status", "status"),
 )
 
 audit = Table(
@@ -138,6 +157,7 @@ audit = Table(
     Column("action", String(100), nullable=False),
     Column("target", String(200), nullable=False, default=""),
     Column("detail", JSON, nullable=False),
+    Column("bench_id", String(100), nullable=False),
 )
 
 certificates = Table(
@@ -162,6 +182,22 @@ certificates = Table(
     Column("html", Text, nullable=True),  # frozen at issue
     Column("sha256", String(64), nullable=True),  # of the frozen HTML (UTF-8)
     Index("ix_certificates_solve", "solve_id"),
+)
+
+# People's tokens (issue 13): the argon2 hash only, never the token; roles as a JSON list
+# (benchd.roles.ROLES); a revoked token keeps its row (the audit trail names its person).
+tokens = Table(
+    "tokens",
+    metadata,
+    Column("id", Integer, primary_key=True, autoincrement=True),
+    Column("name", String(200), nullable=False),
+    Column("roles", JSON, nullable=False),
+    Column("hash", String(200), nullable=False),
+    Column("created_at", Float, nullable=False),
+    Column("created_by", String(200), nullable=False),
+    Column("revoked_at", Float, nullable=True),
+    Column("revoked_by", String(200), nullable=True),
+    Index("ix_tokens_name", "name"),
 )
 
 CERTIFICATE_STATUSES = ("draft", "reviewed", "issued", "superseded")

@@ -19,6 +19,7 @@ from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
 
 from benchd.api import ROUTERS
+from benchd.api.events import QuietDisconnect
 from benchd.bench import Bench, BenchBusy, BenchLocked, RecordingError, StorageUnavailable
 from benchd.downloads import DownloadSlots
 from benchd.events import EventHub
@@ -142,9 +143,10 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         storage = Storage(settings.resolved_database_url, data_dir=settings.data_dir,
-                          busy_timeout_s=settings.db_busy_timeout_s)
+                          busy_timeout_s=settings.db_busy_timeout_s, bench_id=settings.bench_id)
         app.state.paths_normalized = storage.normalize_sample_paths()
-        app.state.recovered = storage.recover_after_crash()
+        queue = storage.dialect == "postgresql"  # solves through the lab's queue
+        app.state.recovered = storage.recover_after_crash(solve_queue=queue)
         from benchd.campaign_zip import clean_orphan_imports
 
         app.state.orphans_removed = clean_orphan_imports(storage, settings.data_dir / "samples")
@@ -153,7 +155,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.seals.start()
         app.state.downloads = DownloadSlots(settings.max_downloads)
         hub = EventHub(settings.sse_queue)
-        jobs = JobManager(settings.solve_workers, on_update=_solve_listener(storage, hub))
+        jobs: Any
+        if queue:
+            from benchd.solve_queue import QueueJobs
+
+            jobs = QueueJobs(storage, run_worker=settings.solve_worker == "daemon",
+                             lease_s=settings.solve_lease_s,
+                             on_change=lambda s: hub.publish("solve", {
+                                 k: s[k] for k in ("id", "status", "progress", "message",
+                                                   "error")}))
+        else:
+            jobs = JobManager(settings.solve_workers, on_update=_solve_listener(storage, hub))
         bench = Bench(settings, storage, hub)
         app.state.storage, app.state.hub, app.state.jobs, app.state.bench = (
             storage, hub, jobs, bench)
@@ -175,6 +187,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
     )
     app.state.settings = settings
+    app.add_middleware(QuietDisconnect)  # innermost: a gone live-stream client is no error
     app.add_middleware(BodyLimit, default=settings.max_body_bytes,
                        per_path={"/api/campaigns/import": settings.max_import_bytes})
     trusted_hosts(app, settings.allowed_hosts)

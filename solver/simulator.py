@@ -119,6 +119,23 @@ class ThermalTruth:
         return Calibration(self.vectors(base, np.array([temp_c]))[0])
 
 
+# Typical temperature coefficients of FOG / Q-Flex units, SI per degC, by parameter group.
+TYPICAL_THERMAL = {"gyro_scale": 2 * PPM, "gyro_misalignment": 0.5 * ARCSEC,
+                   "gyro_bias": 0.005 * DEG_PER_H, "gyro_quadratic": 0.5 * PPM,
+                   "accel_scale": 10 * PPM, "accel_misalignment": 0.5 * ARCSEC,
+                   "accel_bias": 20 * UG, "accel_lever_arm": 0.1 * MM}
+
+
+def typical_thermal_truth(rng: np.random.Generator, order: int = 1,
+                          reference_c: float = 25.0) -> ThermalTruth:
+    """Random signs, 0.5-1.5x the typical size per degC (k2: a tenth of it per degC^2)."""
+    from solver.model import PARAM_GROUPS
+
+    mag = np.array([TYPICAL_THERMAL[g] for g in PARAM_GROUPS])
+    return ThermalTruth(np.array([rng.choice([-1.0, 1.0], 30) * mag * rng.uniform(0.5, 1.5, 30)
+                                  / 10.0**p for p in range(order)]), reference_c)
+
+
 def true_increments(
     traj: Trajectory, site: Site, rate_hz: float, n: int, first: int = 0, nodes: int = GL_NODES,
     raw: Calibration | np.ndarray | None = None,
@@ -599,11 +616,14 @@ class SimulatedImu:
         quantization: Quantization | None = None,
         temperature_c: float = 40.0,
         temperature_ramp_c_per_h: float = 0.0,
+        thermal_truth: ThermalTruth | None = None,
     ) -> None:
         check_kind_rate(kind, rate_hz)
-        # the IMU's temperature: temperature_c at device time 0, ramping linearly
+        # the IMU's temperature: temperature_c at device time 0, ramping linearly; with
+        # thermal_truth the true calibration follows it sample by sample
         self.temperature_c = float(temperature_c)
         self.temperature_ramp_c_per_h = float(temperature_ramp_c_per_h)
+        self.thermal_truth = thermal_truth
         self.site = DEFAULT_SITE if site is None else site
         self.kind, self.rate_hz, self.noise = kind, float(rate_hz), noise
         self.plan: tuple[DatasetPlan, ...] = get_plan(plan)
@@ -741,6 +761,8 @@ class SimulatedImu:
         if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 0:
             raise ValueError(f"generate: n must be a non-negative integer, got {n!r}")
         n = int(n)
-        out = self._errors.sample(self._traj, self.site, n, self._k - self._k0)
+        rows = None if self.thermal_truth is None else self.thermal_truth.vectors(
+            self.truth, self.temperature_at(np.arange(self._k, self._k + n)))
+        out = self._errors.sample(self._traj, self.site, n, self._k - self._k0, truth_rows=rows)
         self._k += n
         return out

@@ -214,3 +214,49 @@ def test_simulated_truth_follows_the_temperature():
     assert abs(np.linalg.norm(w_wrong) - earth) > 1e-8
     with pytest.raises(ValueError, match="thermal_truth needs a temperature"):
         simulate_campaign("standard", rate_hz=RATE, max_datasets=1, thermal_truth=tt)
+
+
+def test_cli_simulates_and_solves_a_thermal_ramp(tmp_path):
+    """`benchd simulate --temperature 10 --temperature-ramp 60 --thermal 1` then `benchd
+    solve`: the table lists the coefficients; against thermal_truth.json within 4 sigma."""
+    from test_cli_solver import benchd
+
+    out = tmp_path / "c"
+    r = benchd("simulate", "--out", str(out), "--rate", "25", "--temperature", "10",
+               "--temperature-ramp", "60", "--thermal", "1")
+    assert r.returncode == 0, r.stderr
+    r = benchd("solve", str(out), "--out", str(out / "result.json"))
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "temperature coefficients: k(T) = k0 + k1 (T - T0), T0 = 25.00 degC" in r.stdout
+    doc = json.loads((out / "result.json").read_text())
+    truth = json.loads((out / "thermal_truth.json").read_text())["coefficients"]["k1"]
+    z = [(c["value"] - truth[n]["value"]) / c["sigma"]
+         for n, c in doc["thermal"]["coefficients"]["k1"].items() if c["determined"]]
+    assert len(z) == 30 and max(abs(x) for x in z) < 4.0, z
+    assert doc["thermal"]["span_c"] > 20.0
+    bad = benchd("simulate", "--out", str(tmp_path / "d"), "--thermal", "1")
+    assert bad.returncode == 2 and "--thermal needs --temperature" in bad.stderr
+
+
+def test_streaming_device_follows_its_temperature():
+    """The simulated serial/CAN devices' IMU: with a thermal truth its raw output at rest is
+    the truth at each sample's temperature inverted (chunking does not matter)."""
+    from solver.simulator import SimulatedImu, typical_thermal_truth
+
+    tt = typical_thermal_truth(np.random.default_rng(7), 2)
+    kw = dict(rate_hz=10.0, noise=None, seed=3, temperature_c=20.0,
+              temperature_ramp_c_per_h=3600.0, thermal_truth=tt)
+    imu = SimulatedImu(**kw)
+    g, a = imu.generate(40)
+    other = SimulatedImu(**kw)
+    parts = [other.generate(k) for k in (7, 13, 20)]
+    np.testing.assert_array_equal(g, np.vstack([p[0] for p in parts]))
+    temps = imu.temperature_at(np.arange(40))
+    assert temps[-1] - temps[0] == pytest.approx(3.9)  # 1 degC/s at 10 Hz
+    for k in (0, 39):
+        cal = tt.at(imu.truth, float(temps[k]))
+        w, f = cal.apply(g[k:k + 1], a[k:k + 1], "rate", 0.1)
+        assert abs(np.linalg.norm(f) - imu.site.gravity) < 1e-9
+    # the same calibration at the first temperature does not fit the last sample
+    w, f = tt.at(imu.truth, float(temps[0])).apply(g[39:], a[39:], "rate", 0.1)
+    assert abs(np.linalg.norm(f) - imu.site.gravity) > 1e-6

@@ -57,10 +57,14 @@ class Comparison:
 
 def spoken(name: str) -> str:
     """``gyro.scale.x`` -> ``gyro x scale``; ``accel.lever_arm.y`` -> ``accel y lever arm``;
-    names of other shapes are kept, dots and underscores as spaces."""
+    ``gyro.scale.x.k1`` -> ``gyro x scale temperature coefficient k1``; names of other
+    shapes are kept, dots and underscores as spaces."""
     parts = name.split(".")
     if len(parts) == 3:
         return f"{parts[0]} {parts[2]} {parts[1].replace('_', ' ')}"
+    if len(parts) == 4 and parts[3] in ("k1", "k2"):  # solver.thermal's coefficients
+        return (f"{parts[0]} {parts[2]} {parts[1].replace('_', ' ')} temperature "
+                f"coefficient {parts[3]}")
     return name.replace(".", " ").replace("_", " ")
 
 

@@ -55,6 +55,7 @@ def test_undetermined_and_missing_parameters_get_no_number() -> None:
     assert sy.change == 0.0 and not sy.flagged
     assert tc.change is None and "not in the result of A0" in tc.words
     assert spoken("accel.lever_arm.z") == "accel z lever arm"
+    assert spoken("gyro.scale.x.k1") == "gyro x scale temperature coefficient k1"
 
 
 def test_other_imu_refused() -> None:

@@ -239,3 +239,60 @@ def test_export_and_apply_refuse_bad_input(solved, tmp_path: Path, capsys) -> No
     assert main(["apply", str(solved["result"]), str(solved["camp"]),
                  "--out", str(solved["camp"])]) == 2
     assert "input campaign" in capsys.readouterr().err
+
+
+def _with_thermal(result: Path, tmp: Path) -> Path:
+    """The result with a thermal section (solver.thermal's layout): gyro x scale 2 ppm/degC,
+    accel z bias 10 ug/degC, gyro y bias not determined (null), the rest 0; T0 = 25 degC."""
+    doc = json.loads(result.read_text())
+    k1 = {n: {"value": 0.0, "sigma": 0.01, "unit": "u/degC", "determined": True}
+          for n in PARAM_NAMES}
+    k1["gyro.scale.x"]["value"] = 2.0
+    k1["accel.bias.z"]["value"] = 10.0
+    k1["gyro.bias.y"] = {"value": None, "sigma": None, "unit": "(deg/h)/degC",
+                         "determined": False}
+    doc["thermal"] = {"order": 1, "reference_temp_c": 25.0, "model": "k(T) = k0 + k1 (T - T0)",
+                      "coefficients": {"k1": k1}}
+    out = tmp / "thermal_result.json"
+    out.write_text(json.dumps(doc))
+    return out
+
+
+def test_apply_with_temperature_coefficients(solved, tmp_path: Path) -> None:
+    """Each sample at k(T_j) of its own temperature, checked row by row against
+    Calibration.apply of the parameters at that temperature; without temp_c, at T0."""
+    from solver.units import PPM, UG
+
+    res = _with_thermal(solved["result"], tmp_path)
+    cal = read_result(solved["result"]).calibration
+    ds0 = solved["sim"].campaign.datasets[3]
+    temp = np.linspace(15.0, 35.0, ds0.n)
+    ds = Dataset(ds0.name, ds0.plate, ds0.kind, ds0.rate_hz, ds0.gyro, ds0.accel, temp)
+    g, a = _apply_csv(res, ds, tmp_path / "t")
+    for j in range(0, ds.n, 97):
+        v = cal.vector.copy()
+        v[PARAM_NAMES.index("gyro.scale.x")] += 2.0 * PPM * (temp[j] - 25.0)
+        v[PARAM_NAMES.index("accel.bias.z")] += 10.0 * UG * (temp[j] - 25.0)
+        gj, aj = Calibration(v).apply(ds.gyro[j:j + 1], ds.accel[j:j + 1], ds.kind, ds.dt)
+        np.testing.assert_allclose(g[j], gj[0], rtol=1e-13, atol=1e-17)
+        np.testing.assert_allclose(a[j], aj[0], rtol=1e-13, atol=1e-15)
+    # the coefficients do act (10 ug/degC x 10 degC on accel z at the ends)
+    g0, a0 = cal.apply(ds.gyro, ds.accel, ds.kind, ds.dt)
+    h = ds.dt if ds.kind == "increment" else 1.0
+    assert abs(a[-1, 2] - a0[-1, 2]) == pytest.approx(100.0 * UG * h, rel=1e-6)
+    # without temp_c the dataset is compensated at T0 (k0), and applied.json says so
+    camp = tmp_path / "camp"
+    out = tmp_path / "applied"
+    write_campaign(camp, solved["sim"].campaign)
+    assert main(["apply", str(res), str(camp), "--out", str(out)]) == 0
+    note = json.loads((out / "applied.json").read_text())["thermal"]
+    assert note["not_applied"] == ["gyro.bias.y.k1"] and len(note["at_reference_temperature"]) \
+        == len(solved["sim"].campaign.datasets)
+    d1 = read_campaign(out).datasets[0]
+    d0 = solved["sim"].campaign.datasets[0]
+    np.testing.assert_allclose(d1.gyro, cal.apply(d0.gyro, d0.accel, d0.kind, d0.dt)[0],
+                               rtol=1e-15, atol=1e-18)
+    # the export carries the coefficients and says how they apply
+    comp = json.loads(_export(res, "json", tmp_path).read_text())
+    assert comp["thermal"]["coefficients"]["k1"]["gyro.scale.x"]["value"] == 2.0
+    assert "k0 (at T0)" in comp["equation"]["thermal"]

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from solver.apply import apply_calibration, thermal_vectors
 from solver.campaign import Campaign, Dataset
 from solver.io.campaign import (
     CAMPAIGN_FILE,
@@ -158,6 +159,17 @@ def compensation(doc: Mapping[str, Any], source: str = "", source_sha256: str = 
                    "software": doc.get("software"),
                    "verdict": (doc.get("quality") or {}).get("verdict")},
     }
+    thermal = doc.get("thermal")
+    if isinstance(thermal, Mapping):
+        # the matrices above are k0, the calibration at T0; each parameter at temperature T
+        # is k(T) = k0 + k1 (T - T0) [+ k2 (T - T0)^2], coefficients in human units per degC
+        out["equation"]["thermal"] = (
+            f"{thermal.get('model', 'k(T) = k0 + k1 (T - T0)')}; T0 = "
+            f"{thermal.get('reference_temp_c')} degC; the terms above are k0 (at T0); "
+            "coefficients in the parameters' human units per degC^p (a scale "
+            "coefficient is that of S - 1, and so of S); not determined: null, not applied")
+        out["thermal"] = {k: thermal.get(k) for k in ("order", "reference_temp_c", "model",
+                                                      "coefficients") if k in thermal}
     cov = doc.get("covariance")
     if isinstance(cov, Mapping):
         out["covariance"] = {"names": cov.get("names"), "values": cov.get("values"),
@@ -336,6 +348,13 @@ def _check_out_file(p: Path) -> None:
 # --- apply -------------------------------------------------------------------------------
 def load_calibration(path: str | os.PathLike[str]) -> Calibration:
     """A result file, a ``benchd-compensation/1`` export (JSON) or a bare CAL object."""
+    return load_calibration_and_thermal(path)[0]
+
+
+def load_calibration_and_thermal(path: str | os.PathLike[str]
+                                 ) -> tuple[Calibration, dict[str, Any] | None]:
+    """The calibration and, when the file has them, its temperature coefficients (the
+    ``thermal`` section of a result or an export)."""
     p = Path(path)
     try:
         doc = load_json(p)
@@ -344,36 +363,63 @@ def load_calibration(path: str | os.PathLike[str]) -> Calibration:
     if not isinstance(doc, Mapping):
         raise ExportError(f"{p}: expected a JSON object (result, compensation or CAL)")
     fmt = doc.get("format")
+    thermal = doc.get("thermal") if isinstance(doc.get("thermal"), Mapping) else None
+    if thermal is not None:
+        try:
+            thermal_vectors(thermal)
+        except (KeyError, TypeError, ValueError):
+            raise ExportError(f"{p}: thermal: expected order, reference_temp_c and "
+                              "coefficients k1.. per parameter (docs/formats.md)") from None
     try:
         if fmt == EXPORT_FORMAT:
-            return calibration_from_compensation(doc, str(p))
+            return calibration_from_compensation(doc, str(p)), thermal
         if fmt == RESULT_FORMAT:
-            return result_from_dict(doc, where=str(p)).calibration
+            return result_from_dict(doc, where=str(p)).calibration, thermal
         if fmt is None and "gyro" in doc:
-            return parse_calibration(doc, str(p))
+            return parse_calibration(doc, str(p)), None
     except CampaignError as err:
         raise ExportError(str(err)) from None
     raise ExportError(f"{p}: expected a {RESULT_FORMAT} result, a {EXPORT_FORMAT} export or "
                       f"a CAL object (gyro, accel); got format {fmt!r}")
 
 
-def apply_dataset(cal: Calibration, ds: Dataset) -> Dataset:
-    """The dataset with ``cal`` applied (same kind, times and temperatures)."""
-    g, a = cal.apply(ds.gyro, ds.accel, ds.kind, ds.dt)
+def apply_dataset(cal: Calibration, ds: Dataset,
+                  thermal: Mapping[str, Any] | None = None) -> Dataset:
+    """The dataset with ``cal`` applied (same kind, times and temperatures); with
+    temperature coefficients and a ``temp_c`` column, each sample at its temperature."""
+    g, a = apply_calibration(cal, ds.gyro, ds.accel, ds.kind, ds.dt, thermal, ds.temperature)
     return replace(ds, gyro=g, accel=a)
 
 
-def apply_campaign(cal: Calibration, campaign: Campaign) -> Campaign:
+def apply_campaign(cal: Calibration, campaign: Campaign,
+                   thermal: Mapping[str, Any] | None = None) -> Campaign:
     """Every dataset compensated; the initial calibration becomes nominal (the samples now
     are compensated ones), so the directory is again a campaign to solve or analyse."""
-    return replace(campaign, datasets=tuple(apply_dataset(cal, d) for d in campaign.datasets),
+    return replace(campaign,
+                   datasets=tuple(apply_dataset(cal, d, thermal) for d in campaign.datasets),
                    initial_calibration=Calibration.nominal())
 
 
-def _applied_doc(cal: Calibration, cal_path: Path, source: Path) -> dict[str, Any]:
-    return {"format": "benchd-applied/1", "calibration": cal.to_dict(),
-            "calibration_file": str(cal_path), "calibration_sha256": sha256_file(cal_path),
-            "source": str(source), "equation": dict(EQUATION)}
+def _thermal_note(thermal: Mapping[str, Any] | None, datasets: list[Dataset]) -> Any:
+    if thermal is None:
+        return None
+    t0, _, skipped = thermal_vectors(thermal)
+    without = [d.name for d in datasets if d.temperature is None]
+    return {"reference_temp_c": t0, "order": int(thermal["order"]),
+            "not_applied": skipped,
+            "at_reference_temperature": without,
+            "note": "each sample compensated at its temp_c with k(T); datasets without "
+                    "temp_c at T0 (k0 only); coefficients not determined are not applied"}
+
+
+def _applied_doc(cal: Calibration, cal_path: Path, source: Path,
+                 thermal_note: Any = None) -> dict[str, Any]:
+    out = {"format": "benchd-applied/1", "calibration": cal.to_dict(),
+           "calibration_file": str(cal_path), "calibration_sha256": sha256_file(cal_path),
+           "source": str(source), "equation": dict(EQUATION)}
+    if thermal_note is not None:
+        out["thermal"] = thermal_note
+    return out
 
 
 def sniff_csv(path: Path) -> tuple[str, float]:
@@ -403,7 +449,7 @@ def apply_files(cal_path: str | os.PathLike[str], source: str | os.PathLike[str]
     """Apply a calibration to a campaign directory (-> a campaign directory ``out``) or to
     one dataset CSV (-> ``out/<name>``); atomic, nothing half-written on error."""
     cal_p, src, dst = Path(cal_path), Path(source), Path(out)
-    cal = load_calibration(cal_p)
+    cal, thermal = load_calibration_and_thermal(cal_p)
     try:
         if src.is_dir():
             if not (src / CAMPAIGN_FILE).is_file():
@@ -411,8 +457,10 @@ def apply_files(cal_path: str | os.PathLike[str], source: str | os.PathLike[str]
             if dst.resolve() == src.resolve():
                 raise ExportError(f"--out {dst}: is the input campaign (write elsewhere)")
             camp = read_campaign(src)
-            return write_campaign(dst, apply_campaign(cal, camp),
-                                  extra_files={APPLIED_FILE: _applied_doc(cal, cal_p, src)},
+            note = _thermal_note(thermal, list(camp.datasets))
+            return write_campaign(dst, apply_campaign(cal, camp, thermal),
+                                  extra_files={APPLIED_FILE: _applied_doc(cal, cal_p, src,
+                                                                          note)},
                                   overwrite=overwrite)
         if not src.is_file():
             raise ExportError(f"{src}: no such file or directory")
@@ -435,5 +483,5 @@ def apply_files(cal_path: str | os.PathLike[str], source: str | os.PathLike[str]
     from solver.io.campaign import dataset_csv_bytes
 
     dst.mkdir(exist_ok=True)
-    write_bytes_atomic(target, dataset_csv_bytes(apply_dataset(cal, ds)))
+    write_bytes_atomic(target, dataset_csv_bytes(apply_dataset(cal, ds, thermal)))
     return target

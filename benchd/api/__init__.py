@@ -8,10 +8,12 @@ from benchd.api import (
     events,
     health,
     history,
+    imus,
     metrics,
     noise,
     plans,
     solves,
+    tokens,
 )
 
 ROUTERS = (
@@ -24,6 +26,8 @@ ROUTERS = (
     history.router,  # before solves: /api/solves (list) next to /api/solves/{id}
     solves.router,
     certificates.router,
+    imus.router,
+    tokens.router,
     events.router,
     metrics.router,
 )

@@ -12,6 +12,7 @@ change; that callback stores the state and publishes it.
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import threading
 import time
 import traceback
@@ -48,8 +49,27 @@ class _Job:
     last_progress_emit: float = field(default=0.0)
 
 
-def _run_in_worker(conn: Connection, func: Callable[..., Any], args: tuple) -> None:
+def _exit_with_pool(pool_pid: int, poll_s: float = 0.5) -> None:
+    """End this worker process when the pool's process is gone (SIGKILLed daemon or
+    `benchd worker`; the forkserver in between outlives it, so the parent is no sign).  A
+    solve can compute for minutes between two progress reports; nobody would read it."""
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            try:
+                os.kill(pool_pid, 0)
+            except (ProcessLookupError, PermissionError):  # gone (or the pid reused)
+                os._exit(1)
+
+    threading.Thread(target=watch, name="benchd-pool-watch", daemon=True).start()
+
+
+def _run_in_worker(conn: Connection, func: Callable[..., Any], args: tuple,
+                   pool_pid: int | None = None) -> None:
     """Worker process entry: ``func(*args, progress=cb)``; report over ``conn``."""
+    if pool_pid is not None:
+        _exit_with_pool(pool_pid)
 
     def progress(fraction: float, message: str = "") -> None:
         conn.send(("progress", float(fraction), str(message)))
@@ -201,7 +221,8 @@ class JobManager:
                 job = self._jobs[self._queue.popleft()]
                 r, w = self._ctx.Pipe(duplex=False)
                 proc = self._ctx.Process(
-                    target=_run_in_worker, args=(w, job.func, job.args), daemon=True
+                    target=_run_in_worker, args=(w, job.func, job.args, os.getpid()),
+                    daemon=True
                 )
                 try:
                     proc.start()

@@ -19,6 +19,15 @@ def slow_job(n: int, dt: float, progress) -> dict:
     return {"n": n}
 
 
+def silent_job(pid_file: str, progress) -> None:
+    """Computes for a long time without a progress report (as a solve between two)."""
+    import os
+    from pathlib import Path
+
+    Path(pid_file).write_text(str(os.getpid()))
+    time.sleep(600)
+
+
 def failing_job(progress) -> None:
     raise ValueError("dataset 3: bad input")
 
@@ -108,3 +117,50 @@ def test_solve_worker_recovers_truth_and_refuses_a_changed_file(tmp_path, manage
     manager.submit("t", solve_campaign_job, spec)
     st = manager.wait("t", 60)
     assert st.status == "failed" and "dataset 1" in st.error and "sha256" in st.error
+
+
+def test_a_worker_process_ends_when_its_pool_is_sigkilled(tmp_path):
+    """The pool's process is SIGKILLed (a daemon or `benchd worker` under kill -9) while a
+    job computes without reporting: the job's process ends too, within seconds, instead of
+    computing on for nobody."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    pid_file = tmp_path / "job.pid"
+    code = ("import sys, time\n"
+            "from benchd.jobs import JobManager\n"
+            "from test_jobs import silent_job\n"
+            "m = JobManager(1)\n"
+            f"m.submit('s', silent_job, {str(pid_file)!r})\n"
+            "time.sleep(600)\n")
+    here = Path(__file__).resolve().parent
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(here.parent), str(here)]))
+    pool = subprocess.Popen([sys.executable, "-c", code], env=env)
+    try:
+        deadline = time.monotonic() + 60
+        while not pid_file.exists() or not pid_file.read_text():
+            assert time.monotonic() < deadline and pool.poll() is None, "the job never ran"
+            time.sleep(0.05)
+        job = int(pid_file.read_text())
+        os.kill(job, 0)  # running
+        pool.send_signal(signal.SIGKILL)
+        assert pool.wait(30) == -signal.SIGKILL
+        deadline = time.monotonic() + 30
+        while True:
+            try:
+                os.kill(job, 0)
+            except ProcessLookupError:
+                break
+            try:  # reaped by init, or a zombie of this test's process tree: gone either way
+                if Path(f"/proc/{job}/stat").read_text().split()[2] == "Z":
+                    break
+            except FileNotFoundError:
+                break
+            assert time.monotonic() < deadline, f"job process {job} outlived its pool"
+            time.sleep(0.1)
+    finally:
+        if pool.poll() is None:
+            pool.kill()

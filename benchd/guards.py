@@ -142,9 +142,10 @@ def crashpoint(name: str) -> None:
 
 def holdpoint(name: str) -> None:
     """``BENCHD_HOLD_AT=<name>`` blocks the calling thread here for good: how the lab
-    acceptance test holds a ``benchd worker`` mid-solve (``worker_progress``: a progress
-    above 0 stored with its lease) until it SIGKILLs it, with no race against the solve
-    finishing.  Unset in production: one dictionary lookup."""
+    acceptance test holds a solve mid-way (``solve_progress``: in the solve's process,
+    right after it reported a progress above 0) while its ``benchd worker`` keeps the lease
+    and stores that progress, until the test SIGKILLs the worker: no race against the solve
+    finishing first.  Unset in production: one dictionary lookup."""
     import os
 
     if os.environ.get("BENCHD_HOLD_AT") == name:

@@ -22,6 +22,8 @@ from dataclasses import dataclass, field, replace
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
+from benchd.guards import holdpoint
+
 STATUSES = ("queued", "running", "done", "failed", "cancelled")
 FINAL = ("done", "failed", "cancelled")
 
@@ -73,6 +75,8 @@ def _run_in_worker(conn: Connection, func: Callable[..., Any], args: tuple,
 
     def progress(fraction: float, message: str = "") -> None:
         conn.send(("progress", float(fraction), str(message)))
+        if fraction > 0:
+            holdpoint("solve_progress")
 
     try:
         result = func(*args, progress=progress)

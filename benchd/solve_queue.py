@@ -33,7 +33,6 @@ from typing import Any
 from sqlalchemy import Connection, and_, or_, select, text, update
 
 from benchd import schema as S
-from benchd.guards import holdpoint
 from benchd.jobs import FINAL, JobManager, JobState, solve_campaign_job
 from benchd.storage import NotFound, StateConflict, Storage
 
@@ -212,8 +211,6 @@ class Worker:
             return
         if not self.queue.renew(cl.solve_id, st.progress, st.message):
             self._lost.set()
-        elif st.progress > 0:
-            holdpoint("worker_progress")
 
     def run(self) -> None:
         try:
@@ -248,8 +245,8 @@ class Worker:
                     return
                 lost = self._lost.is_set()
                 if not lost:
-                    try:
-                        lost = not self.queue.renew(claim.solve_id)
+                    try:  # with the latest progress (the pool throttles its reports)
+                        lost = not self.queue.renew(claim.solve_id, st.progress, st.message)
                     except Exception:  # keep solving; the lease may still be renewed
                         self._log(f"renew failed: {traceback.format_exc(limit=1).strip()}")
                 if lost:

@@ -2,8 +2,9 @@
 `benchd serve` processes (bench ids bench-1 and bench-2, two simulated IMUs behind ptys read
 through the real serial driver) record a dataset each at the same time; a solve submitted on
 bench 1 (its daemons run no solves: solve_worker = external) runs on a `benchd worker`; that
-worker is SIGKILLed mid-solve -- held, by BENCHD_HOLD_AT=worker_progress, right after it
-stored a progress above 0 with its lease, so the solve cannot finish first -- and a second
+worker is SIGKILLed mid-solve -- its solve held, by BENCHD_HOLD_AT=solve_progress, right
+after it reported a progress above 0, so it cannot finish first; the test waits until the
+worker stored that progress with its lease -- and a second
 worker, started after the kill, finishes it once its lease expired: exactly once (one start
 per worker, one completion, by the second).  Both benches' datasets are intact (sha256 of
 the sample files against the sealed checksums), each names its bench, and a restart of
@@ -123,7 +124,7 @@ def test_two_benches_and_workers_on_one_postgresql(tmp_path, pg_url) -> None:
                             .one()._mapping)
 
         phase("solve queued")
-        w1 = _worker(tmp_path, pg_url, "worker-1", BENCHD_HOLD_AT="worker_progress")
+        w1 = _worker(tmp_path, pg_url, "worker-1", BENCHD_HOLD_AT="solve_progress")
         procs.append(w1)
         held = wait_for(lambda: (lambda s: s if s["lease_owner"] == "worker-1"
                                  and s["progress"] > 0 else None)(row()), 120, 0.05)

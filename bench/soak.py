@@ -48,6 +48,29 @@ def rss_bytes() -> int:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+def native_memory() -> dict[str, float]:
+    """Where RSS that the Python heap does not explain sits: SQLite's own allocator
+    (page caches of every pooled connection) and glibc's free-but-held arena memory (the RSS
+    that ``malloc_trim`` returns)."""
+    import _sqlite3
+    import ctypes
+
+    out: dict[str, float] = {}
+    try:
+        used = ctypes.CDLL(_sqlite3.__file__).sqlite3_memory_used
+        used.restype = ctypes.c_int64
+        out["sqlite_mb"] = round(used() / 2**20, 2)
+    except (OSError, AttributeError):
+        pass
+    try:
+        before = rss_bytes()
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+        out["malloc_trim_returned_mb"] = round((before - rss_bytes()) / 2**20, 2)
+    except (OSError, AttributeError):
+        pass
+    return out
+
+
 def slope_mb_per_min(samples: list[tuple[float, int]]) -> float:
     """Least-squares RSS slope [MB/min] of (monotonic time, RSS bytes) samples."""
     if len(samples) < 3:
@@ -222,6 +245,7 @@ class Soak:
             if now >= t_end:
                 break
             time.sleep(max(0.0, min(next_at, t_end) - now))
+        native = native_memory()
         growth = []
         if self.trace:
             top = tracemalloc.take_snapshot().compare_to(snap0, "traceback")
@@ -289,7 +313,7 @@ class Soak:
             "cpu_share": round(cpu / wall, 3),
             "sse_events": list(self.sse_events),
             "errors": self.errors[:10], "thread_errors": len(bench.thread_errors),
-            "python_heap_growth": growth,
+            "python_heap_growth": growth, "native_memory": native,
         }
 
 
@@ -341,6 +365,7 @@ def main(argv: list[str] | None = None) -> int:
               f"slope {r['rss_slope_mb_per_min']} MB/min (RSS {r['rss_start_mb']} -> "
               f"{r['rss_after_warmup_mb']} -> {r['rss_mb']} MB)  CPU share {r['cpu_share']:.1%}")
         print(f"  simulator's record {r['sim_record_kb']} kB; reasons {r['reasons']}")
+        print(f"  native memory at the end: {r['native_memory']}")
         for line in r["python_heap_growth"]:
             print(f"  heap {line}")
         print("  goals: " + ("all met" if not bad else "; ".join(bad)))

@@ -497,6 +497,7 @@ class Bench:
                     a.t_min = self._sim.generated_until()
             if tr.to_state == "motion" and self._sim is not None:
                 self._sim.start_motion(self._planned_motion(a))
+                a.protocol.motion_starts_at(self._sim.generated_until())
             self.hub.publish("transition", {"dataset_id": a.id, **tr.to_dict()})
             if tr.to_state in TERMINAL_STATES and a.writer is not None:
                 if defer_seal:

@@ -271,6 +271,16 @@ class DatasetProtocol:
 
     # -- public API -----------------------------------------------------------------------
 
+    def motion_starts_at(self, t: float) -> None:
+        """The motion after "unlocked" starts at device time ``t``, later than the unlock's:
+        the simulated bench generates samples ahead of the pipeline and starts its motion at
+        the end of what it has generated, so the motion-start timeout and the motion-length
+        limit count from there (on a real bench nobody calls this: the unlock's device time
+        is when the IMU is free to move)."""
+        if self.state != MOTION or self.t_unlocked is None:
+            raise NotAllowed(self.state, "motion_starts_at", self.allowed_actions())
+        self.t_unlocked = max(self.t_unlocked, float(t))
+
     def allowed_actions(self) -> tuple[str, ...]:
         return tuple(a for a in ACTIONS if (self.state, a) in TRANSITIONS)
 

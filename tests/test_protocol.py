@@ -239,6 +239,25 @@ def test_rule_no_motion_after_unlocked_timeout():
     assert "no motion seen within 10 s" in reason_of(p)
 
 
+def test_motion_start_deferred_by_the_simulated_bench():
+    # The simulated bench generates ahead of the pipeline: its motion starts at device time
+    # 30, not at the unlock's 5; the timeout counts from 30 (a late motion is not "none").
+    p = drive("ready", ProtocolConfig(motion_start_timeout_s=10.0))
+    p.handle(Action("unlocked"), 0)
+    p.motion_starts_at(30.0)
+    p.motion_starts_at(20.0)  # never earlier than already declared
+    p.handle(Tick(39.9), 0)
+    assert p.state == "motion"
+    p.handle(Stillness(32.0 + 8.0, False), 0)
+    assert p.state == "motion" and p.motion_seen
+    q = drive("ready", ProtocolConfig(motion_start_timeout_s=10.0))
+    q.handle(Action("unlocked"), 0)
+    q.handle(Tick(15.1), 0)  # without the deferral the same bench is rejected
+    assert "no motion seen within 10 s" in reason_of(q)
+    with pytest.raises(NotAllowed):
+        drive("ready").motion_starts_at(30.0)  # only after "unlocked"
+
+
 def test_rule_locked_without_motion():
     p = drive("ready")
     p.handle(Action("unlocked"), 0)

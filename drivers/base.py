@@ -23,6 +23,7 @@ runs at 962 Hz instead of the configured 1000 Hz shows ``drift_ppm`` of about -3
 from __future__ import annotations
 
 import collections
+import itertools
 import math
 import queue
 import threading
@@ -72,7 +73,8 @@ class ClockCheck:
 
     For each ``window_s`` of host time it keeps the smallest offset ``t_host - seq/rate``
     (the sample that arrived with the least latency; block reads add up to one block of
-    delay), then fits a robust line through those minima (at most the last 600 windows).
+    delay), then fits the lower envelope of those minima (at most the last 600 windows; see
+    :func:`lower_envelope_slope`).
     The slope is ``1 - true/configured``.
     """
 
@@ -119,12 +121,37 @@ class ClockCheck:
         o = np.array([m[1] for m in pts])
         if t[-1] - t[0] < self.min_span_s:
             return None
-        # Theil-Sen (median of pairwise slopes): a window whose best sample was still late
-        # (host or device stalled for the whole window) is an outlier, not a trend.
-        i, j = np.triu_indices(t.size, 1)
-        dt = t[j] - t[i]
-        ok = dt > 0.5 * self.window_s
-        return float(np.median((o[j] - o[i])[ok] / dt[ok]))
+        return lower_envelope_slope(t, o)
+
+
+def lower_envelope_slope(t: np.ndarray, o: np.ndarray) -> float:
+    """Slope of the line below every (t, o) point that is closest to them on average.
+
+    Latency only ever makes a sample late (o = a + b t + delay, delay >= 0), so the clock
+    line is the lower envelope, not a middle: the line under all points minimising the mean
+    gap touches the lower convex hull on the edge that spans the mean time (the linear
+    programme of Moon, Skelly and Towsley, "Estimation and removal of clock skew from
+    network delay measurements", 1999).  A window whose best sample was still late (a loaded
+    host stalls the reader or the device for a whole window) lies above the hull and has no
+    weight, however many such windows there are, where a median-of-slopes fit bent with them.
+    """
+    order = np.argsort(t, kind="stable")
+    t, o = np.asarray(t, float)[order], np.asarray(o, float)[order]
+    hull: list[int] = []  # lower convex hull (Andrew's monotone chain)
+    for k in range(t.size):
+        while len(hull) >= 2:
+            i, j = hull[-2], hull[-1]
+            if (t[j] - t[i]) * (o[k] - o[i]) - (o[j] - o[i]) * (t[k] - t[i]) <= 0:
+                hull.pop()  # j is on or above the chord i-k
+            else:
+                break
+        hull.append(k)
+    tm = float(np.mean(t))
+    for i, j in itertools.pairwise(hull):
+        if t[i] <= tm <= t[j] and t[j] > t[i]:
+            return float((o[j] - o[i]) / (t[j] - t[i]))
+    i, j = hull[0], hull[-1]  # all at one time (cannot happen past min_span_s)
+    return float((o[j] - o[i]) / (t[j] - t[i])) if t[j] > t[i] else 0.0
 
 
 class Driver(ABC):

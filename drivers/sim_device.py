@@ -16,6 +16,7 @@ before a disconnect it waits until the reader has drained what was written.
 
 from __future__ import annotations
 
+import collections
 import fcntl
 import os
 import select
@@ -113,6 +114,10 @@ class Record:
         self.disconnects = 0
         self.error_frames = 0  # CAN error frames sent (Faults.bus_errors)
         self.undrained_bytes = 0  # bytes still unread when a disconnect closed the pty
+        # (host monotonic time a write completed, samples emitted through it): when the data
+        # really left the device.  A loaded host can make the device itself late; a test of
+        # the driver's clock check compares with this, not with the nominal schedule.
+        self.written: collections.deque[tuple[float, int]] = collections.deque(maxlen=8192)
 
     def add(self, fate: np.ndarray, dup: np.ndarray, invalid: np.ndarray,
             garbage: np.ndarray) -> None:
@@ -642,6 +647,7 @@ class SimSerialDevice(_PacedDevice):
         self.record.add(fate, dup, invalid, garbage)
         self._wait_until(float(self._emit_time(np.array([k0 + n - 1]))[0]))
         self._write(b"".join(pieces))
+        self.record.written.append((time.monotonic(), k0 + n))
 
 
 class SimCanDevice(_PacedDevice):

@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -179,6 +179,8 @@ class Campaign:
     plan: Plan | None = None  # the plan the campaign follows (optional)
     # temperature coefficients to estimate (campaign.json thermal; optional)
     thermal: ThermalOptions | None = None
+    # the benchd-noise/1 report (compact) the noise model came from (optional)
+    noise_report: Mapping[str, Any] | None = None
 
     def plate_of(self, ds: Dataset) -> Plate:
         try:

@@ -18,14 +18,16 @@ from solver.bias_noise import (
 )
 from solver.campaign import TABLE1_NOISE, NoiseModel
 from solver.earth import Site
-from solver.estimator import solve
+from solver.estimator import SolveOptions, solve
 from solver.io.campaign import CampaignError, campaign_digests, read_campaign, write_campaign
+from solver.io.result import result_to_dict
 from solver.model import PARAM_NAMES
 from solver.noise import noise_model_from_report
 from solver.plans import get_plan
 from solver.rotation import log_so3
 from solver.sensitivity import linearize
 from solver.simulator import (
+    BiasInstability,
     BiasRandomWalk,
     SensorErrors,
     default_truth,
@@ -174,6 +176,15 @@ def test_campaign_noise_report_reference_and_inline(tmp_path):
     assert c.noise.plate_sigma == pytest.approx(doc["noise"]["plate_repeatability_arcsec"]
                                                 * np.pi / 648000)
     assert "reports/static.json" in [x["file"] for x in campaign_digests(d)]
+    assert c.noise_report["source"] == "static run"
+    # the result says where its declared noise model came from; a written campaign keeps it
+    r = solve(c, SolveOptions(noise="declared"))
+    doc_r = result_to_dict(r, c)
+    assert doc_r["noise"]["from_report"]["source"] == "static run"
+    assert doc_r["noise"]["declared"]["gyro_rate_random_walk_deg_per_h_per_sqrt_h"] == \
+        pytest.approx([4.0] * 3)
+    again = read_campaign(write_campaign(tmp_path / "again", c))
+    assert again.noise == c.noise and again.noise_report == c.noise_report
     # inline document: the same model
     doc["noise_report"] = _report()
     (d / "campaign.json").write_text(json.dumps(doc))
@@ -218,6 +229,33 @@ def test_bias_terms_in_campaign_json_round_trip(tmp_path):
         NoiseModel(1e-5, 1e-4, 0.0, gyro_rate_random_walk=(-1.0, 0.0, 0.0))
 
 
+def _honesty(errors: dict, modelled: NoiseModel) -> tuple[np.ndarray, np.ndarray]:
+    """z-scores (estimate - truth) / sigma of 30 campaigns solved with the bias noise
+    modelled, and of the first 10 solved with white noise only."""
+    z_mod, z_not = [], []
+    for seed in range(30):
+        sc = simulate_campaign("standard", seed=seed, rate_hz=25.0, declared_noise=modelled,
+                               **errors)
+        r = solve(sc.campaign)
+        assert r.converged and bool(np.all(r.determined))
+        z_mod.append((r.calibration.vector - sc.truth.vector) / r.sigma)
+        if seed < 10:
+            r0 = solve(dataclasses.replace(sc.campaign, noise=TABLE1_NOISE))
+            z_not.append((r0.calibration.vector - sc.truth.vector) / r0.sigma)
+    return np.array(z_mod), np.array(z_not)
+
+
+def _assert_honest(Z: np.ndarray, Z0: np.ndarray) -> None:
+    mean_z2 = float(np.mean(Z**2))
+    # 900 z's (correlated within a campaign): mean z^2 = 1 +- ~0.05..0.1
+    assert 0.7 < mean_z2 < 1.35, mean_z2
+    worst = np.unravel_index(np.argmax(np.abs(Z)), Z.shape)
+    assert np.max(np.abs(Z)) < 5.0, (PARAM_NAMES[worst[1]], Z[worst])
+    per_param = np.mean(Z**2, axis=0)  # chi-square(30)/30: 99.99 % below 2.4
+    assert np.all(per_param < 2.6), dict(zip(PARAM_NAMES, per_param.round(2), strict=True))
+    assert float(np.mean(Z0**2)) > 3.0, float(np.mean(Z0**2))
+
+
 @pytest.mark.slow
 def test_random_walk_bias_gives_honest_sigma_only_when_modelled():
     """Acceptance (issue 14 item 3): 30 campaigns simulated with gyro and accel bias random
@@ -227,26 +265,18 @@ def test_random_walk_bias_gives_honest_sigma_only_when_modelled():
     probability 5e-4; bench/bias_noise_bench.py prints the figures).  Left out (white noise
     only), the same data give sigma too small: mean z^2 far above 1 on the first 10
     campaigns."""
-    rw = BiasRandomWalk(KG, KA)
     modelled = dataclasses.replace(TABLE1_NOISE, gyro_rate_random_walk=(KG,) * 3,
                                    accel_random_walk=(KA,) * 3)
-    z_mod, z_not = [], []
-    for seed in range(30):
-        sc = simulate_campaign("standard", seed=seed, rate_hz=25.0, bias_random_walk=rw,
-                               declared_noise=modelled)
-        r = solve(sc.campaign)
-        assert r.converged and bool(np.all(r.determined))
-        z_mod.append((r.calibration.vector - sc.truth.vector) / r.sigma)
-        if seed < 10:
-            r0 = solve(dataclasses.replace(sc.campaign, noise=TABLE1_NOISE))
-            z_not.append((r0.calibration.vector - sc.truth.vector) / r0.sigma)
-    Z = np.array(z_mod)
-    mean_z2 = float(np.mean(Z**2))
-    # 900 z's (correlated within a campaign): mean z^2 = 1 +- ~0.05..0.1
-    assert 0.7 < mean_z2 < 1.35, mean_z2
-    worst = np.unravel_index(np.argmax(np.abs(Z)), Z.shape)
-    assert np.max(np.abs(Z)) < 5.0, (PARAM_NAMES[worst[1]], Z[worst])
-    per_param = np.mean(Z**2, axis=0)  # chi-square(30)/30: 99.99 % below 2.4
-    assert np.all(per_param < 2.6), dict(zip(PARAM_NAMES, per_param.round(2), strict=True))
-    Z0 = np.array(z_not)
-    assert float(np.mean(Z0**2)) > 3.0, float(np.mean(Z0**2))
+    _assert_honest(*_honesty({"bias_random_walk": BiasRandomWalk(KG, KA)}, modelled))
+
+
+@pytest.mark.slow
+def test_bias_instability_gives_honest_sigma_only_when_modelled():
+    """The same for bias instability: a Gauss-Markov bias (0.2 deg/h, 30 ug) with a
+    correlation time far beyond a dataset (1e4 s: an offset per dataset) is what the model's
+    per-dataset offset of 1 sigma 0.664 B stands for; declared as B = sigma / 0.664."""
+    sg, sa = 0.2 * DEG_PER_H, 30.0 * UG
+    modelled = dataclasses.replace(TABLE1_NOISE,
+                                   gyro_bias_instability=(sg / OFFSET_PER_B,) * 3,
+                                   accel_bias_instability=(sa / OFFSET_PER_B,) * 3)
+    _assert_honest(*_honesty({"bias_instability": BiasInstability(sg, sa, 1e4)}, modelled))

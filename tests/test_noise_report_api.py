@@ -49,3 +49,14 @@ def test_campaign_api_refuses_bad_noise_reports(client):
     noise = {**spec["noise"], "accel_bias_instability_ug": [1.0, -1.0, 1.0]}
     r = client.post("/api/campaigns", json={**spec, "noise": noise}, headers=AUTH)
     assert r.status_code == 422 and "accel_bias_instability_ug" in r.text
+
+
+def test_campaign_api_takes_a_thermal_request(client):
+    spec = _spec(client)
+    r = client.post("/api/campaigns", json={**spec, "thermal": {"order": 2,
+                                                                 "reference_temp_c": 30}},
+                    headers=AUTH)
+    assert r.status_code == 201, r.text
+    assert r.json()["spec"]["thermal"] == {"order": 2, "reference_temp_c": 30}
+    r = client.post("/api/campaigns", json={**spec, "thermal": {"order": 4}}, headers=AUTH)
+    assert r.status_code == 422 and "campaign.thermal.order: expected one of [1, 2]" in r.text

@@ -270,6 +270,7 @@ def parse_campaign_json(doc: Any, where: str = CAMPAIGN_FILE) -> tuple[dict[str,
     header = dict(
         plan=parse_campaign_plan(doc["plan"], plates, f"{where}.plan") if "plan" in doc else None,
         thermal=parse_thermal(doc.get("thermal"), f"{where}.thermal"),
+        noise_report=_compact(doc.get("noise_report")),
         imu_serial=_string(imu, "serial", f"{where}.imu"),
         imu_model=_string(imu, "model", f"{where}.imu"),
         site=site, sample_kind=kind, sample_rate_hz=rate, plates=plates, noise=noise,
@@ -301,6 +302,12 @@ def parse_thermal(d: Any, where: str) -> Any:
                             f"got {t0}")
     span = _optional_number(d, "min_span_c", where, positive=True)
     return ThermalOptions(int(order), t0, *([] if span is None else [span]))
+
+
+def _compact(rep: Any) -> dict[str, Any] | None:
+    from solver.noise import compact_report  # allantools only when a report is there
+
+    return compact_report(dict(rep)) if isinstance(rep, Mapping) else None
 
 
 def parse_noise_report_field(rep: Any, noise_d: Mapping[str, Any], where: str,
@@ -700,6 +707,8 @@ def campaign_to_dict(campaign: Campaign, files: list[str],
         ],
         **_plan_field(campaign),
         **({} if campaign.thermal is None else {"thermal": campaign.thermal.to_dict()}),
+        **({} if campaign.noise_report is None else
+           {"noise_report": dict(campaign.noise_report)}),
     }
 
 

@@ -172,6 +172,10 @@ def result_to_dict(result: SolveResult, campaign: Campaign,
     doc["outliers"] = [o.to_dict() for o in result.outliers]
     if result.noise is not None:
         doc["noise"] = dict(result.noise)
+        if campaign.noise_report is not None:  # where the declared model came from
+            rep = campaign.noise_report
+            doc["noise"]["from_report"] = {k: rep.get(k) for k in (
+                "source", "dataset_id", "sha256", "duration_s", "warnings")}
     doc["plates_estimated"] = {k: v.to_dict() for k, v in result.plates_estimated.items()}
     if result.gravity is not None:
         doc["gravity"] = dict(result.gravity)

@@ -146,6 +146,22 @@ def test_offline_block_simulates_and_solves(offline):
     assert "chi2/dof" in r.stdout + r.stderr
 
 
+def test_export_apply_compare_block(offline):
+    """The README's export/apply/compare block runs after the offline block, and writes
+    what it says (docs/formats.md; the numbers are tested in test_export_apply.py)."""
+    import yaml
+
+    d, _ = offline
+    r = run_block(block_with("benchd export result.json"), d, timeout=300)
+    assert r.returncode == 0, r.stderr[-2000:]
+    comp = yaml.safe_load((d / "imu_cal.yaml").read_text())
+    assert comp["format"] == "benchd-compensation/1" and len(comp["gyro"]["matrix"]) == 3
+    assert "gyroscope_noise_density" in yaml.safe_load((d / "imu.yaml").read_text())
+    applied = json.loads((d / "camp_compensated" / "applied.json").read_text())
+    assert applied["format"] == "benchd-applied/1"
+    assert "since" in r.stdout and "gyro.scale.x" in r.stdout
+
+
 def test_capture_and_decode_block(workdir):
     r = run_block(block_with("benchd capture"), workdir, timeout=60)
     assert r.returncode == 0, r.stderr[-2000:]

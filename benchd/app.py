@@ -25,6 +25,7 @@ from benchd.downloads import DownloadSlots
 from benchd.events import EventHub
 from benchd.guards import BodyLimit, SealCheck, crashpoint, trusted_hosts
 from benchd.jobs import JobManager, JobState
+from benchd.memtrim import MemoryTrim
 from benchd.metrics import make_registry
 from benchd.protocol import NotAllowed
 from benchd.samplefile import SampleFileError
@@ -173,10 +174,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.stopping = False
         app.state.started_at = time.time()
         bench.start()
+        app.state.memtrim = MemoryTrim(settings.memory_trim_s)
+        app.state.memtrim.start()
         try:
             yield
         finally:
             app.state.stopping = True
+            app.state.memtrim.stop()
             bench.stop()
             jobs.shutdown()
             storage.close()

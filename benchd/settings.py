@@ -71,6 +71,9 @@ class Settings(BaseSettings):
     db_busy_timeout_s: float = Field(
         30.0, gt=0, le=3600, description="SQLite: how long a write waits for another "
         "process's lock before the API answers 503 (the recorder keeps retrying)")
+    memory_trim_s: float = Field(
+        60.0, ge=0, le=86400, description="every so many seconds the daemon returns freed "
+        "heap to the system (glibc malloc_trim; 0 = never): RSS stays flat on long runs")
     store_retry_s: float = Field(
         120.0, gt=0, le=3600, description="how long the recorder retries a transition's "
         "write while the database is locked; then the dataset ends interrupted")

@@ -86,3 +86,4 @@ def test_other_stream_errors_still_propagate() -> None:
 
 def test_the_daemon_app_has_the_guard(client: object) -> None:
     assert any(m.cls is QuietDisconnect for m in client.app.user_middleware)
+

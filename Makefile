@@ -28,9 +28,10 @@ run: setup
 demo: setup
 	$(BIN)/benchd run-demo
 
+# Two workers (pytest-xdist), a file's tests on one worker (module fixtures: daemons, browser).
 test: setup sysdeps
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile
 
 lint: setup
 	$(BIN)/ruff check .

@@ -281,12 +281,12 @@ def test_full_dataset_from_the_page(page: Page, daemon: Daemon) -> None:
     final = _wait_state(page, {"complete", "rejected"}, 40, daemon)
     assert final == "complete", p.inner_text("#ds-reason")
     # The datasets table shows it, with a download link that serves its samples.
-    p.wait_for_selector("#datasets-table tbody tr[data-state='complete']", timeout=5000)
+    p.wait_for_selector("#datasets-table tbody tr[data-state='complete']", timeout=20000)
     href = p.get_attribute("#datasets-table tbody tr[data-state='complete'] a", "href")
     with urllib.request.urlopen(daemon.base + href, timeout=10) as r:
         head = r.read(200).decode()
     assert head.startswith("t,gx,gy,gz,ax,ay,az")
-    p.wait_for_selector("#arm-btn:enabled", timeout=5000)  # ready for the next dataset
+    p.wait_for_selector("#arm-btn:enabled", timeout=20000)  # ready for the next dataset
     page.shot("bench-complete")
 
 

@@ -199,7 +199,7 @@ def test_1_fresh_loads_never_disagree_and_switch_clears_the_card(
             p.wait_for_function(
                 "id => document.getElementById('campaign-summary')?.dataset.campaignId === id"
                 " && document.getElementById('ds-id').textContent !== '—'",
-                arg=str(a), timeout=10000)
+                arg=str(a), timeout=20000)
             s = _snap(p)
             assert p.evaluate("window.__bad") == [], f"load {k}"
             # The active dataset's campaign wins; the card names it and the dataset.
@@ -225,12 +225,12 @@ def test_1_fresh_loads_never_disagree_and_switch_clears_the_card(
             api.post(f"/api/datasets/{did}/actions", {"action": "abort"})
             # Once it ended, a campaign switch leaves no dataset of another campaign on the card.
             p.select_option("#campaign-select", str(a))
-            p.wait_for_selector("#state[data-state='aborted']", timeout=10000)
+            p.wait_for_selector("#state[data-state='aborted']", timeout=20000)
             p.select_option("#campaign-select", str(b))
             p.wait_for_function("document.getElementById('ds-id').textContent === '—'",
-                                timeout=5000)
+                                timeout=20000)
             assert _snap(p)["bench"] == f"Campaign {b}"
-            p.wait_for_selector("#arm-btn:enabled", timeout=5000)
+            p.wait_for_selector("#arm-btn:enabled", timeout=20000)
             assert pg.errors == []
         finally:
             pg.close()
@@ -252,7 +252,7 @@ def test_2_4_7_campaign_from_the_form_records_without_edits(page: Page, api: Api
     p.click("#create-campaign")  # no edit at all
     p.wait_for_function(
         "ids => { const v = document.getElementById('campaign-select').value;"
-        " return v !== '' && !ids.includes(Number(v)); }", arg=sorted(before), timeout=10000)
+        " return v !== '' && !ids.includes(Number(v)); }", arg=sorted(before), timeout=20000)
     cid = int(p.input_value("#campaign-select"))
     assert api.get(f"/api/campaigns/{cid}")["sample_rate_hz"] == float(RATE)
     # The info banner floats: it does not push the bench down.
@@ -261,7 +261,7 @@ def test_2_4_7_campaign_from_the_form_records_without_edits(page: Page, api: Api
     assert p.is_hidden("#arm-reason")
     p.focus("#arm-btn")
     p.keyboard.press("Enter")  # 7: by keyboard
-    p.wait_for_selector("#state[data-state='armed']", timeout=10000)
+    p.wait_for_selector("#state[data-state='armed']", timeout=20000)
     ds = api.get(f"/api/campaigns/{cid}")["datasets"][-1]
     name = f"ds{ds['id']:04d}"
     # 7: the focus moved to the next action, not to the page body.
@@ -270,7 +270,7 @@ def test_2_4_7_campaign_from_the_form_records_without_edits(page: Page, api: Api
     assert p.text_content("#ds-id") == name
     p.wait_for_function(
         "n => [...document.querySelectorAll('#datasets-table tbody tr td:first-child')]"
-        ".some(td => td.textContent === n)", arg=name, timeout=5000)
+        ".some(td => td.textContent === n)", arg=name, timeout=20000)
     link = p.locator("#datasets-table tbody tr", has_text=name).locator("a")
     assert link.get_attribute("download") == f"{name}.csv"
     # 7: Abort asks for a confirmation on the same button.
@@ -279,12 +279,12 @@ def test_2_4_7_campaign_from_the_form_records_without_edits(page: Page, api: Api
     p.wait_for_timeout(300)
     assert api.get(f"/api/datasets/{ds['id']}")["state"] == "armed"
     p.click("#act-abort")
-    p.wait_for_selector("#state[data-state='aborted']", timeout=10000)
+    p.wait_for_selector("#state[data-state='aborted']", timeout=20000)
     # 2: a campaign for another rate shows the mismatch before Arm, and Arm is disabled.
     other = _template_campaign(api, sample_rate_hz=100.0)
     p.focus("#campaign-select")  # the list refreshes when the technician goes to it
     p.select_option("#campaign-select", str(other))
-    p.wait_for_selector("#arm-reason:not([hidden])", timeout=5000)
+    p.wait_for_selector("#arm-reason:not([hidden])", timeout=20000)
     assert "100 Hz" in p.inner_text("#arm-reason") and f"{RATE} Hz" in p.inner_text("#arm-reason")
     assert p.is_disabled("#arm-btn")
 
@@ -325,7 +325,7 @@ def test_2_a_late_campaign_list_does_not_undo_a_new_campaign(
             "ids => { const v = document.getElementById('campaign-select').value;"
             " return v !== '' && !ids.includes(Number(v)) &&"
             " document.getElementById('campaign-summary')?.dataset.campaignId === v; }",
-            arg=before, timeout=10000)
+            arg=before, timeout=20000)
         new_id = p.input_value("#campaign-select")
         with p.expect_request_finished(lambda r: r.url.endswith("/api/campaigns")):
             held[0][0].fulfill(response=held[0][1])
@@ -354,21 +354,21 @@ def test_3_4_results_and_certificate_survive_a_reload(
         p.wait_for_selector(f"#results[data-solve-id='{sid}']:not([hidden])", timeout=15000)
         p.wait_for_function(
             "id => document.getElementById('campaign-summary').dataset.campaignId === id",
-            arg=str(cid), timeout=10000)
+            arg=str(cid), timeout=20000)
         p.wait_for_timeout(1000)  # a late default choice would replace it now
         assert p.get_attribute("#results", "data-solve-id") == str(sid)
         assert p.input_value("#campaign-select") == str(cid)
         p.click("#cert-draft")
-        p.wait_for_selector("#cert-list tr[data-status='draft']", timeout=10000)
+        p.wait_for_selector("#cert-list tr[data-status='draft']", timeout=20000)
         number = p.inner_text("#cert-list tr td:first-child")
         p.reload()
         p.wait_for_selector(f"#results[data-solve-id='{sid}']:not([hidden])", timeout=15000)
-        p.wait_for_selector("#cert-list tr[data-status='draft']", timeout=10000)
+        p.wait_for_selector("#cert-list tr[data-status='draft']", timeout=20000)
         assert p.inner_text("#cert-list tr td:first-child") == number
         assert "#/solve/" in p.url
         # The history lists the solve with its result download and certificate.
         row = p.locator("#history-solves tbody tr", has_text=f"Solve {sid}")
-        row.wait_for(timeout=10000)
+        row.wait_for(timeout=20000)
         assert number in row.inner_text()
         href = row.locator("a", has_text="result.json").get_attribute("href")
         status, body, _ = api.raw(href)
@@ -417,7 +417,7 @@ def test_5_6_plots_and_readability(browser: object, daemon: Daemon, solved: dict
         p.wait_for_function("benchdLive.gyro.t.length > 20", timeout=15000)
         p.wait_for_function(
             "new Set(benchdLive.gyro.plot.axes[1]._values.filter(Boolean)).size >= 2",
-            timeout=5000)
+            timeout=20000)
         ticks = p.evaluate("benchdLive.gyro.plot.axes[1]._values")
         assert len({t for t in ticks if t}) >= 2, ticks
         assert "--" not in p.inner_text("#results") and "--" not in p.inner_text("#bench")

@@ -546,3 +546,40 @@ def test_8_printed_certificate_has_its_id_and_page_n_of_N_on_every_page(
         page_shot(pg, "certificate-not-valid", full_page=False)
     finally:
         pg.close()
+
+
+def test_9_thermal_coefficients_stay_out_of_the_parameter_table(
+        browser: object, daemon: Daemon, api: Api, solved: dict) -> None:
+    """A result with temperature coefficients (issue 14): its 30 extra ``parameters``
+    entries (``NAME.k1``) are not rows of the calibration table; the quality list says how
+    many are determined and where they are."""
+    from benchd.storage import Storage
+
+    r = dict(api.get(f"/api/solves/{solved['sid']}")["result"])
+    block = {n: {"value": 1.0, "sigma": 0.1, "unit": "ppm/degC", "determined": n != "gyro.bias.x"}
+             for n in PARAM_NAMES}
+    r["thermal"] = {"order": 1, "reference_temp_c": 25.0, "span_c": 30.0,
+                    "coefficients": {"k1": block}, "notes": []}
+    r["parameters"] = list(r["parameters"]) + [
+        {"name": f"{n}.k1", "unit": "ppm/degC", "estimate": 1.0, "sigma": 0.1,
+         "determined": True} for n in PARAM_NAMES]
+    st = Storage(f"sqlite:///{daemon.data_dir / 'benchd.sqlite'}", data_dir=daemon.data_dir)
+    try:
+        src = st.get_solve(solved["sid"])
+        sid = st.create_solve(solved["cid"], options=src["options"], inputs=src["inputs"],
+                              software_version="test")["id"]
+        st.update_solve(sid, status="done", result=r, finished_at=time.time())
+    finally:
+        st.close()
+    pg = _open(browser, daemon, f"#/solve/{sid}")
+    try:
+        p = pg.page
+        p.wait_for_selector(f"#results[data-solve-id='{sid}']:not([hidden])", timeout=15000)
+        rows = p.locator("#params-table tbody tr:not(.group)").count()
+        assert rows == 30
+        quality = p.inner_text("#res-quality")
+        assert "Temperature coefficients k1 (T0 = 25" in quality
+        assert "29 of 30 determined" in quality
+        assert pg.errors == []
+    finally:
+        pg.close()

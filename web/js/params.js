@@ -113,9 +113,11 @@ function rawRows(result) {
     params = Object.entries(params).map(([name, v]) => ({ name, ...v }));
   }
   if (Array.isArray(params) && params.length) {
-    return params.map((r) => {
+    // The model's 30; extra entries (e.g. temperature coefficients "NAME.k1") are not rows
+    // of this table (the result's `thermal` has them).
+    return params.flatMap((r) => {
       const p = PARAMS.find((q) => q.name === r.name);
-      return { group: p ? p.group : "", ...r };
+      return p ? [{ group: p.group, ...r }] : [];
     });
   }
   const est = calVector(result.calibration);

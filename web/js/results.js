@@ -253,6 +253,14 @@ export class Solves {
       out.push(`Gravity ${g.value_m_s2.toFixed(5)} m/s² (${g.source === "surveyed" ? "surveyed" : "normal gravity, not surveyed"}, σ ${g.sigma_mgal} mGal)`);
     }
     for (const t of r.uncertainty_notes ?? []) out.push(t);
+    const th = r.thermal;
+    if (th?.coefficients) {
+      for (const [k, block] of Object.entries(th.coefficients)) {
+        const rows = Object.values(block);
+        const det = rows.filter((c) => c.determined).length;
+        out.push(`Temperature coefficients ${k} (T0 = ${fmt(th.reference_temp_c, 4)} °C, datasets spanning ${fmt(th.span_c, 3)} °C): ${det} of ${rows.length} determined — listed in the result file, the export and the certificate; the table above is the calibration at T0`);
+      }
+    }
     const ul = $("res-quality");
     ul.replaceChildren();
     for (const text of out) {

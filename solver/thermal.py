@@ -19,7 +19,9 @@ coefficients of real FOG / Q-Flex units) that keeps an unobservable coefficient 
 sigma then stays at the prior, and a coefficient whose sigma the data do not shrink to below
 ``DETERMINED_FRACTION`` of the prior is *not determined* (no value, no sigma; a reason says
 so), never a tiny sigma.  The within-dataset temperature change (a ramp) is left to the mean:
-its effect is second order (k1 x the ramp across one dataset, e.g. 1 ppm/degC x 0.2 degC).
+not modelled is k1 x the deviation from the mean inside one dataset (half the ramp across it)
+weighted by when each parameter is seen, small beside k1 x the spread of the datasets' means
+when that spread is large (tested up to 60 degC/h: 0.9 degC across a 56 s dataset).
 """
 
 from __future__ import annotations

@@ -22,9 +22,6 @@ SPEC = {
     "initial_calibration": Calibration.nominal().to_dict(),
 }
 
-# 404/409/422 answers on SQLite and on the real PostgreSQL server (conftest.py; docs/lab.md)
-BACKENDS = ("sqlite", "postgresql")
-
 
 @pytest.fixture
 def client(make_client, tmp_path):

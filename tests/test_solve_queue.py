@@ -183,3 +183,17 @@ def test_the_daemon_runs_queued_solves_itself_on_postgresql(make_client) -> None
     wait_for(lambda: any(e["id"] == sid and e["status"] == "done" for e in events), 30)
     mine = [e["status"] for e in events if e["id"] == sid]
     assert mine.count("done") == 1 and mine[-1] == "done", mine
+
+
+def test_benchd_worker_refuses_sqlite_and_a_schema_behind(pg_url, tmp_path, capsys) -> None:
+    from test_migrations import _old_release_database
+
+    from benchd.cli import main
+    from benchd.storage import normalize_url
+
+    assert main(["worker", "--database-url", f"sqlite:///{tmp_path / 'x.sqlite'}"]) == 2
+    assert "needs the lab's PostgreSQL database" in capsys.readouterr().err
+    _old_release_database(normalize_url(pg_url))
+    assert main(["worker", "--database-url", pg_url]) == 1
+    err = capsys.readouterr().err
+    assert "`benchd db upgrade`" in err and "release 0.1.0" in err

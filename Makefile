@@ -31,7 +31,9 @@ demo: setup
 # Two workers (pytest-xdist), a file's tests on one worker (module fixtures: daemons, browser).
 test: setup sysdeps
 	$(BIN)/ruff check .
-	$(BIN)/python -m pytest -q -n 2 --dist loadfile
+	$(BIN)/python -m pytest -q -n 2 --dist loadfile --ignore=tests/test_fuzz_api.py
+	# schemathesis runs no operation under two xdist workers (its check then fails): alone.
+	$(BIN)/python -m pytest -q -p no:xdist tests/test_fuzz_api.py
 
 lint: setup
 	$(BIN)/ruff check .

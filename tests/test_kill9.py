@@ -35,8 +35,12 @@ def start_daemon(tmp_path: Path, dev: SimSerialDevice, crash_at: str | None = No
                  **env_extra: str) -> tuple[subprocess.Popen, str]:
     cmd = [BENCHD, "serve", "--port", "0", "--data-dir", str(tmp_path / "var"),
            "--token", TOKEN, "--device", f"serial://{dev.path}?format=kvh1750&rate={RATE:g}"]
-    # The 20x-accelerated device's clock is fast by design: relax the clock-drift rule.
-    env = dict(os.environ, BENCHD_MAX_CLOCK_DRIFT_PPM="1e9")
+    # The 20x-accelerated device's clock is fast by design: relax the clock-drift rule.  The
+    # test moves the device after the "unlocked" answer, by when a loaded host's pipeline
+    # can lag the device by more than the 30 s (device time, 1.5 s here) motion-start
+    # timeout: relax the motion limits too (this test is about kill -9, not those rules).
+    env = dict(os.environ, BENCHD_MAX_CLOCK_DRIFT_PPM="1e9",
+               BENCHD_MOTION_START_TIMEOUT_S="600", BENCHD_MAX_MOTION_S="1200")
     env.pop("BENCHD_CRASH_AT", None)
     if crash_at is not None:  # benchd.guards.crashpoint: SIGKILL at that point
         env["BENCHD_CRASH_AT"] = crash_at

@@ -36,20 +36,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from solver import thermal
-from solver.bias_noise import with_bias_noise
-from solver.campaign import Campaign, Dataset, NoiseModel
+from solver import chi2, thermal
+from solver.campaign import Campaign, NoiseModel, Plate
+from solver.dataset_terms import (
+    DatasetPool,
+    DatasetScan,
+    SerialPool,
+    TermsRequest,
+    labels,
+    scan_dataset,
+)
 from solver.earth import NORMAL_GRAVITY_FORMULA
 from solver.model import HUMAN_UNIT, N_PARAMS, PARAM_NAMES, Calibration
 from solver.observability import Observability, analyse
 from solver.quality import assess, noise_report, plate_estimates
-from solver.rests import measure_noise, rest_windows
+from solver.rests import pool_rest_blocks
 from solver.result import Outlier, Residual, SolveResult
-from solver.rotation import log_so3
-from solver.sensitivity import linearize
 from solver.snooping import BlockTest, block_tests, describe_cause, worst
-from solver.strapdown import navigate, prepare
-from solver.temperature import DEFAULT_MAX_SPAN_C, TEMPERATURE_SPAN_NOTE, temperature_section
+from solver.temperature import DEFAULT_MAX_SPAN_C, TEMPERATURE_SPAN_NOTE, section_from_conditions
 from solver.units import ARCSEC
 from solver.wls import Step, determined_basis, linear_solution_map, reduce, wls_step
 
@@ -103,7 +107,9 @@ class SolveOptions:
             raise ValueError("max_temperature_span_c must be > 0")
 
 
-# Share of the progress bar for the first fit; re-fits after excluding outliers share the rest.
+# Share of the progress bar for the scan (reading the datasets) and the first fit; re-fits
+# after excluding outliers share the rest.
+P_SCAN = 0.1
 P_FIRST_FIT = 0.97
 
 
@@ -188,28 +194,31 @@ def _rest_covariance(times: Sequence[float], noise: NoiseModel, g: float) -> np.
 
 
 class _Problem:
-    """The stacked least-squares problem of one campaign; raw-data work done once."""
+    """The stacked least-squares problem of one campaign.  Datasets are visited one at a time
+    through ``pool`` (:mod:`solver.dataset_terms`): only their small per-pass terms and the
+    scan (noise blocks, rest cuts, temperatures) stay between passes."""
 
-    def __init__(self, campaign: Campaign, options: SolveOptions, noise: NoiseModel):
+    def __init__(self, campaign: Campaign, options: SolveOptions, noise: NoiseModel,
+                 scans: Sequence[DatasetScan], pool: DatasetPool):
         self.campaign = campaign
+        self.pool = pool
+        self.scans = list(scans)
         self.noise = noise
         self.sel = slice(3, 6) if options.velocity_only else slice(0, 6)
         self.W = _weights(campaign, options)
-        self.plate_objs = [campaign.plate_of(ds) for ds in campaign.datasets]
+        self.names, plate_names = labels(campaign.datasets)
+        self.plate_objs = [_plate(campaign, n, p) for n, p in zip(self.names, plate_names,
+                                                                 strict=True)]
         self.plates = [p.C_nb for p in self.plate_objs]
-        self.prepared = [prepare(ds, campaign.site) for ds in campaign.datasets]
         # Velocity-only: the velocity at the end of the start rest and at the start of the
         # end rest join the end velocity (the rest slopes show the tilts the plate attitude
         # would give), when every dataset has both rests and no explicit weights are given.
         self.rest_cuts: list[tuple[int, int]] | None = None
         self.vo_note = ""
         if options.velocity_only:
-            cuts = [_rest_cuts(ds) for ds in campaign.datasets]
+            cuts = [sc.rest_cuts for sc in self.scans]
             if self.W is None and all(c is not None for c in cuts):
                 self.rest_cuts = cuts  # type: ignore[assignment]
-                self.prepared_cuts = [
-                    tuple(prepare(_head(ds, n), campaign.site) for n in c)
-                    for ds, c in zip(campaign.datasets, cuts, strict=True)]
             else:
                 self.vo_note = ("velocity only: end velocities only (explicit weights, or a "
                                 "dataset without start and end rests)")
@@ -238,7 +247,6 @@ class _Problem:
         self, cal: Calibration, active: Sequence[int], jacobian: bool,
         progress: Progress | None, p0: float, p1: float, label: str,
     ) -> _Lin:
-        c = self.campaign
         m = len(active)
         E = np.empty((m, 6))
         J = np.empty((m, 6, 30)) if jacobian else None
@@ -246,50 +254,32 @@ class _Problem:
         Y = np.empty((m, self.k))
         JY = np.empty((m, self.k, 30)) if jacobian else None
         PY = np.empty((m, self.k, 3)) if jacobian else None
-        for j, d in enumerate(active):
-            ds, prep, C_plate = c.datasets[d], self.prepared[d], self.plates[d]
-            nav = navigate(ds, cal, C_plate, c.site, prepared=prep)
-            E[j, :3] = log_so3(nav.C_end @ C_plate.T)
-            E[j, 3:] = nav.v_end
+        # Weights from the noise covariance along the initial trajectories (the trajectory
+        # barely changes with the calibration): computed in the first pass, then kept.
+        want = frozenset(d for d in active if d not in self.R) if jacobian else frozenset()
+        req = TermsRequest(cal.vector, jacobian, want, self.mode, self.noise,
+                           tuple(self.rest_cuts) if self.rest_cuts is not None else ())
+        for j, (d, t) in enumerate(zip(active, self.pool.map(req, active), strict=True)):
+            E[j], Y[j] = t.E, t.Y
             if jacobian:
-                lin = linearize(prep, cal, nav, self.noise, covariance=d not in self.R)
-                J[j] = lin.jacobian
-                P[j] = lin.plate
-            if self.mode != "rests":
-                Y[j] = E[j, self.sel]
-                if jacobian:
-                    JY[j], PY[j] = J[j][self.sel], P[j][self.sel]
-                    if d not in self.R:
-                        # Weights from the noise covariance along the initial trajectories;
-                        # the trajectory barely changes with the calibration: kept fixed.
-                        Wd = None if self.W is None else self.W[d][self.sel, self.sel]
-                        cov = with_bias_noise(lin.covariance, lin.jacobian, nav.A, ds.duration,
-                                              c.site, self.noise)
-                        self.R[d] = _whitener(cov[self.sel, self.sel], Wd, ds.name)
-            else:
-                for q, (n_rows, prep_q) in enumerate(zip(self.rest_cuts[d],
-                                                         self.prepared_cuts[d], strict=True)):
-                    head = _head(ds, n_rows)
-                    nav_q = navigate(head, cal, C_plate, c.site, prepared=prep_q)
-                    Y[j, 3 * q:3 * q + 3] = nav_q.v_end
-                    if jacobian:
-                        lq = linearize(prep_q, cal, nav_q, None)
-                        JY[j, 3 * q:3 * q + 3] = lq.jacobian[3:]
-                        PY[j, 3 * q:3 * q + 3] = lq.plate[3:]
-                Y[j, 6:] = nav.v_end
-                if jacobian:
-                    JY[j, 6:], PY[j, 6:] = J[j][3:], P[j][3:]
-                if d not in self.R:
-                    cov = _rest_covariance(self.rest_times(d), self.noise, c.site.gravity)
-                    self.R[d] = _whitener(cov, None, ds.name)
+                J[j], P[j], JY[j], PY[j] = t.J, t.P, t.JY, t.PY
+            if d in want:
+                if self.mode != "rests":
+                    Wd = None if self.W is None else self.W[d][self.sel, self.sel]
+                    self.R[d] = _whitener(t.covariance[self.sel, self.sel], Wd, self.names[d])
+                else:
+                    cov = _rest_covariance(self.rest_times(d), self.noise,
+                                           self.campaign.site.gravity)
+                    self.R[d] = _whitener(cov, None, self.names[d])
             if progress is not None:
                 progress(p0 + (p1 - p0) * (j + 1) / m, f"{label}: dataset {j + 1}/{m}")
         return _Lin(E, J, P, Y, JY, PY)
 
     def rest_times(self, d: int) -> list[float]:
         """Times of the measured velocities of dataset d (rests mode), s."""
-        ds = self.campaign.datasets[d]
-        return [_head(ds, n).duration for n in self.rest_cuts[d]] + [ds.duration]
+        sc = self.scans[d]
+        assert sc.rest_times is not None
+        return [*sc.rest_times, sc.duration]
 
     def gravity_rows(self, d: int) -> np.ndarray:
         """Sensitivity of the measurements of dataset d to a gravity error dg (per m/s^2):
@@ -297,7 +287,7 @@ class _Problem:
         if self.mode == "rests":
             return np.concatenate([[0.0, 0.0, -t] for t in self.rest_times(d)])
         e = np.zeros(6)
-        e[5] = -self.prepared[d].duration
+        e[5] = -self.scans[d].duration
         return e[self.sel]
 
     def nuisance_design(self, active: Sequence[int], P: np.ndarray, J: np.ndarray
@@ -422,21 +412,12 @@ def _iterate(prob: _Problem, active: list[int], cal: Calibration, nu: np.ndarray
                 history, it, converged, lin.PY)
 
 
-def _head(ds: Dataset, n_rows: int) -> Dataset:
-    """The first ``n_rows`` samples of a dataset (the same timing rules)."""
-    return Dataset(ds.name, ds.plate, ds.kind, ds.rate_hz, ds.gyro[:n_rows], ds.accel[:n_rows])
-
-
-def _rest_cuts(ds: Dataset) -> tuple[int, int] | None:
-    """Rows ending at the end of the start rest and at the start of the end rest."""
-    wins = rest_windows(ds)
-    if len(wins) != 2:
-        return None
-    n_s = wins[0].stop if ds.kind == "increment" else wins[0].stop
-    n_r = wins[1].start + (0 if ds.kind == "increment" else 1)
-    if n_s < 8 or n_r - n_s < 8:
-        return None
-    return n_s, n_r
+def _plate(campaign: Campaign, name: str, plate: str) -> Plate:
+    try:
+        return campaign.plates[plate]
+    except KeyError:
+        raise ValueError(f"{name}: unknown plate {plate!r}; campaign plates are "
+                         f"{sorted(campaign.plates)}") from None
 
 
 def _residuals(names: Sequence[str], E: np.ndarray) -> tuple[Residual, ...]:
@@ -451,9 +432,9 @@ def _tests(prob: _Problem, fit: _Fit) -> list[BlockTest]:
 
 
 def _outlier(prob: _Problem, t: BlockTest, excluded: bool, velocity_only: bool) -> Outlier:
-    ds = prob.campaign.datasets[t.index]
-    cause = describe_cause(t, prob.plates[t.index], ds.plate, velocity_only)
-    return Outlier(ds.name, ds.plate, t.statistic, t.p_value, excluded, cause, t.dof)
+    name, plate = prob.names[t.index], prob.plate_objs[t.index].name
+    cause = describe_cause(t, prob.plates[t.index], plate, velocity_only)
+    return Outlier(name, plate, t.statistic, t.p_value, excluded, cause, t.dof)
 
 
 def _plate_tests(prob: _Problem, fit: _Fit, options: SolveOptions) -> list[str]:
@@ -461,8 +442,6 @@ def _plate_tests(prob: _Problem, fit: _Fit, options: SolveOptions) -> list[str]:
     of its datasets explain the residuals?  r^T N' (N'^T N')^+ N'^T r, N' the offset columns
     orthogonal to the fitted ones, is chi-square(3) without an offset (Bonferroni over the
     poses).  Returns the reasons for the poses that fail, with the offset that fits."""
-    from scipy.stats import chi2
-
     if not fit.converged:
         return []
     names = sorted({prob.plate_objs[d].name for d in fit.active} - set(prob.nu_plates))
@@ -481,7 +460,7 @@ def _plate_tests(prob: _Problem, fit: _Fit, options: SolveOptions) -> list[str]:
         keep = s > 1e-9 * max(float(s[0]), 1e-300)
         proj = U[:, keep].T @ fit.b_after
         stat = float(proj @ proj)
-        p = float(chi2.sf(stat, int(keep.sum())))
+        p = chi2.sf(stat, int(keep.sum()))
         if p < options.outlier_alpha / len(names):
             # The offset that fits, along the well-seen directions only (yaw on a level pose
             # is seen through Earth rate alone, roll and yaw coincide on the nose pose).
@@ -506,20 +485,38 @@ def _gravity_covariance(prob: _Problem, fit: _Fit, sigma_g: float) -> np.ndarray
     return sigma_g**2 * np.outer(dx, dx)
 
 
+def _scan(campaign: Campaign, pool: DatasetPool, progress: Progress | None
+          ) -> list[DatasetScan]:
+    # Progress once the scan is through: bad input fails in it with nothing said before.
+    out = list(pool.map(scan_dataset, range(len(campaign.datasets))))
+    if progress is not None:
+        progress(P_SCAN, f"read {len(out)} datasets")
+    return out
+
+
 def solve(
-    campaign: Campaign, options: SolveOptions | None = None, progress: Progress | None = None
+    campaign: Campaign, options: SolveOptions | None = None, progress: Progress | None = None,
+    pool: DatasetPool | None = None,
 ) -> SolveResult:
-    """Estimate the calibration of ``campaign`` (see module docstring)."""
+    """Estimate the calibration of ``campaign`` (see module docstring).
+
+    The datasets are visited one at a time per pass (a first scan, then one pass per
+    Gauss-Newton iteration), through ``pool``: by default in this process
+    (:class:`~solver.dataset_terms.SerialPool`); :mod:`solver.io.workers` runs them in
+    parallel processes.  ``campaign.datasets`` may load each dataset when indexed (the
+    streaming reader of :mod:`solver.io.campaign`): memory is then O(one dataset)."""
     options = options or SolveOptions()
-    if not campaign.datasets:
+    if not len(campaign.datasets):
         raise ValueError("campaign has no datasets to solve")
-    measured = measure_noise(campaign.datasets)
+    pool = SerialPool(campaign) if pool is None else pool
+    scans = _scan(campaign, pool, progress)
+    measured = pool_rest_blocks([sc.rest for sc in scans])
     noise_doc, used = noise_report(campaign.noise, measured, options.noise)
-    prob = _Problem(campaign, options, used)
+    prob = _Problem(campaign, options, used, scans, pool)
     m = len(campaign.datasets)
     active = list(range(m))
     fit = first = _iterate(prob, active, campaign.initial_calibration, np.zeros(prob.q),
-                           options, progress, 0.0, P_FIRST_FIT)
+                           options, progress, P_SCAN, P_FIRST_FIT)
     E_before = fit.E_first
     outliers: list[Outlier] = []
     iterations = fit.iterations
@@ -610,7 +607,8 @@ def _assemble(campaign: Campaign, options: SolveOptions, prob: _Problem, fit: _F
                      f"{g_ppm:.2g} ppm from an assumed {sigma_g / 1e-5:.3g} mGal")
     # The IMU's temperature over the campaign (when recorded): a span beyond the limit means
     # the estimate averages temperature-dependent errors; said with the verdict.
-    temp = temperature_section(campaign.datasets, options.max_temperature_span_c)
+    temp = section_from_conditions([sc.conditions for sc in prob.scans],
+                                   options.max_temperature_span_c)
     thermal_doc = None
     if prob.thermal is not None:  # modelled: the coefficients and their own reasons instead
         thermal_doc, th_notes = thermal.section(prob.thermal, fit.nu,
@@ -621,7 +619,7 @@ def _assemble(campaign: Campaign, options: SolveOptions, prob: _Problem, fit: _F
     quality = assess(
         campaign, det, chi2_total, dof, options, fit.converged, outliers, plates, noise_doc,
         obs, _plate_tests(prob, fit, options), notes)
-    names = [ds.name for ds in campaign.datasets]
+    names = prob.names
     return SolveResult(
         calibration=Calibration(vec),
         initial=campaign.initial_calibration,
@@ -664,8 +662,11 @@ class LinearProblem:
 
 def linearized(campaign: Campaign, options: SolveOptions | None = None) -> LinearProblem:
     options = options or SolveOptions()
-    _, used = noise_report(campaign.noise, measure_noise(campaign.datasets), options.noise)
-    prob = _Problem(campaign, options, used)
+    pool = SerialPool(campaign)
+    scans = _scan(campaign, pool, None)
+    _, used = noise_report(campaign.noise, pool_rest_blocks([sc.rest for sc in scans]),
+                           options.noise)
+    prob = _Problem(campaign, options, used, scans, pool)
     active = list(range(len(campaign.datasets)))
     lin = prob.evaluate(campaign.initial_calibration, active, True, None, 0, 0, "")
     D = prob.nuisance_design(active, lin.PY, lin.JY)

@@ -53,8 +53,8 @@ class IntervalInterpolator:
         self.n_intervals = n_nodes - 1
         j = np.arange(self.n_intervals)
         self.start = np.clip(j - 2, 0, n_nodes - STENCIL)
-        self.weights = []  # per fraction: (n_intervals, width)
-        # Only a few distinct stencil offsets exist (interior plus the two ends).
+        # Only a few distinct stencil offsets exist (interior plus the two ends): weights are
+        # kept per offset, not per interval (a solve's memory is one dataset's).
         offsets = j - self.start
         uniq, inv = np.unique(offsets, return_inverse=True)
         self.offset_index = inv.astype(np.int64)  # interval -> row of ``table``
@@ -67,7 +67,6 @@ class IntervalInterpolator:
                 # Cumulative-integral nodes -> weights on the mean rates x_{s..s+4}.
                 w_u = np.cumsum(wd[:, ::-1], axis=1)[:, ::-1][:, 1:]
             table.append(w_u)
-            self.weights.append(w_u[inv])
         # (distinct offsets, fractions, width): the weights of interval j at fraction k are
         # table[offset_index[j], k] (for the compiled navigation, :mod:`solver.navkernel`).
         self.table = np.ascontiguousarray(np.stack(table, axis=1))
@@ -86,17 +85,29 @@ class IntervalInterpolator:
         edge = np.r_[0, 1, n - 2, n - 1]
         g = x[self.start[edge][:, None] + np.arange(self.width)[None, :]]  # (4, width, ...)
         extra = (1,) * (x.ndim - 1)
-        for k, w in enumerate(self.weights):
-            wi = w[2]
+        rows = self.offset_index[edge]
+        mid = self.offset_index[2]
+        for k in range(len(self.fractions)):
+            wi = self.table[mid, k]
             acc = wi[0] * x[0:m]
             for i in range(1, self.width):
                 acc += wi[i] * x[i : i + m]
             out[k, 2 : n - 2] = acc
-            out[k, edge] = np.sum(w[edge].reshape(w[edge].shape + extra) * g, axis=1)
+            we = self.table[rows, k]  # (4, width)
+            out[k, edge] = np.sum(we.reshape(we.shape + extra) * g, axis=1)
         return out
 
 
-@lru_cache(maxsize=64)
+    def at(self, x: np.ndarray, intervals: np.ndarray, k: int) -> np.ndarray:
+        """Values at fraction ``k`` of the given intervals only: (len(intervals),) +
+        x.shape[1:] (the same weights as ``__call__``, no full-length temporaries)."""
+        iv = np.asarray(intervals, dtype=np.int64)
+        g = np.asarray(x, dtype=float)[self.start[iv][:, None] + np.arange(self.width)]
+        w = self.table[self.offset_index[iv], k]  # (m, width)
+        return np.einsum("mw,mw...->m...", w, g)
+
+
+@lru_cache(maxsize=32)
 def interpolator(n_samples: int, kind: str, fractions: tuple[float, ...]) -> IntervalInterpolator:
     """Cached interpolators: datasets of one campaign share their length and kind."""
     return IntervalInterpolator(n_samples, kind, np.array(fractions))

@@ -67,18 +67,23 @@ def _dcm(qw, qx, qy, qz, out):
 
 @njit(cache=True, nogil=True)
 def navigate_kernel(xw, xf, start, off, W, h, q0, M, b, e, Ma, ba, r,
-                    sin_a, cos1_a, Ku, E2g, A_out, contrib):
+                    earth_rate, Ku, g_n, A_out, contrib):
     """Fill ``A_out`` (n + 1, 3, 3) with A at the interval boundaries and ``contrib``
     (n, 3) with each interval's velocity quadrature (before the final Earth factor).
 
     xw, xf: per-sample raw rates and forces (N, 3) (mean rates for increments); interval j
     interpolates rows start[j] .. start[j] + width - 1 with the weights W[off[j], k, :] at
-    fraction k of (G1, G2, G1 G1, G1 G2, G2 G1, G2 G2).  The calibration acts on the
+    fraction k of (G1, G2, G1 G1, G1 G2, G2 G1, G2 G2).  The Earth factors at the velocity
+    nodes s (a = earth_rate s, Ku = [u x], u the Earth-rate axis) are computed here, not
+    stored: E1(s) = I + sin(a) Ku + (1 - cos a) Ku^2 and E2(s) g = g + sin(2a) Ku g +
+    (1 - cos 2a) Ku^2 g, with 1 - cos a = 2 sin^2(a/2).  The calibration acts on the
     interpolated (instantaneous) raw rate at each node: w = M w_r + b + e w_r^2, and the
     accelerometer's size effect on the calibrated rates there: f = Ma f_r + ba + r H(w)."""
     n = start.shape[0]
     width = W.shape[2]
     Ku2 = Ku @ Ku
+    Kg = Ku @ g_n
+    K2g = Ku2 @ g_n
     wr = np.empty((6, 3))
     wc = np.empty((6, 3))
     fc = np.empty((2, 3))
@@ -87,6 +92,7 @@ def navigate_kernel(xw, xf, start, off, W, h, q0, M, b, e, Ma, ba, r,
     nw, nx, ny, nz = qw, qx, qy, qz
     _dcm(qw, qx, qy, qz, A_out[0])
     frac_h = (G1 * h, G2 * h)
+    node_g = (G1, G2)
     for j in range(n):
         s = start[j]
         o = off[j]
@@ -134,14 +140,21 @@ def navigate_kernel(xw, xf, start, off, W, h, q0, M, b, e, Ma, ba, r,
             x0 = A[0, 0] * y0 + A[0, 1] * y1 + A[0, 2] * y2
             x1 = A[1, 0] * y0 + A[1, 1] * y1 + A[1, 2] * y2
             x2 = A[2, 0] * y0 + A[2, 1] * y1 + A[2, 2] * y2
-            sa = sin_a[j, k]
-            ca = cos1_a[j, k]
+            a = earth_rate * ((j + node_g[k]) * h)
+            sa = math.sin(a)
+            sh = math.sin(0.5 * a)
+            ca = 2.0 * sh * sh  # 1 - cos a
+            s2 = 2.0 * sa * (1.0 - ca)  # sin 2a
+            c2a = 2.0 * sa * sa  # 1 - cos 2a
             c0 += (x0 + sa * (Ku[0, 0] * x0 + Ku[0, 1] * x1 + Ku[0, 2] * x2)
-                   + ca * (Ku2[0, 0] * x0 + Ku2[0, 1] * x1 + Ku2[0, 2] * x2) + E2g[j, k, 0])
+                   + ca * (Ku2[0, 0] * x0 + Ku2[0, 1] * x1 + Ku2[0, 2] * x2)
+                   + (g_n[0] + s2 * Kg[0] + c2a * K2g[0]))
             c1 += (x1 + sa * (Ku[1, 0] * x0 + Ku[1, 1] * x1 + Ku[1, 2] * x2)
-                   + ca * (Ku2[1, 0] * x0 + Ku2[1, 1] * x1 + Ku2[1, 2] * x2) + E2g[j, k, 1])
+                   + ca * (Ku2[1, 0] * x0 + Ku2[1, 1] * x1 + Ku2[1, 2] * x2)
+                   + (g_n[1] + s2 * Kg[1] + c2a * K2g[1]))
             c2 += (x2 + sa * (Ku[2, 0] * x0 + Ku[2, 1] * x1 + Ku[2, 2] * x2)
-                   + ca * (Ku2[2, 0] * x0 + Ku2[2, 1] * x1 + Ku2[2, 2] * x2) + E2g[j, k, 2])
+                   + ca * (Ku2[2, 0] * x0 + Ku2[2, 1] * x1 + Ku2[2, 2] * x2)
+                   + (g_n[2] + s2 * Kg[2] + c2a * K2g[2]))
         contrib[j, 0] = 0.5 * h * c0
         contrib[j, 1] = 0.5 * h * c1
         contrib[j, 2] = 0.5 * h * c2

@@ -16,8 +16,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
-from scipy.stats import chi2
 
+from solver import chi2
 from solver.campaign import Campaign, NoiseModel
 from solver.model import PARAM_NAMES
 from solver.observability import Observability
@@ -91,7 +91,7 @@ def assess(campaign: Campaign, determined: np.ndarray, chi2_total: float, dof: i
            notes: Sequence[str] = ()) -> Quality:
     reasons: list[str] = []
     verdict = "ok"
-    p = float(chi2.sf(chi2_total, dof))
+    p = chi2.sf(chi2_total, dof)
     undetermined = [PARAM_NAMES[i] for i in np.flatnonzero(~determined)]
     if undetermined:
         verdict = "not determined"

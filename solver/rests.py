@@ -21,8 +21,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
-from scipy.stats import chi2
 
+from solver import chi2
 from solver.campaign import Dataset, NoiseModel
 from solver.units import DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H
 
@@ -79,24 +79,47 @@ def rest_windows(ds: Dataset) -> list[slice]:
     return out
 
 
+@dataclass(frozen=True)
+class RestBlocks:
+    """One dataset's share of :func:`measure_noise`: per block the detrended sum of squares
+    (b, 6) and degrees of freedom (b,), and its number of rest windows (so a solve can
+    measure the noise one dataset at a time)."""
+
+    ss: np.ndarray
+    dof: np.ndarray
+    windows: int
+
+
+def rest_blocks(ds: Dataset, windows: list[slice] | None = None) -> RestBlocks:
+    """The rest blocks of one dataset (``windows``: its :func:`rest_windows`, if known)."""
+    per = np.sqrt(ds.dt) if ds.kind == "rate" else 1.0 / np.sqrt(ds.dt)
+    x = np.hstack([ds.gyro, ds.accel]) * per  # density units once squared per sample
+    nb = max(int(round(BLOCK_S * ds.rate_hz)), 4)
+    blocks_ss, blocks_dof = [], []
+    wins = rest_windows(ds) if windows is None else windows
+    for sl in wins:
+        for k0 in range(sl.start, sl.stop - nb + 1, nb):
+            y = x[k0:k0 + nb]
+            t = np.arange(nb, dtype=float)
+            t -= t.mean()
+            yc = y - y.mean(0)
+            r = yc - np.outer(t, (t @ yc) / (t @ t))
+            blocks_ss.append(np.sum(r * r, axis=0))
+            blocks_dof.append(nb - 2)
+    return RestBlocks(np.array(blocks_ss).reshape(-1, 6), np.array(blocks_dof, dtype=float),
+                      len(wins))
+
+
 def measure_noise(datasets: Sequence[Dataset]) -> MeasuredNoise | None:
     """Pooled per-axis white-noise densities from every rest window; None without rests."""
-    blocks_ss, blocks_dof = [], []
-    windows = 0
-    for ds in datasets:
-        per = np.sqrt(ds.dt) if ds.kind == "rate" else 1.0 / np.sqrt(ds.dt)
-        x = np.hstack([ds.gyro, ds.accel]) * per  # density units once squared per sample
-        nb = max(int(round(BLOCK_S * ds.rate_hz)), 4)
-        for sl in rest_windows(ds):
-            windows += 1
-            for k0 in range(sl.start, sl.stop - nb + 1, nb):
-                y = x[k0:k0 + nb]
-                t = np.arange(nb, dtype=float)
-                t -= t.mean()
-                yc = y - y.mean(0)
-                r = yc - np.outer(t, (t @ yc) / (t @ t))
-                blocks_ss.append(np.sum(r * r, axis=0))
-                blocks_dof.append(nb - 2)
+    return pool_rest_blocks([rest_blocks(ds) for ds in datasets])
+
+
+def pool_rest_blocks(parts: Sequence[RestBlocks]) -> MeasuredNoise | None:
+    """:func:`measure_noise` from the datasets' :func:`rest_blocks`."""
+    windows = sum(p.windows for p in parts)
+    blocks_ss = [row for p in parts for row in p.ss]
+    blocks_dof = [d for p in parts for d in p.dof]
     if not blocks_ss:
         return None
     bss = np.array(blocks_ss)

@@ -29,7 +29,7 @@ import numpy as np
 from solver.campaign import NoiseModel
 from solver.model import Calibration, centripetal
 from solver.rotation import skew
-from solver.strapdown import NavResult, Prepared
+from solver.strapdown import NavResult, Prepared, node_selection
 
 
 @dataclass(frozen=True)
@@ -67,14 +67,14 @@ def linearize(
     # the navigation's attitudes are exact) is accurate far beyond its nominal order; the
     # tail (inner) integrals keep an O(h^2) error, ~1e-4 relative at 100 Hz.  Above
     # LIN_RATE_HZ every m-th boundary is used.
-    idx, wn, hn = _node_selection(p.n, p.h)
+    idx, wn, hn = node_selection(p.n, p.h)  # == p.lin_idx, where p holds the raw values
     n2 = idx.size
     A = nav.A[idx]
     cols = [np.ascontiguousarray(A[:, :, i]) for i in range(3)]  # A e_i, (n2, 3)
     Ku = p.Ku
-    sin_a = p.b_sin[idx][:, None]
+    sin_a = p.b_sin[:, None]
     ws = wn * sin_a
-    w_raw, w2_raw, f_raw = p.b_w[idx], p.b_w2[idx], p.b_f[idx]
+    w_raw, w2_raw, f_raw = p.b_w, p.b_w2, p.b_f
     w_cal = w_raw @ cal.gyro_matrix.T + cal.gyro_bias + cal.gyro_quadratic * w2_raw
     H = centripetal(w_cal)
     f_cal = f_raw @ cal.accel_matrix.T + cal.accel_bias + cal.lever_arm * H
@@ -121,24 +121,6 @@ def linearize(
     cov = None if noise is None or not covariance else _covariance(
         t0, t1, wn, Ku, p.duration, p.E1T, p.E2T, noise, B_start, B_end)
     return Linearization(J, np.eye(6) if cov is None else cov, B_start, B_end)
-
-
-LIN_RATE_HZ = 200.0
-
-
-def _node_selection(n: int, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Boundaries t_j carrying the sensitivity integrals (every m-th above LIN_RATE_HZ, both
-    ends always), their trapezoid weights, and half the step to the next one (0 at the end)."""
-    m = max(1, int(1.0 / (h * LIN_RATE_HZ)))
-    idx = np.arange(0, n + 1, m)
-    if idx[-1] != n:
-        idx = np.r_[idx, n]
-    t = idx * h
-    half = np.diff(t) / 2.0
-    w = np.zeros(idx.size)
-    w[:-1] += half
-    w[1:] += half
-    return idx, w[:, None], np.r_[half, 0.0][:, None]
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:

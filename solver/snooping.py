@@ -18,8 +18,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.stats import chi2
 
+from solver import chi2
 from solver.units import ARCSEC, MM
 
 
@@ -56,7 +56,7 @@ def block_tests(
         # R is lower triangular for Cholesky whiteners: its first rows see attitude only.
         share = float(np.sum((R[:attitude_rows] @ gross) ** 2)) / max(
             float(np.sum((R @ gross) ** 2)), 1e-300) if attitude_rows else 0.0
-        out.append(BlockTest(idx, stat, dof, float(chi2.sf(stat, dof)), gross, share))
+        out.append(BlockTest(idx, stat, dof, chi2.sf(stat, dof), gross, share))
     return out
 
 

@@ -56,36 +56,49 @@ def _magnus(w_a: np.ndarray, w_b: np.ndarray, tau: float | np.ndarray) -> np.nda
 class Prepared:
     """What depends only on a dataset's raw samples and site, reused across iterations.
 
-    The raw series themselves (per-sample rates and forces; mean rates for increments) and
-    their values at the interval boundaries for the error model; the values at the
-    quadrature nodes are interpolated inside the navigation (:mod:`solver.navkernel`), so
+    The raw series themselves (per-sample rates and forces; mean rates for increments), and
+    for the error model their values at the boundaries ``lin_idx`` it integrates on
+    (:func:`node_selection`); the values at the quadrature nodes are interpolated, and the
+    Earth factors there computed, inside the navigation (:mod:`solver.navkernel`), so
     nothing larger than the dataset is kept."""
 
     kind: str
     n_samples: int
+    n: int  # intervals
     h: float
     duration: float
-    node_t: np.ndarray  # (n, 2)
     E1T: np.ndarray  # (3, 3) exp(-[w_ie x] T)
     E2T: np.ndarray  # (3, 3) exp(-2 [w_ie x] T)
-    E2g: np.ndarray  # (n, 2, 3) exp(2 [w_ie x] s) g^n
     # E1(s) = I + sin(a) Ku + (1 - cos a) Ku^2 with a = |w_ie| s and Ku = [u x], u = w_ie/|w_ie|
     Ku: np.ndarray  # (3, 3)
-    sin_a: np.ndarray  # (n, 2)
-    cos1_a: np.ndarray  # (n, 2) 1 - cos(a)
+    earth_rate: float  # |w_ie|
     raw_rates: np.ndarray  # (N, 3) per-sample raw (mean) rates
-    # Raw rates, squared rates and forces at the interval boundaries t_0..t_n (the samples
-    # themselves for the rate kind; the reconstructed instantaneous values for increments),
-    # for the error model.
-    b_w: np.ndarray  # (n + 1, 3)
-    b_w2: np.ndarray  # (n + 1, 3)
-    b_f: np.ndarray  # (n + 1, 3)
-    b_sin: np.ndarray  # (n + 1,) sin(|w_ie| t_j)
     raw_forces: np.ndarray  # (N, 3)
+    # At the boundaries lin_idx: raw rates, squared rates and forces (the samples themselves
+    # for the rate kind; the reconstructed instantaneous values for increments).
+    lin_idx: np.ndarray  # (n2,) boundary indices in 0..n
+    b_w: np.ndarray  # (n2, 3)
+    b_w2: np.ndarray  # (n2, 3)
+    b_f: np.ndarray  # (n2, 3)
+    b_sin: np.ndarray  # (n2,) sin(|w_ie| t_j)
 
-    @property
-    def n(self) -> int:
-        return self.node_t.shape[0]
+
+LIN_RATE_HZ = 200.0
+
+
+def node_selection(n: int, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Boundaries t_j carrying the sensitivity integrals (every m-th above LIN_RATE_HZ, both
+    ends always), their trapezoid weights, and half the step to the next one (0 at the end)."""
+    m = max(1, int(1.0 / (h * LIN_RATE_HZ)))
+    idx = np.arange(0, n + 1, m)
+    if idx[-1] != n:
+        idx = np.r_[idx, n]
+    t = idx * h
+    half = np.diff(t) / 2.0
+    w = np.zeros(idx.size)
+    w[:-1] += half
+    w[1:] += half
+    return idx, w[:, None], np.r_[half, 0.0][:, None]
 
 
 def earth_rotation(site: Site, t: np.ndarray, factor: float = 1.0) -> np.ndarray:
@@ -97,9 +110,10 @@ def earth_rotation(site: Site, t: np.ndarray, factor: float = 1.0) -> np.ndarray
     return np.eye(3) + np.sin(ang) * K + (1.0 - np.cos(ang)) * (K @ K)
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=2)
 def _earth_factors(n: int, h: float, site: Site) -> tuple[np.ndarray, ...]:
-    """Earth-rate factors on the nodes; shared by the datasets of equal length."""
+    """Earth-rate factors on the nodes; shared by the datasets of equal length (few kept:
+    ~100 bytes per sample each)."""
     node_t = np.arange(n)[:, None] * h + np.array([G1, G2])[None, :] * h
     T = n * h
     E2 = earth_rotation(site, node_t, 2.0)
@@ -117,32 +131,39 @@ def _earth_factors(n: int, h: float, site: Site) -> tuple[np.ndarray, ...]:
 def prepare(ds: Dataset, site: Site) -> Prepared:
     h = ds.dt
     scale = h if ds.kind == "increment" else 1.0
-    w_r = ds.gyro / scale
-    f_r = ds.accel / scale
+    w_r = ds.gyro / scale if scale != 1.0 else ds.gyro
+    f_r = ds.accel / scale if scale != 1.0 else ds.accel
     n = interpolator(ds.n, ds.kind, tuple(FRACTIONS)).n_intervals
-    node_t, E1T, E2T, E2g, Ku, sin_a, cos1_a, b_sin = _earth_factors(n, h, site)
+    idx = node_selection(n, h)[0]
     if ds.kind == "rate":
-        b_w, b_w2, b_f = w_r, w_r * w_r, f_r
+        b_w, b_w2, b_f = w_r[idx], w_r[idx] ** 2, f_r[idx]
     else:
         ends = interpolator(ds.n, ds.kind, (0.0, 1.0))
 
         def at_bounds(x: np.ndarray) -> np.ndarray:
-            v = ends(x)
-            return np.vstack([v[0], v[1][-1:]])
+            out = ends.at(x, np.minimum(idx, n - 1), 0)
+            if idx[-1] == n:
+                out[-1] = ends.at(x, np.array([n - 1]), 1)[0]
+            return out
 
         b_w, b_f = at_bounds(w_r), at_bounds(f_r)
         # The quadratic term's integrand w^2 as the navigation integrates it (Gauss means of
         # the reconstructed rate squared per interval), centred on the boundaries: the
         # error model's trapezoid sum then equals the navigation's quadrature, also where
         # the reconstruction rings at a kink of the motion's rate.
-        g = interpolator(ds.n, ds.kind, (G1, G2))(w_r)
-        m = 0.5 * (g[0] * g[0] + g[1] * g[1])
-        b_w2 = np.vstack([m[:1], 0.5 * (m[:-1] + m[1:]), m[-1:]])
+        gauss = interpolator(ds.n, ds.kind, (G1, G2))
+
+        def mean_sq(iv: np.ndarray) -> np.ndarray:
+            return 0.5 * (gauss.at(w_r, iv, 0) ** 2 + gauss.at(w_r, iv, 1) ** 2)
+
+        b_w2 = 0.5 * (mean_sq(np.maximum(idx - 1, 0)) + mean_sq(np.minimum(idx, n - 1)))
+    rate = float(np.linalg.norm(site.omega_ie_n))
+    T = n * h
     return Prepared(
-        kind=ds.kind, n_samples=ds.n, h=h, duration=n * h,
-        node_t=node_t, E1T=E1T, E2T=E2T, E2g=E2g, Ku=Ku, sin_a=sin_a,
-        cos1_a=cos1_a, raw_rates=w_r, raw_forces=f_r, b_w=b_w, b_w2=b_w2, b_f=b_f,
-        b_sin=b_sin,
+        kind=ds.kind, n_samples=ds.n, n=n, h=h, duration=T,
+        E1T=earth_rotation(site, np.array(T), -1.0), E2T=earth_rotation(site, np.array(T), -2.0),
+        Ku=skew(site.omega_ie_n / rate), earth_rate=rate, raw_rates=w_r, raw_forces=f_r,
+        lin_idx=idx, b_w=b_w, b_w2=b_w2, b_f=b_f, b_sin=np.sin(rate * h * idx),
     )
 
 
@@ -211,10 +232,10 @@ def navigate(
         it = interpolator(p.n_samples, p.kind, tuple(FRACTIONS))
         navigate_kernel(p.raw_rates, p.raw_forces, it.start, it.offset_index, it.table, h, q,
                         cal.gyro_matrix, cal.gyro_bias, cal.gyro_quadratic, cal.accel_matrix,
-                        cal.accel_bias, cal.lever_arm, p.sin_a, p.cos1_a, p.Ku, p.E2g,
-                        A_bound, contrib)
+                        cal.accel_bias, cal.lever_arm, p.earth_rate, p.Ku,
+                        np.asarray(site.g_n, dtype=float), A_bound, contrib)
     elif engine == "numpy":
-        _navigate_numpy(p, cal, q, A_bound, contrib)
+        _navigate_numpy(p, site, cal, q, A_bound, contrib)
     else:
         raise ValueError(f"engine must be 'compiled' or 'numpy', got {engine!r}")
     v_end = p.E2T @ contrib.sum(axis=0)
@@ -222,17 +243,28 @@ def navigate(
 
     v_t = v = C = None
     if keep_trace:
+        # exp(k [w_ie x] t) x = x + sin(k a) Ku x + (1 - cos k a) Ku^2 x, a = |w_ie| t: on
+        # vectors and matrices in place of (n + 1) rotation matrices (memory of one dataset).
         v_t = np.arange(n + 1) * h
         cum = np.vstack([np.zeros(3), np.cumsum(contrib, axis=0)])
-        v = (earth_rotation(site, v_t, -2.0) @ cum[..., None])[..., 0]
-        C = earth_rotation(site, v_t, -1.0) @ A_bound
+        a = p.earth_rate * v_t
+        Ku = p.Ku
+        Kc = cum @ Ku.T
+        v = cum - np.sin(2.0 * a)[:, None] * Kc + (1.0 - np.cos(2.0 * a))[:, None] * (Kc @ Ku.T)
+        C = np.empty_like(A_bound)
+        for c0 in range(0, n + 1, CHUNK):  # chunks: temporaries stay small
+            c1 = min(n + 1, c0 + CHUNK)
+            KA = np.matmul(Ku, A_bound[c0:c1])
+            C[c0:c1] = (A_bound[c0:c1] - np.sin(a[c0:c1])[:, None, None] * KA
+                        + (1.0 - np.cos(a[c0:c1]))[:, None, None] * np.matmul(Ku, KA))
     return NavResult(C_end, v_end, A_bound, v_t, v, C)
 
 
-def _navigate_numpy(p: Prepared, cal: Calibration, q: np.ndarray, A_bound: np.ndarray,
-                    contrib: np.ndarray) -> None:
+def _navigate_numpy(p: Prepared, site: Site, cal: Calibration, q: np.ndarray,
+                    A_bound: np.ndarray, contrib: np.ndarray) -> None:
     """The reference of :func:`solver.navkernel.navigate_kernel` in array passes."""
     h, n = p.h, p.n
+    _, _, _, E2g, _, sin_a, cos1_a, _ = _earth_factors(n, h, site)
     M, b, e = cal.gyro_matrix, cal.gyro_bias, cal.gyro_quadratic
     Ma, ba, r = cal.accel_matrix, cal.accel_bias, cal.lever_arm
     # The model acts on the instantaneous raw rate at each node (interpolated samples, or the
@@ -260,6 +292,6 @@ def _navigate_numpy(p: Prepared, cal: Calibration, q: np.ndarray, A_bound: np.nd
         A0 = A_bound[a:z]
         Ax = np.stack([A0 @ _rotate(ph[:, 0], f[0])[..., None],
                        A0 @ _rotate(ph[:, 1], f[1])[..., None]], axis=1)[..., 0]
-        sa, ca = p.sin_a[a:z, :, None], p.cos1_a[a:z, :, None]
-        integrand = Ax + sa * _mul3(Ax, Ku) + ca * _mul3(Ax, Ku2) + p.E2g[a:z]
+        sa, ca = sin_a[a:z, :, None], cos1_a[a:z, :, None]
+        integrand = Ax + sa * _mul3(Ax, Ku) + ca * _mul3(Ax, Ku2) + E2g[a:z]
         contrib[a:z] = 0.5 * h * integrand.sum(axis=1)

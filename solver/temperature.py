@@ -44,9 +44,17 @@ def dataset_conditions(ds: Dataset) -> dict[str, Any] | None:
 def temperature_section(datasets: Sequence[Dataset], max_span_c: float = DEFAULT_MAX_SPAN_C
                         ) -> dict[str, Any] | None:
     """The result's ``temperature`` section, or None when no dataset has temperatures."""
+    return section_from_conditions([dataset_conditions(ds) for ds in datasets], max_span_c)
+
+
+def section_from_conditions(conditions: Sequence[dict[str, Any] | None],
+                            max_span_c: float = DEFAULT_MAX_SPAN_C) -> dict[str, Any] | None:
+    """:func:`temperature_section` from each dataset's :func:`dataset_conditions` (None for
+    a dataset without temperatures): a solve that streams its datasets keeps only these."""
     if not max_span_c > 0:
         raise ValueError(f"max_span_c must be > 0, got {max_span_c!r}")
-    rows = [r for r in (dataset_conditions(ds) for ds in datasets) if r is not None]
+    n_datasets = len(conditions)
+    rows = [r for r in conditions if r is not None]
     if not rows:
         return None
     span = max(r["max_c"] for r in rows) - min(r["min_c"] for r in rows)
@@ -58,8 +66,8 @@ def temperature_section(datasets: Sequence[Dataset], max_span_c: float = DEFAULT
             f"{TEMPERATURE_SPAN_NOTE} {span:.2f} deg C over the campaign (limit {max_span_c:g} "
             f"deg C; {cold['file']} down to {cold['min_c']:.2f}, {hot['file']} up to "
             f"{hot['max_c']:.2f}): the estimate averages temperature-dependent errors")
-    missing = len(datasets) - len(rows)
+    missing = n_datasets - len(rows)
     if missing:
-        warnings.append(f"{missing} of {len(datasets)} datasets have no temperature")
+        warnings.append(f"{missing} of {n_datasets} datasets have no temperature")
     return {"per_dataset": rows, "span_c": float(span), "max_span_c": float(max_span_c),
             "warnings": warnings}

@@ -94,14 +94,15 @@ def test_covariance_matches_monte_carlo():
 @pytest.mark.parametrize("kind", ["rate", "increment"])
 def test_subsampled_sensitivity_at_1khz_matches_all_nodes(kind, monkeypatch):
     """Above 200 Hz the integrals use the centre interval of every block of m: same answer."""
-    import solver.sensitivity as sens
+    import solver.strapdown as sd
 
     ds, C0, truth = _dataset(kind, 3, rate=1000.0)
     p = prepare(ds, SITE)
     nav = navigate(ds, truth, C0, SITE, prepared=p)
     fast = linearize(p, truth, nav, TABLE1_NOISE)
-    monkeypatch.setattr(sens, "LIN_RATE_HZ", 1e9)  # every interval
-    full = linearize(p, truth, nav, TABLE1_NOISE)
+    monkeypatch.setattr(sd, "LIN_RATE_HZ", 1e9)  # every interval
+    full = linearize(prepare(ds, SITE), truth, nav, TABLE1_NOISE)
+    assert full.jacobian.shape == fast.jacobian.shape
     for i in range(30):
         scale = np.linalg.norm(full.jacobian[:, i])
         assert np.linalg.norm(fast.jacobian[:, i] - full.jacobian[:, i]) <= 1e-4 * scale

@@ -2,7 +2,12 @@
 
     benchd solve DIR --out FILE [--mode gauss-newton|paper] [--velocity-only]
                  [--noise measured|declared] [--keep-outliers] [--gravity-sigma-mgal X]
-                 [--quiet]
+                 [--jobs N] [--quiet]
+
+The datasets are read one at a time per pass (solver.io.stream; after the first, checked
+read a dataset is kept as a plain .npy in a temporary directory removed at the end), so the
+command's memory is that of one dataset whatever the campaign's size; ``--jobs N`` visits
+them in N worker processes (solver.io.workers), with results identical to ``--jobs 1``.
 
 Progress goes to stderr (one updating line on a terminal, throttled lines otherwise), the
 verdict, its reasons and the table to stdout.  Exit 0 when the solve completed with the
@@ -15,11 +20,14 @@ from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 from pathlib import Path
 from typing import TextIO
 
-from solver.io.campaign import CampaignError, campaign_digests, read_campaign
+from solver.io.campaign import CampaignError, campaign_digests
+from solver.io.stream import open_campaign
+from solver.io.workers import ProcessPool, read_once
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -40,7 +48,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                         "gravity (default 5 mGal)")
     p.add_argument("--max-temperature-span", type=float, default=None, metavar="DEG_C",
                    help="warn when the datasets' temperatures span more (default 2)")
+    p.add_argument("--jobs", type=_jobs, default=1, metavar="N",
+                   help="datasets in N parallel worker processes (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+
+
+def _jobs(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text!r}") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {n}")
+    return n
 
 
 class ProgressLine:
@@ -93,22 +113,30 @@ def run(args: argparse.Namespace) -> int:
         return _fail(f"--out {out}: is a directory, expected a result file name")
     progress = None if args.quiet else ProgressLine()
     try:
-        campaign = read_campaign(args.directory)
-        inputs = campaign_digests(args.directory)
-        options = SolveOptions(mode=args.mode, velocity_only=args.velocity_only,
-                               noise=args.noise, keep_outliers=args.keep_outliers,
-                               assumed_gravity_sigma_mgal=args.gravity_sigma_mgal,
-                               **({} if args.max_temperature_span is None else
-                                  {"max_temperature_span_c": args.max_temperature_span}))
-        t0 = time.perf_counter()
-        try:
-            result = solve(campaign, options, progress=progress)
-        finally:
-            if progress is not None:
-                progress.done()
-        elapsed = time.perf_counter() - t0
-        write_result(out, result, campaign, inputs=inputs,
-                     max_temperature_span_c=args.max_temperature_span)
+        with tempfile.TemporaryDirectory(prefix="benchd-solve-") as spill:
+            campaign = open_campaign(args.directory, spill_dir=spill)
+            inputs = campaign_digests(args.directory)
+            options = SolveOptions(mode=args.mode, velocity_only=args.velocity_only,
+                                   noise=args.noise, keep_outliers=args.keep_outliers,
+                                   assumed_gravity_sigma_mgal=args.gravity_sigma_mgal,
+                                   **({} if args.max_temperature_span is None else
+                                      {"max_temperature_span_c": args.max_temperature_span}))
+            t0 = time.perf_counter()
+            # Every file read and checked once, in worker processes that end before the
+            # solve: its processes then read the plain .npy spills only (solver.io.workers).
+            with ProcessPool(campaign, args.jobs) as reader:
+                list(reader.map(read_once, range(len(campaign.datasets))))
+            pool = ProcessPool(campaign, args.jobs) if args.jobs > 1 else None
+            try:
+                result = solve(campaign, options, progress=progress, pool=pool)
+            finally:
+                if pool is not None:
+                    pool.close()
+                if progress is not None:
+                    progress.done()
+            elapsed = time.perf_counter() - t0
+            write_result(out, result, campaign, inputs=inputs,
+                         max_temperature_span_c=args.max_temperature_span)
     except (CampaignError, ValueError, OSError) as err:
         text = str(err).splitlines()[0] if str(err) else type(err).__name__
         return _fail(text)

@@ -636,9 +636,14 @@ def read_dataset(path: Path, label: str, kind: str, rate_hz: float,
     return read_dataset_csv(path, label, kind, rate_hz)
 
 
-def read_campaign(directory: str | os.PathLike[str]) -> Campaign:
-    """Read and validate a campaign directory.  Dataset names are the file names of
-    campaign.json (e.g. ``"ds01.csv"``)."""
+Binary = tuple[Path, str, str]  # a dataset's .npy copy: (path, its sha256, the CSV's sha256)
+
+
+def campaign_entries(directory: str | os.PathLike[str]
+                     ) -> tuple[dict[str, Any], list[tuple[str, str, Binary | None]]]:
+    """campaign.json read and validated: the Campaign fields but the datasets, and per
+    dataset (file, plate, binary copy (npy path, its sha256, the CSV's sha256) or None);
+    the files are checked to stay inside the directory, not read."""
     root = Path(directory)
     if not root.is_dir():
         raise CampaignError(f"{root}: not a campaign directory (no such directory)")
@@ -647,21 +652,35 @@ def read_campaign(directory: str | os.PathLike[str]) -> Campaign:
     header, entries = parse_campaign_json(doc, where=str(jpath))
     binaries = binary_entries(doc, str(jpath), [f for f, _ in entries])
     real_root = root.resolve()
-    datasets = []
+    out = []
     for (file, plate), binary in zip(entries, binaries, strict=True):
-        path = root / file
         for name in [file] + ([binary["file"]] if binary else []):
             if real_root not in (root / name).resolve().parents:
                 raise CampaignError(f"{jpath}: dataset file {name!r} resolves outside the "
                                     "campaign directory (symbolic link?)")
-        label = str(path)
-        data = read_dataset(path, label, header["sample_kind"], header["sample_rate_hz"],
-                            None if binary is None else
-                            (root / binary["file"], binary["sha256"], binary["csv_sha256"]))
-        datasets.append(Dataset(file, plate, header["sample_kind"], header["sample_rate_hz"],
-                                data[:, 1:4], data[:, 4:7],
-                                data[:, 7] if data.shape[1] > 7 else None))
-    return Campaign(datasets=tuple(datasets), **header)
+        out.append((file, plate, None if binary is None else
+                    (root / binary["file"], binary["sha256"], binary["csv_sha256"])))
+    return header, out
+
+
+def load_dataset(root: Path, file: str, plate: str, kind: str, rate_hz: float,
+                 binary: Binary | None) -> Dataset:
+    """One dataset of a campaign directory, read and checked (:func:`read_dataset`)."""
+    data = read_dataset(root / file, str(root / file), kind, rate_hz, binary)
+    return Dataset(file, plate, kind, rate_hz, data[:, 1:4], data[:, 4:7],
+                   data[:, 7] if data.shape[1] > 7 else None)
+
+
+def read_campaign(directory: str | os.PathLike[str]) -> Campaign:
+    """Read and validate a campaign directory.  Dataset names are the file names of
+    campaign.json (e.g. ``"ds01.csv"``).  :func:`solver.io.stream.open_campaign` reads the
+    datasets only when a solve visits them."""
+    header, entries = campaign_entries(directory)
+    root = Path(directory)
+    datasets = tuple(load_dataset(root, file, plate, header["sample_kind"],
+                                  header["sample_rate_hz"], binary)
+                     for file, plate, binary in entries)
+    return Campaign(datasets=datasets, **header)
 
 
 def campaign_digests(directory: str | os.PathLike[str]) -> list[dict[str, str]]:

@@ -1,0 +1,95 @@
+"""A campaign directory whose datasets are read when a solve visits them (issue 15).
+
+:func:`open_campaign` validates campaign.json (and that every listed file stays inside the
+directory) but reads no dataset; its ``datasets`` is a :class:`StreamedDatasets`, a
+sequence that reads dataset ``i`` from its file (CSV, or the ``.npy`` copy while the CSV's
+sha256 still matches) each time it is indexed, with the same checks and error messages as
+:func:`solver.io.campaign.read_campaign`.  A solve visits each dataset once per pass, so it
+holds one dataset at a time (per worker process, :mod:`solver.io.workers`).
+
+``spill_dir``: after a dataset's first (checked) read, its samples are kept there as a
+plain ``.npy`` so later passes read 7 float64 columns instead of parsing CSV text or
+hashing the binary copy again.  The directory is the caller's (e.g. a temporary directory
+removed after the solve); each spill file is written beside its final name and renamed, so
+a reader never sees half of one.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+from typing import overload
+
+import numpy as np
+
+from solver.campaign import Campaign, Dataset
+from solver.io.campaign import Binary, campaign_entries, load_dataset
+
+
+class StreamedDatasets(Sequence[Dataset]):
+    """The datasets of a campaign directory, each read when indexed (never kept)."""
+
+    def __init__(self, root: Path, entries: Sequence[tuple[str, str, Binary | None]],
+                 kind: str, rate_hz: float, spill_dir: str | os.PathLike[str] | None = None):
+        self.root = Path(root)
+        self.entries = tuple(entries)
+        self.kind, self.rate_hz = kind, float(rate_hz)
+        self.spill_dir = None if spill_dir is None else Path(spill_dir)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(e[0] for e in self.entries)
+
+    @property
+    def plates(self) -> tuple[str, ...]:
+        return tuple(e[1] for e in self.entries)
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    @overload
+    def __getitem__(self, i: int) -> Dataset: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> list[Dataset]: ...
+
+    def __getitem__(self, i: int | slice) -> Dataset | list[Dataset]:
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        n = len(self.entries)
+        if not -n <= i < n:
+            raise IndexError(f"dataset index {i} out of range ({n} datasets)")
+        return self._load(i % n)
+
+    def __iter__(self) -> Iterator[Dataset]:
+        return (self._load(k) for k in range(len(self.entries)))
+
+    def _spill_path(self, i: int) -> Path | None:
+        return None if self.spill_dir is None else self.spill_dir / f"{i:05d}.npy"
+
+    def _load(self, i: int) -> Dataset:
+        file, plate, binary = self.entries[i]
+        spill = self._spill_path(i)
+        if spill is not None and spill.exists():
+            data = np.load(spill, allow_pickle=False)
+            return Dataset(file, plate, self.kind, self.rate_hz, data[:, 0:3], data[:, 3:6],
+                           data[:, 6] if data.shape[1] > 6 else None)
+        ds = load_dataset(self.root, file, plate, self.kind, self.rate_hz, binary)
+        if spill is not None:
+            cols = [ds.gyro, ds.accel] + ([] if ds.temperature is None else
+                                          [ds.temperature[:, None]])
+            tmp = spill.with_name(f".{spill.name}.{os.getpid()}.tmp")
+            with tmp.open("wb") as fh:
+                np.save(fh, np.hstack(cols), allow_pickle=False)
+            os.replace(tmp, spill)
+        return ds
+
+
+def open_campaign(directory: str | os.PathLike[str],
+                  spill_dir: str | os.PathLike[str] | None = None) -> Campaign:
+    """The campaign of ``directory`` with :class:`StreamedDatasets` (see the module doc)."""
+    header, entries = campaign_entries(directory)
+    datasets = StreamedDatasets(Path(directory), entries, header["sample_kind"],
+                                header["sample_rate_hz"], spill_dir)
+    return Campaign(datasets=datasets, **header)  # type: ignore[arg-type]

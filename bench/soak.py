@@ -29,6 +29,7 @@ import sys
 import tempfile
 import threading
 import time
+import tracemalloc
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +46,29 @@ FINAL = ("complete", "rejected", "interrupted", "aborted")
 def rss_bytes() -> int:
     with open("/proc/self/statm") as f:
         return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+def native_memory() -> dict[str, float]:
+    """Where RSS that the Python heap does not explain sits: SQLite's own allocator
+    (page caches of every pooled connection) and glibc's free-but-held arena memory (the RSS
+    that ``malloc_trim`` returns)."""
+    import _sqlite3
+    import ctypes
+
+    out: dict[str, float] = {}
+    try:
+        used = ctypes.CDLL(_sqlite3.__file__).sqlite3_memory_used
+        used.restype = ctypes.c_int64
+        out["sqlite_mb"] = round(used() / 2**20, 2)
+    except (OSError, AttributeError):
+        pass
+    try:
+        before = rss_bytes()
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+        out["malloc_trim_returned_mb"] = round((before - rss_bytes()) / 2**20, 2)
+    except (OSError, AttributeError):
+        pass
+    return out
 
 
 def slope_mb_per_min(samples: list[tuple[float, int]]) -> float:
@@ -68,6 +92,7 @@ class Soak:
         from benchd.settings import load_settings
 
         self.seconds, self.rate = seconds, rate
+        self.trace = 0  # --trace-malloc: report the N largest heap growths
         self.settings = load_settings(
             None, data_dir=data_dir, token=TOKEN, port=0, min_rest_s=3.0, max_motion_s=120.0,
             ring_seconds=20.0,  # a full ring before the RSS baseline (its pages are touched)
@@ -209,14 +234,25 @@ class Soak:
         series: list[tuple[float, int]] = []  # (seconds since start, RSS) every 10 s
         t_end = wall0 + self.seconds
         next_at = wall0
+        snap0 = None
         while True:
             now = time.monotonic()
+            if self.trace and snap0 is None and now - wall0 >= warm:
+                snap0 = tracemalloc.take_snapshot()
             if now >= next_at:
                 series.append((now - wall0, rss_bytes()))
                 next_at += min(10.0, self.seconds / 20)
             if now >= t_end:
                 break
             time.sleep(max(0.0, min(next_at, t_end) - now))
+        native = native_memory()
+        growth = []
+        if self.trace:
+            top = tracemalloc.take_snapshot().compare_to(snap0, "traceback")
+            growth = [f"{d.size_diff / 1024:+.0f} kB in {d.count_diff:+d} blocks: "
+                      + " <- ".join(f"{f.filename.rsplit('/', 2)[-1]}:{f.lineno}"
+                                    for f in d.traceback[:4])
+                      for d in top[: self.trace]]
         self.stop.set()
         tech.join(120)
         wall, cpu = time.monotonic() - wall0, time.process_time() - cpu0
@@ -277,6 +313,7 @@ class Soak:
             "cpu_share": round(cpu / wall, 3),
             "sse_events": list(self.sse_events),
             "errors": self.errors[:10], "thread_errors": len(bench.thread_errors),
+            "python_heap_growth": growth, "native_memory": native,
         }
 
 
@@ -301,11 +338,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rate", type=float, default=2000.0, help="simulated device rate [Hz]")
     ap.add_argument("--speed", type=float, default=1.0, help="simulated clock speed")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--trace-malloc", type=int, default=0, metavar="N",
+                    help="trace Python allocations (slower) and print the N places whose "
+                         "heap grew most from the end of the warm-up to the end")
     a = ap.parse_args(argv)
     if not a.seconds > 0:
         ap.error("--seconds must be > 0")
     with tempfile.TemporaryDirectory(prefix="benchd-soak-") as tmp:
-        r = Soak(a.seconds, a.rate, a.speed, Path(tmp)).run()
+        if a.trace_malloc:
+            tracemalloc.start(4)
+        soak = Soak(a.seconds, a.rate, a.speed, Path(tmp))
+        soak.trace = a.trace_malloc
+        r = soak.run()
     bad = goals_met(r)
     if a.json:
         print(json.dumps({**r, "goals_failed": bad}))
@@ -321,6 +365,9 @@ def main(argv: list[str] | None = None) -> int:
               f"slope {r['rss_slope_mb_per_min']} MB/min (RSS {r['rss_start_mb']} -> "
               f"{r['rss_after_warmup_mb']} -> {r['rss_mb']} MB)  CPU share {r['cpu_share']:.1%}")
         print(f"  simulator's record {r['sim_record_kb']} kB; reasons {r['reasons']}")
+        print(f"  native memory at the end: {r['native_memory']}")
+        for line in r["python_heap_growth"]:
+            print(f"  heap {line}")
         print("  goals: " + ("all met" if not bad else "; ".join(bad)))
     return 0 if not bad else 1
 

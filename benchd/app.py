@@ -19,11 +19,13 @@ from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
 
 from benchd.api import ROUTERS
+from benchd.api.events import QuietDisconnect
 from benchd.bench import Bench, BenchBusy, BenchLocked, RecordingError, StorageUnavailable
 from benchd.downloads import DownloadSlots
 from benchd.events import EventHub
 from benchd.guards import BodyLimit, SealCheck, crashpoint, trusted_hosts
 from benchd.jobs import JobManager, JobState
+from benchd.memtrim import MemoryTrim
 from benchd.metrics import make_registry
 from benchd.protocol import NotAllowed
 from benchd.samplefile import SampleFileError
@@ -172,10 +174,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.stopping = False
         app.state.started_at = time.time()
         bench.start()
+        app.state.memtrim = MemoryTrim(settings.memory_trim_s)
+        app.state.memtrim.start()
         try:
             yield
         finally:
             app.state.stopping = True
+            app.state.memtrim.stop()
             bench.stop()
             jobs.shutdown()
             storage.close()
@@ -186,6 +191,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         lifespan=lifespan,
     )
     app.state.settings = settings
+    app.add_middleware(QuietDisconnect)  # innermost: a gone live-stream client is no error
     app.add_middleware(BodyLimit, default=settings.max_body_bytes,
                        per_path={"/api/campaigns/import": settings.max_import_bytes})
     trusted_hosts(app, settings.allowed_hosts)

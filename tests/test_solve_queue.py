@@ -13,6 +13,9 @@ from benchd import schema as S
 from benchd.solve_queue import QueueJobs, SolveQueue
 from benchd.storage import StateConflict, Storage
 
+# make_client's apps here run on the real PostgreSQL server (conftest.py): the queue's daemon
+BACKENDS = ("postgresql",)
+
 
 @pytest.fixture(params=["sqlite", "postgresql"])
 def store(request, tmp_path):
@@ -98,6 +101,19 @@ def test_cancel_queued_and_running(store) -> None:
     assert q.claim() is None
 
 
+def test_a_stopping_worker_hands_its_solve_back_at_once(store) -> None:
+    """SIGTERM: the worker releases the solve; the next worker takes it without waiting for
+    the lease, and the hand-back is not counted as a failed start."""
+    (sid,) = _queued(store)
+    a, b = SolveQueue(store, "a", lease_s=600), SolveQueue(store, "b", lease_s=600)
+    assert a.claim() is not None and b.claim() is None
+    assert a.release(sid) and not a.release(sid)
+    row = store.get_solve(sid)
+    assert (row["status"], row["lease_owner"], row["attempts"]) == ("queued", None, 0)
+    got = b.claim()
+    assert got is not None and got.attempt == 1 and not a.renew(sid)
+
+
 def test_a_solve_without_its_job_is_not_claimed(store) -> None:
     c = store.create_campaign(spec())
     sid = store.create_solve(c["id"], {}, [], "0.1.0")["id"]
@@ -129,3 +145,41 @@ def test_skip_locked_two_workers_claim_side_by_side(pg_url, tmp_path) -> None:
         assert got is not None and got.solve_id == s1
     finally:
         store.close()
+
+
+def test_the_daemon_runs_queued_solves_itself_on_postgresql(make_client) -> None:
+    """solve_worker = "daemon" (the default): a daemon on PostgreSQL queues the solve in the
+    database and its own queue worker runs it; a second solve is cancelled while queued or
+    running; the API shows the lease."""
+    from test_api_flow import AUTH, TOKEN, wait_for
+    from test_kill9 import _small_campaign_zip
+
+    c = make_client(token=TOKEN, sim_rate_hz=100.0)
+    assert c.app.state.storage.dialect == "postgresql"
+    hub, events = c.app.state.hub, []
+    publish = hub.publish
+
+    def spy(cls, payload=None):
+        if cls == "solve":
+            events.append(dict(payload))
+        return publish(cls, payload)
+
+    hub.publish = spy  # the page's SSE "solve" events, from the queue's watcher
+    r = c.post("/api/campaigns/import", headers=AUTH,
+               files={"file": ("c.zip", _small_campaign_zip(), "application/zip")})
+    assert r.status_code == 201, r.text
+    cid = r.json()["id"]
+    sid = c.post(f"/api/campaigns/{cid}/solves", json={}, headers=AUTH).json()["id"]
+    other = c.post(f"/api/campaigns/{cid}/solves", json={}, headers=AUTH).json()["id"]
+    r = c.post(f"/api/solves/{other}/cancel", headers=AUTH)
+    assert r.status_code == 200 and r.json()["status"] == "cancelled", r.text
+    assert c.post(f"/api/solves/{other}/cancel", headers=AUTH).status_code == 409
+    done = wait_for(lambda: (lambda j: j if j["status"] in ("done", "failed") else None)(
+        c.get(f"/api/solves/{sid}").json()), 300, 0.2)
+    assert done["status"] == "done", done["error"]
+    assert done["attempts"] == 1 and done["lease_owner"].startswith("bench-1@")
+    assert done["result"]["inputs"] and "job" not in done
+    assert c.get(f"/api/solves/{other}").json()["status"] == "cancelled"
+    wait_for(lambda: any(e["id"] == sid and e["status"] == "done" for e in events), 30)
+    mine = [e["status"] for e in events if e["id"] == sid]
+    assert mine.count("done") == 1 and mine[-1] == "done", mine

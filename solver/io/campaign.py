@@ -305,9 +305,13 @@ def parse_thermal(d: Any, where: str) -> Any:
 
 
 def _compact(rep: Any) -> dict[str, Any] | None:
-    from solver.noise import compact_report  # allantools only when a report is there
+    if not isinstance(rep, Mapping):
+        return None
+    # Imported only when a report is there: solver.noise brings scipy.stats (~50 MB resident),
+    # which a solve's 300 MB budget cannot carry for nothing (issue 15).
+    from solver.noise import compact_report
 
-    return compact_report(dict(rep)) if isinstance(rep, Mapping) else None
+    return compact_report(dict(rep))
 
 
 def parse_noise_report_field(rep: Any, noise_d: Mapping[str, Any], where: str,

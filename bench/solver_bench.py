@@ -120,8 +120,12 @@ def scale_campaign(rate: float, n_datasets: int):
         ds = camp.datasets if n_datasets == 30 else camp.datasets[::3][:n_datasets]
         return dataclasses.replace(camp, datasets=tuple(ds))
     parts, seed = [], 1
+    truth = simulate_campaign(plan="standard", seed=1, rate_hz=10.0, kind="rate").truth
     while sum(len(p) for p in parts) < n_datasets:
-        c = simulate_campaign(plan="standard", seed=seed, rate_hz=rate, kind="rate").campaign
+        # One IMU: every seed's datasets with seed 1's truth (else the outlier tests rightly
+        # exclude the other IMUs' datasets and the solve re-fits).
+        c = simulate_campaign(plan="standard", seed=seed, rate_hz=rate, kind="rate",
+                              truth=truth).campaign
         parts.append([dataclasses.replace(d, name=f"s{seed}-{d.name}") for d in c.datasets])
         seed += 1
     ds = [d for p in parts for d in p][:n_datasets]

@@ -109,18 +109,27 @@ def test_cli_jobs_2_writes_the_jobs_1_result(campaign_dir: Path, tmp_path: Path)
     assert not (tmp_path / "r.json").exists()
 
 
+# Runs the command and prints its exit code and the peak RSS (KiB) of it and its reaped
+# descendants.  Through this small helper, because Linux charges a child the RSS of the
+# process it was forked from until it execs: a child of the (large) test process would
+# report the test's own memory.
+_MEASURE = ("import resource, subprocess, sys; "
+            "p = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL, "
+            "stderr=subprocess.PIPE, text=True); "
+            "sys.stderr.write(p.stderr); "
+            "print(p.returncode, resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss)")
+
+
 def _solve_peak_rss_mb(directory: Path, out: Path, jobs: int) -> float:
-    """Peak resident memory of a `benchd solve` process and its workers (wait4)."""
-    proc = subprocess.Popen([str(BENCHD), "solve", str(directory), "--out", str(out),
-                             "--quiet", "--jobs", str(jobs)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    assert proc.stderr is not None
-    err = proc.stderr.read().decode()
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    assert proc.returncode in (0, 3), err  # 3: a verdict other than ok (a partial plan)
+    """Peak resident memory of a `benchd solve` process and its workers, by the OS."""
+    p = subprocess.run([sys.executable, "-c", _MEASURE, str(BENCHD), "solve", str(directory),
+                        "--out", str(out), "--quiet", "--jobs", str(jobs)],
+                       capture_output=True, text=True, timeout=1200)
+    assert p.returncode == 0, p.stderr
+    rc, kib = (int(x) for x in p.stdout.split())
+    assert rc in (0, 3), p.stderr  # 3: a verdict other than ok (a partial plan)
     assert out.exists()
-    return usage.ru_maxrss / 1024.0
+    return kib / 1024.0
 
 
 @pytest.mark.slow

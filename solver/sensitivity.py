@@ -69,7 +69,7 @@ def linearize(
     # LIN_RATE_HZ every m-th boundary is used.
     idx, wn, hn = node_selection(p.n, p.h)  # == p.lin_idx, where p holds the raw values
     n2 = idx.size
-    A = nav.A[idx]
+    A = nav.A if idx.size == nav.A.shape[0] else nav.A[idx]  # every boundary: no copy
     cols = [np.ascontiguousarray(A[:, :, i]) for i in range(3)]  # A e_i, (n2, 3)
     Ku = p.Ku
     sin_a = p.b_sin[:, None]
@@ -98,7 +98,7 @@ def linearize(
     # dv(T) = E2(-T) int [E1 A df - M psi], M(s) = E1(s) [(A f)(s) x].  Swapping the order of
     # the double integral, the psi part is -int K(u) A(u) dw(u) with the tail integral
     # K(u) = int_u^T M = [t0 x] + Ku [t1 x], t_k tail integrals of the weighted A f.
-    Af = (A @ f_cal[..., None])[..., 0]
+    Af = cols[0] * f_cal[:, 0:1] + cols[1] * f_cal[:, 1:2] + cols[2] * f_cal[:, 2:3]  # A f
     t0, t1 = _tail(Af, wn, hn), _tail(sin_a * Af, wn, hn)
     dv = np.zeros((3, 30))
     r = cal.lever_arm

@@ -67,7 +67,8 @@ def test_worker_processes_give_the_serial_result(campaign_dir: Path, tmp_path: P
     camp = open_campaign(campaign_dir, spill_dir=tmp_path)
     opts = SolveOptions(velocity_only=velocity_only)
     serial = solve(camp, opts)
-    with ProcessPool(camp, 2) as pool:
+    # forkserver: the test session may run other threads (a fork would copy their locks).
+    with ProcessPool(camp, 2, start_method="forkserver") as pool:
         parallel = solve(camp, opts, pool=pool)
         pids = set(pool.map(_pid, range(4)))
     _same(serial, parallel)
@@ -86,7 +87,8 @@ def test_bad_dataset_in_a_worker_is_a_clear_error(campaign_dir: Path, tmp_path: 
     lines[10] = lines[10].replace(",", ",x", 1)
     (bad / "ds02.csv").write_text("\n".join(lines) + "\n")
     camp = open_campaign(bad)
-    with ProcessPool(camp, 2) as pool, pytest.raises(ValueError, match=r"ds02.csv line 11"):
+    with ProcessPool(camp, 2, start_method="forkserver") as pool, \
+            pytest.raises(ValueError, match=r"ds02.csv line 11"):
         solve(camp, pool=pool)
 
 

@@ -43,13 +43,15 @@ def read_once(index: int, ds: object, plate: object, site: object) -> None:
 class ProcessPool:
     """Runs dataset tasks in ``jobs`` worker processes; use as a context manager."""
 
-    def __init__(self, campaign: Campaign, jobs: int) -> None:
+    def __init__(self, campaign: Campaign, jobs: int, start_method: str | None = None) -> None:
         if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
             raise ValueError(f"jobs must be an integer >= 1, got {jobs!r}")
-        # fork: the workers start at once with the solver imported (spawn would import
-        # numpy, scipy and the compiled navigation again in every worker).
-        methods = multiprocessing.get_all_start_methods()
-        ctx = multiprocessing.get_context("fork" if "fork" in methods else None)
+        # fork by default: the workers start at once with the solver imported (spawn would
+        # import numpy, scipy and the compiled navigation again in every worker); a process
+        # that runs other threads (a server, a test session) should pass "forkserver".
+        if start_method is None:
+            start_method = "fork" if "fork" in multiprocessing.get_all_start_methods() else None
+        ctx = multiprocessing.get_context(start_method)
         self.jobs = jobs
         self._ex = ProcessPoolExecutor(max_workers=jobs, mp_context=ctx, initializer=_init,
                                        initargs=(campaign,))

@@ -8,6 +8,8 @@ import pytest
 
 from solver.model import Calibration
 
+BACKENDS = ("sqlite", "postgresql")  # the same answers on both engines (docs/lab.md)
+
 TOKEN = "test-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 

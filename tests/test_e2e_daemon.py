@@ -23,10 +23,11 @@ from benchd.settings import load_settings
 from drivers.sim_device import SimSerialDevice
 
 RATE = 100.0
+BACKENDS = ("sqlite", "postgresql")  # the protocol over REST on both engines (docs/lab.md)
 
 
 @pytest.mark.slow
-def test_standard_plan_solve_matches_truth(tmp_path):
+def test_standard_plan_solve_matches_truth(tmp_path, db_url):
     dev = SimSerialDevice("kvh1750", rate_hz=RATE, speed=30.0, seed=11)
     dev.start()
     # The plan's motions run ~56 s after "unlocked", and every wall second the test waits on a
@@ -37,7 +38,7 @@ def test_standard_plan_solve_matches_truth(tmp_path):
     # clock-drift rule is relaxed for this bench.
     s = load_settings(None, data_dir=tmp_path, token=TOKEN, max_motion_s=900.0,
                       motion_start_timeout_s=900.0,
-                      max_clock_drift_ppm=1e9,
+                      max_clock_drift_ppm=1e9, database_url=db_url,
                       device_url=f"serial://{dev.path}?format=kvh1750&rate={RATE:g}")
     try:
         with TestClient(create_app(s)) as c:

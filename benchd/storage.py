@@ -341,6 +341,12 @@ class Storage:
     def _audit(
         self, conn: Connection, actor: str, action: str, target: str, detail: Any, now: float
     ) -> None:
+        if action == "solve_status" and target.startswith("solve:"):
+            # A solve's status is changed by the daemon or a worker, on behalf of the
+            # person who submitted it: the row names both (actor = machine, for = person).
+            owner = conn.execute(select(S.solves.c.created_by).where(
+                S.solves.c.id == int(target.split(":", 1)[1]))).scalar()
+            detail = {**(detail or {}), "for": owner}
         conn.execute(
             insert(S.audit).values(
                 at=now, actor=actor, action=action, target=target, detail=detail or {},

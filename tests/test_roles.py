@@ -109,6 +109,10 @@ def test_state_changes_name_their_person(client, lab) -> None:
     assert audit[("create_dataset", f"dataset:{did}")] == "ann"
     assert "technician" not in {a["actor"] for a in st.list_audit(limit=500)
                                 if a["target"] in (f"campaign:{cid}", f"dataset:{did}")}
+    # The solve's status changes are the daemon's (or a worker's) on behalf of its submitter.
+    status_rows = st.list_audit(limit=500, target=f"solve:{sid}")
+    status_rows = [a for a in status_rows if a["action"] == "solve_status"]
+    assert status_rows and all(a["detail"]["for"] == "eve" for a in status_rows), status_rows
 
 
 def test_shared_token_until_people_exist(client: TestClient) -> None:

@@ -304,7 +304,8 @@ def solve_campaign_job(spec: dict[str, Any], progress: Callable[[float, str], No
     ``spec``: {"campaign": campaign.json fields (no datasets), "datasets": [{"id", "file",
     "plate", "path", "sha256"}], "options": {"mode", "velocity_only"}, "software": {...}}.
     """
-    from benchd.samplefile import file_sha256, read_samples, to_dataset
+    from benchd.samplefile import file_sha256
+    from benchd.sealed_datasets import SealedDatasets
     from solver.campaign import Campaign
     from solver.estimator import SolveOptions, solve
     from solver.io.campaign import FORMAT, parse_campaign_json
@@ -314,7 +315,6 @@ def solve_campaign_job(spec: dict[str, Any], progress: Callable[[float, str], No
     if not entries:
         raise ValueError("the campaign has no complete datasets to solve")
     progress(0.0, f"checking {len(entries)} dataset files")
-    datasets = []
     for d in entries:
         digest = file_sha256(d["path"])
         if digest != d["sha256"]:
@@ -322,14 +322,15 @@ def solve_campaign_job(spec: dict[str, Any], progress: Callable[[float, str], No
                 f"dataset {d['id']} ({d['path']}): sha256 {digest} differs from the sealed "
                 f"checksum {d['sha256']}; the file changed after it was sealed"
             )
-        datasets.append(to_dataset(read_samples(d["path"]), d["file"], d["plate"]))
+    # Read when the solve visits each dataset: one in memory at a time (issue 15).
+    datasets = SealedDatasets(entries)
     doc = {
         **spec["campaign"],
         "format": FORMAT,
         "datasets": [{"file": d["file"], "plate": d["plate"]} for d in entries],
     }
     header, _ = parse_campaign_json(doc, "campaign")
-    campaign = Campaign(**header, datasets=tuple(datasets))
+    campaign = Campaign(**header, datasets=datasets)  # type: ignore[arg-type]
     opts = spec["options"]
     result = solve(
         campaign, SolveOptions(mode=opts["mode"], velocity_only=opts["velocity_only"]), progress

@@ -164,3 +164,40 @@ def test_a_worker_process_ends_when_its_pool_is_sigkilled(tmp_path):
     finally:
         if pool.poll() is None:
             pool.kill()
+
+
+def test_the_solve_job_holds_one_dataset_at_a_time(tmp_path, monkeypatch):
+    """The daemon's solve reads each sealed file when the solve visits it (issue 15): never
+    more than one dataset's samples alive at once, and the same result as before."""
+    import gc
+    import weakref
+
+    from benchd import sealed_datasets
+    from solver.simulator import simulate_campaign
+
+    sim = simulate_campaign(seed=3, rate_hz=50.0)
+    entries = _write_sealed(tmp_path, sim)
+    spec = {"campaign": _campaign_fields(sim.campaign), "datasets": entries,
+            "options": {"mode": "gauss-newton", "velocity_only": False},
+            "software": {"name": "benchd", "version": "test"}}
+    alive: list[weakref.ref] = []
+    peak, loads = [0], [0]
+    load = sealed_datasets.SealedDatasets._load
+
+    def counting_load(self, i):
+        loads[0] += 1
+        ds = load(self, i)
+        gc.collect()
+        live = [r for r in alive if r() is not None]
+        alive[:] = live + [weakref.ref(ds.gyro)]
+        peak[0] = max(peak[0], len(alive))
+        return ds
+
+    monkeypatch.setattr(sealed_datasets.SealedDatasets, "_load", counting_load)
+    out = solve_campaign_job(spec, lambda f, m: None)
+    assert loads[0] > len(entries)  # the passes re-read the files, nothing was kept
+    assert peak[0] <= 2, peak[0]  # the one being read and, at most, the one just finished
+    from benchd.certificate import cal_vector
+
+    z = (cal_vector(out["calibration"]) - sim.truth.vector) / cal_vector(out["sigma"])
+    assert np.all(np.abs(z) < 4.0), z

@@ -72,7 +72,9 @@ def test_kill9_during_recording_then_restart(tmp_path, db_url):
     proc = None
     try:
         proc, base = start_daemon(tmp_path, dev, **_db_env(db_url))
-        c = httpx.Client(base_url=base, headers=AUTH, timeout=30)
+        # Answers wait up to 120 s: under a load average of 18 a first POST took over 30 s
+        # (this test is about kill -9 and recovery, not latency: test_api_hardening is).
+        c = httpx.Client(base_url=base, headers=AUTH, timeout=120)
         wait_for(lambda: c.get("/api/device").json()["samples"] > 0, 30)
         cid = c.post("/api/campaigns", json=campaign_spec(dev.imu)).json()["id"]
         plate = dev.imu.expected_next()[0]
@@ -90,8 +92,9 @@ def test_kill9_during_recording_then_restart(tmp_path, db_url):
         wait_for(lambda: not dev.moving)
         wait_for(lambda: c.get(f"/api/datasets/{d1}").json()["live"]["still"])
         c.post(f"/api/datasets/{d1}/actions", json={"action": "locked"})
-        wait_for(lambda: st(d1) == "complete")
+        wait_for(lambda: st(d1) in ("complete", "rejected", "interrupted", "aborted"), 180)
         sealed = c.get(f"/api/datasets/{d1}").json()
+        assert sealed["state"] == "complete", sealed["reason"]
         # A second dataset, killed while recording its motion.
         plate = dev.imu.expected_next()[0]
         d2 = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate}).json()["id"]
@@ -106,7 +109,7 @@ def test_kill9_during_recording_then_restart(tmp_path, db_url):
         c.close()
 
         proc, base = start_daemon(tmp_path, dev, **_db_env(db_url))
-        c = httpx.Client(base_url=base, headers=AUTH, timeout=30)
+        c = httpx.Client(base_url=base, headers=AUTH, timeout=120)
         assert c.get("/api/health").json()["status"] == "ok"
         a = c.get(f"/api/datasets/{d1}").json()
         assert a["state"] == "complete" and a["checksum"] == sealed["checksum"]
@@ -155,12 +158,12 @@ def _restart_case(tmp_path, crash_at, scenario, check, db_url=None):
         # long enough to be killed in, whatever the machine's load.
         proc, base = start_daemon(tmp_path, dev, crash_at, BENCHD_MIN_REST_S="60",
                                   BENCHD_REST_TIMEOUT_S="120", **_db_env(db_url))
-        c = httpx.Client(base_url=base, headers=AUTH, timeout=30)
+        c = httpx.Client(base_url=base, headers=AUTH, timeout=120)
         wait_for(lambda: c.get("/api/device").json()["samples"] > 0, 30)
         info = scenario(c, proc, dev)
         c.close()
         proc, base = start_daemon(tmp_path, dev, **_db_env(db_url))
-        c = httpx.Client(base_url=base, headers=AUTH, timeout=30)
+        c = httpx.Client(base_url=base, headers=AUTH, timeout=120)
         check(c, info)
         c.close()
     finally:

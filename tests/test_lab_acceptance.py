@@ -81,7 +81,7 @@ def test_two_benches_and_workers_on_one_postgresql(tmp_path, pg_url) -> None:
                                   (("bench-1", devs[0]), ("bench-2", devs[1]))))
         (p1, u1), (p2, u2) = started
         procs += [p1, p2]
-        c1, c2 = (httpx.Client(base_url=u, headers=AUTH, timeout=30) for u in (u1, u2))
+        c1, c2 = (httpx.Client(base_url=u, headers=AUTH, timeout=120) for u in (u1, u2))
         for c in (c1, c2):
             wait_for(lambda c=c: c.get("/api/device").json()["samples"] > 0, 30)
         phase("two benches up")
@@ -169,7 +169,7 @@ def test_two_benches_and_workers_on_one_postgresql(tmp_path, pg_url) -> None:
         _stop(p1)
         p1, u1 = _bench(tmp_path, pg_url, "bench-1", devs[0])
         procs.append(p1)
-        c1 = httpx.Client(base_url=u1, headers=AUTH, timeout=30)
+        c1 = httpx.Client(base_url=u1, headers=AUTH, timeout=120)
         assert c1.get("/api/health").status_code == 200
         assert c2.get(f"/api/datasets/{armed['id']}").json()["state"] == "armed"
         r = c1.post(f"/api/datasets/{armed['id']}/actions", json={"action": "abort"})

@@ -9,13 +9,13 @@ was checked.  ``names`` and ``plates`` answer without reading a file (solver.dat
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping, Sequence
-from typing import Any, overload
+from collections.abc import Mapping, Sequence
+from typing import Any
 
-from solver.campaign import Dataset
+from solver.campaign import Dataset, LazyDatasets
 
 
-class SealedDatasets(Sequence[Dataset]):
+class SealedDatasets(LazyDatasets):
     def __init__(self, entries: Sequence[Mapping[str, Any]]) -> None:
         self.entries = tuple(dict(e) for e in entries)
 
@@ -26,26 +26,6 @@ class SealedDatasets(Sequence[Dataset]):
     @property
     def plates(self) -> tuple[str, ...]:
         return tuple(str(e["plate"]) for e in self.entries)
-
-    def __len__(self) -> int:
-        return len(self.entries)
-
-    @overload
-    def __getitem__(self, i: int) -> Dataset: ...
-
-    @overload
-    def __getitem__(self, i: slice) -> list[Dataset]: ...
-
-    def __getitem__(self, i: int | slice) -> Dataset | list[Dataset]:
-        if isinstance(i, slice):
-            return [self[k] for k in range(*i.indices(len(self)))]
-        n = len(self.entries)
-        if not -n <= i < n:
-            raise IndexError(f"dataset index {i} out of range ({n} datasets)")
-        return self._load(i % n)
-
-    def __iter__(self) -> Iterator[Dataset]:
-        return (self._load(k) for k in range(len(self.entries)))
 
     def _load(self, i: int) -> Dataset:
         from benchd.samplefile import read_samples, to_dataset

@@ -11,9 +11,9 @@ Sample timing (both kinds uniformly spaced by h = 1/rate_hz, t = 0 at the datase
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, overload
 
 import numpy as np
 
@@ -163,6 +163,37 @@ class Dataset:
         """The ``t`` column of the dataset file."""
         j = np.arange(self.n, dtype=float)
         return (j + 1.0) * self.dt if self.kind == "increment" else j * self.dt
+
+
+class LazyDatasets(Sequence[Dataset]):
+    """A campaign's datasets, each loaded by :meth:`_load` when indexed and never kept, so a
+    solve holds one at a time (issue 15).  Subclasses give ``entries`` (one per dataset) and
+    ``_load(i)``; ``names`` and ``plates`` (solver.dataset_terms.labels) must not load."""
+
+    entries: tuple[Any, ...]
+
+    def __len__(self) -> int:
+        return len(self.entries)
+
+    @overload
+    def __getitem__(self, i: int) -> Dataset: ...
+
+    @overload
+    def __getitem__(self, i: slice) -> list[Dataset]: ...
+
+    def __getitem__(self, i: int | slice) -> Dataset | list[Dataset]:
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        n = len(self.entries)
+        if not -n <= i < n:
+            raise IndexError(f"dataset index {i} out of range ({n} datasets)")
+        return self._load(i % n)
+
+    def __iter__(self) -> Iterator[Dataset]:
+        return (self._load(k) for k in range(len(self.entries)))
+
+    def _load(self, i: int) -> Dataset:
+        raise NotImplementedError
 
 
 @dataclass(frozen=True)

@@ -17,17 +17,16 @@ a reader never sees half of one.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
-from typing import overload
 
 import numpy as np
 
-from solver.campaign import Campaign, Dataset
+from solver.campaign import Campaign, Dataset, LazyDatasets
 from solver.io.campaign import Binary, campaign_entries, load_dataset
 
 
-class StreamedDatasets(Sequence[Dataset]):
+class StreamedDatasets(LazyDatasets):
     """The datasets of a campaign directory, each read when indexed (never kept)."""
 
     def __init__(self, root: Path, entries: Sequence[tuple[str, str, Binary | None]],
@@ -44,26 +43,6 @@ class StreamedDatasets(Sequence[Dataset]):
     @property
     def plates(self) -> tuple[str, ...]:
         return tuple(e[1] for e in self.entries)
-
-    def __len__(self) -> int:
-        return len(self.entries)
-
-    @overload
-    def __getitem__(self, i: int) -> Dataset: ...
-
-    @overload
-    def __getitem__(self, i: slice) -> list[Dataset]: ...
-
-    def __getitem__(self, i: int | slice) -> Dataset | list[Dataset]:
-        if isinstance(i, slice):
-            return [self[k] for k in range(*i.indices(len(self)))]
-        n = len(self.entries)
-        if not -n <= i < n:
-            raise IndexError(f"dataset index {i} out of range ({n} datasets)")
-        return self._load(i % n)
-
-    def __iter__(self) -> Iterator[Dataset]:
-        return (self._load(k) for k in range(len(self.entries)))
 
     def _spill_path(self, i: int) -> Path | None:
         return None if self.spill_dir is None else self.spill_dir / f"{i:05d}.npy"

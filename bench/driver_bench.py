@@ -102,40 +102,101 @@ def live_serial_share(
     return share, counters
 
 
-def _thread_cpu(tid: int) -> float:
-    fields = Path(f"/proc/self/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+def _thread_cpu(ident: int) -> float:
+    """CPU seconds of one thread of this process (its CLOCK_THREAD_CPUTIME_ID, to the
+    nanosecond; /proc's per-thread ticks are 10 ms)."""
+    return time.clock_gettime(time.pthread_getcpuclockid(ident))
 
 
-def live_can_share(rate_hz: float, seconds: float, per_message: bool = False
-                   ) -> tuple[float, dict]:
-    """(CPU share of the driver's threads, counters + samples/s and CPU µs per sample).
-    ``per_message``: the driver with the per-message cantools assembler it had before the
-    batch decoder, for the before/after figure under the same load."""
+def _acquire(drv, seconds: float, others: list[threading.Thread] = ()) -> dict:
+    """What the daemon's acquire thread does (benchd/bench.py ``_acquire``/``_take``):
+    ``read()`` and the rows into a ring buffer, for ``seconds`` after data flows.  CPU of the
+    driver's receive thread(s) and of this reading thread, each from its own CPU clock;
+    ``others`` (an in-process device) are timed apart."""
+    from drivers.ringbuffer import RingBuffer
+
+    ring = RingBuffer(200_000)
+    end = time.monotonic() + 10
+    while drv.read(0.1).size == 0 and time.monotonic() < end:
+        pass
+    rx = [t.ident for t in drv._threads]
+    me = threading.get_ident()
+    ot = [t.ident for t in others]
+    n = reads = 0
+    c0 = {t: _thread_cpu(t) for t in rx + [me] + ot}
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < seconds:
+        batch = drv.read(timeout=0.2)
+        reads += 1
+        for piece in batch.pieces():
+            if isinstance(piece, np.ndarray):
+                ring.write(piece)
+                n += int(piece.size)
+    wall = time.monotonic() - t0
+    d = {t: _thread_cpu(t) - c for t, c in c0.items()}
+    out = drv.counters.as_dict()
+    rx_s, read_s = sum(d[t] for t in rx), d[me]
+    out.update(share=(rx_s + read_s) / wall, rx_share=rx_s / wall, read_share=read_s / wall,
+               other_share=sum(d[t] for t in ot) / wall, samples_per_s=n / wall,
+               reads_per_s=reads / wall, cpu_us_per_sample=1e6 * (rx_s + read_s) / max(n, 1))
+    return out
+
+
+def live_can_share(rate_hz: float, seconds: float, per_message: bool = False) -> dict:
+    """Live CAN on python-can's virtual bus: the device is a thread of this process (the
+    virtual bus exists in one process only); its CPU is reported apart, but it shares the
+    GIL and the caches with the driver.  ``per_message``: the per-message cantools
+    assembler the batch decoder replaced, for the before/after figure under the same load."""
     from drivers.sim_driver import open_sim
 
     drv = open_sim(transport="can", rate_hz=rate_hz, speed=1.0)
     try:
         if per_message:
             drv.assembler = CanAssembler(drv.assembler.layout)
-        while drv.read(0.1).size == 0:
-            pass
-        tids = [t.native_id for t in drv._threads] + [threading.get_native_id()]
-        n = 0
-        c0, t0 = [_thread_cpu(t) for t in tids], time.monotonic()
-        while time.monotonic() - t0 < seconds:
-            n += drv.read(timeout=0.1).size
-        per_thread = [_thread_cpu(t) - c for t, c in zip(tids, c0, strict=True)]
-        cpu, wall = sum(per_thread), time.monotonic() - t0
-        counters = drv.counters.as_dict()
-        # receive thread(s): bus.recv per message; the reading thread: read() and decoding
-        counters["rx_share"] = sum(per_thread[:-1]) / wall
-        counters["read_share"] = per_thread[-1] / wall
-        counters["samples_per_s"] = n / wall
-        counters["cpu_us_per_sample"] = 1e6 * cpu / max(n, 1)
+        dev = [t for t in threading.enumerate() if t.name == "SimCanDevice"]
+        return _acquire(drv, seconds, dev)
     finally:
         drv.close()
-    return cpu / wall, counters
+
+
+def live_socket_share(rate_hz: float, seconds: float) -> dict:
+    """Live CAN through the socketcan receive path: the simulated device runs in a
+    subprocess and writes kernel ``struct can_frame`` datagrams (python-can's SocketcanBus
+    send) into a SOCK_SEQPACKET pair; the driver reads its end as a SocketcanBus
+    (drivers/sim_socketcan.py) with drivers/can_rx.py's raw-socket source.  Only the socket
+    family differs from a real can0 (no vcan module on this machine)."""
+    from drivers.can_driver import CanDriver
+    from drivers.sim_socketcan import SocketPairCanBus, socket_pair
+
+    dev_end, rd_end = socket_pair()
+    proc = subprocess.Popen(
+        [sys.executable, __file__, "--can-device", str(dev_end.fileno()), "--rate", str(rate_hz)],
+        cwd=ROOT, stdin=subprocess.PIPE, pass_fds=(dev_end.fileno(),),
+    )
+    dev_end.close()
+    try:
+        with CanDriver(bus=SocketPairCanBus(rd_end), rate_hz=rate_hz) as drv:
+            return _acquire(drv, seconds)
+    finally:
+        if proc.stdin is not None:
+            proc.stdin.close()
+        proc.wait(timeout=10)
+
+
+def run_can_device(fd: int, rate_hz: float) -> int:
+    """Child process: a real-time simulated fogq CAN device sending on socket ``fd`` until
+    stdin closes."""
+    import socket
+
+    from drivers.sim_device import SimCanDevice
+    from drivers.sim_socketcan import SocketPairCanBus
+
+    bus = SocketPairCanBus(socket.socket(fileno=fd), "device")
+    with SimCanDevice(bus=bus, rate_hz=rate_hz, speed=1.0) as dev:
+        dev.start()
+        sys.stdin.read()
+    bus.shutdown()
+    return 0
 
 
 def run_device(fmt: str, rate_hz: float, baud: int) -> int:
@@ -150,6 +211,25 @@ def run_device(fmt: str, rate_hz: float, baud: int) -> int:
     return 0
 
 
+def _can_line(name: str, runs: list[dict]) -> None:
+    """Medians over the runs: the share of the driver's threads (receive + the reading
+    thread) measured, and CPU per sample as the share at a full 1 kHz."""
+    def med(key: str) -> float:
+        return statistics.median(r[key] for r in runs)
+
+    at_1k = med("cpu_us_per_sample") * 1000.0 / 1e6
+    verdict = "met" if at_1k <= GOAL_LIVE else "NOT met"
+    print(f"live can       1000 Hz {name}: {100 * med('share'):5.2f} % of one core measured "
+          f"(driver threads), {med('samples_per_s'):.0f} samples/s delivered; "
+          f"{med('cpu_us_per_sample'):.1f} us CPU per sample = {100 * at_1k:.2f} % of one core "
+          f"at 1 kHz (goal <= 3 %: {verdict}); lost {sum(r['lost'] for r in runs)}, "
+          f"median of {len(runs)} runs {[round(100 * r['share'], 2) for r in runs]}")
+    other = (f"; the in-process device thread {100 * med('other_share'):.1f} % (not counted)"
+             if med("other_share") else "")
+    print(f"               of which receive thread {100 * med('rx_share'):.2f} %, read() + ring "
+          f"write {100 * med('read_share'):.2f} % ({med('reads_per_s'):.0f} reads/s){other}")
+
+
 def can_figures(a: argparse.Namespace) -> int:
     print(f"decode can      {can_assembler_rate():14,.0f} samples/s on one core (4 msgs each), "
           "per-message cantools assembler")
@@ -157,21 +237,21 @@ def can_figures(a: argparse.Namespace) -> int:
         r = can_assembler_rate(BatchCanAssembler, block=block)
         how = f"{block} messages a call" if block else "one call"
         print(f"decode can      {r:14,.0f} samples/s on one core, batch decoder ({how})")
-    # The virtual bus is in-process: the simulated device's thread competes with the reader
-    # on a loaded machine and may fall behind 1 kHz; CPU per sample x 1000 is the share at a
-    # full 1 kHz (pessimistic when the device is slow: fewer samples share each read).
-    for per_message in (True, False):
-        share, c = live_can_share(1000.0, a.seconds, per_message=per_message)
-        at_1k = c["cpu_us_per_sample"] * 1000.0 / 1e6
-        name = "per-message cantools (before)" if per_message else "batch decoder"
-        verdict = "met" if at_1k <= GOAL_LIVE else "NOT met"
-        print(f"live can       1000 Hz virtual bus, {name}: {100 * share:5.2f} % of one core "
-              f"measured (driver threads), device delivered {c['samples_per_s']:.0f} "
-              f"samples/s; {c['cpu_us_per_sample']:.1f} us CPU per sample = "
-              f"{100 * at_1k:.2f} % of one core at 1 kHz (goal <= 3 %: {verdict}); "
-              f"lost {c['lost']}")
-        print(f"               of which receive thread (bus.recv per message) "
-              f"{100 * c['rx_share']:.2f} %, read() and decoding {100 * c['read_share']:.2f} %")
+    # What is counted: the CPU time of the driver's receive thread and of the thread that
+    # calls read() and writes the rows into a ring buffer (the daemon's acquire thread),
+    # never the simulated device's.  CPU per sample x 1000 is the share at a full 1 kHz
+    # (pessimistic when the device falls behind on a loaded machine).
+    print("(CPU of the driver's receive thread + the reading thread that writes a ring buffer "
+          "as the daemon does, each thread's CPU clock; the device's CPU is not counted)")
+    cases = [("socketcan path, device in a subprocess",
+              lambda: live_socket_share(1000.0, a.seconds)),
+             ("virtual bus, device thread in-process",
+              lambda: live_can_share(1000.0, a.seconds))]
+    if a.compare:
+        cases.append(("virtual bus, per-message cantools (before)",
+                      lambda: live_can_share(1000.0, a.seconds, per_message=True)))
+    for name, run in cases:
+        _can_line(name, [run() for _ in range(a.repeats)])
     print(f"load average {', '.join(f'{x:.1f}' for x in os.getloadavg())} (2 cores, shared)")
     return 0
 
@@ -182,10 +262,16 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--device", help=argparse.SUPPRESS)  # internal: run the child device
     p.add_argument("--rate", type=float, default=1000.0, help=argparse.SUPPRESS)
     p.add_argument("--baud", type=int, default=921600, help=argparse.SUPPRESS)
+    p.add_argument("--can-device", type=int, help=argparse.SUPPRESS)  # internal: CAN child
     p.add_argument("--can-only", action="store_true", help="only the CAN figures")
+    p.add_argument("--repeats", type=int, default=3, help="live CAN runs per case (median)")
+    p.add_argument("--compare", action="store_true",
+                   help="also the per-message cantools assembler (before) on the virtual bus")
     a = p.parse_args(argv)
     if a.device:
         return run_device(a.device, a.rate, a.baud)
+    if a.can_device is not None:
+        return run_can_device(a.can_device, a.rate)
     if a.can_only:
         return can_figures(a)
     rates = decode_rates()

@@ -31,6 +31,7 @@ from drivers.can_codec import (
     rows_from_signals,
 )
 from drivers.can_errors import ErrorTally
+from drivers.can_rx import ERROR, RawFrames
 from drivers.frames import SAMPLE_DTYPE
 
 # (part index, signal) of each raw quantity, in the order of the decoded row.
@@ -158,6 +159,9 @@ class BatchCanAssembler(CanAssembler):
         self._full = np.array([1 << b[1] if b[2] else 0 for b in f], np.int64)
         self._big = np.array([b[3] for b in f])
         self._any_big = bool(self._big.any())
+        ids = sorted(self.layout.index)
+        self._ids_sorted = np.array(ids, np.int64)
+        self._parts_sorted = np.array([self.layout.index[i] for i in ids], np.int64)
 
     def _counters_of(self, data: np.ndarray, idx: np.ndarray) -> np.ndarray:
         cb = self.bits.counters
@@ -201,20 +205,28 @@ class BatchCanAssembler(CanAssembler):
             ids.append(idx)
             datas.append(bytes(raw))
             times.append(t)
-        return self._feed_known(ids, datas, times)
+        arr = np.frombuffer(b"".join(datas), np.uint8).reshape(len(ids), 8)
+        return self._feed_known(np.array(ids, np.int64), arr, np.array(times, np.float64))
 
-    def _feed_known(self, ids: list[int], datas: list[bytes], times: list[float]
-                    ) -> np.ndarray:
-        """Messages of the four ids (part index, 8 data bytes, host time) -> rows."""
-        n = len(ids)
+    def part_index(self, aid: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(part index, known mask) of arbitration ids: the DBC's four ids, vectorized."""
+        pos = np.minimum(np.searchsorted(self._ids_sorted, aid), self._ids_sorted.size - 1)
+        return self._parts_sorted[pos], self._ids_sorted[pos] == aid
+
+    def _feed_known(self, idx_a: np.ndarray, arr: np.ndarray, t_a: np.ndarray) -> np.ndarray:
+        """Messages of the four ids (part index, (n, 8) data bytes, host time) -> rows."""
+        n = int(idx_a.size)
         if n == 0:
             return np.zeros(0, SAMPLE_DTYPE)
         self.counters.messages += n
-        arr = np.frombuffer(b"".join(datas), np.uint8).reshape(n, 8)
-        idx_a = np.array(ids, np.int64)
+        arr = np.ascontiguousarray(arr, np.uint8)
         ks_a = self._counters_of(arr, idx_a)
-        ks = ks_a.tolist()
-        t_a = np.array(times, np.float64)
+        if self._cur is None and n % 4 == 0 and self._clean_groups(idx_a, ks_a, 0, n) == n // 4:
+            # The whole block is plain samples (the usual case): no per-message work at all.
+            self._done = (int(ks_a[-1]), {p: arr[n - 4 + p].tobytes() for p in range(4)})
+            self._poisoned = None
+            return self._decode(arr.reshape(n // 4, 32), t_a[3::4])
+        ids, ks, times = idx_a.tolist(), ks_a.tolist(), t_a.tolist()
         segments: list[tuple[np.ndarray, np.ndarray]] = []  # (blob (m, 32), t (m,)) in order
         single: list[tuple[bytes, float]] = []  # samples completed by the per-message rules
         i, next_try = 0, 0
@@ -227,12 +239,12 @@ class BatchCanAssembler(CanAssembler):
                         single = []
                     j = i + 4 * g
                     segments.append((arr[i:j].reshape(g, 32), t_a[i + 3:j:4]))
-                    self._done = (ks[j - 1], {p: datas[j - 4 + p] for p in range(4)})
+                    self._done = (ks[j - 1], {p: arr[j - 4 + p].tobytes() for p in range(4)})
                     self._poisoned = None
                     i = j
                     continue
                 next_try = i + 8  # not plain here: a few messages by the rules first
-            done = self._rule(ids[i], datas[i], ks[i])
+            done = self._rule(ids[i], arr[i].tobytes(), ks[i])
             if done is not None:
                 single.append((done, times[i]))
             i += 1
@@ -300,38 +312,68 @@ class BatchCanAssembler(CanAssembler):
 
 def feed_blocks(asm: CanAssembler, blocks: Sequence[tuple[float, Sequence[Any]]]) -> list[Piece]:
     """Several received blocks ``(host time, [can.Message])`` in one assembler call (what
-    :func:`drivers.can_driver.feed_messages` does for one block): data frames get their
-    block's host time, error frames are counted by class (:mod:`drivers.can_errors`), remote
-    frames as unknown.  Returns the rows, then the CRC errors and the bus errors found in
-    them as one event each (if any)."""
+    :func:`drivers.can_driver.feed_messages` does for one block): :func:`feed_frames` of
+    their :class:`~drivers.can_rx.RawFrames`."""
+    return feed_frames(asm, [RawFrames.from_messages(list(b), t) for t, b in blocks])
+
+
+def feed_frames(asm: CanAssembler, blocks: Sequence[RawFrames]) -> list[Piece]:
+    """Received blocks in one assembler call: data frames get their block's host time,
+    error frames are counted by class (:mod:`drivers.can_errors`), remote frames, frames of
+    other ids and frames not 8 bytes long as unknown.  Returns the rows, then the CRC errors
+    and the bus errors found in them as one event each (if any).  With a
+    :class:`BatchCanAssembler` nothing here loops over messages in Python (error frames
+    aside)."""
     crc0 = asm.counters.crc_errors
-    errors = ErrorTally(asm.counters)
-    if not isinstance(asm, BatchCanAssembler):
+    c = asm.counters
+    errors = ErrorTally(c)
+    for b in blocks:
+        for e in b.error_frames():
+            errors.add(e)
+    if not isinstance(asm, BatchCanAssembler):  # the per-message reference assembler
         triples = []
-        for t, batch in blocks:
-            for m in batch:
-                if m.is_error_frame:
-                    errors.add(m)
-                elif m.is_remote_frame:
-                    asm.counters.unknown += 1
-                else:
-                    triples.append((m.arbitration_id, m.data, t))
-        return decoded(asm.feed(triples), crc0, asm.counters.crc_errors) + errors.event()
-    # One pass from the messages to the batch decoder's lists (no triples in between).
-    index, c = asm.layout.index, asm.counters
-    ids: list[int] = []
-    datas: list[bytes] = []
-    times: list[float] = []
-    for t, batch in blocks:
-        for m in batch:
-            if m.is_error_frame:
-                errors.add(m)
-                continue
-            idx = index.get(m.arbitration_id)
-            if idx is None or m.is_remote_frame or len(m.data) != 8:
-                c.unknown += 1
-                continue
-            ids.append(idx)
-            datas.append(bytes(m.data))
-            times.append(t)
-    return decoded(asm._feed_known(ids, datas, times), crc0, c.crc_errors) + errors.event()
+        for b in blocks:
+            ok, other = _data_frames(b)
+            c.unknown += other
+            triples += [(int(b.ids[i]), b.data[i].tobytes(), b.t) for i in np.flatnonzero(ok)]
+        return decoded(asm.feed(triples), crc0, c.crc_errors) + errors.event()
+    ids, datas, times = [], [], []
+    for b in blocks:
+        n = len(b)
+        if not n:
+            continue
+        idx, known = asm.part_index(b.ids)
+        if b.flags is not None or b.length is not None:
+            ok, other = _data_frames(b)
+            c.unknown += other
+            known &= ok
+            c.unknown += int(np.count_nonzero(ok)) - int(np.count_nonzero(known))
+        else:
+            c.unknown += n - int(np.count_nonzero(known))
+        if not known.all():
+            idx, data = idx[known], b.data[known]
+        else:
+            data = b.data
+        ids.append(idx)
+        datas.append(data)
+        times.append(np.full(idx.size, b.t))
+    if not ids:
+        return errors.event()
+    if len(ids) == 1:
+        rows = asm._feed_known(ids[0], datas[0], times[0])
+    else:
+        rows = asm._feed_known(np.concatenate(ids), np.concatenate(datas), np.concatenate(times))
+    return decoded(rows, crc0, c.crc_errors) + errors.event()
+
+
+def _data_frames(b: RawFrames) -> tuple[np.ndarray, int]:
+    """(mask of the 8-byte data frames, how many frames are neither those nor error
+    frames: remote frames and frames of another length, counted as unknown)."""
+    ok = np.ones(len(b), bool)
+    err = np.zeros(len(b), bool)
+    if b.flags is not None:
+        err = (b.flags & ERROR) != 0
+        ok &= b.flags == 0
+    if b.length is not None:
+        ok &= b.length == 8
+    return ok, int(np.count_nonzero(~ok & ~err))

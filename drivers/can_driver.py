@@ -32,9 +32,10 @@ from typing import Any
 import can
 
 from drivers.base import DeviceError, Driver, Piece, decoded
-from drivers.can_batch import BatchCanAssembler, feed_blocks
+from drivers.can_batch import BatchCanAssembler, feed_frames
 from drivers.can_codec import COUNTER_BITS, CanAssembler, CanCounters, FogqCanLayout
-from drivers.can_errors import ErrorTally, is_bus_off
+from drivers.can_errors import ErrorTally
+from drivers.can_rx import FrameSource, RawFrames, frame_source
 from drivers.frames import CodecCounters
 from drivers.link import BusErrors, LinkLost, LinkRestored
 from drivers.url import Option, ParsedUrl, integer, number, text
@@ -84,7 +85,9 @@ class CanDriver(Driver):
         for the first open when ``bus`` is None and for every re-open.
     dbc : DBC file (default: the shipped ``drivers/fogq_can.dbc``).
     rate_hz : configured sample rate (device time base).
-    block_s : how long the receive thread collects messages before queueing a block.
+    block_s : how long the receive thread lets messages accumulate before it takes them all
+        and queues them as one block (as the serial reader, 50 ms): the cost of a block is
+        mostly fixed, so fewer blocks, less CPU; latency is up to ``block_s``.
     reconnect : re-open a failed or bus-off bus with backoff ``backoff_s`` doubling up to
         ``backoff_max_s``; if False a link failure is raised from read().
     state_poll_s : how often ``bus.state`` is read (interfaces that report it: error-passive
@@ -103,7 +106,7 @@ class CanDriver(Driver):
         bitrate: int | None = None,
         bus: can.BusABC | None = None,
         bus_factory: BusFactory | None = None,
-        block_s: float = 0.005,
+        block_s: float = 0.05,
         reconnect: bool = True,
         backoff_s: float = 0.005,
         backoff_max_s: float = 0.5,
@@ -142,6 +145,7 @@ class CanDriver(Driver):
         self._probing = False  # re-opened, no message yet: not "restored" until one comes
         self.bus: can.BusABC | None = bus if bus is not None else self._open_bus()
         self._sinks: list[MessageSink] = []
+        self._source: FrameSource | None = None  # of self.bus (drivers/can_rx.py)
         self._start_receiver(self._receive_step, "can-rx")
 
     def _open_bus(self) -> can.BusABC:
@@ -169,18 +173,15 @@ class CanDriver(Driver):
         if bus is None:
             self._reopen()
             return
+        src = self._source
+        if src is None or src.bus is not bus:
+            src = self._source = frame_source(bus, lambda: bool(self._sinks))
         try:
-            msg = bus.recv(timeout=0.05)
-            if msg is None:
+            if not src.wait(0.05):
                 self._poll_state(bus)
                 return
             self._stop.wait(self.block_s)
-            batch = [msg]
-            while len(batch) < 65536:
-                m = bus.recv(timeout=0.0)
-                if m is None:
-                    break
-                batch.append(m)
+            frames = src.drain(65536)
         except (can.CanError, OSError) as err:
             if self._stop.is_set():
                 return
@@ -188,20 +189,21 @@ class CanDriver(Driver):
                 raise DeviceError(f"{self.url}: CAN receive failed: {err}") from err
             self._lose(f"CAN {link_condition(err)} on {self.channel}: {err}")
             return
+        frames.t = time.monotonic()
         if self._probing:  # the re-opened bus delivers: the link is back
             self._probing = False
             self._backoff = self.backoff_s
             self._reconnects += 1
             self._push(LinkRestored(reconnects=self._reconnects))
-        off = next((i for i, m in enumerate(batch) if is_bus_off(m)), None)
+        off = frames.bus_off_index()
         if off is None:
-            self._push((time.monotonic(), batch))
+            self._push(frames)
             self._poll_state(bus)
             return
         # Bus-off: nothing after the error frame belongs to this bus (a real controller
         # sends and receives nothing more); the rest of the block goes with it.
-        self._push((time.monotonic(), batch[: off + 1]))
-        reason = f"CAN bus-off on {self.channel} (error frame 0x{batch[off].arbitration_id:x})"
+        self._push(frames.head(off + 1))
+        reason = f"CAN bus-off on {self.channel} (error frame 0x{int(frames.ids[off]):x})"
         if not self.reconnect:
             raise DeviceError(f"{self.url}: {reason}")
         self._lose(reason)
@@ -258,11 +260,11 @@ class CanDriver(Driver):
         if not items:
             return None
         out: list[Piece] = []
-        blocks: list[tuple[float, list[can.Message]]] = []
+        blocks: list[RawFrames] = []
         for it in items:
-            if isinstance(it, LinkLost | LinkRestored | BusErrors):
+            if not isinstance(it, RawFrames):
                 if blocks:  # the blocks before the event first, in one decoder call
-                    out += feed_blocks(self.assembler, blocks)
+                    out += feed_frames(self.assembler, blocks)
                     blocks = []
                 if isinstance(it, LinkLost):
                     self.assembler.break_link()
@@ -270,13 +272,13 @@ class CanDriver(Driver):
                     self.assembler.counters.add_bus_errors(it.counts)
                 out.append(it)
                 continue
-            t, batch = it
-            for sink in self._sinks:
-                sink(t, batch)
-            blocks.append((t, batch))
+            if self._sinks and it.messages is not None:
+                for sink in self._sinks:
+                    sink(it.t, it.messages)
+            blocks.append(it)
         if blocks:
             # All queued blocks in one assembler call: the batch decoder's cost is per call.
-            out += feed_blocks(self.assembler, blocks)
+            out += feed_frames(self.assembler, blocks)
         return out
 
     def _codec_counters(self) -> CodecCounters:

@@ -542,14 +542,19 @@ class SimSerialDevice(_PacedDevice):
         return time.monotonic() - self._attached_at >= self.settle_s
 
     def _queued(self) -> int:
+        """Bytes written and not yet read.  A poll of the slave first: when the line
+        discipline holds nothing, n_tty_poll waits for the pty's flip buffer to be pushed to
+        it (tty_buffer_flush_work), so FIONREAD also counts bytes a kernel worker had not
+        delivered yet (on a loaded host they waited there past any fixed settle time)."""
+        select.select([self._slave], [], [], 0)
         buf = fcntl.ioctl(self._slave, termios.FIONREAD, b"\0\0\0\0")
         return int.from_bytes(buf, sys.byteorder)
 
     def _disconnect(self) -> None:
-        # Wait until the reader took everything.  FIONREAD does not count bytes still in the
-        # pty's flip buffer (pushed to the line discipline by a kernel worker, late on a
-        # loaded host), so the queue must stay empty for a while, not just once.
-        deadline = time.monotonic() + 2.0
+        # Wait until the reader took everything (_queued counts the flip buffer too; the
+        # queue must still stay empty for a moment, for a reader between two reads).  A
+        # starved reader may need seconds on a loaded host: bytes left unread are counted.
+        deadline = time.monotonic() + 10.0
         empty_since: float | None = None
         while time.monotonic() < deadline and not self._stop.is_set():
             now = time.monotonic()

@@ -250,7 +250,9 @@ def _unplug_case(rig: Rig, when: str) -> None:
     # Every sample up to the cable pull is in the file, contiguous, and nothing after it.
     assert k.size, (d["transitions"], a, b, rig.bench._active.t_min)
     assert np.all(np.diff(k) == 1)
-    assert k[-1] == a - 1
+    # (The simulated cable is pulled only once the reader has taken every byte written.)
+    assert rig.dev.record.undrained_bytes == 0, "the reader was starved for 10 s"
+    assert k[-1] == a - 1, (int(k[-1]), a)
     # The daemon is up, reconnected, and counted exactly what happened.  (The dataset ends
     # as soon as the link is lost, possibly before the device is back: wait until it sends
     # again, and read its record once it has finished.)

@@ -100,3 +100,28 @@ def test_can_device_rejects_bad_speed_and_closes_its_bus():
     dev.close()
     assert dev.bus is None
     dev.close()  # idempotent
+
+
+def test_unread_bytes_are_counted_at_once_also_under_cpu_load():
+    """What the device counts as unread before it pulls the cable includes bytes still in
+    the pty's flip buffer: without the poll, FIONREAD missed freshly written bytes 2 times
+    in 3000 on a loaded host, and a cable pull then lost those frames (test_faults_daemon's
+    plate_stop unplug once ended 5 samples early)."""
+    import subprocess
+    import sys
+
+    dev = SimSerialDevice("kvh1750", seed=3)
+    burners = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(4)]
+    try:
+        frame = b"\x5a" * 36
+        short = 0
+        for _ in range(3000):
+            os.write(dev._master, frame)
+            short += dev._queued() != len(frame)
+            os.read(dev._slave, 4096)
+        assert short == 0, f"{short} of 3000 writes not counted at once"
+    finally:
+        for b in burners:
+            b.kill()
+            b.wait()
+        dev.close()

@@ -239,6 +239,82 @@ def test_1_fresh_loads_never_disagree_and_switch_clears_the_card(
             api.post(f"/api/datasets/{did}/actions", {"action": "abort"})
 
 
+def _viewing_b_while_a_records(browser: object, daemon: Daemon, api: Api) -> tuple:
+    """Campaign A with an armed dataset, a page showing campaign B (the card names A)."""
+    a = _template_campaign(api)
+    plate = next(iter(api.get(f"/api/campaigns/{a}")["plates"]))
+    did = api.post(f"/api/campaigns/{a}/datasets", {"plate": plate})["id"]
+    b = _template_campaign(api)
+    pg = _open(browser, daemon)
+    p = pg.page
+    p.wait_for_function(f"document.getElementById('campaign-select').value === '{a}'",
+                        timeout=20000)
+    p.wait_for_function(f"document.getElementById('ds-id').textContent === 'ds{did:04d}'",
+                        timeout=20000)
+    p.select_option("#campaign-select", str(b))
+    p.wait_for_function(
+        f"document.getElementById('campaign-summary').dataset.campaignId === '{b}'",
+        timeout=20000)
+    return a, b, did, pg
+
+
+def test_1_a_a_slow_campaign_choice_is_not_undone_by_a_reload(
+        browser: object, daemon: Daemon, api: Api) -> None:
+    """The dataset ends while the technician's switch back to its campaign is still being
+    fetched: the page's reload after the end (300 ms later) must not supersede that choice
+    with the campaign shown before (a fresh-clone run failed test_1 on this under load)."""
+    a, b, did, pg = _viewing_b_while_a_records(browser, daemon, api)
+    p = pg.page
+    held: list[object] = []
+    later: list[str] = []
+
+    def hold_first(route: object) -> None:
+        if not held and route.request.url.endswith(f"/api/campaigns/{a}"):
+            held.append((route, route.fetch()))  # answered now, delivered after the reload
+        else:
+            later.append(route.request.url)
+            route.continue_()
+
+    try:
+        p.route(re.compile(rf".*/api/campaigns/({a}|{b})$"), hold_first)
+        api.post(f"/api/datasets/{did}/actions", {"action": "abort"})
+        p.select_option("#campaign-select", str(a))
+        deadline = time.monotonic() + 20
+        while not (held and later) and time.monotonic() < deadline:
+            p.wait_for_timeout(50)  # route handlers run on this thread
+        assert held, "the page did not fetch the campaign chosen"
+        assert later, "the page did not reload its campaign after the dataset ended"
+        held[0][0].fulfill(response=held[0][1])
+        p.wait_for_function(
+            f"document.getElementById('campaign-summary').dataset.campaignId === '{a}'"
+            " && document.getElementById('state').dataset.state === 'aborted'", timeout=20000)
+        assert p.input_value("#campaign-select") == str(a)
+        assert pg.errors == []
+    finally:
+        pg.close()
+
+
+def test_1_b_a_dataset_that_ended_elsewhere_returns_with_its_campaign(
+        browser: object, daemon: Daemon, api: Api) -> None:
+    """Aborted by a script while another campaign is shown: it leaves the card at once (the
+    card never names B with A's finished dataset), and it is back when A is chosen again."""
+    a, b, did, pg = _viewing_b_while_a_records(browser, daemon, api)
+    p = pg.page
+    try:
+        api.post(f"/api/datasets/{did}/actions", {"action": "abort"})
+        p.wait_for_function("document.getElementById('ds-id').textContent === '—'",
+                            timeout=20000)
+        assert _snap(p)["bench"] == f"Campaign {b}"
+        p.wait_for_selector("#arm-btn:enabled", timeout=20000)
+        p.select_option("#campaign-select", str(a))
+        p.wait_for_selector("#state[data-state='aborted']", timeout=20000)
+        assert p.text_content("#ds-id") == f"ds{did:04d}"
+        assert _snap(p)["bench"] == f"Campaign {a}"
+        assert pg.errors == []
+    finally:
+        pg.close()
+
+
 # --- 2. a first campaign that records; 4. one name; 7. focus and Abort confirmation ------------
 
 

@@ -26,6 +26,7 @@ export class Bench {
     window.benchdLive = { gyro: this.gyro, accel: this.accel, events: 0, samples: 0 };
 
     this.abortArmedUntil = 0;
+    this.parked = null; // a finished dataset of another campaign, set aside (onCampaign)
     for (const btn of document.querySelectorAll(".actions button")) {
       btn.addEventListener("click", () => this.press(btn));
     }
@@ -54,12 +55,21 @@ export class Bench {
   }
 
   // A campaign switch (or import) leaves no finished dataset of another campaign on the card.
+  // Switching back to its campaign shows it again (it was set aside, not forgotten), so what
+  // the card ends up showing does not depend on whether the end or the switch came first.
   onCampaign() {
     this.plan?.refresh();
     const ds = this.store.dataset;
     const c = this.store.campaign;
-    if (ds && TERMINAL.has(ds.state) && String(ds.campaign_id) !== String(c?.id)) this.setDataset(null);
+    if (ds && this.otherFinished(ds)) this.setDataset(ds); // sets it aside
+    else if (!ds && this.parked && String(this.parked.campaign_id) === String(c?.id)) this.setDataset(this.parked);
     else this.render();
+  }
+
+  // A finished dataset of another campaign than the one shown does not stay on the card.
+  otherFinished(ds) {
+    const c = this.store.campaign;
+    return TERMINAL.has(ds.state) && c != null && String(ds.campaign_id) !== String(c.id);
   }
 
   onEvent(cls, d) {
@@ -164,6 +174,10 @@ export class Bench {
 
   setDataset(ds) {
     const prev = this.store.dataset;
+    if (ds && this.otherFinished(ds)) {
+      this.parked = ds;
+      ds = null;
+    } else if (ds) this.parked = null;
     this.store.dataset = ds;
     window.benchdLive.dataset = ds;
     this.plan?.onDataset(ds);

@@ -25,6 +25,7 @@ export class Campaigns {
     this.calFromFile = null;
     this.seq = 0; // the latest selection wins; an older answer arriving late is dropped
     this.wanted = null; // {id, why}: why = "user" | "route" | "active"
+    this.inFlight = null; // {id, quiet, why} of the selection whose campaign is being fetched
     this.template = null;
     DEFAULT_PLATES.forEach((p) => this.addPlateRow(...p));
     $("add-plate").addEventListener("click", () => this.addPlateRow("", 0, 0, 0, "", true));
@@ -133,12 +134,17 @@ export class Campaigns {
     else this.render();
   }
 
+  // Fresh data for the campaign shown. A selection still on its way is repeated instead:
+  // reloading the campaign shown would supersede it (the user's choice would be lost).
   async reload() {
-    if (this.store.campaign) await this.select(this.store.campaign.id, true);
+    const f = this.inFlight;
+    if (f) await this.select(f.id, f.quiet, f.why);
+    else if (this.store.campaign) await this.select(this.store.campaign.id, true);
   }
 
   async select(id, quiet = false, why = "") {
     const seq = ++this.seq;
+    this.inFlight = id ? { id, quiet, why } : null;
     if (!id) {
       this.store.campaign = null;
       this.render();
@@ -148,10 +154,14 @@ export class Campaigns {
     try {
       c = await getJSON(`/api/campaigns/${id}`);
     } catch (err) {
-      if (seq === this.seq) this.ui.error(err.message);
+      if (seq === this.seq) {
+        this.inFlight = null;
+        this.ui.error(err.message);
+      }
       return;
     }
     if (seq !== this.seq) return; // a later selection was made meanwhile
+    this.inFlight = null;
     const changed = String(this.store.campaign?.id) !== String(c.id);
     this.store.campaign = c;
     if (!this.store.campaigns.some((x) => String(x.id) === String(c.id))) {

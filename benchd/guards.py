@@ -26,6 +26,20 @@ class BodyTooLarge(Exception):
     pass
 
 
+class TrackedSend:
+    """An ASGI ``send`` that remembers whether the response has started (after that, an
+    error can no longer be answered with a status of its own)."""
+
+    def __init__(self, send: Any) -> None:
+        self.send = send
+        self.started = False
+
+    async def __call__(self, msg: dict) -> None:
+        if msg["type"] == "http.response.start":
+            self.started = True
+        await self.send(msg)
+
+
 class BodyLimit:
     def __init__(self, app: Any, default: int, per_path: dict[str, int] | None = None) -> None:
         self.app = app
@@ -48,7 +62,7 @@ class BodyLimit:
             await self._reject(send, limit)
             return
         seen = 0
-        started = False
+        tracked = TrackedSend(send)
 
         async def counted() -> dict:
             nonlocal seen
@@ -59,16 +73,10 @@ class BodyLimit:
                     raise BodyTooLarge
             return msg
 
-        async def tracked(msg: dict) -> None:
-            nonlocal started
-            if msg["type"] == "http.response.start":
-                started = True
-            await send(msg)
-
         try:
             await self.app(scope, counted, tracked)
         except BodyTooLarge:
-            if not started:
+            if not tracked.started:
                 await self._reject(send, limit)
 
     @staticmethod

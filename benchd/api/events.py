@@ -15,6 +15,7 @@ from fastapi import APIRouter, Request
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 
 from benchd.deps import BenchDep, HubDep
+from benchd.guards import TrackedSend
 
 router = APIRouter(tags=["events"])
 
@@ -53,17 +54,10 @@ class QuietDisconnect:
         if scope["type"] != "http" or scope.get("path") != self.path:
             await self.app(scope, receive, send)
             return
-        started = False
-
-        async def tracked(msg: dict) -> None:
-            nonlocal started
-            if msg["type"] == "http.response.start":
-                started = True
-            await send(msg)
-
+        tracked = TrackedSend(send)
         try:
             await self.app(scope, receive, tracked)
         except BaseExceptionGroup as eg:
             _, rest = eg.split(self.GONE)
-            if not started or rest is not None:
+            if not tracked.started or rest is not None:
                 raise

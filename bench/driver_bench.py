@@ -8,11 +8,17 @@
    CPU is not counted); this process runs the real SerialDriver (receive thread + read()
    loop) and its CPU time (time.process_time, all threads) is divided by wall time.
    Goals: >= 1,000,000 KVH frames/s decode; live 1 kHz acquisition <= 3 % of one core.
-3. Live CAN at 1 kHz on the virtual bus (in-process by nature): the CPU of the driver's
-   threads only, from /proc/self/task/<tid>/stat, with the batch decoder (drivers/can_batch.py)
-   and, for comparison under the same load, the per-message cantools assembler it replaced;
-   also as CPU per sample, i.e. the share at a full 1 kHz even if the simulated device falls
-   behind on a loaded machine.  Goal <= 3 % of one core.
+3. Live CAN at 1 kHz, what the daemon's acquisition runs: the driver's receive thread and a
+   thread calling read() and writing the rows into a ring buffer (benchd/bench.py
+   ``_acquire``); the CPU of those threads only (each thread's CPU clock), never the
+   simulated device's.  Two links: (a) the socketcan receive path (drivers/can_rx.py's
+   raw-socket source on a python-can SocketcanBus) on a loopback UDP socket pair
+   (drivers/sim_socketcan.py) with the device in a subprocess, as a real adapter would be;
+   (b) python-can's virtual bus, where the device can only be a thread of this process
+   (its CPU is printed apart; it shares the GIL and caches with the driver).  Also as CPU
+   per sample, i.e. the share at a full 1 kHz even if the device falls behind on a loaded
+   machine.  Medians of ``--repeats`` runs (3).  Goal <= 3 % of one core.
+   ``--compare`` adds the per-message cantools assembler on the virtual bus.
 
     .venv/bin/python bench/driver_bench.py --can-only   # only part 3 (and the CAN decode rates)
 """
@@ -123,6 +129,7 @@ def _acquire(drv, seconds: float, others: list[threading.Thread] = ()) -> dict:
     me = threading.get_ident()
     ot = [t.ident for t in others]
     n = reads = 0
+    lost0 = drv.counters.lost
     c0 = {t: _thread_cpu(t) for t in rx + [me] + ot}
     t0 = time.monotonic()
     while time.monotonic() - t0 < seconds:
@@ -135,6 +142,7 @@ def _acquire(drv, seconds: float, others: list[threading.Thread] = ()) -> dict:
     wall = time.monotonic() - t0
     d = {t: _thread_cpu(t) - c for t, c in c0.items()}
     out = drv.counters.as_dict()
+    out["lost"] -= lost0  # in the measured window
     rx_s, read_s = sum(d[t] for t in rx), d[me]
     out.update(share=(rx_s + read_s) / wall, rx_share=rx_s / wall, read_share=read_s / wall,
                other_share=sum(d[t] for t in ot) / wall, samples_per_s=n / wall,
@@ -175,7 +183,10 @@ def live_socket_share(rate_hz: float, seconds: float) -> dict:
     )
     dev_end.close()
     try:
+        assert proc.stdin is not None
         with CanDriver(bus=SocketPairCanBus(rd_end), rate_hz=rate_hz) as drv:
+            proc.stdin.write(b"go\n")  # the reader is up: the device may start
+            proc.stdin.flush()
             return _acquire(drv, seconds)
     finally:
         if proc.stdin is not None:
@@ -193,6 +204,7 @@ def run_can_device(fd: int, rate_hz: float) -> int:
 
     bus = SocketPairCanBus(socket.socket(fileno=fd), "device")
     with SimCanDevice(bus=bus, rate_hz=rate_hz, speed=1.0) as dev:
+        sys.stdin.readline()  # the reader is up
         dev.start()
         sys.stdin.read()
     bus.shutdown()

@@ -10,10 +10,12 @@ of a block and then takes everything already queued at once:
 - python-can's ``virtual`` interface (no filters): its receive queue is emptied under its
   lock in one step (:func:`drain_virtual`) instead of one ``recv`` per message;
 - ``socketcan`` (classic CAN, no filters set in python-can, no message sink): the raw
-  socket is read directly, one 16-byte ``struct can_frame`` per ``recv_into`` into a
+  socket is read directly, all queued 16-byte ``struct can_frame`` datagrams in one
+  ``recvmmsg(2)`` call (ctypes; one ``recv_into`` each where libc lacks it) into a
   preallocated buffer parsed by numpy (:class:`SocketcanSource`); no ``can.Message``
   exists.  With a message sink (``benchd capture``) it falls back to python-can's ``recv``,
-  since the sink wants messages;
+  since the sink wants messages (a sink added while the driver runs sees the blocks
+  received after it was added);
 - any other bus: ``recv(timeout=0)`` until it returns None (python-can's own way).
 
 Either way the block becomes arrays: arbitration ids, (n, 8) data bytes, lengths, flags
@@ -23,6 +25,10 @@ the arrays with no per-message Python.
 
 from __future__ import annotations
 
+import ctypes
+import ctypes.util
+import errno
+import os
 import queue
 import select
 import socket
@@ -102,13 +108,14 @@ class RawFrames:
         """A :data:`FRAME_DTYPE` array (kernel ``struct can_frame``) -> arrays, with the ids
         and flags python-can would have given (``capture_message``)."""
         cid = frames["can_id"].astype(np.int64)
-        ext = (cid & CAN_EFF_FLAG) != 0
-        ids = np.where(ext, cid & CAN_EFF_MASK, cid & CAN_SFF_MASK)
-        fl = (np.where(cid & CAN_ERR_FLAG, ERROR, 0) | np.where(cid & CAN_RTR_FLAG, REMOTE, 0))
-        length = frames["len"].astype(np.int64)
+        ids = cid & np.where(cid & CAN_EFF_FLAG, CAN_EFF_MASK, CAN_SFF_MASK)
+        flags = None
+        if (cid & (CAN_ERR_FLAG | CAN_RTR_FLAG)).any():  # rare: only then the flag array
+            flags = (np.where(cid & CAN_ERR_FLAG, ERROR, 0)
+                     | np.where(cid & CAN_RTR_FLAG, REMOTE, 0)).astype(np.uint8)
+        length = frames["len"]
         return cls(t, ids, frames["data"].copy(),
-                   None if bool((length == 8).all()) else length,
-                   fl.astype(np.uint8) if fl.any() else None)
+                   None if (length == 8).all() else length.astype(np.int64), flags)
 
     def error_frames(self) -> list[ErrorFrame]:
         """The block's error frames, in order."""
@@ -204,6 +211,7 @@ class SocketcanSource(FrameSource):
         self._buf = bytearray(CAN_MTU * capacity)
         self._view = memoryview(self._buf)
         self._raw_ready = False
+        self._mmsg = RecvMmsg.create(self._buf, CAN_MTU)  # None: one recv_into a frame
 
     def wait(self, timeout: float) -> bool:
         if self._messages():
@@ -225,8 +233,12 @@ class SocketcanSource(FrameSource):
         return RawFrames.from_can_frames(self.read_frames(min(limit, len(self._buf) // CAN_MTU)))
 
     def read_frames(self, limit: int) -> np.ndarray:
-        """The frames queued on the socket (at most ``limit``), without blocking: one
-        ``recv_into`` each into the preallocated buffer, one numpy view of them all."""
+        """The frames queued on the socket (at most ``limit``), without blocking, into the
+        preallocated buffer: one ``recvmmsg(2)`` call for all of them (or, without it, one
+        ``recv_into`` each); one numpy view of them all."""
+        if self._mmsg is not None:
+            k = self._mmsg.recv(self.sock.fileno(), limit)
+            return np.frombuffer(self._buf, FRAME_DTYPE, count=k)
         sock, view, k = self.sock, self._view, 0
         recv_into, flags = sock.recv_into, socket.MSG_DONTWAIT
         while k < limit:
@@ -243,6 +255,71 @@ class SocketcanSource(FrameSource):
                 break
             # anything else is not a classic frame (CAN FD is not enabled): skipped
         return np.frombuffer(self._buf, FRAME_DTYPE, count=k)
+
+
+class RecvMmsg:
+    """``recvmmsg(2)`` through ctypes: up to ``capacity`` datagrams of ``size`` bytes into
+    consecutive slots of one buffer in one system call (Python's socket module reads one
+    datagram a call).  Frames of another length (truncated or short) are left out."""
+
+    def __init__(self, libc: ctypes.CDLL, buf: bytearray, size: int) -> None:
+        class Iovec(ctypes.Structure):
+            _fields_ = [("base", ctypes.c_void_p), ("len", ctypes.c_size_t)]
+
+        class Msghdr(ctypes.Structure):
+            _fields_ = [("name", ctypes.c_void_p), ("namelen", ctypes.c_uint32),
+                        ("iov", ctypes.POINTER(Iovec)), ("iovlen", ctypes.c_size_t),
+                        ("control", ctypes.c_void_p), ("controllen", ctypes.c_size_t),
+                        ("flags", ctypes.c_int)]
+
+        class Mmsghdr(ctypes.Structure):
+            _fields_ = [("hdr", Msghdr), ("len", ctypes.c_uint)]
+
+        n = len(buf) // size
+        self.size, self.capacity = size, n
+        self._c = (ctypes.c_char * len(buf)).from_buffer(buf)  # keeps buf's memory pinned
+        base = ctypes.addressof(self._c)
+        self._iov = (Iovec * n)(*[Iovec(base + size * i, size) for i in range(n)])
+        self._msgs = (Mmsghdr * n)()
+        for i in range(n):
+            self._msgs[i].hdr.iov = ctypes.pointer(self._iov[i])
+            self._msgs[i].hdr.iovlen = 1
+        self._buf = buf
+        # the received lengths (mmsghdr.msg_len) of all slots as one numpy view
+        self._lens = np.frombuffer(self._msgs, np.dtype({
+            "names": ["len"], "formats": ["u4"], "offsets": [Mmsghdr.len.offset],
+            "itemsize": ctypes.sizeof(Mmsghdr)}))["len"]
+        self._call = libc.recvmmsg
+        self._call.argtypes = [ctypes.c_int, ctypes.POINTER(Mmsghdr), ctypes.c_uint,
+                               ctypes.c_int, ctypes.c_void_p]
+        self._call.restype = ctypes.c_int
+
+    @classmethod
+    def create(cls, buf: bytearray, size: int) -> RecvMmsg | None:
+        """None where libc has no recvmmsg (not Linux)."""
+        try:
+            libc = ctypes.CDLL(ctypes.util.find_library("c") or None, use_errno=True)
+            libc.recvmmsg  # noqa: B018 - AttributeError when absent
+        except (OSError, AttributeError):
+            return None
+        return cls(libc, buf, size)
+
+    def recv(self, fd: int, limit: int) -> int:
+        """Datagrams now queued on ``fd`` (at most ``limit``) into the first slots; returns
+        how many slots hold a whole ``size``-byte datagram."""
+        n = self._call(fd, self._msgs, min(limit, self.capacity), socket.MSG_DONTWAIT, None)
+        if n < 0:
+            err = ctypes.get_errno()
+            if err in (errno.EAGAIN, errno.EWOULDBLOCK, errno.EINTR):
+                return 0
+            raise can.CanOperationError(f"Error receiving: {os.strerror(err)}", err)
+        whole = self._lens[:n] == self.size
+        if whole.all():
+            return n
+        keep = np.flatnonzero(whole)  # compact the slots
+        a = np.frombuffer(self._buf, np.uint8).reshape(-1, self.size)
+        a[:keep.size] = a[keep]
+        return int(keep.size)
 
 
 def sock_rcvbuf(sock: socket.socket) -> int:

@@ -90,21 +90,31 @@ def test_socketcan_raw_frames_equal_python_cans_own_capture() -> None:
     assert raw.length.tolist() == [8, 8, 3, 8, 8] and ref.length.tolist() == [8, 8, 3, 8, 0]
 
 
-def test_socketcan_source_reads_only_what_is_queued_and_asks_for_a_larger_buffer() -> None:
+@pytest.mark.parametrize("recvmmsg", [True, False])
+def test_socketcan_source_reads_only_what_is_queued(recvmmsg: bool) -> None:
+    """recvmmsg(2) or one recv_into a frame: the same frames, at most the buffer's
+    capacity a call, datagrams that are not one classic frame left out."""
     a, b = socket_pair("unix")
     tx, rx = SocketPairCanBus(a, "dev"), SocketPairCanBus(b)
     try:
         src = SocketcanSource(rx, lambda: False, capacity=8, rcvbuf=1 << 18)
+        assert (src._mmsg is not None) is True  # Linux has recvmmsg
+        if not recvmmsg:
+            src._mmsg = None
         assert not src.wait(0.0)  # nothing queued: no block
+        a.send(b"x" * 10)  # not a struct can_frame: skipped
         for k in range(10):
             tx.send(can.Message(arbitration_id=k, data=bytes([k] * 8), is_extended_id=False))
-        assert src.wait(5.0)
-        first = src.drain(100)  # the preallocated buffer holds 8 frames
-        assert first.ids.tolist() == list(range(8))
-        assert src.wait(5.0)
-        rest = src.drain(100)
-        assert rest.ids.tolist() == [8, 9] and rest.data[1].tolist() == [9] * 8
-        assert first.ids.tolist() == list(range(8))  # a copy: the buffer's reuse leaves it
+        blocks = []
+        end = time.monotonic() + 20
+        while sum(map(len, blocks)) < 10 and time.monotonic() < end:
+            if src.wait(0.1):
+                blocks.append(src.drain(100))
+        assert all(len(x) <= 8 for x in blocks) and len(blocks) >= 2  # 8 slots a call
+        ids = np.concatenate([x.ids for x in blocks])
+        assert ids.tolist() == list(range(10))  # earlier blocks are copies, not the buffer
+        data = np.concatenate([x.data for x in blocks])
+        assert data.tolist() == [[k] * 8 for k in range(10)]
     finally:
         tx.shutdown()
         rx.shutdown()

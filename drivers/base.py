@@ -352,7 +352,10 @@ class Driver(ABC):
         r = self.rate_hz
         raw = rows["seq"]
         restart = self._vlast is None or self._outage
-        steps = np.diff(raw, prepend=raw[0] if restart else self._vraw) % m
+        steps = np.empty(raw.size, np.int64)  # np.diff(raw, prepend=...) % m, in fewer steps
+        steps[0] = 0 if restart else raw[0] - self._vraw
+        np.subtract(raw[1:], raw[:-1], out=steps[1:])
+        steps %= m
         cs = np.cumsum(steps)
         t_end = float(rows["t_host"][-1]) * self.speed
         if self._vlast is not None and not restart:
@@ -379,8 +382,13 @@ class Driver(ABC):
     def _account(self, rows: np.ndarray) -> np.ndarray:
         tr = self._tracker
         g, lo, d = tr.gaps, tr.lost, tr.duplicates
-        th = self._wrap_times(rows) if self._use_host_time else None
-        seq, keep = tr.update(rows["seq"], th)
+        if not self._use_host_time:
+            seq, keep = tr.update(rows["seq"])
+        elif self._vlast is None or self._outage:
+            seq, keep = tr.update(rows["seq"], self._wrap_times(rows))
+        else:
+            # Between outages the times follow the counter exactly: no wrap to resolve.
+            seq, keep = tr.update(rows["seq"], None, last_t=self._wrap_times(rows)[-1])
         out = rows[keep]
         out["seq"] = seq[keep]
         out["t_device"] = tr.device_time(out["seq"])

@@ -136,15 +136,18 @@ class SequenceTracker:
         return self._first
 
     def update(
-        self, raw_seq: np.ndarray, t_host: np.ndarray | None = None
+        self, raw_seq: np.ndarray, t_host: np.ndarray | None = None,
+        last_t: float | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """Unwrap one batch.  Returns ``(seq, keep)``: int64 unwrapped counters (duplicates
-        carry their predecessor's value) and the mask of samples to keep."""
+        carry their predecessor's value) and the mask of samples to keep.  ``last_t``
+        (without ``t_host``): the time of the batch's last sample, for a batch whose times
+        follow its counter exactly (nothing to resolve) and a later batch that has times."""
         raw = np.asarray(raw_seq).astype(np.int64, copy=False).ravel()
         n = raw.size
         if n == 0:
             return np.zeros(0, np.int64), np.zeros(0, bool)
-        if np.any(raw < 0) or np.any(raw >= self.modulus):
+        if raw.min() < 0 or raw.max() >= self.modulus:
             raise ValueError(
                 f"raw sequence values must be in 0..{self.modulus - 1} "
                 f"for a {self.counter_bits}-bit counter"
@@ -173,11 +176,14 @@ class SequenceTracker:
             expected = (th - tprev) * self.rate_hz
             wraps = np.rint((expected - delta) / self.modulus)
             wraps = np.where(np.isfinite(wraps) & (wraps > 0), wraps, 0).astype(np.int64)
+            s = delta + wraps * self.modulus
         else:
-            wraps = np.zeros(n, np.int64)
-        s = delta + wraps * self.modulus
+            wraps = None
+            s = delta
         if self.counter_bits >= 16:
-            back = (wraps == 0) & (delta > self.modulus // 2)
+            back = delta > self.modulus // 2
+            if wraps is not None:
+                back &= wraps == 0
             if start:
                 back[0] = False
             nback = int(np.count_nonzero(back))
@@ -196,6 +202,8 @@ class SequenceTracker:
         self._last_seq = int(seq[-1])
         if th is not None:
             self._last_t = float(th[-1])
+        elif last_t is not None:
+            self._last_t = float(last_t)
         return seq, keep
 
     def device_time(self, seq: np.ndarray) -> np.ndarray:

@@ -114,6 +114,12 @@ def _thread_cpu(ident: int) -> float:
     return time.clock_gettime(time.pthread_getcpuclockid(ident))
 
 
+def _thread_sys(native_id: int) -> float:
+    """Kernel CPU seconds of one thread (/proc ticks, 10 ms resolution)."""
+    fields = Path(f"/proc/self/task/{native_id}/stat").read_text().rsplit(")", 1)[1].split()
+    return int(fields[12]) / os.sysconf("SC_CLK_TCK")
+
+
 def _acquire(drv, seconds: float, others: list[threading.Thread] = ()) -> dict:
     """What the daemon's acquire thread does (benchd/bench.py ``_acquire``/``_take``):
     ``read()`` and the rows into a ring buffer, for ``seconds`` after data flows.  CPU of the
@@ -130,6 +136,8 @@ def _acquire(drv, seconds: float, others: list[threading.Thread] = ()) -> dict:
     ot = [t.ident for t in others]
     n = reads = 0
     lost0 = drv.counters.lost
+    rx_native = [t.native_id for t in drv._threads]
+    sys0 = sum(_thread_sys(t) for t in rx_native)
     c0 = {t: _thread_cpu(t) for t in rx + [me] + ot}
     t0 = time.monotonic()
     while time.monotonic() - t0 < seconds:
@@ -141,10 +149,12 @@ def _acquire(drv, seconds: float, others: list[threading.Thread] = ()) -> dict:
                 n += int(piece.size)
     wall = time.monotonic() - t0
     d = {t: _thread_cpu(t) - c for t, c in c0.items()}
+    rx_sys = sum(_thread_sys(t) for t in rx_native) - sys0
     out = drv.counters.as_dict()
     out["lost"] -= lost0  # in the measured window
     rx_s, read_s = sum(d[t] for t in rx), d[me]
     out.update(share=(rx_s + read_s) / wall, rx_share=rx_s / wall, read_share=read_s / wall,
+               rx_sys_share=rx_sys / wall,
                other_share=sum(d[t] for t in ot) / wall, samples_per_s=n / wall,
                reads_per_s=reads / wall, cpu_us_per_sample=1e6 * (rx_s + read_s) / max(n, 1))
     return out
@@ -238,7 +248,8 @@ def _can_line(name: str, runs: list[dict]) -> None:
           f"median of {len(runs)} runs {[round(100 * r['share'], 2) for r in runs]}")
     other = (f"; the in-process device thread {100 * med('other_share'):.1f} % (not counted)"
              if med("other_share") else "")
-    print(f"               of which receive thread {100 * med('rx_share'):.2f} %, read() + ring "
+    print(f"               of which receive thread {100 * med('rx_share'):.2f} % (in the kernel "
+          f"{100 * med('rx_sys_share'):.2f} %), read() + ring "
           f"write {100 * med('read_share'):.2f} % ({med('reads_per_s'):.0f} reads/s){other}")
 
 

@@ -1,7 +1,9 @@
 """CAN IMU reader (python-can): fogq increments (``fogq_can.dbc``) assembled by rolling counter.
 
-A receive thread calls ``bus.recv`` and queues message blocks with their host receive time;
-the caller of :meth:`read` assembles and decodes them, all queued blocks at a time
+A receive thread wakes every ``block_s`` and takes every frame the bus has queued at once
+(:mod:`drivers.can_rx`: socketcan's raw socket, the virtual bus's queue, or python-can's
+``recv``), as one block of arrays with its host receive time; the caller of :meth:`read`
+assembles and decodes them, all queued blocks at a time
 (:class:`drivers.can_batch.BatchCanAssembler`, the rules of
 :class:`drivers.can_codec.CanAssembler`).
 
@@ -12,8 +14,8 @@ removed, a driver error) or the controller goes bus-off (an error frame of class
 :class:`~drivers.link.LinkLost` naming the condition after the last block it received, and
 re-opens the bus with exponential backoff; a :class:`~drivers.link.LinkRestored` follows the
 first message the re-opened bus delivers (an interface that can be opened but stays down is
-not "back").  ``close()`` sets the stop flag and joins the thread (``recv`` waits at most
-50 ms) before it shuts the bus down: it never races a blocked receive.  With
+not "back").  ``close()`` sets the stop flag and joins the thread (it sleeps between
+blocks and never blocks in a receive) before it shuts the bus down: it never races one.  With
 ``reconnect=False`` a failure is stored and re-raised from read() (python-can's own Notifier
 has swallowed such errors, issues #1039/#1865).
 
@@ -177,10 +179,14 @@ class CanDriver(Driver):
         if src is None or src.bus is not bus:
             src = self._source = frame_source(bus, lambda: bool(self._sinks))
         try:
-            if not src.wait(0.05):
+            # One wakeup a block: sleep, then take whatever came (on an idle bus this polls
+            # every block_s, as a receive timeout would).  Waiting for the first frame
+            # first would wake the thread twice a block.
+            if self._stop.wait(self.block_s):
+                return
+            if not src.wait(0.0):
                 self._poll_state(bus)
                 return
-            self._stop.wait(self.block_s)
             frames = src.drain(65536)
         except (can.CanError, OSError) as err:
             if self._stop.is_set():

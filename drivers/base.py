@@ -136,9 +136,13 @@ def lower_envelope_slope(t: np.ndarray, o: np.ndarray) -> float:
     weight, however many such windows there are, where a median-of-slopes fit bent with them.
     """
     order = np.argsort(t, kind="stable")
-    t, o = np.asarray(t, float)[order], np.asarray(o, float)[order]
+    ta, oa = np.asarray(t, float)[order], np.asarray(o, float)[order]
+    tm = float(np.mean(ta))
+    # Python floats (the same doubles): indexing numpy arrays one element at a time costs
+    # several times more, and this runs once a clock window (up to 600 points).
+    t, o = ta.tolist(), oa.tolist()
     hull: list[int] = []  # lower convex hull (Andrew's monotone chain)
-    for k in range(t.size):
+    for k in range(len(t)):
         while len(hull) >= 2:
             i, j = hull[-2], hull[-1]
             if (t[j] - t[i]) * (o[k] - o[i]) - (o[j] - o[i]) * (t[k] - t[i]) <= 0:
@@ -146,7 +150,6 @@ def lower_envelope_slope(t: np.ndarray, o: np.ndarray) -> float:
             else:
                 break
         hull.append(k)
-    tm = float(np.mean(t))
     for i, j in itertools.pairwise(hull):
         if t[i] <= tm <= t[j] and t[j] > t[i]:
             return float((o[j] - o[i]) / (t[j] - t[i]))

@@ -166,7 +166,9 @@ class CanDriver(Driver):
         return self.assembler.counters
 
     def add_message_sink(self, sink: MessageSink) -> None:
-        """``sink(t_host, messages)`` sees every received block before decoding (from read())."""
+        """``sink(t_host, messages)`` sees every block received after it was added, before
+        decoding (from read()); on socketcan the receive thread then reads through
+        python-can's ``recv`` (the raw-socket path builds no messages)."""
         self._sinks.append(sink)
 
     # ---- receive thread ----------------------------------------------------------------
@@ -194,6 +196,9 @@ class CanDriver(Driver):
             if not self.reconnect:
                 raise DeviceError(f"{self.url}: CAN receive failed: {err}") from err
             self._lose(f"CAN {link_condition(err)} on {self.channel}: {err}")
+            return
+        if not len(frames):  # readable, but nothing that is a frame
+            self._poll_state(bus)
             return
         frames.t = time.monotonic()
         if self._probing:  # the re-opened bus delivers: the link is back

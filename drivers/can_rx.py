@@ -200,9 +200,11 @@ class SocketcanSource(FrameSource):
         self.sock: socket.socket = bus.socket  # type: ignore[attr-defined]
         self._messages = messages
         # The kernel queues frames up to the socket's receive buffer and drops the rest
-        # silently.  The default (net.core.rmem_default, 208 KiB) holds ~250 CAN frames
-        # (~900 bytes of skb each): 60 ms at 4000 frames/s, too close to a 50 ms block on a
-        # loaded host.  Ask for more; the kernel caps it at net.core.rmem_max.
+        # silently.  Each frame is charged its whole socket buffer (hundreds of bytes, not
+        # 16), so the default (net.core.rmem_default, 208 KiB) holds a few hundred frames:
+        # not much more than a 50 ms block at 4000 frames/s on a loaded host.  Ask for more;
+        # Linux caps the request at net.core.rmem_max and doubles it (so at least twice the
+        # default).
         try:
             if sock_rcvbuf(self.sock) < rcvbuf:
                 self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)

@@ -39,8 +39,9 @@ class SocketPairCanBus(SocketcanBus):
 
     def send(self, msg: can.Message, timeout: float | None = None) -> None:
         # A unix pair has room for 10 frames; the simulated device sends without a timeout
-        # (python-can then fails at once when the socket is full): wait for room instead.
-        super().send(msg, 5.0 if timeout is None else timeout)
+        # (python-can then fails at once when the socket is full): wait for room instead,
+        # long enough for a reader starved by a loaded host.
+        super().send(msg, 60.0 if timeout is None else timeout)
 
     def _send_once(self, data: bytes, channel: str | None = None) -> int:
         return self.socket.send(data)

@@ -106,7 +106,7 @@ def test_socketcan_source_reads_only_what_is_queued(recvmmsg: bool) -> None:
         for k in range(10):
             tx.send(can.Message(arbitration_id=k, data=bytes([k] * 8), is_extended_id=False))
         blocks = []
-        end = time.monotonic() + 20
+        end = time.monotonic() + 60
         while sum(map(len, blocks)) < 10 and time.monotonic() < end:
             if src.wait(0.1):
                 blocks.append(src.drain(100))
@@ -147,7 +147,7 @@ def test_virtual_source_with_filters_keeps_python_cans_filtering() -> None:
         for k in (0x11, 0x20, 0x12, 0x30, 0x13):
             tx.send(can.Message(arbitration_id=k, data=bytes(8), is_extended_id=False))
         got: list[int] = []
-        end = time.monotonic() + 20
+        end = time.monotonic() + 60
         while len(got) < 3 and time.monotonic() < end:
             if src.wait(0.1):  # python-can's recv(0) stops at a filtered message
                 got += src.drain(100).ids.tolist()
@@ -236,14 +236,27 @@ def test_driver_unwraps_the_counter_across_blocks_with_no_loss() -> None:
 
 # ---- the socketcan path end to end (socket pair, no vcan needed) --------------------------
 
-def read_all(drv: CanDriver, dev: SimCanDevice, limit_s: float = 60.0) -> list:
+def sent_messages(dev: SimCanDevice) -> int:
+    """Data frames the device put on the bus: 4 a sample, 3 for one with a part dropped,
+    none for a lost one, plus every repeat."""
+    fate = dev.record.fate
+    whole = np.count_nonzero((fate == SENT) | (fate == CORRUPT))
+    return int(4 * whole + 3 * np.count_nonzero(fate == INCOMPLETE) + dev.record.dup_messages)
+
+
+def read_all(drv: CanDriver, dev: SimCanDevice, limit_s: float = 120.0) -> list:
+    """Batches until the device has finished and every frame it sent was received (a
+    condition, not a quiet period: a loaded host may stall the receive thread a while)."""
     out = []
-    quiet, end = 0, time.monotonic() + limit_s
-    while time.monotonic() < end and quiet < 3:
+    end = time.monotonic() + limit_s
+    while time.monotonic() < end:
         b = drv.read(timeout=0.1)
         dev.raise_error()
         out.append(b)
-        quiet = quiet + 1 if (b.rows.size == 0 and dev.finished.is_set()) else 0
+        c = drv.can_counters
+        if (dev.finished.is_set() and c.messages >= sent_messages(dev)
+                and c.error_frames >= dev.record.error_frames):
+            break
     return out
 
 
@@ -273,7 +286,7 @@ def test_socketcan_path_exact_accounting_on_a_socket_pair() -> None:
     assert cc.incomplete == int(np.count_nonzero(fate == INCOMPLETE)) > 0
     assert cc.crc_errors == c.crc_errors == int(np.count_nonzero(fate == CORRUPT)) > 0
     assert cc.dup_messages == rec.dup_messages > 0
-    assert cc.conflicts == 0 and cc.unknown == 0
+    assert cc.conflicts == 0 and cc.unknown == 0 and cc.messages == sent_messages(dev)
     assert c.lost == int(np.count_nonzero(fate[sent[0]:sent[-1] + 1] != SENT))
     np.testing.assert_array_equal(~rows["valid"], rec.invalid[sent])
     events = [e for x in batches for e in x.events]
@@ -293,7 +306,7 @@ def test_socketcan_path_bus_off_frame_ends_the_link() -> None:
         tx.send(can.Message(arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, data=bytes(8)))
         got = []
         with pytest.raises(DeviceError, match="bus-off"):
-            end = time.monotonic() + 20
+            end = time.monotonic() + 60
             while time.monotonic() < end:
                 got.append(drv.read(timeout=0.1))
         rows = np.concatenate([x.rows for x in got]) if got else np.zeros(0)
@@ -315,7 +328,7 @@ def test_message_sink_gets_python_can_messages_on_the_socketcan_path() -> None:
         for aid, d in msgs:
             tx.send(can.Message(arbitration_id=aid, data=d, is_extended_id=False))
         rows = []
-        end = time.monotonic() + 20
+        end = time.monotonic() + 60
         while sum(r.size for r in rows) < 50 and time.monotonic() < end:
             rows.append(drv.read(timeout=0.1).rows)
         assert sum(r.size for r in rows) == 50

@@ -89,6 +89,8 @@ class FogqCanLayout:
         self.gyro_lsb = np.array([scale(m, s) for m, s in GYRO_SIGNALS])
         self.accel_lsb = np.array([scale(m, s) for m, s in ACCEL_SIGNALS])
         self.temp_lsb = scale("FOGQ_S", "temp_gyro")
+        # LSB of the eight physical signals in row order (gyro x y z, accel x y z, temps)
+        self.lsb8 = np.concatenate([self.gyro_lsb, self.accel_lsb, [self.temp_lsb] * 2])
 
 
 @dataclass
@@ -199,13 +201,20 @@ def rows_from_signals(raw: np.ndarray, t_host: np.ndarray, L: FogqCanLayout) -> 
     out = np.zeros(raw.shape[0], SAMPLE_DTYPE)
     out["seq"] = raw[:, 9]
     out["t_host"] = t_host
-    out["gyro"] = raw[:, 0:3] * L.gyro_lsb
-    out["accel"] = raw[:, 3:6] * L.accel_lsb
-    out["temperature"] = raw[:, 6] * L.temp_lsb
-    out["temperature_accel"] = raw[:, 7] * L.temp_lsb
+    # gyro, accel, temperature, temperature_accel: eight adjacent float64s, one step
+    out.view(_PHYSICAL)["v"] = raw[:, 0:8] * L.lsb8
     out["status"] = raw[:, 8]
     out["valid"] = status_valid(raw[:, 8])
     return out
+
+
+# The eight float64 quantities of SAMPLE_DTYPE, gyro .. temperature_accel, as one field.
+_PHYSICAL = np.dtype({"names": ["v"], "formats": [(np.float64, (8,))],
+                      "offsets": [SAMPLE_DTYPE.fields["gyro"][1]],
+                      "itemsize": SAMPLE_DTYPE.itemsize})
+assert [n for n in SAMPLE_DTYPE.names if SAMPLE_DTYPE.fields[n][0].base == np.float64][2:] == [
+    "gyro", "accel", "temperature", "temperature_accel"]
+assert (SAMPLE_DTYPE.fields["temperature_accel"][1] - SAMPLE_DTYPE.fields["gyro"][1]) == 56
 
 
 class CanAssembler:

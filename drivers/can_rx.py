@@ -288,7 +288,7 @@ class RecvMmsg:
             self._msgs[i].hdr.iovlen = 1
         self._buf = buf
         # the received lengths (mmsghdr.msg_len) of all slots as one numpy view
-        self._lens = np.frombuffer(self._msgs, np.dtype({
+        self._lens = np.frombuffer(memoryview(self._msgs).cast("B"), np.dtype({
             "names": ["len"], "formats": ["u4"], "offsets": [Mmsghdr.len.offset],
             "itemsize": ctypes.sizeof(Mmsghdr)}))["len"]
         self._call = libc.recvmmsg
@@ -329,13 +329,18 @@ def sock_rcvbuf(sock: socket.socket) -> int:
     return sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF)
 
 
-def frame_source(bus: can.BusABC, messages: Callable[[], bool]) -> FrameSource:
-    """The fastest source python-can's bus allows (module docstring)."""
+def _socketcan_class() -> type | None:
     try:
         from can.interfaces.socketcan import SocketcanBus
     except ImportError:  # pragma: no cover - not on Linux
-        SocketcanBus = None  # noqa: N806
-    if (SocketcanBus is not None and isinstance(bus, SocketcanBus)
+        return None
+    return SocketcanBus
+
+
+def frame_source(bus: can.BusABC, messages: Callable[[], bool]) -> FrameSource:
+    """The fastest source python-can's bus allows (module docstring)."""
+    socketcan = _socketcan_class()
+    if (socketcan is not None and isinstance(bus, socketcan)
             and bus.protocol != can.CanProtocol.CAN_FD and bus.filters is None
             and isinstance(getattr(bus, "socket", None), socket.socket)):
         return SocketcanSource(bus, messages)

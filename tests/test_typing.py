@@ -11,6 +11,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SEAMS = [
     "drivers/base.py", "drivers/link.py", "drivers/url.py", "drivers/registry.py",
     "drivers/serial_driver.py", "drivers/can_driver.py", "drivers/can_errors.py",
+    "drivers/can_rx.py", "drivers/sim_socketcan.py",
     "drivers/replay.py",
     "drivers/sim_driver.py", "drivers/sim_control.py", "benchd/bench.py",
 ]

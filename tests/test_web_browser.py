@@ -69,6 +69,12 @@ class Daemon:
         benchd = Path(sys.executable).with_name("benchd")
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
         env.pop("BENCHD_DATABASE_URL", None)  # this test uses the embedded SQLite default
+        # The simulated IMU runs 8x faster than the wall clock: the 60 s motion limit is 7.5 s
+        # of wall time, which a browser (screenshots, a loaded host) can spend between seeing
+        # the IMU still and pressing Locked, and the dataset was rejected under load.  These
+        # tests are about the page; the protocol's limits are tested in test_protocol*.py.
+        env.setdefault("BENCHD_MAX_MOTION_S", "1200")
+        env.setdefault("BENCHD_MOTION_START_TIMEOUT_S", "600")
         cmd = [str(benchd), "serve", "--port", str(self.port), "--data-dir", str(data_dir)]
         cmd += list(extra) or ["--sim-speed", SIM_SPEED, "--sim-rate", SIM_RATE]
         self.proc = subprocess.Popen(

@@ -266,28 +266,36 @@ def test_1_a_a_slow_campaign_choice_is_not_undone_by_a_reload(
     a, b, did, pg = _viewing_b_while_a_records(browser, daemon, api)
     p = pg.page
     held: list[object] = []
-    later: list[str] = []
 
     def hold_first(route: object) -> None:
-        if not held and route.request.url.endswith(f"/api/campaigns/{a}"):
+        if not held:
             held.append((route, route.fetch()))  # answered now, delivered after the reload
         else:
-            later.append(route.request.url)
             route.continue_()
 
     try:
-        p.route(re.compile(rf".*/api/campaigns/({a}|{b})$"), hold_first)
+        reloads = p.evaluate("window.benchdLive.campaignReloads ?? 0")
+        p.route(re.compile(rf".*/api/campaigns/{a}$"), hold_first)
         api.post(f"/api/datasets/{did}/actions", {"action": "abort"})
         p.select_option("#campaign-select", str(a))
         deadline = time.monotonic() + 20
-        while not (held and later) and time.monotonic() < deadline:
+        while not held and time.monotonic() < deadline:
             p.wait_for_timeout(50)  # route handlers run on this thread
         assert held, "the page did not fetch the campaign chosen"
-        assert later, "the page did not reload its campaign after the dataset ended"
+        # The page saw the end and started its reload (a request for the same address waits
+        # in the browser behind the held one, so it is counted by the page, not the route).
+        p.wait_for_function("n => (window.benchdLive.campaignReloads ?? 0) > n", arg=reloads,
+                            timeout=20000)
         held[0][0].fulfill(response=held[0][1])
-        p.wait_for_function(
-            f"document.getElementById('campaign-summary').dataset.campaignId === '{a}'"
-            " && document.getElementById('state').dataset.state === 'aborted'", timeout=20000)
+        try:
+            p.wait_for_function(
+                f"document.getElementById('campaign-summary').dataset.campaignId === '{a}'"
+                " && document.getElementById('state').dataset.state === 'aborted'",
+                timeout=20000)
+        except Exception:
+            raise AssertionError((_snap(p), p.evaluate("window.benchdLive.dataset"),
+                                  p.evaluate("window.benchdLive.campaignReloads"), reloads,
+                                  p.text_content("#state"), pg.errors)) from None
         assert p.input_value("#campaign-select") == str(a)
         assert pg.errors == []
     finally:
@@ -313,6 +321,41 @@ def test_1_b_a_dataset_that_ended_elsewhere_returns_with_its_campaign(
         assert pg.errors == []
     finally:
         pg.close()
+
+
+def test_1_c_a_token_is_pasted_into_the_banner_and_a_refused_one_says_so(
+        browser: object, daemon: Daemon, api: Api) -> None:
+    """Opened without ?token=: the banner asks for one; a wrong one is refused in words (401)
+    and creates nothing; the right one, pasted, lets the page create a campaign."""
+    ctx = browser.new_context(viewport={"width": 1366, "height": 900})
+    try:
+        p = ctx.new_page()
+        p.goto(daemon.base + "/")
+        p.wait_for_selector("#banner-token:not([hidden])", timeout=20000)
+        assert "No access token" in p.text_content("#banner-token-text")
+        p.wait_for_function(
+            "document.querySelector('input[name=\"imu.serial\"]').value !== ''", timeout=20000)
+        before = len(api.get("/api/campaigns"))
+        p.fill("#token-input", "not-the-token")
+        p.click("#token-use")
+        assert p.is_hidden("#banner-token")
+        p.click("#new-campaign summary")
+        p.click("#create-campaign")
+        p.wait_for_selector("#banner-token:not([hidden])", timeout=20000)
+        assert "refused this tab's token" in p.text_content("#banner-token-text")
+        assert "401" in p.text_content("#banner-token-text")
+        assert len(api.get("/api/campaigns")) == before
+        p.fill("#token-input", daemon.token)
+        p.click("#token-use")
+        assert p.is_hidden("#banner-token")
+        p.click("#create-campaign")
+        p.wait_for_function(f"() => document.getElementById('campaign-select').options.length"
+                            f" > {before + 1}", timeout=20000)
+        assert len(api.get("/api/campaigns")) == before + 1
+        assert p.is_hidden("#banner-token")
+        assert p.evaluate("Object.keys(localStorage).some(k => k.includes('token'))") is False
+    finally:
+        ctx.close()
 
 
 # --- 2. a first campaign that records; 4. one name; 7. focus and Abort confirmation ------------

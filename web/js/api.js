@@ -1,8 +1,8 @@
 // REST access to benchd: the session token, JSON requests and readable errors.
 //
-// The token arrives once in the page URL (?token=..., printed by `benchd serve`), is kept in
-// sessionStorage for this tab's session and removed from the address bar so it is not
-// bookmarked or shown over the shoulder.
+// The token arrives once in the page URL (?token=..., printed by `benchd serve`) or is typed
+// into the token banner (web/js/token.js); it is kept in sessionStorage for this tab's session
+// and removed from the address bar so it is not bookmarked or shown over the shoulder.
 
 const TOKEN_KEY = "benchd.token";
 
@@ -19,6 +19,16 @@ export function initToken() {
 
 export function token() {
   return sessionStorage.getItem(TOKEN_KEY);
+}
+
+// A token typed into the page (a person's own, from `benchd token add`): this tab only.
+export function setToken(t) {
+  sessionStorage.setItem(TOKEN_KEY, t);
+}
+
+let onRefused = null; // called with the ApiError of every 401 (no token, or a refused one)
+export function onTokenRefused(cb) {
+  onRefused = cb;
 }
 
 export class ApiError extends Error {
@@ -66,7 +76,9 @@ async function parse(resp, path) {
   const body = type.includes("json") ? await resp.json().catch(() => null) : await resp.text();
   if (!resp.ok) {
     const detail = body && typeof body === "object" && "detail" in body ? body.detail : body;
-    throw new ApiError(resp.status, detail || resp.statusText, path);
+    const err = new ApiError(resp.status, detail || resp.statusText, path);
+    if (resp.status === 401) onRefused?.(err);
+    throw err;
   }
   return body;
 }

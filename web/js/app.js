@@ -7,6 +7,7 @@
 // history, web/js/imu.js).
 
 import { getJSON, initToken } from "./api.js";
+import { tokenBanner } from "./token.js";
 import { Bench } from "./bench.js";
 import { PlanGuide } from "./plan.js";
 import { Campaigns } from "./campaign.js";
@@ -38,7 +39,9 @@ function refreshCampaignSoon() {
   if (refreshTimer || !store.campaign) return;
   refreshTimer = setTimeout(async () => {
     refreshTimer = null;
-    if (store.campaign) await campaigns.reload();
+    if (!store.campaign) return;
+    window.benchdLive.campaignReloads = (window.benchdLive.campaignReloads ?? 0) + 1; // for the tests
+    await campaigns.reload();
   }, 300);
 }
 
@@ -71,7 +74,8 @@ bench = new Bench(store, ui, bus);
 bench.plan = new PlanGuide(store, bench); // the campaign's plan on the bench card
 history = new History(store, ui, solves);
 
-if (!initToken()) $("banner-token").hidden = false;
+initToken();
+tokenBanner();
 connectEvents(
   (cls, d) => bus.dispatchEvent(new CustomEvent(cls, { detail: d })),
   (up) => bench.setDaemon(up),

@@ -26,6 +26,7 @@ export class Campaigns {
     this.seq = 0; // the latest selection wins; an older answer arriving late is dropped
     this.wanted = null; // {id, why}: why = "user" | "route" | "active"
     this.inFlight = null; // {id, quiet, why} of the selection whose campaign is being fetched
+    this.reloadAfter = false; // a reload was asked for meanwhile: done once it arrived
     this.template = null;
     DEFAULT_PLATES.forEach((p) => this.addPlateRow(...p));
     $("add-plate").addEventListener("click", () => this.addPlateRow("", 0, 0, 0, "", true));
@@ -134,11 +135,12 @@ export class Campaigns {
     else this.render();
   }
 
-  // Fresh data for the campaign shown. A selection still on its way is repeated instead:
-  // reloading the campaign shown would supersede it (the user's choice would be lost).
+  // Fresh data for the campaign shown.  While a selection is on its way, the reload waits for
+  // it and then reloads what it selected: reloading the campaign shown at once would supersede
+  // the user's choice (and a second request for the same campaign would wait behind the
+  // first in the browser anyway).
   async reload() {
-    const f = this.inFlight;
-    if (f) await this.select(f.id, f.quiet, f.why);
+    if (this.inFlight) this.reloadAfter = true;
     else if (this.store.campaign) await this.select(this.store.campaign.id, true);
   }
 
@@ -156,12 +158,15 @@ export class Campaigns {
     } catch (err) {
       if (seq === this.seq) {
         this.inFlight = null;
+        this.reloadAfter = false;
         this.ui.error(err.message);
       }
       return;
     }
     if (seq !== this.seq) return; // a later selection was made meanwhile
     this.inFlight = null;
+    const again = this.reloadAfter;
+    this.reloadAfter = false;
     const changed = String(this.store.campaign?.id) !== String(c.id);
     this.store.campaign = c;
     if (!this.store.campaigns.some((x) => String(x.id) === String(c.id))) {
@@ -173,6 +178,7 @@ export class Campaigns {
     const deeper = /^#\/(solve|certificate)\//.test(window.location.hash);
     if (changed && !quiet && (why === "user" || !deeper)) this.ui.route(`#/campaign/${c.id}`);
     this.render();
+    if (again) await this.select(c.id, true); // the reload asked for while this was on its way
   }
 
   renderOptions() {

@@ -62,6 +62,18 @@ def sit_on_plate(c, dev, did, plate):
     wait_for(lambda: (c.get(f"/api/datasets/{did}").json()["live"]["device_t"] or 0) > t_sit)
 
 
+def wait_for_still_after_motion(c, dev, did, timeout: float = 60.0) -> None:
+    """Wait until the bench has processed samples past the end of the device's motion (the
+    daemon's device time never runs ahead of the device's) and its detector says still."""
+    t_end = dev.device_time
+
+    def still_after() -> bool:
+        live = c.get(f"/api/datasets/{did}").json()["live"]
+        return (live["device_t"] or 0) > t_end and bool(live["still"])
+
+    wait_for(still_after, timeout)
+
+
 def run_dataset(c, dev, cid, plate):
     """The technician's sequence; the simulated IMU follows as a person would."""
     did = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate}, headers=AUTH)
@@ -77,8 +89,10 @@ def run_dataset(c, dev, cid, plate):
     assert r.json()["state"] == "motion", r.text
     dev.start_motion()  # the technician unlocks, then moves
     wait_for(lambda: not dev.moving)
-    # Lock once the detector has seen the rest (as the page's "Re-lock" prompt says).
-    wait_for(lambda: c.get(f"/api/datasets/{did}").json()["live"]["still"])
+    # Lock once the detector has seen the rest (as the page's "Re-lock" prompt says) after the
+    # motion: a motion may pause mid-way and the pipeline lags the device, so the "still" of a
+    # pause could be read after the device had finished (rejected under load).
+    wait_for_still_after_motion(c, dev, did)
     r = c.post(f"/api/datasets/{did}/actions", json={"action": "locked"}, headers=AUTH)
     assert r.json()["state"] in ("plate_stop", "complete"), (
         c.get(f"/api/datasets/{did}").json()["reason"])
@@ -148,7 +162,6 @@ def test_event_stream_carries_samples_transitions_and_countdown(bench):
     plate = dev.imu.expected_next()[0]
     did = c.post(f"/api/campaigns/{cid}/datasets", json={"plate": plate}, headers=AUTH).json()
     sit_on_plate(c, dev, did["id"], plate)
-    c.post(f"/api/datasets/{did['id']}/actions", json={"action": "locked"}, headers=AUTH)
     seen: dict[str, list] = {}
     with c.stream("GET", "/api/events") as r:
         assert r.headers["content-type"].startswith("text/event-stream")
@@ -157,9 +170,14 @@ def test_event_stream_carries_samples_transitions_and_countdown(bench):
             if line.startswith("data:"):
                 ev = json.loads(line[5:])
                 seen.setdefault(ev["class"], []).append(ev)
+                # Locked once subscribed: on a loaded host the start rest could otherwise be
+                # over (and its transition gone by) before the stream was open.
+                if ev["class"] == "hello":
+                    c.post(f"/api/datasets/{did['id']}/actions", json={"action": "locked"},
+                           headers=AUTH)
             done = "transition" in seen and any(
                 e["to_state"] == "ready" for e in seen["transition"])
-            if (done and len(seen.get("sample", [])) >= 5) or time.monotonic() - t0 > 30:
+            if (done and len(seen.get("sample", [])) >= 5) or time.monotonic() - t0 > 120:
                 break
     assert seen["hello"][0]["bench"]["active"]["id"] == did["id"]
     assert len(seen["sample"]) >= 5 and len(seen["sample"][0]["gyro"]) == 3

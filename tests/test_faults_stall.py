@@ -77,8 +77,9 @@ def test_stalled_reader_counts_no_lost_samples():
         _freeze(proc.pid, 0.45)
         time.sleep(1.0)
         _freeze(proc.pid, 0.8)
-        assert dev.finished.wait(30)
-        out, _ = proc.communicate(timeout=60)
+        # 6 s of data; a loaded host (load average 16) once needed more than 30 s for them.
+        assert dev.finished.wait(120), dev.record.summary()
+        out, _ = proc.communicate(timeout=120)
         res = json.loads(out.strip().splitlines()[-1])
     finally:
         if proc is not None and proc.poll() is None:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from test_api_flow import AUTH, TOKEN, campaign_spec, wait_for
+from test_api_flow import AUTH, TOKEN, campaign_spec, wait_for, wait_for_still_after_motion
 
 from drivers.sim_device import SimSerialDevice
 
@@ -90,7 +90,7 @@ def test_kill9_during_recording_then_restart(tmp_path, db_url):
         c.post(f"/api/datasets/{d1}/actions", json={"action": "unlocked"})
         dev.start_motion()
         wait_for(lambda: not dev.moving)
-        wait_for(lambda: c.get(f"/api/datasets/{d1}").json()["live"]["still"])
+        wait_for_still_after_motion(c, dev, d1, 180)
         c.post(f"/api/datasets/{d1}/actions", json={"action": "locked"})
         wait_for(lambda: st(d1) in ("complete", "rejected", "interrupted", "aborted"), 180)
         sealed = c.get(f"/api/datasets/{d1}").json()
@@ -215,8 +215,10 @@ def test_kill9_between_the_file_fsync_and_the_database_commit_of_a_seal(tmp_path
 
     def check(c, did):
         d = c.get(f"/api/datasets/{did}").json()
-        # The stored state was still plate_start: recovery seals what the file holds.
-        assert d["state"] == "interrupted" and "while plate_start" in d["reason"], d["reason"]
+        # The stored state was still plate_start (or ready: on a loaded host the start rest
+        # can be over before the abort arrives): recovery seals what the file holds.
+        assert d["state"] == "interrupted", d
+        assert re.search(r"while (plate_start|ready);", d["reason"]), d["reason"]
         assert d["n_samples"] > 50 and sha256(d["sample_path"]) == d["checksum"]
         seals_all_ok(c, 1)
 

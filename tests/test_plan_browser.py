@@ -100,7 +100,7 @@ def _click(pg: Page, sel: str) -> None:
     except sync_api.TimeoutError:
         return
     pg.page.wait_for_function("s => document.querySelector('#state').dataset.state !== s",
-                              arg=before, timeout=10000)
+                              arg=before, timeout=30000)
 
 
 def _follow(pg: Page, daemon: Daemon, steps: int, seen: list[str]) -> list[str]:
@@ -127,7 +127,7 @@ def _follow(pg: Page, daemon: Daemon, steps: int, seen: list[str]) -> list[str]:
             _wait_still(pg)
             p.click("#arm-btn")
             p.wait_for_function("() => document.querySelector('#state').dataset.state "
-                                "=== 'armed'", timeout=10000)
+                                "=== 'armed'", timeout=30000)
         elif words.startswith(("Lock the IMU", "Re-lock on plate")):
             _click(pg, "#act-locked")
         elif words.startswith("Unlock and move"):
@@ -148,15 +148,15 @@ def test_bench_card_follows_a_five_dataset_plan(browser: object, daemon: Daemon)
         assert "plate level · 1 turn about z in 6 s, hold 6 s" in p.inner_text("#plan-step")
         assert p.input_value("#arm-plate") == "level"  # preselected
         p.click("#arm-btn")
-        p.wait_for_selector("#state[data-state='armed']", timeout=10000)
+        p.wait_for_selector("#state[data-state='armed']", timeout=30000)
         p.click("#act-locked")
         p.wait_for_selector("#state[data-state='ready']", timeout=30000)
         p.click("#act-unlocked")
-        p.wait_for_selector("#state[data-state='motion']", timeout=10000)
+        p.wait_for_selector("#state[data-state='motion']", timeout=30000)
         p.click("#act-locked")
-        p.wait_for_selector("#state[data-state='rejected']", timeout=10000)
+        p.wait_for_selector("#state[data-state='rejected']", timeout=30000)
         p.wait_for_function("() => document.querySelector('#plan-list li')?.textContent"
-                            ".includes('record again')", timeout=10000)
+                            ".includes('record again')", timeout=30000)
         assert p.inner_text("#plan-progress") == "dataset 1 of 5"
         assert p.get_attribute("#plan-list li", "data-status") == "open"
         _wait_still(pg)
@@ -176,7 +176,7 @@ def test_bench_card_follows_a_five_dataset_plan(browser: object, daemon: Daemon)
         assert any("planned rest" in w for w in seen), seen
         assert p.evaluate("window.benchdPlanAlerts ?? 0") >= 5  # one rest alert per dataset
         p.wait_for_function("() => document.querySelector('#plan-done').textContent"
-                            " === '(5 of 5 done)'", timeout=10000)
+                            " === '(5 of 5 done)'", timeout=30000)
         assert p.inner_text("#plan-progress") == "all 5 datasets done"
         states = [d["state"] for d in daemon.get(f"/api/campaigns/{cid}")["datasets"]]
         assert states == ["complete"] * 5

@@ -127,7 +127,9 @@ def test_pty_kvh_60s_one_percent_corrupt_and_reconnect():
 
 def test_outage_and_crc_errors_arrive_in_the_stream_where_they_happened():
     faults = Faults(flip=0.01, disconnects=((1.5, 0.3),))
-    pieces, c, dev = run_fogq(faults, drain_pieces, speed=4.0, duration_s=4.0, seed=8)
+    # 10.5 s of device time after the outage (2.6 s of wall time): the re-open and the settle
+    # before the device sends again fit in it on a loaded host (at 2.5 s, once nothing did).
+    pieces, c, dev = run_fogq(faults, drain_pieces, speed=4.0, duration_s=12.0, seed=8)
     fate = dev.record.fate
     link = [p for p in pieces if isinstance(p, LinkLost | LinkRestored)]
     assert [type(p) for p in link] == [LinkLost, LinkRestored]
@@ -175,7 +177,10 @@ def test_a_real_time_clock_off_by_38000_ppm_warns_in_the_stream():
     if nominal_schedule_kept(dev):
         assert abs(truth - (-38000.0)) < 2000.0, truth
     assert all(abs(w.drift_ppm) > 500.0 and w.limit_ppm == 500.0 for w in warnings)
-    assert warnings[-1].drift_ppm == drift and abs(drift - truth) < 5000.0, (drift, truth)
+    rows = np.concatenate([p for p in pieces if isinstance(p, np.ndarray)])
+    starved = latency_floor_spread_ppm(dev, rows, since, 0.25)
+    assert warnings[-1].drift_ppm == drift
+    assert abs(drift - truth) < 5000.0 + starved, (drift, truth, starved)
 
 
 def test_faults_exact_accounting_duplicates_garbage_invalid_lost():
@@ -205,6 +210,25 @@ def arrival_drift_ppm(dev: SimSerialDevice, host_rate_hz: float, since: float) -
     return -lower_envelope_slope(w[:, 0], w[:, 0] - w[:, 1] / host_rate_hz) * 1e6
 
 
+def latency_floor_spread_ppm(dev: SimSerialDevice, rows: np.ndarray, since: float,
+                             window_s: float) -> float:
+    """How far the reader's best latency moved across the clock windows since ``since``, in
+    ppm of the span: (max - min) over windows of the smallest ``t_host`` - write time.  The
+    driver sees the device's clock only through arrival times, so on a host that starves the
+    reader for whole windows its estimate may be off by up to this (a 1.5 s span at a load
+    average of 16 gave -16,000 and -75,000 ppm for a true -37,500), and on a quiet host this
+    is near 0 and the 5,000 ppm bar alone applies."""
+    w = np.array(dev.record.written)
+    k = device_indices(rows, dev.record.fate)
+    i = np.searchsorted(w[:, 1], k, side="right")  # the write that carried sample k
+    ok = (i < len(w)) & (rows["t_host"] >= since)
+    t = rows["t_host"][ok]
+    lat = t - w[i[ok], 0]
+    bins = ((t - t[0]) // window_s).astype(int)
+    floors = [float(lat[bins == b].min()) for b in np.unique(bins)]
+    return (max(floors) - min(floors)) / (t[-1] - t[0]) * 1e6
+
+
 def nominal_schedule_kept(dev: SimSerialDevice, within_s: float = 0.02) -> bool:
     w = np.array(dev.record.written)
     late = (w[:, 0] - dev._t0) - w[:, 1] / dev.true_rate_hz / dev.speed
@@ -218,7 +242,7 @@ def test_drift_flag_for_a_962_hz_sync():
     with SerialDriver(dev.path, rate_hz=1000.0, speed=4.0, clock_window_s=0.25,
                       clock_span_s=2.5) as drv:
         dev.start()
-        drain(drv, dev)
+        rows = drain(drv, dev)
         d, rate = drv.drift_ppm, drv.measured_rate_hz
         flag = drv.drift_flag
         since = drv._clock._minima[0][0]
@@ -228,8 +252,9 @@ def test_drift_flag_for_a_962_hz_sync():
     truth = arrival_drift_ppm(dev, 4000.0, since)
     if nominal_schedule_kept(dev):
         assert abs(truth - (-38000.0)) < 2000.0, truth
-    assert abs(d - truth) < 5000.0, (d, truth)
-    assert abs(rate - 1000.0 * (1 + truth * 1e-6)) < 5.0
+    starved = latency_floor_spread_ppm(dev, rows, since, 0.25)
+    assert abs(d - truth) < 5000.0 + starved, (d, truth, starved)
+    assert abs(rate - 1000.0 * (1 + truth * 1e-6)) < 5.0 + 1e-3 * starved
 
 
 def test_close_never_races_a_blocked_read():

@@ -249,7 +249,7 @@ def test_full_dataset_from_the_page(page: Page, daemon: Daemon) -> None:
     _create_campaign_from_form(page, "WEB-DS-1")
     p.select_option("#arm-plate", "level")
     p.click("#arm-btn")
-    _wait_state(page, {"armed"}, 10, daemon)
+    _wait_state(page, {"armed"}, 30, daemon)
     # Forbidden now: "unlocked" before any rest; its button is disabled, Locked is enabled.
     assert p.is_disabled("#act-unlocked")
     assert p.is_enabled("#act-locked")
@@ -258,12 +258,12 @@ def test_full_dataset_from_the_page(page: Page, daemon: Daemon) -> None:
     # By keyboard: focus the button and press Enter.
     p.focus("#act-locked")
     p.keyboard.press("Enter")
-    _wait_state(page, {"plate_start", "ready"}, 10, daemon)
+    _wait_state(page, {"plate_start", "ready"}, 30, daemon)
     assert p.is_disabled("#act-locked")
     _wait_state(page, {"ready"}, 30, daemon)
     assert "Unlock and move" in p.inner_text("#next-action")
     p.click("#act-unlocked")
-    _wait_state(page, {"motion"}, 10, daemon)
+    _wait_state(page, {"motion"}, 30, daemon)
     # The simulated IMU runs the plan's first motion, which pauses mid-way.  The technician
     # who makes the move knows when it is over: wait until the motion's duration has passed
     # (device time since "unlocked") and the page shows the IMU still again.
@@ -283,7 +283,7 @@ def test_full_dataset_from_the_page(page: Page, daemon: Daemon) -> None:
     page.shot("bench-view", full_page=False)  # the one in docs/img/bench.png
     assert "Re-lock on plate level" in p.inner_text("#next-action")
     p.click("#act-locked")
-    _wait_state(page, {"plate_stop", "complete"}, 10, daemon)
+    _wait_state(page, {"plate_stop", "complete"}, 30, daemon)
     final = _wait_state(page, {"complete", "rejected"}, 40, daemon)
     assert final == "complete", p.inner_text("#ds-reason")
     # The datasets table shows it, with a download link that serves its samples.

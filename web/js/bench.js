@@ -11,19 +11,6 @@ const LIVE_CLASSES = ["sample", "stillness", "counters", "device", "dataset", "t
 
 const $ = (id) => document.getElementById(id);
 
-// How far the protocol had processed the device's data when a snapshot of a dataset was
-// taken: an event carries it at the top, a GET in `live` (a merged event keeps an older `live`).
-function progress(ds) {
-  return Math.max(ds?.device_t ?? -Infinity, ds?.live?.device_t ?? -Infinity);
-}
-
-// An answer that is older than what the card shows (a GET sent before an event that arrived
-// first, e.g. the 1 s poll's): applying it would turn the card back to an earlier state.
-function isStale(ds, cur) {
-  if (!ds || !cur || ds.id !== cur.id || TERMINAL.has(ds.state)) return false;
-  return TERMINAL.has(cur.state) || progress(ds) < progress(cur);
-}
-
 export class Bench {
   constructor(store, ui, bus) {
     this.store = store; // shared page state: campaign, dataset, config, ...
@@ -36,7 +23,7 @@ export class Bench {
     this.gyro = new LiveTraces($("plot-gyro"), ["x", "y", "z"]);
     this.accel = new LiveTraces($("plot-accel"), ["x", "y", "z"]);
     // For the browser test and for the curious: live redraw statistics.
-    window.benchdLive = { gyro: this.gyro, accel: this.accel, events: 0, samples: 0, refreshes: 0 };
+    window.benchdLive = { gyro: this.gyro, accel: this.accel, events: 0, samples: 0 };
 
     this.abortArmedUntil = 0;
     this.parked = null; // a finished dataset of another campaign, set aside (onCampaign)
@@ -180,7 +167,6 @@ export class Bench {
   async refreshDataset(id) {
     try {
       this.setDataset(await getJSON(`/api/datasets/${id}`));
-      window.benchdLive.refreshes++; // answers taken (or found stale): for the browser tests
     } catch (err) {
       if (err.status !== 404) this.ui.error(err.message);
     }
@@ -188,7 +174,6 @@ export class Bench {
 
   setDataset(ds) {
     const prev = this.store.dataset;
-    if (isStale(ds, prev)) return;
     if (ds && this.otherFinished(ds)) {
       this.parked = ds;
       ds = null;

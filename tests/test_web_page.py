@@ -534,10 +534,12 @@ def test_5_6_plots_and_readability(browser: object, daemon: Daemon, solved: dict
         # 5: the live gyro axis has several distinct tick labels, not a single "0".
         # (The first redraws hold a point or two: wait for a 20 s window's worth of data.)
         p.wait_for_function("benchdLive.gyro.t.length > 20", timeout=15000)
-        p.wait_for_function(
-            "new Set(benchdLive.gyro.plot.axes[1]._values.filter(Boolean)).size >= 2",
-            timeout=20000)
-        ticks = p.evaluate("benchdLive.gyro.plot.axes[1]._values")
+        # A copy of the labels of the redraw that met the condition (uPlot reuses the array: a
+        # later read once gave a single "0" at a load average of 10-16; see docs/reliability.md).
+        ticks = p.wait_for_function(
+            "() => { const v = benchdLive.gyro.plot.axes[1]._values;"
+            " return new Set(v.filter(Boolean)).size >= 2 ? [...v] : null; }",
+            timeout=20000).json_value()
         assert len({t for t in ticks if t}) >= 2, ticks
         assert "--" not in p.inner_text("#results") and "--" not in p.inner_text("#bench")
         # 5: velocity residuals on a log axis, every "after" bar drawn (positive).

@@ -25,7 +25,7 @@ export class Campaigns {
     this.calFromFile = null;
     this.seq = 0; // the latest selection wins; an older answer arriving late is dropped
     this.wanted = null; // {id, why}: why = "user" | "route" | "active"
-    this.inFlight = null; // {id, quiet, why} of the selection whose campaign is being fetched
+    this.inFlight = false; // a selection's campaign is being fetched
     this.reloadAfter = false; // a reload was asked for meanwhile: done once it arrived
     this.template = null;
     DEFAULT_PLATES.forEach((p) => this.addPlateRow(...p));
@@ -146,7 +146,7 @@ export class Campaigns {
 
   async select(id, quiet = false, why = "") {
     const seq = ++this.seq;
-    this.inFlight = id ? { id, quiet, why } : null;
+    this.inFlight = Boolean(id);
     if (!id) {
       this.store.campaign = null;
       this.render();
@@ -157,14 +157,14 @@ export class Campaigns {
       c = await getJSON(`/api/campaigns/${id}`);
     } catch (err) {
       if (seq === this.seq) {
-        this.inFlight = null;
+        this.inFlight = false;
         this.reloadAfter = false;
         this.ui.error(err.message);
       }
       return;
     }
     if (seq !== this.seq) return; // a later selection was made meanwhile
-    this.inFlight = null;
+    this.inFlight = false;
     const again = this.reloadAfter;
     this.reloadAfter = false;
     const changed = String(this.store.campaign?.id) !== String(c.id);

@@ -358,6 +358,56 @@ def test_1_c_a_token_is_pasted_into_the_banner_and_a_refused_one_says_so(
         ctx.close()
 
 
+def test_1_d_an_older_answer_never_turns_the_card_back(
+        browser: object, daemon: Daemon, api: Api) -> None:
+    """A GET of the dataset sent while it was armed, answered after the events of 'locked'
+    and the start rest: the card must stay at ready (under load a CI run read "Hold still"
+    after the page had shown ready: the 1 s poll's older answer had turned it back)."""
+    a = _template_campaign(api)
+    plate = next(iter(api.get(f"/api/campaigns/{a}")["plates"]))
+    did = api.post(f"/api/campaigns/{a}/datasets", {"plate": plate})["id"]
+    pg = _open(browser, daemon)
+    p = pg.page
+    held: list[object] = []
+
+    def hold_first(route: object) -> None:
+        if not held:
+            held.append((route, route.fetch()))  # the armed dataset, delivered after ready
+        else:
+            route.continue_()
+
+    try:
+        p.wait_for_function(f"document.getElementById('ds-id').textContent === 'ds{did:04d}'"
+                            " && document.getElementById('state').dataset.state === 'armed'",
+                            timeout=30000)
+        p.evaluate("""() => { window.__states = [];
+            new MutationObserver(() => window.__states.push(
+                document.getElementById('state').dataset.state)).observe(
+                document.getElementById('state'), {attributes: true}); }""")
+        p.route(re.compile(rf".*/api/datasets/{did}$"), hold_first)
+        deadline = time.monotonic() + 20
+        while not held and time.monotonic() < deadline:
+            p.wait_for_timeout(50)  # the page polls its active dataset once a second
+        assert held, "the page did not poll its armed dataset"
+        assert held[0][1].json()["state"] == "armed"
+        api.post(f"/api/datasets/{did}/actions", {"action": "locked"})
+        p.wait_for_selector("#state[data-state='ready']", timeout=30000)  # from the events
+        answered = p.evaluate("window.benchdLive.refreshes")
+        held[0][0].fulfill(response=held[0][1])
+        p.wait_for_function("n => window.benchdLive.refreshes > n", arg=answered, timeout=30000)
+        p.evaluate("() => new Promise((r) => setTimeout(r, 300))")
+        states = p.evaluate("window.__states")
+        after = states[states.index("ready"):]
+        assert not {"armed", "plate_start"} & set(after), states
+        assert p.get_attribute("#state", "data-state") == "ready"
+        assert "Unlock and move" in p.inner_text("#next-action")
+        assert pg.errors == []
+    finally:
+        pg.close()
+        if api.get(f"/api/datasets/{did}")["state"] not in ("aborted", "complete", "rejected"):
+            api.post(f"/api/datasets/{did}/actions", {"action": "abort"})
+
+
 # --- 2. a first campaign that records; 4. one name; 7. focus and Abort confirmation ------------
 
 
@@ -534,13 +584,16 @@ def test_5_6_plots_and_readability(browser: object, daemon: Daemon, solved: dict
         # 5: the live gyro axis has several distinct tick labels, not a single "0".
         # (The first redraws hold a point or two: wait for a 20 s window's worth of data.)
         p.wait_for_function("benchdLive.gyro.t.length > 20", timeout=15000)
-        # A copy of the labels of the redraw that met the condition (uPlot reuses the array: a
-        # later read once gave a single "0" at a load average of 10-16; see docs/reliability.md).
-        ticks = p.wait_for_function(
-            "() => { const v = benchdLive.gyro.plot.axes[1]._values;"
-            " return new Set(v.filter(Boolean)).size >= 2 ? [...v] : null; }",
-            timeout=20000).json_value()
-        assert len({t for t in ticks if t}) >= 2, ticks
+        # Every redraw for 3 s, not one that happens to pass: at rest the gyro spans about
+        # +-0.004 deg/s, and uPlot's own increment (0.005) left a lone "0" in 1728 of 2844 looks
+        # every 20 ms (plots.js ySplits steps down until two labels fit; docs/reliability.md).
+        seen = p.evaluate("""() => new Promise((done) => {
+            const u = benchdLive.gyro.plot, seen = [];
+            const id = setInterval(() => seen.push([...(u.axes[1]._values ?? [])]), 20);
+            setTimeout(() => { clearInterval(id); done(seen); }, 3000); })""")
+        assert len(seen) > 10, seen
+        lone = [v for v in seen if len({t for t in v if t}) < 2]
+        assert lone == [], (len(lone), len(seen), lone[:3])
         assert "--" not in p.inner_text("#results") and "--" not in p.inner_text("#bench")
         # 5: velocity residuals on a log axis, every "after" bar drawn (positive).
         distr = p.evaluate("document.getElementById('plot-res-vel')._uplot.scales.y.distr")

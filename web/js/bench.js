@@ -4,7 +4,9 @@
 import { formatDetail, getJSON, postJSON } from "./api.js";
 import { normalizeSamples, pollDevice } from "./live.js";
 import { LiveTraces } from "./plots.js";
-import { STATE_WORDS, TERMINAL, actionLabels, allowedActions, humanDuration, nextAction } from "./protocol.js";
+import {
+  STATE_WORDS, TERMINAL, actionLabels, allowedActions, humanDuration, nextAction, stateRank,
+} from "./protocol.js";
 import { campaignLabel, dsName } from "./names.js";
 
 const LIVE_CLASSES = ["sample", "stillness", "counters", "device", "dataset", "transition", "hello"];
@@ -23,7 +25,7 @@ export class Bench {
     this.gyro = new LiveTraces($("plot-gyro"), ["x", "y", "z"]);
     this.accel = new LiveTraces($("plot-accel"), ["x", "y", "z"]);
     // For the browser test and for the curious: live redraw statistics.
-    window.benchdLive = { gyro: this.gyro, accel: this.accel, events: 0, samples: 0 };
+    window.benchdLive = { gyro: this.gyro, accel: this.accel, events: 0, samples: 0, refreshes: 0 };
 
     this.abortArmedUntil = 0;
     this.parked = null; // a finished dataset of another campaign, set aside (onCampaign)
@@ -167,6 +169,7 @@ export class Bench {
   async refreshDataset(id) {
     try {
       this.setDataset(await getJSON(`/api/datasets/${id}`));
+      window.benchdLive.refreshes++; // answers taken or found older: for the browser tests
     } catch (err) {
       if (err.status !== 404) this.ui.error(err.message);
     }
@@ -174,6 +177,10 @@ export class Bench {
 
   setDataset(ds) {
     const prev = this.store.dataset;
+    // An older answer never turns the card back (the 1 s poll's GET, answered after the
+    // events of the next state); by protocol state, not time: answers and events carry
+    // device times of different moments.
+    if (ds && prev && ds.id === prev.id && stateRank(ds.state) < stateRank(prev.state)) return;
     if (ds && this.otherFinished(ds)) {
       this.parked = ds;
       ds = null;

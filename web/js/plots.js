@@ -18,7 +18,24 @@ function paddedRange(u, min, max) {
 // Tick increments from 1e-9 to 1e9 (uPlot's defaults stop short of the micro-units at rest).
 const INCRS = [];
 for (let k = -9; k <= 9; k++) for (const m of [1, 2, 2.5, 5]) INCRS.push(Number((m * 10 ** k).toPrecision(3)));
-const Y_AXIS = { incrs: INCRS, space: 24 };
+// uPlot picks the increment from the label spacing alone, which can leave one multiple of it
+// inside a narrow range (a lone "0" on a 170 px gyro plot at rest spanning +-0.004 deg/s,
+// incr 0.005): then step down the increments until two labels fit.
+function ySplits(u, axisIdx, min, max, incr) {
+  let i = INCRS.findIndex((v) => v >= incr * (1 - 1e-9));
+  if (i < 0) i = INCRS.length - 1;
+  let out = [];
+  for (; i >= 0; i--) {
+    const step = INCRS[i];
+    out = [];
+    for (let k = Math.ceil(min / step - 1e-9); k * step <= max + step * 1e-9; k++) {
+      out.push(Number((k * step).toPrecision(12)) || 0); // no -0
+    }
+    if (out.length >= 2) break;
+  }
+  return out;
+}
+const Y_AXIS = { incrs: INCRS, space: 24, splits: ySplits };
 
 function widthOf(el) {
   return Math.max(240, Math.floor(el.clientWidth || el.parentElement?.clientWidth || 320));

@@ -62,16 +62,23 @@ def sit_on_plate(c, dev, did, plate):
     wait_for(lambda: (c.get(f"/api/datasets/{did}").json()["live"]["device_t"] or 0) > t_sit)
 
 
-def wait_for_still_after_motion(c, dev, did, timeout: float = 60.0) -> None:
+def wait_for_still_after_motion(c, dev, did, timeout: float = 180.0) -> None:
     """Wait until the bench has processed samples past the end of the device's motion (the
-    daemon's device time never runs ahead of the device's) and its detector says still."""
+    daemon's device time never runs ahead of the device's) and its detector says still.
+    A condition in device time: on a loaded host (PostgreSQL, three suites at once) the
+    pipeline took over 60 s of wall time to get there, so the wall-time bar is generous."""
     t_end = dev.device_time
+    last: dict = {}
 
     def still_after() -> bool:
-        live = c.get(f"/api/datasets/{did}").json()["live"]
-        return (live["device_t"] or 0) > t_end and bool(live["still"])
+        last.update(c.get(f"/api/datasets/{did}").json()["live"])
+        return (last["device_t"] or 0) > t_end and bool(last["still"])
 
-    wait_for(still_after, timeout)
+    try:
+        wait_for(still_after, timeout, step=0.1)
+    except AssertionError as err:
+        raise AssertionError(f"{err}: motion ended at device time {t_end:.2f} s, bench at "
+                             f"{last.get('device_t')}, still={last.get('still')}") from None
 
 
 def run_dataset(c, dev, cid, plate):

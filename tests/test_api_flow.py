@@ -40,8 +40,11 @@ def bench(make_client):
         # A 10x-accelerated device on a plain serial:// port has a clock 10x fast by design:
         # the clock-drift rule would (rightly) reject its datasets, so it is relaxed here.
         # Every wall second of latency on a loaded machine is 10 device seconds: the
-        # motion-start rule is widened so that it never fires on timing alone here.
+        # motion-start and motion-length rules are widened so that they never fire on timing
+        # alone here (a 60 s motion is 6 s of wall time: waiting for the detector's rest
+        # after it took longer than that under three suites at once, and was rejected).
         c = make_client(token=TOKEN, max_clock_drift_ppm=1e9, motion_start_timeout_s=300.0,
+                        max_motion_s=3000.0,
                         device_url=f"serial://{dev.path}?format=kvh1750&rate={RATE:g}")
         wait_for(lambda: c.get("/api/device").json()["samples"] > 0, 20)
         cid = c.post("/api/campaigns", json=campaign_spec(dev.imu), headers=AUTH).json()["id"]
@@ -71,7 +74,10 @@ def wait_for_still_after_motion(c, dev, did, timeout: float = 180.0) -> None:
     last: dict = {}
 
     def still_after() -> bool:
-        last.update(c.get(f"/api/datasets/{did}").json()["live"])
+        d = c.get(f"/api/datasets/{did}").json()
+        # A dataset that ended meanwhile never gets there: say why at once.
+        assert d["state"] == "motion", (d["state"], d["reason"])
+        last.update(d["live"])
         return (last["device_t"] or 0) > t_end and bool(last["still"])
 
     try:

@@ -39,6 +39,16 @@ PLAN = Plan("five", "five short datasets with planned holds", dict(PLATES), (
                 8.0, 6.0),
 ))
 
+# The rejected step's campaign: its first dataset is one unbroken 50 s motion, so a re-lock
+# pressed right after "unlock" is rejected whenever it lands (no motion seen yet, or still
+# moving). PLAN's first dataset pauses 6 s after a 6 s turn: a click that took 0.75 s of
+# wall time on a loaded host (8x clock) landed in that pause, was a valid re-lock, and the
+# dataset completed instead.
+REJECT_PLAN = Plan("five-reject", "PLAN, its first dataset one long motion", dict(PLATES), (
+    PlanDataset("level/turns-z", "level", (TurnsStep("z", 5, 50.0),), 8.0, 6.0),
+    *PLAN.datasets[1:],
+))
+
 
 @pytest.fixture(scope="module")
 def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
@@ -59,15 +69,15 @@ def _post(daemon: Daemon, path: str, body: dict) -> dict:
         raise AssertionError(f"POST {path}: {err.code} {err.read().decode()}") from None
 
 
-def _campaign(daemon: Daemon, name: str) -> int:
-    """A campaign for the simulated device (its own template) that carries PLAN."""
+def _campaign(daemon: Daemon, name: str, plan: Plan = PLAN) -> int:
+    """A campaign for the simulated device (its own template) that carries ``plan``."""
     from solver.model import Calibration
 
     deadline = time.monotonic() + 30
     while "imu" not in (tpl := daemon.get("/api/bench/config")["campaign_template"]):
         assert time.monotonic() < deadline, "the simulated device never described itself"
         time.sleep(0.2)
-    c = _post(daemon, "/api/campaigns", {**tpl, "name": name, "plan": plan_to_dict(PLAN),
+    c = _post(daemon, "/api/campaigns", {**tpl, "name": name, "plan": plan_to_dict(plan),
                                           "initial_calibration": Calibration.nominal().to_dict()})
     return int(c["id"])
 
@@ -142,10 +152,10 @@ def test_bench_card_follows_a_five_dataset_plan(browser: object, daemon: Daemon)
         p = pg.page
         # A rejected step stays open: unlock and re-lock at once (no motion seen yet, or
         # still moving: the protocol rejects it either way).
-        cid = _campaign(daemon, "plan-reject")
+        cid = _campaign(daemon, "plan-reject", REJECT_PLAN)
         _open(pg, daemon, cid)
         assert p.inner_text("#plan-progress") == "dataset 1 of 5"
-        assert "plate level · 1 turn about z in 6 s, hold 6 s" in p.inner_text("#plan-step")
+        assert "plate level · 5 turns about z in 50 s" in p.inner_text("#plan-step")
         assert p.input_value("#arm-plate") == "level"  # preselected
         p.click("#arm-btn")
         p.wait_for_selector("#state[data-state='armed']", timeout=30000)
@@ -155,6 +165,9 @@ def test_bench_card_follows_a_five_dataset_plan(browser: object, daemon: Daemon)
         p.wait_for_selector("#state[data-state='motion']", timeout=30000)
         p.click("#act-locked")
         p.wait_for_selector("#state[data-state='rejected']", timeout=30000)
+        assert p.inner_text("#ds-reason") in (
+            "Reason: no motion seen after 'unlocked' before 'locked'",
+            "Reason: 'locked' declared while still moving")
         p.wait_for_function("() => document.querySelector('#plan-list li')?.textContent"
                             ".includes('record again')", timeout=30000)
         assert p.inner_text("#plan-progress") == "dataset 1 of 5"

@@ -32,6 +32,7 @@ TOKEN = "faults-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
 RATE = 200.0
 SPEED = 10.0
+SLOW_RATE = 100.0  # slow_rig
 LIMITS = {"min_rest_s": 3.0, "max_motion_s": 120.0, "motion_start_timeout_s": 60.0}
 
 
@@ -65,8 +66,10 @@ class Rig:
     """A simulated serial IMU, ``benchd`` (in-process ASGI app, real threads) reading it, and
     a campaign for its plates."""
 
-    def __init__(self, tmp_path: Path, url: str | None = None, **settings: Any) -> None:
+    def __init__(self, tmp_path: Path, url: str | None = None, rate: float = RATE,
+                 **settings: Any) -> None:
         opts = {**LIMITS, **settings}
+        self.rate = rate
         self.settings = load_settings(
             None, data_dir=tmp_path, token=TOKEN,
             device_url=url or f"sim://?format=kvh1750&rate={RATE:g}&speed={SPEED:g}&seed=7",
@@ -76,7 +79,7 @@ class Rig:
         wait_for(lambda: self.c.get("/api/device").json()["samples"] > 0, 20)
         self.bench = self.c.app.state.bench
         self.dev = self.bench.driver.device  # the simulated IMU inside sim://
-        r = self.c.post("/api/campaigns", json=campaign_spec(self.dev.imu, RATE), headers=AUTH)
+        r = self.c.post("/api/campaigns", json=campaign_spec(self.dev.imu, rate), headers=AUTH)
         assert r.status_code == 201, r.text
         self.cid = r.json()["id"]
 
@@ -193,7 +196,7 @@ class Rig:
         # Device sample index of a row: the first sample the daemon got is the device's first
         # SENT one; device time counts samples from there.
         k0 = int(np.flatnonzero(self.dev.record.fate == SENT)[0])
-        k = k0 + np.rint(sf.records["t_device"] * RATE).astype(np.int64)
+        k = k0 + np.rint(sf.records["t_device"] * self.rate).astype(np.int64)
         return d, k
 
 
@@ -205,18 +208,20 @@ def rig(tmp_path):
 
 
 def _slow_rig(tmp_path, **settings: Any) -> Rig:
-    return Rig(tmp_path, f"sim://?format=kvh1750&rate={RATE:g}&speed=2&seed=7", min_rest_s=4.0,
-               **settings)
+    return Rig(tmp_path, f"sim://?format=kvh1750&rate={SLOW_RATE:g}&speed=2&seed=7",
+               SLOW_RATE, min_rest_s=4.0, **settings)
 
 
 @pytest.fixture
 def slow_rig(tmp_path):
-    """The device at 2x (not 10x) and rests of 4 s of device time (2 s of wall time): a cut
-    scheduled 0.8 s after the device's frontier still lands in the rest when the pipeline
-    lags the device by up to 1.6 s of wall time, and the samples lost while the port is
-    re-opened stay below one wrap of the KVH's 8-bit counter (256 samples = 0.64 s of wall
-    time here) on a loaded machine: at 10x, host time had to resolve the wraps and a late
-    reconnect was miscounted by 10 x 256 samples."""
+    """The device at 100 Hz and 2x (not 200 Hz and 10x) and rests of 4 s of device time (2 s
+    of wall time): a cut scheduled 0.8 s after the device's frontier still lands in the rest
+    when the pipeline lags the device by up to 1.6 s of wall time. Across the outage the
+    driver resolves the wraps of the KVH's 8-bit counter from host time, and a first block
+    stamped late by more than 3/4 of a wrap is counted a wrap long. A wrap is 256 samples =
+    1.28 s of wall time here: at 10x, a late reconnect was miscounted by 10 x 256 samples;
+    at 200 Hz and 2x (0.64 s a wrap), once by 256 under three suites at once (load average
+    median 9.1). The driver cannot do better from one late stamp (docs/reliability.md)."""
     r = _slow_rig(tmp_path)
     yield r
     r.close()

@@ -292,16 +292,25 @@ def test_timeout_returns_empty_without_raising():
 
 
 def test_link_failure_without_reconnect_is_raised_from_read():
-    dev = SimSerialDevice("kvh1750", speed=2.0, faults=Faults(disconnects=((0.5, 30.0),)))
+    # The cable is pulled once samples have arrived (from the device's decided frontier):
+    # pulled at a fixed 0.5 s of device time, a loaded host once had the device start later
+    # than that after the port's settle, and nothing at all was sent before the cut.
+    dev = SimSerialDevice("kvh1750", speed=2.0)
     drv = SerialDriver(dev.path, speed=2.0, reconnect=False)
     dev.start()
     got = 0
+    end = time.monotonic() + 60
+    while not got and time.monotonic() < end:
+        got += drv.read(timeout=0.1).size
+    assert got > 0, "no sample arrived within 60 s"
+    dev.schedule_disconnect(0.25, 30.0)
     with pytest.raises(DeviceError, match="read from .* failed") as ei:
-        end = time.monotonic() + 10
+        end = time.monotonic() + 60
         while time.monotonic() < end:
             got += drv.read(timeout=0.1).size
     assert isinstance(ei.value.__cause__, serial.SerialException)
-    assert got > 0
+    # Every sample sent before the cut was delivered before the error was raised.
+    assert got == np.count_nonzero(dev.record.fate == SENT) > 0
     drv.close()
     dev.close()
 

@@ -68,8 +68,9 @@ def sit_on_plate(c, dev, did, plate):
 def wait_for_still_after_motion(c, dev, did, timeout: float = 180.0) -> None:
     """Wait until the bench has processed samples past the end of the device's motion (the
     daemon's device time never runs ahead of the device's) and its detector says still.
-    A condition in device time: on a loaded host (PostgreSQL, three suites at once) the
-    pipeline took over 60 s of wall time to get there, so the wall-time bar is generous."""
+    A condition in device time with a generous wall-time bar for a loaded host; a dataset
+    that ends meanwhile fails it at once (a 60 s wait under load had ended in a rejection
+    for a motion over the limit, not in a slow pipeline: docs/reliability.md)."""
     t_end = dev.device_time
     last: dict = {}
 

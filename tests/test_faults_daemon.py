@@ -14,6 +14,7 @@ The helpers here (:class:`Rig`, :func:`expected_counters`) are shared by the oth
 from __future__ import annotations
 
 import hashlib
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -286,8 +287,12 @@ def test_crc_storm_for_5_s_rejects_the_dataset_with_the_count(rig):
     did = rig.run({"plate_start": storm})
     d, k = rig.check_sealed(did)
     assert d["state"] == "rejected"
-    # The corrupted frames are missing samples too: the gap rule fires first.
-    assert "sample gaps inside the dataset exceed the limit of 0" in d["reason"]
+    # The corrupted frames are missing samples too. Which rule fires first depends on where a
+    # read block ends: a block that ends on a bad frame counts its CRC error before the next
+    # good frame shows the gap (seen once in a loaded `make test`; docs/reliability.md).
+    m = re.search(r"(\d+) (sample gaps|CRC errors) inside the dataset exceed the limit of 0",
+                  d["reason"])
+    assert m and int(m.group(1)) >= 1, d["reason"]
     assert d["counts"]["gaps"] >= 1 and d["counts"]["crc_errors"] >= 1
     assert np.all(rig.dev.record.fate[k] == SENT)  # only good samples were recorded
     c = rig.finish_device()

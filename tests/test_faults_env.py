@@ -31,8 +31,15 @@ def test_device_clock_4_percent_fast_is_flagged(tmp_path):
             st = wait_for(lambda: (lambda j: j if j["drift_ppm"] is not None else None)(
                 c.get("/api/device").json()), 30, 0.2)
             assert st["drift_flag"] is True
-            assert abs(st["drift_ppm"] - 40000) < 2000, st["drift_ppm"]
-            assert abs(st["measured_rate_hz"] - 1040) < 2
+            # The first estimate spans 4 s of windows: a loaded host's reader latency (a few
+            # ms that differ between windows) moves it by up to ~2000 ppm (38460 seen at 8 busy
+            # loops, 37922 in a loaded `make test`; docs/reliability.md). It tightens with span.
+            assert abs(st["drift_ppm"] - 40000) < 5000, st["drift_ppm"]
+            t_first = dev.device_time
+            wait_for(lambda: dev.device_time >= t_first + 10.0 or None, 60, 0.2)
+            st = c.get("/api/device").json()
+            assert abs(st["drift_ppm"] - 40000) < 1000, st["drift_ppm"]
+            assert abs(st["measured_rate_hz"] - 1040) < 1
             assert st["counters"]["lost"] == 0  # a fast clock is not a loss
             # A dataset recorded on that clock is rejected, with the reason.
             cid = c.post("/api/campaigns", json=campaign_spec(dev.imu, 1000.0),

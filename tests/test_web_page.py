@@ -614,15 +614,18 @@ def test_5_6_plots_and_readability(browser: object, daemon: Daemon, solved: dict
             "getComputedStyle(document.querySelector('#params-table thead th')).position"
         ) == "sticky"
         # 6: readable from 2 m: a big countdown, no device URL in the stillness card.
-        p.evaluate("document.querySelector('.countdown').dataset.resting = 'true'")
-        assert p.evaluate(
-            "parseFloat(getComputedStyle(document.querySelector('.countdown')).fontSize)") >= 32
+        # Set and read in one script: the page's next live update rewrites data-resting
+        # (it did between two evaluate calls on a loaded host: 27.2 px, the moving size).
+        assert p.evaluate("""(() => { const e = document.querySelector('.countdown');
+            e.dataset.resting = 'true';
+            return parseFloat(getComputedStyle(e).fontSize); })()""") >= 32
         assert "://" not in p.inner_text(".still")
         words = p.evaluate("import('/js/protocol.js').then(m => m.humanDuration(2714.9))")
         assert words == "45 min 14 s"
         p.set_viewport_size({"width": 800, "height": 1280})
-        p.evaluate("document.getElementById('state').textContent = 'PLATE START'")
+        # One script again, or a live update could rewrite the text before it is measured.
         h = p.evaluate("(() => { const e = document.getElementById('state');"
+                       " e.textContent = 'PLATE START';"
                        " return e.getBoundingClientRect().height /"
                        " parseFloat(getComputedStyle(e).fontSize); })()")
         assert h < 1.8, f"'PLATE START' wraps ({h:.2f} lines of font size)"

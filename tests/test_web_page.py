@@ -408,6 +408,52 @@ def test_1_d_an_older_answer_never_turns_the_card_back(
             api.post(f"/api/datasets/{did}/actions", {"action": "abort"})
 
 
+def test_1_e_a_late_answer_does_not_bring_back_a_dataset_set_aside(
+        browser: object, daemon: Daemon, api: Api) -> None:
+    """Campaign B shown while A's dataset is armed; the poll's GET of it, sent while armed, is
+    answered after the abort had set it aside: the card must stay empty and name B (a loaded
+    run read "Campaign A" there: the older answer was compared with the empty card only)."""
+    a, b, did, pg = _viewing_b_while_a_records(browser, daemon, api)
+    p = pg.page
+    held: list[object] = []
+
+    def hold_first(route: object) -> None:
+        if not held:
+            held.append((route, route.fetch()))  # the armed dataset, delivered after the abort
+        else:
+            route.continue_()
+
+    try:
+        p.route(re.compile(rf".*/api/datasets/{did}$"), hold_first)
+        deadline = time.monotonic() + 20
+        while not held and time.monotonic() < deadline:
+            p.wait_for_timeout(50)  # the page polls its active dataset once a second
+        assert held, "the page did not poll the armed dataset"
+        assert held[0][1].json()["state"] == "armed"
+        api.post(f"/api/datasets/{did}/actions", {"action": "abort"})
+        p.wait_for_function("document.getElementById('ds-id').textContent === '—'",
+                            timeout=20000)
+        p.evaluate("""() => { window.__ids = [];
+            new MutationObserver(() => window.__ids.push(
+                document.getElementById('ds-id').textContent)).observe(
+                document.getElementById('ds-id'), {childList: true, characterData: true,
+                                                   subtree: true}); }""")
+        answered = p.evaluate("window.benchdLive.refreshes")
+        held[0][0].fulfill(response=held[0][1])
+        p.wait_for_function("n => window.benchdLive.refreshes > n", arg=answered, timeout=30000)
+        p.evaluate("() => new Promise((r) => setTimeout(r, 300))")
+        ids = p.evaluate("window.__ids")  # every text the card's dataset id took meanwhile
+        assert set(ids) <= {"—"} and _snap(p)["ds"] == "—", ids
+        assert _snap(p)["bench"] == f"Campaign {b}"
+        # Set aside, not lost: choosing A again shows it, aborted.
+        p.select_option("#campaign-select", str(a))
+        p.wait_for_selector("#state[data-state='aborted']", timeout=20000)
+        assert p.text_content("#ds-id") == f"ds{did:04d}"
+        assert pg.errors == []
+    finally:
+        pg.close()
+
+
 # --- 2. a first campaign that records; 4. one name; 7. focus and Abort confirmation ------------
 
 

@@ -179,8 +179,10 @@ export class Bench {
     const prev = this.store.dataset;
     // An older answer never turns the card back (the 1 s poll's GET, answered after the
     // events of the next state); by protocol state, not time: answers and events carry
-    // device times of different moments.
-    if (ds && prev && ds.id === prev.id && stateRank(ds.state) < stateRank(prev.state)) return;
+    // device times of different moments. A dataset set aside counts too: a late answer from
+    // before its end must not bring it back as if it still recorded.
+    const known = [prev, this.parked].find((x) => x && ds && x.id === ds.id);
+    if (known && stateRank(ds.state) < stateRank(known.state)) return;
     if (ds && this.otherFinished(ds)) {
       this.parked = ds;
       ds = null;

@@ -358,6 +358,26 @@ def test_1_c_a_token_is_pasted_into_the_banner_and_a_refused_one_says_so(
         ctx.close()
 
 
+def _hold_next_poll(p: object, did: int, state: str) -> tuple:
+    """Hold the page's next GET of dataset ``did`` (its 1 s poll): answered by the daemon now,
+    delivered to the page only when the test fulfils it. Returns (route, response)."""
+    held: list[tuple] = []
+
+    def hold_first(route: object) -> None:
+        if not held:
+            held.append((route, route.fetch()))
+        else:
+            route.continue_()
+
+    p.route(re.compile(rf".*/api/datasets/{did}$"), hold_first)
+    deadline = time.monotonic() + 20
+    while not held and time.monotonic() < deadline:
+        p.wait_for_timeout(50)  # the page polls its active dataset once a second
+    assert held, f"the page did not poll its {state} dataset"
+    assert held[0][1].json()["state"] == state
+    return held[0]
+
+
 def test_1_d_an_older_answer_never_turns_the_card_back(
         browser: object, daemon: Daemon, api: Api) -> None:
     """A GET of the dataset sent while it was armed, answered after the events of 'locked'
@@ -368,14 +388,6 @@ def test_1_d_an_older_answer_never_turns_the_card_back(
     did = api.post(f"/api/campaigns/{a}/datasets", {"plate": plate})["id"]
     pg = _open(browser, daemon)
     p = pg.page
-    held: list[object] = []
-
-    def hold_first(route: object) -> None:
-        if not held:
-            held.append((route, route.fetch()))  # the armed dataset, delivered after ready
-        else:
-            route.continue_()
-
     try:
         p.wait_for_function(f"document.getElementById('ds-id').textContent === 'ds{did:04d}'"
                             " && document.getElementById('state').dataset.state === 'armed'",
@@ -384,16 +396,11 @@ def test_1_d_an_older_answer_never_turns_the_card_back(
             new MutationObserver(() => window.__states.push(
                 document.getElementById('state').dataset.state)).observe(
                 document.getElementById('state'), {attributes: true}); }""")
-        p.route(re.compile(rf".*/api/datasets/{did}$"), hold_first)
-        deadline = time.monotonic() + 20
-        while not held and time.monotonic() < deadline:
-            p.wait_for_timeout(50)  # the page polls its active dataset once a second
-        assert held, "the page did not poll its armed dataset"
-        assert held[0][1].json()["state"] == "armed"
+        route, armed = _hold_next_poll(p, did, "armed")  # delivered after ready
         api.post(f"/api/datasets/{did}/actions", {"action": "locked"})
         p.wait_for_selector("#state[data-state='ready']", timeout=30000)  # from the events
         answered = p.evaluate("window.benchdLive.refreshes")
-        held[0][0].fulfill(response=held[0][1])
+        route.fulfill(response=armed)
         p.wait_for_function("n => window.benchdLive.refreshes > n", arg=answered, timeout=30000)
         p.evaluate("() => new Promise((r) => setTimeout(r, 300))")
         states = p.evaluate("window.__states")
@@ -415,21 +422,8 @@ def test_1_e_a_late_answer_does_not_bring_back_a_dataset_set_aside(
     run read "Campaign A" there: the older answer was compared with the empty card only)."""
     a, b, did, pg = _viewing_b_while_a_records(browser, daemon, api)
     p = pg.page
-    held: list[object] = []
-
-    def hold_first(route: object) -> None:
-        if not held:
-            held.append((route, route.fetch()))  # the armed dataset, delivered after the abort
-        else:
-            route.continue_()
-
     try:
-        p.route(re.compile(rf".*/api/datasets/{did}$"), hold_first)
-        deadline = time.monotonic() + 20
-        while not held and time.monotonic() < deadline:
-            p.wait_for_timeout(50)  # the page polls its active dataset once a second
-        assert held, "the page did not poll the armed dataset"
-        assert held[0][1].json()["state"] == "armed"
+        route, armed = _hold_next_poll(p, did, "armed")  # delivered after the abort
         api.post(f"/api/datasets/{did}/actions", {"action": "abort"})
         p.wait_for_function("document.getElementById('ds-id').textContent === '—'",
                             timeout=20000)
@@ -439,7 +433,7 @@ def test_1_e_a_late_answer_does_not_bring_back_a_dataset_set_aside(
                 document.getElementById('ds-id'), {childList: true, characterData: true,
                                                    subtree: true}); }""")
         answered = p.evaluate("window.benchdLive.refreshes")
-        held[0][0].fulfill(response=held[0][1])
+        route.fulfill(response=armed)
         p.wait_for_function("n => window.benchdLive.refreshes > n", arg=answered, timeout=30000)
         p.evaluate("() => new Promise((r) => setTimeout(r, 300))")
         ids = p.evaluate("window.__ids")  # every text the card's dataset id took meanwhile

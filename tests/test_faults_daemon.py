@@ -73,7 +73,7 @@ class Rig:
         self.rate = rate
         self.settings = load_settings(
             None, data_dir=tmp_path, token=TOKEN,
-            device_url=url or f"sim://?format=kvh1750&rate={RATE:g}&speed={SPEED:g}&seed=7",
+            device_url=url or f"sim://?format=kvh1750&rate={rate:g}&speed={SPEED:g}&seed=7",
             **opts)
         self.client = TestClient(create_app(self.settings))
         self.c = self.client.__enter__()

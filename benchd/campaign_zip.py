@@ -57,6 +57,7 @@ from solver.campaign import Campaign, Dataset
 from solver.io.campaign import (
     CAMPAIGN_FILE,
     CampaignError,
+    CampaignHeader,
     campaign_to_dict,
     dataset_file_names,
     load_json,
@@ -310,8 +311,6 @@ def campaign_from_storage(
 ) -> tuple[Campaign, list[dict[str, Any]]]:
     """The solver campaign of the stored ``complete`` datasets (checksums verified), and the
     dataset rows used, in id order.  Dataset names are ``dsNNNN.csv`` (NNNN = dataset id)."""
-    from solver.io.campaign import parse_campaign_json
-
     row = storage.get_campaign(campaign_id)
     # static noise runs (benchd.noise_run) are not calibration datasets
     rows = [r for r in storage.list_datasets(campaign_id, states=list(states))
@@ -332,12 +331,20 @@ def campaign_from_storage(
         except SampleFileError as err:
             raise CampaignZipError(f"dataset {r['id']}: {err}") from None
         datasets.append(ds)
-    doc = {**row["spec"], "datasets": [{"file": "x.csv", "plate": rows[0]["plate"]}]}
+    header = _stored_header(row["spec"], campaign_id, rows)
+    return header.campaign(tuple(datasets)), rows
+
+
+def _stored_header(spec: Any, campaign_id: int, rows: list[dict[str, Any]]) -> CampaignHeader:
+    """The header of a stored campaign spec, and every dataset's plate one of its plates."""
+    where = f"campaign {campaign_id}"
     try:
-        header, _ = parse_campaign_json(doc, where=f"campaign {campaign_id}")
+        header = CampaignHeader.from_document(spec, where=where)
+        for i, r in enumerate(rows):
+            header.plate(r["plate"], f"{where}.datasets[{i}]")
     except CampaignError as err:
         raise CampaignZipError(str(err)) from None
-    return Campaign(datasets=tuple(datasets), **header), rows
+    return header
 
 
 def _zip_info(name: str) -> zipfile.ZipInfo:
@@ -359,7 +366,6 @@ def write_campaign_zip(storage: Storage, campaign_id: int, out: IO[bytes]) -> in
     give the same bytes.
     """
     from benchd.samplefile import csv_chunks, npy_chunks, verify_sealed_file
-    from solver.io.campaign import parse_campaign_json
 
     row = storage.get_campaign(campaign_id)
     rows = storage.list_datasets(campaign_id, states=["complete"])
@@ -379,18 +385,14 @@ def write_campaign_zip(storage: Storage, campaign_id: int, out: IO[bytes]) -> in
             raise CampaignZipError(f"dataset {r['id']}: {path}: no samples")
         verified.append(vf)
     spec = row["spec"]
-    doc = {**spec, "datasets": [{"file": "x.csv", "plate": rows[0]["plate"]}]}
-    try:
-        header, _ = parse_campaign_json(doc, where=f"campaign {campaign_id}")
-    except CampaignError as err:
-        raise CampaignZipError(str(err)) from None
+    header = _stored_header(spec, campaign_id, rows)
     files = [f"ds{r['id']:04d}.csv" for r in rows]
     # The canonical campaign.json of these datasets: a campaign of one-sample stand-ins
     # (campaign_to_dict only reads each dataset's plate), never the samples themselves.
-    stand_ins = tuple(Dataset(f, r["plate"], header["sample_kind"], header["sample_rate_hz"],
+    stand_ins = tuple(Dataset(f, r["plate"], header.sample_kind, header.sample_rate_hz,
                               np.zeros((1, 3)), np.zeros((1, 3)))
                       for f, r in zip(files, rows, strict=True))
-    canonical = campaign_to_dict(Campaign(datasets=stand_ins, **header), files)
+    canonical = campaign_to_dict(header.campaign(stand_ins), files)
     extras = {k: v for k, v in spec.items() if k not in canonical}
     provenance = {
         "campaign_id": campaign_id,
@@ -423,7 +425,7 @@ def write_campaign_zip(storage: Storage, campaign_id: int, out: IO[bytes]) -> in
                     binaries.append({"file": name, "sha256": h.hexdigest(),
                                      "csv_sha256": csv_sha})
         zf.writestr(_zip_info(PROVENANCE_FILE), json_bytes(provenance))
-        doc = campaign_to_dict(Campaign(datasets=stand_ins, **header), files, binaries)
+        doc = campaign_to_dict(header.campaign(stand_ins), files, binaries)
         zf.writestr(_zip_info(CAMPAIGN_FILE), json_bytes({**doc, **extras}))
     return len(rows)
 

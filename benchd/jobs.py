@@ -306,9 +306,8 @@ def solve_campaign_job(spec: dict[str, Any], progress: Callable[[float, str], No
     """
     from benchd.samplefile import file_sha256
     from benchd.sealed_datasets import SealedDatasets
-    from solver.campaign import Campaign
     from solver.estimator import SolveOptions, solve
-    from solver.io.campaign import FORMAT, parse_campaign_json
+    from solver.io.campaign_header import CampaignHeader
     from solver.io.result import result_to_dict
 
     entries = spec["datasets"]
@@ -322,15 +321,11 @@ def solve_campaign_job(spec: dict[str, Any], progress: Callable[[float, str], No
                 f"dataset {d['id']} ({d['path']}): sha256 {digest} differs from the sealed "
                 f"checksum {d['sha256']}; the file changed after it was sealed"
             )
+    header = CampaignHeader.from_spec(spec["campaign"], "campaign")
+    for i, d in enumerate(entries):
+        header.plate(d["plate"], f"campaign.datasets[{i}]")
     # Read when the solve visits each dataset: one in memory at a time (issue 15).
-    datasets = SealedDatasets(entries)
-    doc = {
-        **spec["campaign"],
-        "format": FORMAT,
-        "datasets": [{"file": d["file"], "plate": d["plate"]} for d in entries],
-    }
-    header, _ = parse_campaign_json(doc, "campaign")
-    campaign = Campaign(**header, datasets=datasets)  # type: ignore[arg-type]
+    campaign = header.campaign(SealedDatasets(entries))
     opts = spec["options"]
     result = solve(
         campaign, SolveOptions(mode=opts["mode"], velocity_only=opts["velocity_only"]), progress

@@ -47,13 +47,16 @@ import time
 from collections.abc import Iterable, Mapping
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from sqlalchemy import Connection, create_engine, event, func, insert, select, update
 from sqlalchemy.engine import Engine, make_url
 
 from benchd import schema as S
 from benchd.protocol import ACTIVE_STATES, INTERRUPTED, STATES, TERMINAL_STATES, Transition
+
+if TYPE_CHECKING:
+    from solver.io.campaign_header import CampaignHeader
 
 SQLITE_NAME = "benchd.sqlite"  # the one default database file name (settings uses it too)
 DEFAULT_BENCH_ID = "bench-1"  # a lone bench's id (settings and migration 0002 use it too)
@@ -382,24 +385,19 @@ class Storage:
             return [_row(r) for r in conn.execute(select(S.imus).order_by(S.imus.c.id))]
 
     @staticmethod
-    def _validate_spec(spec: Mapping[str, Any]) -> tuple[dict[str, Any], dict[str, Any], str]:
-        """The campaign.json document without ``datasets``, checked by the solver's parser
-        and against the size limits (before anything is stored)."""
-        from solver.io.campaign import FORMAT, CampaignError, parse_campaign_json
+    def _validate_spec(spec: Mapping[str, Any]) -> tuple[dict[str, Any], CampaignHeader, str]:
+        """The campaign.json document without ``datasets``, checked by the solver's header
+        parser and against the size limits (before anything is stored)."""
+        from solver.io.campaign_header import FORMAT, CampaignHeader
+        from solver.io.fields import CampaignError
 
         if not isinstance(spec, Mapping):
             raise InvalidInput("campaign: expected a JSON object")
         doc = {k: v for k, v in spec.items() if k != "datasets"}
         check_spec_limits(doc)
         doc.setdefault("format", FORMAT)
-        plates = doc.get("plates")
-        first = next(iter(plates), None) if isinstance(plates, Mapping) else None
         try:
-            # The solver's parser needs one dataset entry; a placeholder is validated too.
-            header, _ = parse_campaign_json(
-                {**doc, "datasets": [{"file": "placeholder.csv", "plate": first}]},
-                where="campaign",
-            )
+            header = CampaignHeader.from_document(doc, where="campaign")
         except CampaignError as err:
             raise InvalidInput(str(err)) from None
         name = doc.get("name", "")
@@ -408,15 +406,15 @@ class Storage:
         return doc, header, name
 
     def _insert_campaign(
-        self, conn: Connection, doc: dict[str, Any], header: dict[str, Any], name: str,
+        self, conn: Connection, doc: dict[str, Any], header: CampaignHeader, name: str,
         actor: str, t: float,
     ) -> int:
-        imu_id = self._imu_id(conn, header["imu_serial"], header["imu_model"], t)
+        imu_id = self._imu_id(conn, header.imu_serial, header.imu_model, t)
         res = conn.execute(
             insert(S.campaigns).values(
                 imu_id=imu_id, name=name, site=doc["site"], plates=doc["plates"],
                 initial_calibration=doc["initial_calibration"], noise=doc["noise"],
-                sample_kind=header["sample_kind"], sample_rate_hz=header["sample_rate_hz"],
+                sample_kind=header.sample_kind, sample_rate_hz=header.sample_rate_hz,
                 spec=doc, created_at=t, created_by=actor,
             )
         )
@@ -432,7 +430,7 @@ class Storage:
         with self._tx() as conn:
             cid = self._insert_campaign(conn, doc, header, name, actor, t)
             self._audit(conn, actor, "create_campaign", f"campaign:{cid}",
-                        {"imu_serial": header["imu_serial"]}, t)
+                        {"imu_serial": header.imu_serial}, t)
         return self.get_campaign(cid)
 
     def import_campaign(
@@ -470,7 +468,7 @@ class Storage:
                     bench_id=self.bench_id,
                 ))
             self._audit(conn, actor, "import_campaign", f"campaign:{cid}",
-                        {"imu_serial": header["imu_serial"], "datasets": len(items)}, t)
+                        {"imu_serial": header.imu_serial, "datasets": len(items)}, t)
         return self.get_campaign(cid)
 
     def _campaign_query(self) -> Any:

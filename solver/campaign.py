@@ -206,7 +206,8 @@ class Campaign:
     plates: Mapping[str, Plate]
     noise: NoiseModel
     initial_calibration: Calibration
-    datasets: tuple[Dataset, ...] = field(default_factory=tuple)
+    # in memory (a tuple), or read when visited (a LazyDatasets: issue 15)
+    datasets: Sequence[Dataset] = field(default_factory=tuple)
     plan: Plan | None = None  # the plan the campaign follows (optional)
     # temperature coefficients to estimate (campaign.json thermal; optional)
     thermal: ThermalOptions | None = None

@@ -8,6 +8,8 @@ The datasets are read one at a time per pass (solver.io.stream; after the first,
 read a dataset is kept as a plain .npy in a temporary directory removed at the end), so the
 command's memory is that of one dataset whatever the campaign's size; ``--jobs N`` visits
 them in N worker processes (solver.io.workers), with results identical to ``--jobs 1``.
+campaign.json and every dataset file are read once: the result's ``inputs`` digests are
+the sha256 of the bytes the first, checked read parsed.
 
 Progress goes to stderr (one updating line on a terminal, throttled lines otherwise), the
 verdict, its reasons and the table to stdout.  Exit 0 when the solve completed with the
@@ -22,12 +24,14 @@ import argparse
 import sys
 import tempfile
 import time
+from functools import partial
 from pathlib import Path
 from typing import TextIO
 
-from solver.io.campaign import CampaignError, campaign_digests
-from solver.io.stream import open_campaign
-from solver.io.workers import ProcessPool, read_once
+from solver.io.campaign_directory import open_directory
+from solver.io.fields import CampaignError
+from solver.io.stream import StreamedDatasets, first_read
+from solver.io.workers import ProcessPool
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -114,18 +118,22 @@ def run(args: argparse.Namespace) -> int:
     progress = None if args.quiet else ProgressLine()
     try:
         with tempfile.TemporaryDirectory(prefix="benchd-solve-") as spill:
-            campaign = open_campaign(args.directory, spill_dir=spill)
-            inputs = campaign_digests(args.directory)
+            directory = open_directory(args.directory)  # campaign.json, read once
+            header = directory.header
+            datasets = StreamedDatasets(directory.root, directory.entries, header.sample_kind,
+                                        header.sample_rate_hz, spill_dir=spill)
+            campaign = header.campaign(datasets)
             options = SolveOptions(mode=args.mode, velocity_only=args.velocity_only,
                                    noise=args.noise, keep_outliers=args.keep_outliers,
                                    assumed_gravity_sigma_mgal=args.gravity_sigma_mgal,
                                    **({} if args.max_temperature_span is None else
                                       {"max_temperature_span_c": args.max_temperature_span}))
             t0 = time.perf_counter()
-            # Every file read and checked once, in worker processes that end before the
-            # solve: its processes then read the plain .npy spills only (solver.io.workers).
+            # Every file read, checked and hashed once, in worker processes that end before
+            # the solve: its processes then read the plain .npy spills only (solver.io.workers).
             with ProcessPool(campaign, args.jobs) as reader:
-                list(reader.map(read_once, range(len(campaign.datasets))))
+                inputs = directory.inputs(list(reader.map_calls(
+                    partial(first_read, datasets), range(len(datasets)))))
             pool = ProcessPool(campaign, args.jobs) if args.jobs > 1 else None
             try:
                 result = solve(campaign, options, progress=progress, pool=pool)

@@ -24,13 +24,10 @@ from typing import Any
 import numpy as np
 
 from solver.allan import AllanAccumulator, AllanCurve
-from solver.io.campaign import (
-    CAMPAIGN_FILE,
-    TIME_TOLERANCE,
-    CampaignError,
-    load_json,
-    parse_campaign_json,
-)
+from solver.io.campaign_directory import load_json, parse_document
+from solver.io.campaign_header import CAMPAIGN_FILE
+from solver.io.dataset_csv import TIME_TOLERANCE
+from solver.io.fields import CampaignError
 from solver.io.files import json_bytes, write_bytes_atomic
 from solver.noise import analyse, kalibr
 
@@ -60,10 +57,10 @@ def locate(path: str | os.PathLike[str], dataset: str | None = None) -> Record:
             raise NoiseInputError(f"{p}: directory has no {CAMPAIGN_FILE} (expected a "
                                   "campaign/dataset directory or a dataset CSV)")
         try:
-            header, entries = parse_campaign_json(load_json(jpath), str(jpath))
+            header, entries = parse_document(load_json(jpath), str(jpath))
         except CampaignError as err:
             raise NoiseInputError(str(err)) from None
-        files = [f for f, _ in entries]
+        files = [e.file for e in entries]
         if dataset is None:
             if len(files) != 1:
                 raise NoiseInputError(f"{jpath}: lists {len(files)} datasets {files}; name one "
@@ -71,9 +68,8 @@ def locate(path: str | os.PathLike[str], dataset: str | None = None) -> Record:
             dataset = files[0]
         if dataset not in files:
             raise NoiseInputError(f"--dataset {dataset!r}: not in {jpath}; datasets are {files}")
-        site = header["site"]
-        return Record(p / dataset, header["sample_kind"], header["sample_rate_hz"],
-                      float(site.gravity), str(p / dataset))
+        return Record(p / dataset, header.sample_kind, header.sample_rate_hz,
+                      float(header.site.gravity), str(p / dataset))
     if not p.is_file():
         raise NoiseInputError(f"{p}: no such file or directory")
     return Record(p, None, None, None, str(p))

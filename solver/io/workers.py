@@ -11,7 +11,7 @@ the solve is identical to ``--jobs 1``.
 from __future__ import annotations
 
 import multiprocessing
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from typing import TypeVar
 
@@ -30,14 +30,6 @@ def _init(campaign: Campaign) -> None:
 def _run(task: Task[T], index: int) -> T:
     assert _CAMPAIGN is not None, "worker not initialized"
     return run_task(_CAMPAIGN, task, index)
-
-
-def read_once(index: int, ds: object, plate: object, site: object) -> None:
-    """A task that only reads (and checks) a dataset: with a spilling
-    :class:`~solver.io.stream.StreamedDatasets`, run in a short-lived pool before the solve,
-    it leaves every dataset as a plain ``.npy``, so the CSV parser (pyarrow, ~45 MB of
-    resident memory once imported) never loads in the solve's own processes."""
-    return None
 
 
 class ProcessPool:
@@ -59,6 +51,14 @@ class ProcessPool:
     def map(self, task: Task[T], indices: Sequence[int]) -> Iterator[T]:
         indices = list(indices)
         return self._ex.map(_run, [task] * len(indices), indices)
+
+    def map_calls(self, fn: Callable[[int], T], indices: Sequence[int]) -> Iterator[T]:
+        """``fn(index)`` in the worker processes, results in order; ``fn`` must pickle (a
+        module-level function, or a functools.partial of one).  E.g. a streamed campaign's
+        first, checked read of each dataset (:func:`solver.io.stream.first_read`), run in a
+        short-lived pool before the solve: the CSV parser (pyarrow, ~45 MB of resident
+        memory once imported) then never loads in the solve's own processes."""
+        return self._ex.map(fn, list(indices))
 
     def close(self) -> None:
         self._ex.shutdown(wait=True, cancel_futures=True)

@@ -27,7 +27,6 @@ datasets (a typo there would silently change the motion) and accepted at the top
 from __future__ import annotations
 
 import json
-import math
 import os
 from collections.abc import Mapping
 from functools import lru_cache
@@ -36,6 +35,7 @@ from pathlib import Path
 from typing import Any
 
 from solver.campaign import Plate
+from solver.io.fields import finite_number
 from solver.io.files import json_bytes, write_bytes_atomic
 from solver.plans import (
     PLAN_FORMAT,
@@ -71,16 +71,6 @@ _STRING_FIELDS = {"axis", "text"}
 _DATASET_KEYS = {"name", "plate", "rest_start_s", "rest_end_s", "steps"}
 
 
-def _is_number(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool)
-
-
-def _number(v: Any, where: str) -> float:
-    if not _is_number(v) or not math.isfinite(float(v)):
-        raise PlanError(f"{where}: expected a finite number, got {v!r}")
-    return float(v)
-
-
 def parse_step(d: Any, where: str) -> Step:
     if not isinstance(d, Mapping):
         raise PlanError(f"{where}: expected an object with a 'type'")
@@ -109,7 +99,7 @@ def parse_step(d: Any, where: str) -> Step:
                                 f"got {v!r}")
             kw[key] = tuple(v)
         else:
-            kw[key] = _number(v, f"{where}.{key}")
+            kw[key] = finite_number(v, f"{where}.{key}", error=PlanError)
     try:
         return STEP_TYPES[kind](**kw)
     except PlanError as err:  # the step names the field; add where it is
@@ -123,7 +113,7 @@ def parse_plate(d: Any, name: str, where: str) -> Plate:
     for key in ("roll_deg", "pitch_deg", "yaw_deg"):
         if key not in d:
             raise PlanError(f"{where}.{key}: missing (expected a number of degrees)")
-        vals.append(_number(d[key], f"{where}.{key}"))
+        vals.append(finite_number(d[key], f"{where}.{key}", error=PlanError))
     return Plate(name, *vals)
 
 
@@ -179,7 +169,7 @@ def parse_plan(doc: Any, where: str = "plan") -> Plan:
                             f"{sorted(plates)}")
         rests = {}
         for key in ("rest_start_s", "rest_end_s"):
-            v = _number(e.get(key, REST_S), f"{dw}.{key}")
+            v = finite_number(e.get(key, REST_S), f"{dw}.{key}", error=PlanError)
             if v <= 0.0:
                 raise PlanError(f"{dw}.{key}: must be > 0 s, got {v!r}")
             rests[key] = v

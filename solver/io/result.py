@@ -35,7 +35,9 @@ from typing import Any
 import numpy as np
 
 from solver.campaign import Campaign
-from solver.io.campaign import CampaignError, load_json
+from solver.io.campaign_directory import load_json
+from solver.io.fields import CampaignError
+from solver.io.fields import number_or_nan as _num  # null: written for a non-finite value
 from solver.io.files import json_bytes, write_bytes_atomic
 from solver.model import (
     AXES,
@@ -66,14 +68,6 @@ def vector_to_cal_dict(v: np.ndarray) -> dict[str, Any]:
             last: [float(v[off + 5 * i + 4]) for i in range(3)],
         }
     return out
-
-
-def _num(x: Any, where: str) -> float:
-    if x is None:
-        return math.nan  # written for a non-finite value
-    if isinstance(x, bool) or not isinstance(x, (int, float)):
-        raise CampaignError(f"{where}: expected a number, got {x!r}")
-    return float(x)
 
 
 def cal_dict_to_vector(d: Any, where: str) -> np.ndarray:

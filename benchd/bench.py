@@ -301,6 +301,12 @@ class Bench:
         d["kind"] = dataset_kind(d)
         a = self._active
         if a is not None and a.id == dataset_id:
+            # Stored and in-memory numbering agree, except after a final state settled late
+            # (one stored transition for several): at the stored state, memory's number wins.
+            trs = a.protocol.transitions
+            n = len(trs)  # append-only: trs[n - 1] stays the n-th whatever happens meanwhile
+            if (trs[n - 1].to_state if n else ARMED) == d["state"]:
+                d["transition_seq"] = n
             d["live"] = self._proto_view(a)
             d["n_samples"] = a.writer.n_samples if a.writer else d["n_samples"]
             d["next_action"] = a.protocol.next_action()
@@ -315,6 +321,7 @@ class Bench:
                      n_samples=pending["n_samples"], checksum=pending["checksum"])
             d["next_action"] = f"Dataset {pending['to_state']}: start a new dataset"
             d["allowed_actions"] = []
+            d["transition_seq"] = pending["transition_seq"]  # above anything stored before
             d["stored"] = False
             d["storage_error"] = pending["error"]
         return d
@@ -555,7 +562,7 @@ class Bench:
         self._unsynced[a.id] = {
             "to_state": tr.to_state, "reason": tr.reason, "device_t": tr.device_t,
             "checksum": checksum, "n_samples": n, "counts": dict(a.protocol.counts),
-            "error": str(err)}
+            "error": str(err), "transition_seq": len(a.protocol.transitions)}
         self.hub.publish("device", {"connected": self.connected, "error": self.storage_failure})
 
     def _sync_unsynced(self) -> None:
@@ -564,7 +571,7 @@ class Bench:
         from sqlalchemy.exc import OperationalError
 
         for did, pending in list(self._unsynced.items()):
-            kw = {k: v for k, v in pending.items() if k != "error"}
+            kw = {k: v for k, v in pending.items() if k not in ("error", "transition_seq")}
             try:
                 self.storage.settle_dataset(did, **kw)
             except (OperationalError, DatabaseGone):

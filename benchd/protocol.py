@@ -402,6 +402,10 @@ class DatasetProtocol:
             "t_locked_end": self.t_locked_end,
             "t_end": self.t_end,
             "counts": dict(self.counts),
+            # Transitions made so far (0 while armed): the same number as the stored
+            # transitions' last ``seq``, so a page keeps the highest snapshot whichever way
+            # it came (docs/api.md "Transition sequence numbers").
+            "transition_seq": len(self.transitions),
             "transitions": [tr.to_dict() for tr in self.transitions],
         }
 

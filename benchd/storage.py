@@ -524,8 +524,16 @@ class Storage:
                         {"campaign_id": campaign_id, "plate": plate}, t)
         return self.get_dataset(did)
 
+    @staticmethod
+    def _datasets_query() -> Any:
+        """Dataset rows with ``transition_seq``: the ``seq`` of the last stored transition (0
+        while armed), read in the same statement as the state so the two always agree."""
+        seq = (select(func.coalesce(func.max(S.transitions.c.seq), 0))
+               .where(S.transitions.c.dataset_id == S.datasets.c.id).scalar_subquery())
+        return select(S.datasets, seq.label("transition_seq"))
+
     def _dataset(self, conn: Connection, dataset_id: int) -> dict[str, Any]:
-        r = conn.execute(select(S.datasets).where(S.datasets.c.id == dataset_id)).first()
+        r = conn.execute(self._datasets_query().where(S.datasets.c.id == dataset_id)).first()
         if r is None:
             raise NotFound("dataset", dataset_id)
         return self._ds_row(r)
@@ -556,7 +564,7 @@ class Storage:
         bench_id: str | None = None,
     ) -> list[dict[str, Any]]:
         """Datasets of every bench (campaigns are lab-wide), or of ``bench_id`` only."""
-        q = select(S.datasets).order_by(S.datasets.c.id)
+        q = self._datasets_query().order_by(S.datasets.c.id)
         if bench_id is not None:
             q = q.where(S.datasets.c.bench_id == bench_id)
         if campaign_id is not None:

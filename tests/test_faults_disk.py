@@ -141,6 +141,10 @@ def test_database_locked_beyond_the_retry_budget_ends_interrupted(tmp_path):
         # Decided while the lock is still held (before the fix: only after it was gone).
         assert holder.poll() is None, f"the lock went {time.monotonic() - t_locked:.1f} s ago"
         assert seen["state"] == "interrupted" and seen["stored"] is False, seen
+        # Decided, not stored: it still ranks above what is stored (plate_start, 1), by the
+        # protocol's count (plate_start, ready, interrupted): a page keeps it.
+        assert seen["transition_seq"] == 3, seen
+        assert rig.bench.storage.get_dataset(did)["transition_seq"] == 1
         assert seen["reason"].startswith(
             "recording stopped: cannot store to the database (database is locked)"), seen
         h = timed_get(rig, "/api/health")
@@ -153,6 +157,9 @@ def test_database_locked_beyond_the_retry_budget_ends_interrupted(tmp_path):
             rig.bench.storage.get_dataset(did)), 20, 0.2)
         assert [(t["from_state"], t["to_state"]) for t in d["transitions"]] == [
             ("armed", "plate_start"), ("plate_start", "interrupted")]
+        # Stored as one transition (seq 2); the daemon still answers the number it streamed.
+        assert d["transition_seq"] == 2
+        assert rig.c.get(f"/api/datasets/{did}").json()["transition_seq"] == 3
         assert d["reason"] == seen["reason"] and d["checksum"] == sha256(d["sample_path"])
         sf = read_samples(d["sample_path"])
         assert sf.torn_bytes == 0 and sf.records.size == d["n_samples"] > 0

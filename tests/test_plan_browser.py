@@ -86,7 +86,7 @@ def _open(pg: Page, daemon: Daemon, cid: int) -> None:
     """Load the page on the campaign's route (the token is kept for the session)."""
     p = pg.page
     p.goto(f"{daemon.base}/#/campaign/{cid}")
-    p.wait_for_function("window.benchdLive !== undefined")
+    p.wait_for_function("window.__probe?.ready === true")
     p.wait_for_selector("#plan:not([hidden])", timeout=15000)
 
 
@@ -187,7 +187,7 @@ def test_bench_card_follows_a_five_dataset_plan(browser: object, daemon: Daemon)
         assert plates_armed == [d.plate for d in PLAN.datasets]  # preselected, in order
         assert any(w.startswith("hold — motion continues") for w in seen), seen
         assert any("planned rest" in w for w in seen), seen
-        assert p.evaluate("window.benchdPlanAlerts ?? 0") >= 5  # one rest alert per dataset
+        assert p.evaluate("__probe.planAlerts") >= 5  # one rest alert per dataset
         p.wait_for_function("() => document.querySelector('#plan-done').textContent"
                             " === '(5 of 5 done)'", timeout=30000)
         assert p.inner_text("#plan-progress") == "all 5 datasets done"

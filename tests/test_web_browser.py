@@ -152,6 +152,8 @@ class Page:
 
     def __init__(self, browser: object, daemon: Daemon, **ctx: object) -> None:
         self.ctx = browser.new_context(**ctx)
+        # What the tests read of the page (window.__probe), from the test's side.
+        self.ctx.add_init_script(path=str(Path(__file__).with_name("page_probe.js")))
         self.page = self.ctx.new_page()
         self.errors: list[str] = []
         self.page.on(
@@ -159,7 +161,7 @@ class Page:
         )
         self.page.on("pageerror", lambda e: self.errors.append(f"pageerror: {e}"))
         self.page.goto(daemon.url)
-        self.page.wait_for_function("window.benchdLive !== undefined")
+        self.page.wait_for_function("window.__probe?.ready === true")
 
     def shot(self, name: str, full_page: bool = True) -> Path:
         ARTIFACTS.mkdir(exist_ok=True)
@@ -270,7 +272,7 @@ def test_full_dataset_from_the_page(page: Page, daemon: Daemon) -> None:
     p.wait_for_selector("#still[data-still='false']", timeout=30000)
     p.wait_for_function(
         """md => {
-          const s = benchdLive.still, d = benchdLive.dataset;
+          const s = __probe.last.stillness, d = __probe.last.dataset;
           const tu = d && (d.t_unlocked ?? d.live?.t_unlocked);
           return Boolean(s && s.still && s.detector && tu != null
                          && s.detector.t - tu > md && s.detector.still_for > 1.0);
@@ -298,15 +300,14 @@ def test_full_dataset_from_the_page(page: Page, daemon: Daemon) -> None:
 
 def test_live_plot_keeps_up(page: Page) -> None:
     p = page.page
-    p.wait_for_function("window.benchdLive.samples > 20", timeout=15000)
+    p.wait_for_function("__probe.trace('plot-gyro')?.pushed > 20", timeout=15000)
     before = p.evaluate(
-        "({u: benchdLive.gyro.updates, s: benchdLive.samples, t: performance.now()})"
+        "(g => ({u: g.updates, s: g.pushed, t: performance.now()}))(__probe.trace('plot-gyro'))"
     )
     p.wait_for_timeout(3000)
     after = p.evaluate(
-        """() => ({u: benchdLive.gyro.updates, s: benchdLive.samples, t: performance.now(),
-                   behind: benchdLive.gyro.pushed - benchdLive.gyro.drawn,
-                   traces: benchdLive.gyro.y.length})"""
+        """(g => ({u: g.updates, s: g.pushed, t: performance.now(), behind: g.pushed - g.drawn,
+                   traces: g.y.length}))(__probe.trace('plot-gyro'))"""
     )
     secs = (after["t"] - before["t"]) / 1000
     rate = (after["u"] - before["u"]) / secs
@@ -320,7 +321,8 @@ def test_live_plot_keeps_up(page: Page) -> None:
     # Not falling behind: the points waiting for a redraw are drawn at the next animation
     # frames (a snapshot of the count raced a starved browser on a loaded host; the redraw
     # rate is printed, not held to a figure here).
-    p.wait_for_function("benchdLive.gyro.pushed - benchdLive.gyro.drawn <= 2", timeout=20000)
+    p.wait_for_function("(g => g.pushed - g.drawn <= 2)(__probe.trace('plot-gyro'))",
+                        timeout=20000)
 
 
 def _campaign_zip(tmp: Path) -> bytes:

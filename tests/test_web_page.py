@@ -81,7 +81,7 @@ def _open(browser: object, daemon: Daemon, hash_: str = "", **ctx: object) -> Pa
     pg = Page(browser, daemon, **ctx)
     if hash_:
         pg.page.goto(daemon.url + hash_)
-        pg.page.wait_for_function("window.benchdLive !== undefined")
+        pg.page.wait_for_function("window.__probe?.ready === true")
     return pg
 
 
@@ -274,7 +274,7 @@ def test_1_a_a_slow_campaign_choice_is_not_undone_by_a_reload(
             route.continue_()
 
     try:
-        reloads = p.evaluate("window.benchdLive.campaignReloads ?? 0")
+        reloads = p.evaluate("__probe.campaignReloads")
         p.route(re.compile(rf".*/api/campaigns/{a}$"), hold_first)
         api.post(f"/api/datasets/{did}/actions", {"action": "abort"})
         p.select_option("#campaign-select", str(a))
@@ -284,7 +284,7 @@ def test_1_a_a_slow_campaign_choice_is_not_undone_by_a_reload(
         assert held, "the page did not fetch the campaign chosen"
         # The page saw the end and started its reload (a request for the same address waits
         # in the browser behind the held one, so it is counted by the page, not the route).
-        p.wait_for_function("n => (window.benchdLive.campaignReloads ?? 0) > n", arg=reloads,
+        p.wait_for_function("n => __probe.campaignReloads > n", arg=reloads,
                             timeout=20000)
         held[0][0].fulfill(response=held[0][1])
         try:
@@ -293,8 +293,8 @@ def test_1_a_a_slow_campaign_choice_is_not_undone_by_a_reload(
                 " && document.getElementById('state').dataset.state === 'aborted'",
                 timeout=20000)
         except Exception:
-            raise AssertionError((_snap(p), p.evaluate("window.benchdLive.dataset"),
-                                  p.evaluate("window.benchdLive.campaignReloads"), reloads,
+            raise AssertionError((_snap(p), p.evaluate("__probe.last.dataset"),
+                                  p.evaluate("__probe.campaignReloads"), reloads,
                                   p.text_content("#state"), pg.errors)) from None
         assert p.input_value("#campaign-select") == str(a)
         assert pg.errors == []
@@ -399,9 +399,11 @@ def test_1_d_an_older_answer_never_turns_the_card_back(
         route, armed = _hold_next_poll(p, did, "armed")  # delivered after ready
         api.post(f"/api/datasets/{did}/actions", {"action": "locked"})
         p.wait_for_selector("#state[data-state='ready']", timeout=30000)  # from the events
-        answered = p.evaluate("window.benchdLive.refreshes")
+        path = f"/api/datasets/{did}"
+        answered = p.evaluate("path => __probe.answers[path] ?? 0", path)
         route.fulfill(response=armed)
-        p.wait_for_function("n => window.benchdLive.refreshes > n", arg=answered, timeout=30000)
+        p.wait_for_function("([path, n]) => (__probe.answers[path] ?? 0) > n",
+                            arg=[path, answered], timeout=30000)
         p.evaluate("() => new Promise((r) => setTimeout(r, 300))")
         states = p.evaluate("window.__states")
         after = states[states.index("ready"):]
@@ -432,9 +434,11 @@ def test_1_e_a_late_answer_does_not_bring_back_a_dataset_set_aside(
                 document.getElementById('ds-id').textContent)).observe(
                 document.getElementById('ds-id'), {childList: true, characterData: true,
                                                    subtree: true}); }""")
-        answered = p.evaluate("window.benchdLive.refreshes")
+        path = f"/api/datasets/{did}"
+        answered = p.evaluate("path => __probe.answers[path] ?? 0", path)
         route.fulfill(response=armed)
-        p.wait_for_function("n => window.benchdLive.refreshes > n", arg=answered, timeout=30000)
+        p.wait_for_function("([path, n]) => (__probe.answers[path] ?? 0) > n",
+                            arg=[path, answered], timeout=30000)
         p.evaluate("() => new Promise((r) => setTimeout(r, 300))")
         ids = p.evaluate("window.__ids")  # every text the card's dataset id took meanwhile
         assert set(ids) <= {"—"} and _snap(p)["ds"] == "—", ids
@@ -620,15 +624,15 @@ def test_5_6_plots_and_readability(browser: object, daemon: Daemon, solved: dict
     try:
         p = pg.page
         p.wait_for_selector("#results:not([hidden])", timeout=15000)
-        p.wait_for_function("window.benchdLive.gyro.updates > 3", timeout=15000)
+        p.wait_for_function("__probe.trace('plot-gyro')?.updates > 3", timeout=15000)
         # 5: the live gyro axis has several distinct tick labels, not a single "0".
         # (The first redraws hold a point or two: wait for a 20 s window's worth of data.)
-        p.wait_for_function("benchdLive.gyro.t.length > 20", timeout=15000)
+        p.wait_for_function("__probe.trace('plot-gyro').t.length > 20", timeout=15000)
         # Every redraw for 3 s, not one that happens to pass: at rest the gyro spans about
         # +-0.004 deg/s, and uPlot's own increment (0.005) left a lone "0" in 1728 of 2844 looks
         # every 20 ms (plots.js ySplits steps down until two labels fit; docs/reliability.md).
         seen = p.evaluate("""() => new Promise((done) => {
-            const u = benchdLive.gyro.plot, seen = [];
+            const u = __probe.trace('plot-gyro').plot, seen = [];
             const id = setInterval(() => seen.push([...(u.axes[1]._values ?? [])]), 20);
             setTimeout(() => { clearInterval(id); done(seen); }, 3000); })""")
         assert len(seen) > 10, seen

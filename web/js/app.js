@@ -2,6 +2,8 @@
 //
 // Live events (/api/events) are dispatched on `bus` (an EventTarget) as CustomEvents named by
 // their class ("sample", "dataset", "solve", ...); each section subscribes to what it needs.
+// The bench's dataset has one owner, `datasets` (web/js/dataset.js): the stream, the poll and
+// every answer hand it their snapshots, it keeps the newest and tells the views.
 // Linkable views are hash routes: #/campaign/3, #/solve/7 (results), #/certificate/5,
 // #/noise/12 (a static run's noise report, web/js/noise.js), #/imu/SN-1 (an IMU's calibration
 // history, web/js/imu.js).
@@ -9,6 +11,7 @@
 import { getJSON, initToken } from "./api.js";
 import { tokenBanner } from "./token.js";
 import { Bench } from "./bench.js";
+import { DatasetFeed } from "./dataset.js";
 import { PlanGuide } from "./plan.js";
 import { Campaigns } from "./campaign.js";
 import { History } from "./history.js";
@@ -40,7 +43,6 @@ function refreshCampaignSoon() {
   refreshTimer = setTimeout(async () => {
     refreshTimer = null;
     if (!store.campaign) return;
-    window.benchdLive.campaignReloads = (window.benchdLive.campaignReloads ?? 0) + 1; // for the tests
     await campaigns.reload();
   }, 300);
 }
@@ -58,8 +60,6 @@ const ui = {
     solves?.onCampaign();
     history?.render();
   },
-  onDatasetChange: () => refreshCampaignSoon(),
-  onActiveCampaign: (id) => campaigns?.want(id, "active"),
   showCampaign: (id) => campaigns?.want(id, "route"),
   onReconnect: () => campaigns?.sync().catch(() => {}),
   onSolveDone: () => campaigns?.reload(),
@@ -70,7 +70,15 @@ const ui = {
 
 campaigns = new Campaigns(store, ui);
 solves = new Solves(store, ui, bus);
-bench = new Bench(store, ui, bus);
+const datasets = new DatasetFeed(bus, {
+  onError: ui.error,
+  onActive: (id) => campaigns?.want(id, "active"),
+});
+// A dataset that moved on (or a new one) changes the campaign's datasets table.
+datasets.subscribe((ds, prev) => {
+  if (!prev || prev.id !== ds.id || prev.state !== ds.state) refreshCampaignSoon();
+});
+bench = new Bench(store, ui, bus, datasets);
 bench.plan = new PlanGuide(store, bench); // the campaign's plan on the bench card
 history = new History(store, ui, solves);
 

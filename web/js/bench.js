@@ -1,22 +1,26 @@
 // The bench section: dataset state in large type, the next action, the action buttons,
 // stillness and its countdown, device counters, the live traces and the lost-device banner.
 
-import { formatDetail, getJSON, postJSON } from "./api.js";
+import { formatDetail, postJSON } from "./api.js";
 import { normalizeSamples, pollDevice } from "./live.js";
 import { LiveTraces } from "./plots.js";
 import {
-  STATE_WORDS, TERMINAL, actionLabels, allowedActions, humanDuration, nextAction, stateRank,
+  STATE_WORDS, TERMINAL, actionLabels, allowedActions, humanDuration, nextAction,
 } from "./protocol.js";
 import { campaignLabel, dsName } from "./names.js";
 
-const LIVE_CLASSES = ["sample", "stillness", "counters", "device", "dataset", "transition", "hello"];
+const LIVE_CLASSES = ["sample", "stillness", "counters", "device"];
 
 const $ = (id) => document.getElementById(id);
 
 export class Bench {
-  constructor(store, ui, bus) {
-    this.store = store; // shared page state: campaign, dataset, config, ...
-    this.ui = ui; // {error(msg), onDatasetChange(ds), onActiveCampaign(id), ...}
+  // `datasets`: the page's one owner of the dataset snapshots (web/js/dataset.js); the card
+  // shows what it keeps, and hands it the answers of the actions.
+  constructor(store, ui, bus, datasets) {
+    this.store = store; // shared page state: campaign, dataset (the one shown here), config, ...
+    this.ui = ui; // {error(msg), onReconnect(), ...}
+    this.datasets = datasets;
+    datasets.subscribe(() => this.show());
     for (const cls of LIVE_CLASSES) bus.addEventListener(cls, (ev) => this.onEvent(cls, ev.detail));
     this.still = null;
     this.device = null;
@@ -24,11 +28,7 @@ export class Bench {
     this.daemonUp = null;
     this.gyro = new LiveTraces($("plot-gyro"), ["x", "y", "z"]);
     this.accel = new LiveTraces($("plot-accel"), ["x", "y", "z"]);
-    // For the browser test and for the curious: live redraw statistics.
-    window.benchdLive = { gyro: this.gyro, accel: this.accel, events: 0, samples: 0, refreshes: 0 };
-
     this.abortArmedUntil = 0;
-    this.parked = null; // a finished dataset of another campaign, set aside (onCampaign)
     for (const btn of document.querySelectorAll(".actions button")) {
       btn.addEventListener("click", () => this.press(btn));
     }
@@ -41,11 +41,7 @@ export class Bench {
 
   start() {
     pollDevice((dev) => this.onDevice(dev));
-    // Fallback when no event arrives: refresh an active dataset once a second.
-    setInterval(() => {
-      const ds = this.store.dataset;
-      if (ds && !TERMINAL.has(ds.state) && this.daemonUp) this.refreshDataset(ds.id);
-    }, 1000);
+    this.datasets.start(() => this.daemonUp);
   }
 
   // --- inputs --------------------------------------------------------------------------
@@ -56,31 +52,33 @@ export class Bench {
     this.renderStill();
   }
 
-  // A campaign switch (or import) leaves no finished dataset of another campaign on the card.
-  // Switching back to its campaign shows it again (it was set aside, not forgotten), so what
-  // the card ends up showing does not depend on whether the end or the switch came first.
   onCampaign() {
     this.plan?.refresh();
-    const ds = this.store.dataset;
-    const c = this.store.campaign;
-    if (ds && this.otherFinished(ds)) this.setDataset(ds); // sets it aside
-    else if (!ds && this.parked && String(this.parked.campaign_id) === String(c?.id)) this.setDataset(this.parked);
-    else this.render();
+    this.show();
   }
 
-  // A finished dataset of another campaign than the one shown does not stay on the card.
-  otherFinished(ds) {
+  // What the card shows of the latest dataset: all of it, except that a finished dataset of
+  // another campaign than the one chosen stays off the card (and is back when its campaign
+  // is chosen again). The choice is made from the latest dataset and the campaign each time,
+  // so it does not depend on whether the end or the campaign switch came first.
+  visible(ds) {
     const c = this.store.campaign;
-    return TERMINAL.has(ds.state) && c != null && String(ds.campaign_id) !== String(c.id);
+    const other = ds && TERMINAL.has(ds.state) && c != null && String(ds.campaign_id) !== String(c.id);
+    return other ? null : ds;
+  }
+
+  show() {
+    const ds = this.visible(this.datasets.latest);
+    this.store.dataset = ds;
+    this.plan?.onDataset(ds);
+    this.render();
   }
 
   onEvent(cls, d) {
-    window.benchdLive.events++;
     switch (cls) {
       case "sample": {
         const s = normalizeSamples(d, this.device?.sample_kind, this.device?.rate_hz);
         if (!s.t.length) return;
-        window.benchdLive.samples += s.t.length;
         this.gyro.push(s.t, s.gyro);
         this.accel.push(s.t, s.accel);
         return;
@@ -88,7 +86,6 @@ export class Bench {
       case "stillness":
         this.still = d;
         this.stillAt = performance.now();
-        window.benchdLive.still = d;
         this.renderStill();
         this.renderGuidance();
         return;
@@ -99,29 +96,6 @@ export class Bench {
       case "device":
         this.onDevice({ ...(this.device ?? {}), ...d }, true);
         return;
-      case "dataset": {
-        // The protocol snapshot of the active dataset: take it as it is, no round trip.
-        const cur = this.store.dataset;
-        if (d.id == null) return;
-        if (cur && cur.id === d.id) this.setDataset({ ...cur, ...d });
-        else if (!cur || TERMINAL.has(cur.state)) this.refreshDataset(d.id);
-        return;
-      }
-      case "transition": {
-        const id = d.dataset_id ?? d.id;
-        const cur = this.store.dataset;
-        if (id != null && (!cur || cur.id === id || TERMINAL.has(cur.state))) this.refreshDataset(id);
-        return;
-      }
-      case "hello": {
-        // A (re)connected page picks up the dataset in flight, and its campaign.
-        const active = d.bench?.active;
-        if (active?.id != null) {
-          this.ui.onActiveCampaign?.(active.campaign_id);
-          this.refreshDataset(active.id);
-        }
-        return;
-      }
       default:
     }
   }
@@ -166,34 +140,6 @@ export class Bench {
     this.renderButtons();
   }
 
-  async refreshDataset(id) {
-    try {
-      this.setDataset(await getJSON(`/api/datasets/${id}`));
-      window.benchdLive.refreshes++; // answers taken or found older: for the browser tests
-    } catch (err) {
-      if (err.status !== 404) this.ui.error(err.message);
-    }
-  }
-
-  setDataset(ds) {
-    const prev = this.store.dataset;
-    // An older answer never turns the card back (the 1 s poll's GET, answered after the
-    // events of the next state); by protocol state, not time: answers and events carry
-    // device times of different moments. A dataset set aside counts too: a late answer from
-    // before its end must not bring it back as if it still recorded.
-    const known = [prev, this.parked].find((x) => x && ds && x.id === ds.id);
-    if (known && stateRank(ds.state) < stateRank(known.state)) return;
-    if (ds && this.otherFinished(ds)) {
-      this.parked = ds;
-      ds = null;
-    } else if (ds) this.parked = null;
-    this.store.dataset = ds;
-    window.benchdLive.dataset = ds;
-    this.plan?.onDataset(ds);
-    this.render();
-    if (!prev || prev.id !== ds?.id || prev.state !== ds?.state) this.ui.onDatasetChange?.();
-  }
-
   // --- actions -------------------------------------------------------------------------
   // Abort asks once more on the same button (no modal: works with a finger and the keyboard).
   press(btn) {
@@ -223,10 +169,10 @@ export class Bench {
     const ds = this.store.dataset;
     if (!ds) return;
     try {
-      this.setDataset(await postJSON(`/api/datasets/${ds.id}/actions`, { action }));
+      this.datasets.take(await postJSON(`/api/datasets/${ds.id}/actions`, { action }));
     } catch (err) {
       this.ui.error(`${action}: ${formatDetail(err.detail) || err.message}`);
-      await this.refreshDataset(ds.id);
+      await this.datasets.refresh(ds.id);
     }
     this.keepFocus();
   }
@@ -236,7 +182,7 @@ export class Bench {
     const plate = $("arm-plate").value;
     if (!c || !plate) return;
     try {
-      this.setDataset(await postJSON(`/api/campaigns/${c.id}/datasets`, { plate }));
+      this.datasets.take(await postJSON(`/api/campaigns/${c.id}/datasets`, { plate }));
     } catch (err) {
       this.ui.error(`arm on plate ${plate}: ${formatDetail(err.detail) || err.message}`);
     }

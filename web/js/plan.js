@@ -174,7 +174,6 @@ export class PlanGuide {
   alert(id) {
     this.alerted = id;
     this.el.dataset.alert = "rest-done";
-    window.benchdPlanAlerts = (window.benchdPlanAlerts ?? 0) + 1;
     setTimeout(() => delete this.el.dataset.alert, 3000);
     try {
       const ctx = this.audio ?? (this.audio = new AudioContext());

@@ -18,15 +18,6 @@ export const STATE_WORDS = {
 
 export const TERMINAL = new Set(["complete", "aborted", "rejected", "interrupted"]);
 
-// A dataset only moves forward (benchd/protocol.py: armed, then plate_start or static,
-// ready, motion, plate_stop, one final state). An answer whose state ranks below the one
-// shown is older than it (a GET sent before the events that moved the card on).
-const RANK = { armed: 0, plate_start: 1, static: 1, ready: 2, motion: 3, plate_stop: 4 };
-
-export function stateRank(state) {
-  return TERMINAL.has(state) ? 5 : (RANK[state] ?? 0);
-}
-
 // Technician actions accepted in each state (benchd/protocol.py is the authority).
 const ALLOWED = {
   armed: ["locked", "abort"],

@@ -12,13 +12,34 @@
 //                       ("stillness", "dataset", ...), as parsed JSON
 //   trace(id)           the LiveTraces object drawing into element `id` ("plot-gyro"), once it
 //                       has received a point (counters: pushed, drawn, updates; t, y, plot)
+//   plot(id)            the latest uPlot chart made in element `id` ("plot-res-vel")
 //   campaignReloads     calls of the campaign section's reload (the datasets table refresh)
 //   planAlerts          rest alerts of the plan card (its data-alert set)
 (() => {
   if (window.__probe || location.protocol === "about:") return;
   const probe = { ready: false, answers: {}, last: {}, traces: {}, campaignReloads: 0, planAlerts: 0 };
   probe.trace = (id) => probe.traces[id] ?? null;
+  probe.plots = {};
+  probe.plot = (id) => probe.plots[id] ?? null;
   window.__probe = probe;
+
+  // uPlot arrives as a global (a classic script's `var uPlot = ...`, which assigns through
+  // this setter): every chart is noted by the id of the element it is drawn in.
+  let uPlot;
+  Object.defineProperty(window, "uPlot", {
+    configurable: true,
+    get: () => uPlot,
+    set: (U) => {
+      function Noted(opts, data, target) {
+        const u = new U(opts, data, target);
+        if (target instanceof Element && target.id) probe.plots[target.id] = u;
+        return u;
+      }
+      Object.setPrototypeOf(Noted, U); // uPlot.paths and the other statics
+      Noted.prototype = U.prototype;
+      uPlot = Noted;
+    },
+  });
 
   const pathOf = (input) => new URL(typeof input === "string" ? input : input.url, location.href).pathname;
   const origFetch = window.fetch;

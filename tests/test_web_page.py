@@ -640,9 +640,9 @@ def test_5_6_plots_and_readability(browser: object, daemon: Daemon, solved: dict
         assert lone == [], (len(lone), len(seen), lone[:3])
         assert "--" not in p.inner_text("#results") and "--" not in p.inner_text("#bench")
         # 5: velocity residuals on a log axis, every "after" bar drawn (positive).
-        distr = p.evaluate("document.getElementById('plot-res-vel')._uplot.scales.y.distr")
+        distr = p.evaluate("__probe.plot('plot-res-vel').scales.y.distr")
         assert distr == 3
-        after = p.evaluate("document.getElementById('plot-res-vel')._uplot.data[2]")
+        after = p.evaluate("__probe.plot('plot-res-vel').data[2]")
         assert all(v is not None and v > 0 for v in after)
         assert "in-sample" in p.inner_text("#validation-title")
         # 6: names in words, grouped, µg, U (k=2), the header kept visible, digits sensible.

@@ -162,7 +162,6 @@ export function pairedBars(el, labels, before, after, { yLabel = "", height = 22
     [x, before, after],
     el,
   );
-  el._uplot = plot; // for the browser tests and the curious
   autoSize(plot, el, height);
   return plot;
 }

@@ -38,6 +38,9 @@ export class DatasetFeed {
       // A (re)connected page picks up the dataset in flight, and its campaign.
       const active = ev.detail.bench?.active;
       if (active?.id == null) return;
+      // Ids only grow on one database: a daemon whose dataset in flight is older than what
+      // this page has seen counts from the start again (another database): so does the page.
+      if (this.isBefore(active.id)) this.latest = null;
       onActive(active.campaign_id);
       this.refresh(active.id);
     });

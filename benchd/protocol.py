@@ -68,6 +68,8 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from solver.plan_limits import MAX_MOTION_S, MIN_REST_S
+
 ARMED = "armed"
 PLATE_START = "plate_start"
 READY = "ready"
@@ -105,12 +107,14 @@ class NotAllowed(Exception):
 
 @dataclass(frozen=True)
 class ProtocolConfig:
-    """Protocol limits, device-time seconds and sample counts."""
+    """Protocol limits, device-time seconds and sample counts.  The defaults of the limits a
+    plan is checked against (``min_rest_s``, ``max_motion_s``) are the solver's plan limits
+    (:mod:`solver.plan_limits`)."""
 
-    min_rest_s: float = 5.0
+    min_rest_s: float = MIN_REST_S
     rest_timeout_s: float = 60.0
     motion_start_timeout_s: float = 30.0
-    max_motion_s: float = 60.0
+    max_motion_s: float = MAX_MOTION_S
     max_gaps: int = 0
     max_crc_errors: int = 0
     max_invalid: int = 0

@@ -32,6 +32,7 @@ import numpy as np
 
 from solver.campaign import Plate
 from solver.motion import Rest, Rotate, Sea, Segment, Trajectory, Turns, net_rotation, parse_axis
+from solver.plan_limits import PlanLimits
 from solver.rotation import log_so3
 
 REST_S = 8.0  # default rest on the plate before and after every motion [s]
@@ -458,15 +459,6 @@ def closure_error_deg(steps: Sequence[Step]) -> float:
 
 
 # --- checks against the protocol limits ----------------------------------------------------
-@dataclass(frozen=True)
-class PlanLimits:
-    """The protocol limits a plan must respect (defaults: the protocol's defaults)."""
-
-    min_rest_s: float = 5.0
-    max_motion_s: float = 60.0
-    lock_margin_s: float = 5.0  # time the technician needs to unlock and re-lock
-
-
 @dataclass(frozen=True)
 class Finding:
     severity: str  # "error" or "warning"

@@ -148,12 +148,12 @@ def _show(args: argparse.Namespace) -> int:
 
 
 def _check(args: argparse.Namespace) -> int:
-    from benchd.protocol import ProtocolConfig  # the protocol's own defaults, written once
     from solver.io.plan import resolve_plan
-    from solver.plans import PlanLimits, check_plan
+    from solver.plan_limits import PlanLimits  # the protocol's defaults come from here too
+    from solver.plans import check_plan
 
     plan = resolve_plan(args.plan)
-    d = ProtocolConfig()
+    d = PlanLimits()
     lim = PlanLimits(
         min_rest_s=d.min_rest_s if args.min_rest_s is None else args.min_rest_s,
         max_motion_s=d.max_motion_s if args.max_motion_s is None else args.max_motion_s,

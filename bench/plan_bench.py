@@ -44,8 +44,10 @@ def main() -> None:
 
     from solver.earth import ASSUMED_GRAVITY_SIGMA_MGAL, SURVEYED_GRAVITY_SIGMA_MGAL
     from solver.estimator import solve
+    from solver.io.plan import builtin_plan
+    from solver.plan_check import check_plan
     from solver.plan_design import design, parse_spec, predict
-    from solver.plans import PLATES, builtin_plan, check_plan
+    from solver.plates import PLATES
     from solver.simulator import simulate_campaign
 
     spec = parse_spec(SPEC)

@@ -19,11 +19,11 @@ import numpy as np
 
 from solver.earth import Site
 from solver.model import Calibration
-from solver.rotation import plate_dcm
+from solver.plans import Plan
+from solver.plates import Plate
 from solver.units import ARCSEC, DEG_PER_H, DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H, UG
 
 if TYPE_CHECKING:
-    from solver.plans import Plan
     from solver.thermal import ThermalOptions
 
 SAMPLE_KINDS = ("rate", "increment")
@@ -35,32 +35,6 @@ BIAS_NOISE_KEYS = {
     "accel_random_walk": ("accel_random_walk_m_per_s2_per_sqrt_s", 1.0),
 }
 BIAS_NOISE_FIELDS = tuple(BIAS_NOISE_KEYS)
-
-
-@dataclass(frozen=True)
-class Plate:
-    """A pose of the alignment plate; ``C_nb = Rz(yaw) Ry(pitch) Rx(roll)``."""
-
-    name: str
-    roll_deg: float
-    pitch_deg: float
-    yaw_deg: float
-    # 1 sigma of this pose's survey [roll, pitch, yaw] in arcsec, common to all its datasets;
-    # None: the pose is taken as exact (no nuisance parameters).
-    sigma_arcsec: tuple[float, float, float] | None = None
-
-    @property
-    def C_nb(self) -> np.ndarray:
-        return plate_dcm(self.roll_deg, self.pitch_deg, self.yaw_deg)
-
-    def euler_to_rotvec(self) -> np.ndarray:
-        """(3, 3): nav-frame rotation vector of small [roll, pitch, yaw] increments (rad),
-        C_nb = Rz(yaw) Ry(pitch) Rx(roll): d C C^T = [(z dy + Rz y dp + Rz Ry x dr) x]."""
-        r, p, y = np.radians([self.roll_deg, self.pitch_deg, self.yaw_deg])
-        cy, sy, cp, sp = np.cos(y), np.sin(y), np.cos(p), np.sin(p)
-        x_axis = np.array([cy * cp, sy * cp, -sp])  # Rz Ry e_x
-        y_axis = np.array([-sy, cy, 0.0])  # Rz e_y
-        return np.column_stack([x_axis, y_axis, [0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True)

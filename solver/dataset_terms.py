@@ -26,9 +26,10 @@ from typing import Any, Protocol, TypeVar
 import numpy as np
 
 from solver.bias_noise import with_bias_noise
-from solver.campaign import Campaign, Dataset, NoiseModel, Plate
+from solver.campaign import Campaign, Dataset, NoiseModel
 from solver.earth import Site
 from solver.model import Calibration
+from solver.plates import Plate
 from solver.rests import RestBlocks, rest_blocks, rest_windows
 from solver.rotation import log_so3
 from solver.sensitivity import linearize

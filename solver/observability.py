@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solver.campaign import Plate
 from solver.model import HUMAN_LABEL, PARAM_GROUPS, PARAM_NAMES
+from solver.plates import Plate
 
 _AXIS_INDEX = {(1, 2): 0, (2, 1): 0, (0, 2): 1, (2, 0): 1, (0, 1): 2, (1, 0): 2}
 

@@ -28,22 +28,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from solver.campaign import NoiseModel, Plate
+from solver.campaign import NoiseModel
 from solver.earth import Site
 from solver.model import HUMAN_LABEL, HUMAN_UNIT, N_PARAMS, PARAM_NAMES, Calibration
 from solver.observability import analyse
-from solver.plans import (
-    REST_S,
-    CompoundStep,
-    DatasetPlan,
-    FlipStep,
-    HoldStep,
-    Plan,
-    PlanDataset,
-    SeaStep,
-    Step,
-    TurnsStep,
-)
+from solver.plan_steps import CompoundStep, FlipStep, HoldStep, SeaStep, Step, TurnsStep
+from solver.plans import REST_S, DatasetPlan, Plan, PlanDataset
+from solver.plates import Plate
 from solver.sensitivity import linearize
 from solver.simulator import DEFAULT_SITE, simulate_dataset
 from solver.strapdown import navigate, prepare

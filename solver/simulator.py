@@ -24,11 +24,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-from solver.campaign import SAMPLE_KINDS, TABLE1_NOISE, Campaign, Dataset, NoiseModel, Plate
+from solver.campaign import SAMPLE_KINDS, TABLE1_NOISE, Campaign, Dataset, NoiseModel
 from solver.earth import Site
+from solver.io.plan import builtin_plan, get_plan
 from solver.model import Calibration
 from solver.motion import Rest, Rotate, Segment, Trajectory
-from solver.plans import PLATES, REST_S, DatasetPlan, Plan, builtin_plan, get_plan, plan_plates
+from solver.plans import REST_S, DatasetPlan, Plan, plan_plates
+from solver.plates import PLATES, Plate
 from solver.rotation import exp_so3
 from solver.thermal import ThermalOptions
 from solver.units import ARCSEC, DEG_PER_H, MM, PPM, UG

@@ -20,10 +20,10 @@ from solver.campaign import TABLE1_NOISE, NoiseModel
 from solver.earth import Site
 from solver.estimator import SolveOptions, solve
 from solver.io.campaign import CampaignError, campaign_digests, read_campaign, write_campaign
+from solver.io.plan import get_plan
 from solver.io.result import result_to_dict
 from solver.model import PARAM_NAMES
 from solver.noise import noise_model_from_report
-from solver.plans import get_plan
 from solver.rotation import log_so3
 from solver.sensitivity import linearize
 from solver.simulator import (

@@ -17,10 +17,11 @@ import pytest
 
 from benchd.campaign_zip import export_campaign_zip, import_campaign_zip, read_campaign_zip
 from benchd.storage import Storage
-from solver.campaign import TABLE1_NOISE, Campaign, Dataset, Plate
+from solver.campaign import TABLE1_NOISE, Campaign, Dataset
 from solver.earth import Site
 from solver.io.campaign import CampaignError, read_campaign, write_campaign
 from solver.model import Calibration
+from solver.plates import Plate
 
 RATE = 100.0
 N = 1050

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver.campaign import TABLE1_NOISE, Campaign, Dataset, Plate
+from solver.campaign import TABLE1_NOISE, Campaign, Dataset
 from solver.earth import Site
 from solver.io.campaign import (
     FORMAT,
@@ -20,6 +20,7 @@ from solver.io.campaign import (
 )
 from solver.io.files import write_bytes_atomic
 from solver.model import Calibration
+from solver.plates import Plate
 
 RATE = 100.0
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from solver.io.plan import PLAN_NAMES, get_plan
 from solver.motion import (
     SEA_AMPLITUDE,
     Rest,
@@ -15,7 +16,8 @@ from solver.motion import (
     euler_zyx,
     parse_axis,
 )
-from solver.plans import PLAN_NAMES, PLATES, REST_S, get_plan
+from solver.plans import REST_S
+from solver.plates import PLATES
 
 
 # --- independent reference: quaternion RK4 of dq/dt = 1/2 q * [0, w] --------------------------

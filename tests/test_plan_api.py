@@ -9,7 +9,9 @@ from fastapi.testclient import TestClient
 from benchd.plan_progress import assign, checklist
 from solver.io.plan import plan_to_dict, read_builtin
 from solver.model import Calibration
-from solver.plans import PLATES, Plan, PlanDataset, TurnsStep
+from solver.plan_steps import TurnsStep
+from solver.plans import Plan, PlanDataset
+from solver.plates import PLATES
 from solver.simulator import SimulatedImu
 
 

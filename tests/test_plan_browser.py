@@ -17,16 +17,9 @@ from playwright import sync_api
 from test_web_browser import Daemon, Page, browser  # noqa: F401 - the shared fixtures
 
 from solver.io.plan import plan_to_dict
-from solver.plans import (
-    PLATES,
-    CompoundStep,
-    FlipStep,
-    HoldStep,
-    Plan,
-    PlanDataset,
-    RotateStep,
-    TurnsStep,
-)
+from solver.plan_steps import CompoundStep, FlipStep, HoldStep, RotateStep, TurnsStep
+from solver.plans import Plan, PlanDataset
+from solver.plates import PLATES
 
 PLAN = Plan("five", "five short datasets with planned holds", dict(PLATES), (
     PlanDataset("level/turn-z", "level", (TurnsStep("z", 1, 6.0), HoldStep(6.0),

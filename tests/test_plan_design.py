@@ -11,10 +11,12 @@ import pytest
 
 from benchd.cli import main
 from solver.estimator import solve
+from solver.io.plan import builtin_plan
 from solver.io.result import cal_dict_to_vector
 from solver.model import HUMAN_UNIT, PARAM_NAMES
+from solver.plan_check import check_plan
 from solver.plan_design import design, parse_spec, predict
-from solver.plans import PLATES, builtin_plan, check_plan
+from solver.plates import PLATES
 from solver.simulator import simulate_campaign
 
 NAV_SPEC = {"gyro.bias": 0.01, "accel.bias": 5, "gyro.scale": 1, "accel.scale": 5,

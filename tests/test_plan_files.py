@@ -15,7 +15,9 @@ from benchd.cli import main
 from benchd.protocol import ProtocolConfig
 from solver.io.campaign import CampaignError, read_campaign
 from solver.io.plan import (
+    PLAN_NAMES,
     builtin_names,
+    get_plan,
     loads_plan,
     plan_bytes,
     plan_to_dict,
@@ -23,23 +25,20 @@ from solver.io.plan import (
     read_plan,
     write_plan,
 )
-from solver.plans import (
-    PLAN_NAMES,
-    PLATES,
+from solver.plan_check import check_plan
+from solver.plan_limits import PlanLimits
+from solver.plan_steps import (
     CompoundStep,
     FlipStep,
     HoldStep,
     ManualStep,
-    Plan,
-    PlanDataset,
     PlanError,
-    PlanLimits,
     RotateStep,
     SeaStep,
     TurnsStep,
-    check_plan,
-    get_plan,
 )
+from solver.plans import Plan, PlanDataset
+from solver.plates import PLATES
 
 PLAN_DIR = Path(__file__).resolve().parents[1] / "solver" / "plan_files"
 

@@ -6,8 +6,8 @@ import pytest
 
 from solver.campaign import TABLE1_NOISE, NoiseModel
 from solver.earth import Site
+from solver.io.plan import get_plan
 from solver.model import PARAM_NAMES, Calibration
-from solver.plans import get_plan
 from solver.rotation import log_so3
 from solver.sensitivity import linearize
 from solver.simulator import default_truth, simulate_dataset

@@ -10,9 +10,10 @@ from scipy.integrate import quad_vec
 
 from solver.campaign import TABLE1_NOISE, NoiseModel
 from solver.earth import OMEGA_IE
+from solver.io.plan import get_plan
 from solver.model import Calibration
 from solver.motion import Rest, Rotate, Sea, Trajectory, Turns
-from solver.plans import PLATES, get_plan
+from solver.plates import PLATES
 from solver.rotation import exp_so3
 from solver.simulator import (
     DEFAULT_SITE,

@@ -10,7 +10,7 @@ from benchd.protocol import Stillness
 from benchd.stillness import StillnessConfig, StillnessDetector
 from drivers.frames import empty_samples
 from solver.campaign import TABLE1_NOISE
-from solver.plans import get_plan
+from solver.io.plan import get_plan
 from solver.simulator import DEFAULT_SITE, default_truth, simulate_dataset
 
 

@@ -12,11 +12,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from solver.campaign import NoiseModel, Plate
+from solver.campaign import NoiseModel
 from solver.io.campaign import CampaignError, read_campaign, write_campaign
+from solver.io.plan import get_plan
 from solver.io.result import read_result
 from solver.io.tables import format_table
-from solver.plans import get_plan
+from solver.plates import Plate
 from solver.rotation import log_so3
 from solver.sensitivity import linearize
 from solver.simulator import DEFAULT_SITE, default_truth, simulate_campaign, simulate_dataset

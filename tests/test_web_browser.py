@@ -197,7 +197,7 @@ def _wait_state(pg: Page, states: set[str], timeout_s: float, daemon: Daemon) ->
 
 def _first_motion_duration() -> float:
     """Duration of the first motion of the simulated bench's plan [s, device time]."""
-    from solver.plans import get_plan
+    from solver.io.plan import get_plan
 
     return get_plan("standard")[0].motion_duration
 

@@ -94,7 +94,7 @@ def _fail(msg: str) -> int:
 
 
 def run(args: argparse.Namespace) -> int:
-    from solver.plans import PlanError
+    from solver.plan_steps import PlanError
 
     try:
         return {"list": _list, "show": _show, "check": _check, "predict": _predict,
@@ -149,8 +149,8 @@ def _show(args: argparse.Namespace) -> int:
 
 def _check(args: argparse.Namespace) -> int:
     from solver.io.plan import resolve_plan
+    from solver.plan_check import check_plan
     from solver.plan_limits import PlanLimits  # the protocol's defaults come from here too
-    from solver.plans import check_plan
 
     plan = resolve_plan(args.plan)
     d = PlanLimits()

@@ -29,24 +29,19 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from solver.campaign import Plate
 from solver.io.files import json_bytes, write_bytes_atomic
-from solver.plans import (
-    PLAN_FORMAT,
-    REST_S,
+from solver.plan_steps import (
     STEP_TYPES,
     CompoundStep,
     FlipStep,
     HoldStep,
     ManualStep,
-    Plan,
-    PlanDataset,
     PlanError,
     RotateStep,
     SeaStep,
@@ -54,6 +49,8 @@ from solver.plans import (
     TurnsStep,
     closure_error_deg,
 )
+from solver.plans import PLAN_FORMAT, REST_S, DatasetPlan, Plan, PlanDataset
+from solver.plates import Plate
 
 BUILTIN_DIR = "plan_files"  # solver/plan_files/*.json, shipped as package data
 
@@ -309,8 +306,42 @@ def resolve_plan(ref: str) -> Plan:
                     f"{', '.join(builtin_names())}")
 
 
+
+# --- the catalog of built-in plans -----------------------------------------------------------
+def builtin_plan(name: str) -> Plan:
+    """A built-in plan (a file shipped with the project); ValueError naming the allowed ones."""
+    return read_builtin(name)
+
+
+class _Names(Sequence[str]):
+    """``PLAN_NAMES``: the built-in plans, listed from the shipped files when first used."""
+
+    def _all(self) -> tuple[str, ...]:
+        return builtin_names()
+
+    def __getitem__(self, i):
+        return self._all()[i]
+
+    def __len__(self) -> int:
+        return len(self._all())
+
+    def __repr__(self) -> str:
+        return repr(self._all())
+
+
+PLAN_NAMES: Sequence[str] = _Names()
+
+
+def get_plan(plan: str | Plan) -> tuple[DatasetPlan, ...]:
+    """The simulatable datasets of a plan or of the named built-in plan."""
+    if isinstance(plan, Plan):
+        return plan.dataset_plans()
+    return builtin_plan(plan).dataset_plans()
+
+
 __all__ = [
-    "BUILTIN_DIR", "CompoundStep", "FlipStep", "HoldStep", "ManualStep", "RotateStep",
-    "SeaStep", "TurnsStep", "builtin_names", "loads_plan", "parse_plan", "parse_plates",
-    "plan_bytes", "plan_to_dict", "read_builtin", "read_plan", "resolve_plan", "write_plan",
+    "BUILTIN_DIR", "PLAN_NAMES", "CompoundStep", "FlipStep", "HoldStep", "ManualStep",
+    "RotateStep", "SeaStep", "TurnsStep", "builtin_names", "builtin_plan", "get_plan",
+    "loads_plan", "parse_plan", "parse_plates", "plan_bytes", "plan_to_dict", "read_builtin",
+    "read_plan", "resolve_plan", "write_plan",
 ]

@@ -13,7 +13,7 @@
    ``_acquire``); the CPU of those threads only (each thread's CPU clock), never the
    simulated device's.  Two links: (a) the socketcan receive path (drivers/can_rx.py's
    raw-socket source on a python-can SocketcanBus) on a loopback UDP socket pair
-   (drivers/sim_socketcan.py) with the device in a subprocess, as a real adapter would be;
+   (drivers/sim/socketcan.py) with the device in a subprocess, as a real adapter would be;
    (b) python-can's virtual bus, where the device can only be a thread of this process
    (its CPU is printed apart; it shares the GIL and caches with the driver).  Also as CPU
    per sample, i.e. the share at a full 1 kHz even if the device falls behind on a loaded
@@ -165,7 +165,7 @@ def live_can_share(rate_hz: float, seconds: float, per_message: bool = False) ->
     virtual bus exists in one process only); its CPU is reported apart, but it shares the
     GIL and the caches with the driver.  ``per_message``: the per-message cantools
     assembler the batch decoder replaced, for the before/after figure under the same load."""
-    from drivers.sim_driver import open_sim
+    from drivers.sim.driver import open_sim
 
     drv = open_sim(transport="can", rate_hz=rate_hz, speed=1.0)
     try:
@@ -181,10 +181,10 @@ def live_socket_share(rate_hz: float, seconds: float) -> dict:
     """Live CAN through the socketcan receive path: the simulated device runs in a
     subprocess and writes kernel ``struct can_frame`` datagrams (python-can's SocketcanBus
     send) into a SOCK_SEQPACKET pair; the driver reads its end as a SocketcanBus
-    (drivers/sim_socketcan.py) with drivers/can_rx.py's raw-socket source.  Only the socket
+    (drivers/sim/socketcan.py) with drivers/can_rx.py's raw-socket source.  Only the socket
     family differs from a real can0 (no vcan module on this machine)."""
     from drivers.can_driver import CanDriver
-    from drivers.sim_socketcan import SocketPairCanBus, socket_pair
+    from drivers.sim.socketcan import SocketPairCanBus, socket_pair
 
     dev_end, rd_end = socket_pair()
     proc = subprocess.Popen(
@@ -209,8 +209,8 @@ def run_can_device(fd: int, rate_hz: float) -> int:
     stdin closes."""
     import socket
 
-    from drivers.sim_device import SimCanDevice
-    from drivers.sim_socketcan import SocketPairCanBus
+    from drivers.sim.device import SimCanDevice
+    from drivers.sim.socketcan import SocketPairCanBus
 
     bus = SocketPairCanBus(socket.socket(fileno=fd), "device")
     with SimCanDevice(bus=bus, rate_hz=rate_hz, speed=1.0) as dev:
@@ -224,7 +224,7 @@ def run_can_device(fd: int, rate_hz: float) -> int:
 def run_device(fmt: str, rate_hz: float, baud: int) -> int:
     """Child process: a real-time simulated device; prints its pty path, runs until stdin
     closes."""
-    from drivers.sim_device import SimSerialDevice
+    from drivers.sim.device import SimSerialDevice
 
     with SimSerialDevice(fmt, baud=baud, rate_hz=rate_hz, speed=1.0) as dev:
         print(dev.path, flush=True)

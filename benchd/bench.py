@@ -60,7 +60,7 @@ from drivers.base import DeviceError, Driver, DriverClosed
 from drivers.frames import SAMPLE_DTYPE
 from drivers.link import Batch, BusErrors, ClockWarning, CrcErrors, LinkLost, LinkRestored
 from drivers.ringbuffer import RingBuffer
-from drivers.sim_control import SimControl
+from drivers.sim.control import SimControl
 from solver.earth import OMEGA_IE, STANDARD_G, Site
 
 

@@ -30,7 +30,7 @@ __all__ = ["FORMATS", "GYRO_OUTPUTS", "ParsedUrl", "open_driver", "parse_url", "
 _SCHEMES: dict[str, str] = {
     "serial": "drivers.serial_driver",
     "can": "drivers.can_driver",
-    "sim": "drivers.sim_driver",
+    "sim": "drivers.sim.driver",
     "replay": "drivers.replay",
 }
 

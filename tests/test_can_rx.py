@@ -1,6 +1,6 @@
 """CAN frames received in blocks (drivers/can_rx.py): the raw arrays keep every field
 python-can gives, the virtual bus is drained in order, the socketcan raw-socket path
-(on a socket pair, drivers/sim_socketcan.py) decodes as python-can's own path does, and
+(on a socket pair, drivers/sim/socketcan.py) decodes as python-can's own path does, and
 the batch decoder's counters stay exact when blocks cut samples anywhere."""
 
 from __future__ import annotations
@@ -26,8 +26,8 @@ from drivers.can_rx import (
     frame_source,
 )
 from drivers.link import BusErrors, CrcErrors
-from drivers.sim_device import CORRUPT, INCOMPLETE, SENT, Faults, SimCanDevice
-from drivers.sim_socketcan import SocketPairCanBus, socket_pair
+from drivers.sim.device import CORRUPT, INCOMPLETE, SENT, Faults, SimCanDevice
+from drivers.sim.socketcan import SocketPairCanBus, socket_pair
 
 
 def odd_messages() -> list[can.Message]:

@@ -12,8 +12,8 @@ from drivers.can_driver import CanDriver
 from drivers.registry import open_driver, parse_url, schemes
 from drivers.replay import ReplayDriver
 from drivers.serial_driver import SerialDriver
-from drivers.sim_device import SimCanDevice, SimSerialDevice
-from drivers.sim_driver import SimCanDriver, SimSerialDriver
+from drivers.sim.device import SimCanDevice, SimSerialDevice
+from drivers.sim.driver import SimCanDriver, SimSerialDriver
 
 
 def first_samples(drv: Driver, n: int = 50, limit_s: float = 10.0) -> np.ndarray:

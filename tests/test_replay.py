@@ -15,7 +15,7 @@ from drivers.frames import SAMPLE_DTYPE
 from drivers.registry import open_driver
 from drivers.replay import ReplayDriver
 from drivers.serial_driver import SerialDriver
-from drivers.sim_device import Faults, SimCanDevice, SimSerialDevice
+from drivers.sim.device import Faults, SimCanDevice, SimSerialDevice
 
 FIELDS = ("seq", "t_device", "gyro", "accel", "temperature", "temperature_accel", "status",
           "valid")

@@ -13,7 +13,7 @@ from drivers.base import DeviceError, DriverClosed, lower_envelope_slope
 from drivers.frames import SAMPLE_DTYPE
 from drivers.link import Batch, ClockWarning, CrcErrors, LinkEvent, LinkLost, LinkRestored
 from drivers.serial_driver import SerialDriver
-from drivers.sim_device import CORRUPT, SENT, Faults, SimSerialDevice
+from drivers.sim.device import CORRUPT, SENT, Faults, SimSerialDevice
 from solver.simulator import SimulatedImu
 
 

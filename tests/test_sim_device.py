@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from drivers.serial_driver import SerialDriver
-from drivers.sim_device import DOWN, FATES, SENT, Faults, SimCanDevice, SimSerialDevice
+from drivers.sim.device import DOWN, FATES, SENT, Faults, SimCanDevice, SimSerialDevice
 
 
 def test_faults_are_validated():

@@ -11,9 +11,9 @@ ROOT = Path(__file__).resolve().parents[1]
 SEAMS = [
     "drivers/base.py", "drivers/link.py", "drivers/url.py", "drivers/registry.py",
     "drivers/serial_driver.py", "drivers/can_driver.py", "drivers/can_errors.py",
-    "drivers/can_rx.py", "drivers/sim_socketcan.py",
+    "drivers/can_rx.py", "drivers/sim/socketcan.py",
     "drivers/replay.py",
-    "drivers/sim_driver.py", "drivers/sim_control.py", "benchd/bench.py",
+    "drivers/sim/driver.py", "drivers/sim/control.py", "benchd/bench.py",
 ]
 
 

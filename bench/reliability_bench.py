@@ -84,7 +84,7 @@ def prepare(data_dir: Path, n: int) -> tuple[int, list[int]]:
     from benchd.samplefile import SampleWriter
     from benchd.storage import Storage
     from drivers.frames import SAMPLE_DTYPE
-    from solver.simulator import SimulatedImu
+    from drivers.sim.imu import SimulatedImu
 
     spec = SimulatedImu(rate_hz=2000.0).campaign_fields(2000.0)
     data_dir.mkdir(parents=True, exist_ok=True)

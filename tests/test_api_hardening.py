@@ -80,7 +80,7 @@ def deep(n: int) -> dict:
 
 
 def a_spec(c: TestClient) -> dict:
-    from solver.simulator import SimulatedImu
+    from drivers.sim.imu import SimulatedImu
 
     return SimulatedImu(rate_hz=100.0).campaign_fields(100.0)
 

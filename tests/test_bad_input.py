@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from test_api_flow import campaign_spec
 
-from solver.simulator import SimulatedImu
+from drivers.sim.imu import SimulatedImu
 
 TOKEN = "bad-input-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}

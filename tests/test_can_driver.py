@@ -25,7 +25,7 @@ from drivers.can_errors import CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_LOSTARB
 from drivers.frames import SAMPLE_DTYPE
 from drivers.link import BUS_ERROR_CLASSES, BusErrors, LinkLost, LinkRestored
 from drivers.sim.device import CORRUPT, INCOMPLETE, SENT, Faults, SimCanDevice
-from solver.simulator import SimulatedImu
+from drivers.sim.imu import SimulatedImu
 
 
 def messages(seq, dtheta=None, dv=None, status=0x77):

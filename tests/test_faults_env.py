@@ -128,7 +128,7 @@ def test_disk_full_while_recording(tmp_path):
         assert base, "daemon did not start"
         c = httpx.Client(base_url=base, headers=AUTH, timeout=30)
         wait_for(lambda: c.get("/api/device").json()["samples"] > 0, 30)
-        from solver.simulator import SimulatedImu
+        from drivers.sim.imu import SimulatedImu
 
         spec = campaign_spec(SimulatedImu(rate_hz=1000.0), 1000.0)
         cid = c.post("/api/campaigns", json=spec).json()["id"]

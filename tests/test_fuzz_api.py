@@ -26,8 +26,9 @@ from test_certificate_api import _result
 from benchd.app import create_app
 from benchd.settings import load_settings
 from benchd.tokens_store import TokenStore
+from drivers.sim.imu import SimulatedImu
 from solver.io.campaign import write_campaign
-from solver.simulator import SimulatedImu, simulate_campaign
+from solver.simulator import simulate_campaign
 
 TOKEN = "fuzz-token-0123456789"
 _DIR = tempfile.mkdtemp(prefix="benchd-fuzz-")

@@ -5,7 +5,7 @@ one is refused naming the field, a static-run reference must name a static run."
 from conftest import AUTH
 from test_bias_noise import _report
 
-from solver.simulator import SimulatedImu
+from drivers.sim.imu import SimulatedImu
 
 
 def _spec(client):

@@ -7,12 +7,12 @@ from conftest import AUTH
 from fastapi.testclient import TestClient
 
 from benchd.plan_progress import assign, checklist
+from drivers.sim.imu import SimulatedImu
 from solver.io.plan import plan_to_dict, read_builtin
 from solver.model import Calibration
 from solver.plan_steps import TurnsStep
 from solver.plans import Plan, PlanDataset
 from solver.plates import PLATES
-from solver.simulator import SimulatedImu
 
 
 def _body(**extra: object) -> dict:

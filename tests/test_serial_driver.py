@@ -14,7 +14,7 @@ from drivers.frames import SAMPLE_DTYPE
 from drivers.link import Batch, ClockWarning, CrcErrors, LinkEvent, LinkLost, LinkRestored
 from drivers.serial_driver import SerialDriver
 from drivers.sim.device import CORRUPT, SENT, Faults, SimSerialDevice
-from solver.simulator import SimulatedImu
+from drivers.sim.imu import SimulatedImu
 
 
 def drain(drv, dev, limit_s: float = 120.0) -> np.ndarray:

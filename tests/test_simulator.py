@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad_vec
 
+from drivers.sim.imu import SimulatedImu
 from solver.campaign import TABLE1_NOISE, NoiseModel
 from solver.earth import OMEGA_IE
 from solver.io.plan import get_plan
@@ -20,7 +21,6 @@ from solver.simulator import (
     BiasInstability,
     Quantization,
     SensorErrors,
-    SimulatedImu,
     default_truth,
     invert_rows,
     n_samples,

@@ -17,10 +17,11 @@ from benchd.samplefile import (
     to_dataset,
 )
 from drivers.frames import SAMPLE_DTYPE
+from drivers.sim.imu import SimulatedImu
 from solver.estimator import SolveOptions, solve
 from solver.io.campaign import CampaignError, read_campaign, write_campaign
 from solver.io.result import result_to_dict
-from solver.simulator import SimulatedImu, simulate_campaign
+from solver.simulator import simulate_campaign
 from solver.temperature import dataset_conditions, temperature_section
 
 

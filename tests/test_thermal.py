@@ -241,7 +241,8 @@ def test_cli_simulates_and_solves_a_thermal_ramp(tmp_path):
 def test_streaming_device_follows_its_temperature():
     """The simulated serial/CAN devices' IMU: with a thermal truth its raw output at rest is
     the truth at each sample's temperature inverted (chunking does not matter)."""
-    from solver.simulator import SimulatedImu, typical_thermal_truth
+    from drivers.sim.imu import SimulatedImu
+    from solver.simulator import typical_thermal_truth
 
     tt = typical_thermal_truth(np.random.default_rng(7), 2)
     kw = dict(rate_hz=10.0, noise=None, seed=3, temperature_c=20.0,

@@ -1,7 +1,7 @@
 """Simulated IMU devices that the real drivers read: a serial device behind a pty pair and a
 CAN device on python-can's virtual bus.
 
-Both are driven by :class:`solver.simulator.SimulatedImu` (the operator's actions are
+Both are driven by :class:`drivers.sim.imu.SimulatedImu` (the operator's actions are
 forwarded: ``sit``, ``start_motion``, ``move_now``) and emit samples on a wall clock that runs
 ``speed`` times faster than device time; device time (the counter) is unaffected.  A device
 can run off its nominal rate (``rate_error_ppm``, e.g. a KVH whose sync ran at 962 Hz) and
@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from drivers.codecs import make_codec
+from drivers.sim.imu import SimulatedImu
 
 SENT, LOST, CORRUPT, DOWN, INCOMPLETE = 0, 1, 2, 3, 4
 FATES = ("sent", "lost", "corrupt", "down", "incomplete")
@@ -225,8 +226,6 @@ class _PacedDevice:
         temperature: float = 40.0,
         imu: Any = None,
     ) -> None:
-        from solver.simulator import SimulatedImu  # the solver's pure device model
-
         if not (rate_hz > 0 and speed > 0):
             raise ValueError(f"rate_hz and speed must be > 0, got {rate_hz!r}, {speed!r}")
         self.rate_hz = float(rate_hz)

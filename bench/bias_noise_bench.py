@@ -22,7 +22,8 @@ from solver.bias_noise import OFFSET_PER_B
 from solver.campaign import TABLE1_NOISE
 from solver.estimator import solve
 from solver.model import PARAM_NAMES
-from solver.simulator import BiasInstability, BiasRandomWalk, simulate_campaign
+from solver.sensor_errors import BiasInstability, BiasRandomWalk
+from solver.simulator import simulate_campaign
 from solver.units import DEG_PER_H, UG
 
 

@@ -26,14 +26,8 @@ from solver.model import PARAM_NAMES
 from solver.noise import noise_model_from_report
 from solver.rotation import log_so3
 from solver.sensitivity import linearize
-from solver.simulator import (
-    BiasInstability,
-    BiasRandomWalk,
-    SensorErrors,
-    default_truth,
-    simulate_campaign,
-    simulate_dataset,
-)
+from solver.sensor_errors import BiasInstability, BiasRandomWalk, SensorErrors
+from solver.simulator import default_truth, simulate_campaign, simulate_dataset
 from solver.strapdown import navigate, prepare
 from solver.units import DEG_PER_H, UG
 

@@ -28,7 +28,8 @@ from solver.model import (
     accel_jacobian,
     gyro_jacobian,
 )
-from solver.simulator import invert_rows, simulate_campaign, true_samples
+from solver.sim_truth import invert_rows, true_samples
+from solver.simulator import simulate_campaign
 
 RATE = 50.0
 

@@ -16,19 +16,14 @@ from solver.model import Calibration
 from solver.motion import Rest, Rotate, Sea, Trajectory, Turns
 from solver.plates import PLATES
 from solver.rotation import exp_so3
+from solver.sensor_errors import BiasInstability, Quantization, SensorErrors
+from solver.sim_truth import invert_rows, true_imu, true_increments, true_samples
 from solver.simulator import (
     DEFAULT_SITE,
-    BiasInstability,
-    Quantization,
-    SensorErrors,
     default_truth,
-    invert_rows,
     n_samples,
     simulate_campaign,
     simulate_dataset,
-    true_imu,
-    true_increments,
-    true_samples,
 )
 
 SITE = DEFAULT_SITE

@@ -8,7 +8,7 @@ from solver.earth import Site
 from solver.model import Calibration
 from solver.motion import Sea, Trajectory
 from solver.rotation import log_so3, plate_dcm, quat_cumprod, quat_from_rotvec, quat_mul
-from solver.simulator import true_imu, true_increments
+from solver.sim_truth import true_imu, true_increments
 from solver.strapdown import navigate
 from solver.units import ARCSEC
 
@@ -101,7 +101,8 @@ def test_increments_integrating_the_instantaneous_model_close():
     interval.  Increments made that way (the simulator's) and navigated with the same
     calibration close within the integrator bars on sea motion x4 at 100 Hz; increments
     made with the mean-rate shortcut (the model on dtheta/h) do not: the bar sees it."""
-    from solver.simulator import default_truth, invert_rows
+    from solver.sim_truth import invert_rows
+    from solver.simulator import default_truth
 
     truth = default_truth(np.random.default_rng(7))
     assert np.min(np.abs(truth.gyro_quadratic)) > 0 and np.min(np.abs(truth.lever_arm)) > 0

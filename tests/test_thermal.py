@@ -17,7 +17,8 @@ from solver.io.export import compensation
 from solver.io.result import read_result, write_result
 from solver.io.tables import format_table
 from solver.model import HUMAN_UNIT, PARAM_GROUPS, PARAM_NAMES
-from solver.simulator import ThermalTruth, default_truth, simulate_campaign
+from solver.sim_truth import ThermalTruth
+from solver.simulator import default_truth, simulate_campaign
 from solver.thermal import ThermalOptions, coefficient_vectors
 from solver.units import ARCSEC, DEG_PER_H, MM, PPM, UG
 
@@ -242,7 +243,7 @@ def test_streaming_device_follows_its_temperature():
     """The simulated serial/CAN devices' IMU: with a thermal truth its raw output at rest is
     the truth at each sample's temperature inverted (chunking does not matter)."""
     from drivers.sim.imu import SimulatedImu
-    from solver.simulator import typical_thermal_truth
+    from solver.sim_truth import typical_thermal_truth
 
     tt = typical_thermal_truth(np.random.default_rng(7), 2)
     kw = dict(rate_hz=10.0, noise=None, seed=3, temperature_c=20.0,

@@ -19,15 +19,9 @@ from solver.motion import Rotate, Trajectory
 from solver.plans import DatasetPlan, Plan, plan_plates
 from solver.plates import PLATES, Plate
 from solver.rotation import exp_so3
-from solver.simulator import (
-    DEFAULT_SITE,
-    BiasInstability,
-    Quantization,
-    SensorErrors,
-    ThermalTruth,
-    check_kind_rate,
-    default_truth,
-)
+from solver.sensor_errors import BiasInstability, Quantization, SensorErrors
+from solver.sim_truth import ThermalTruth, check_kind_rate
+from solver.simulator import DEFAULT_SITE, default_truth
 
 
 class SimulatedImu:

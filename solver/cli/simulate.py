@@ -95,7 +95,7 @@ def run(args: argparse.Namespace) -> int:
             import numpy as np
 
             from solver.model import HUMAN_LABEL, HUMAN_UNIT, PARAM_NAMES
-            from solver.simulator import typical_thermal_truth
+            from solver.sim_truth import typical_thermal_truth
             from solver.thermal import ThermalOptions, unit_label
 
             tt = typical_thermal_truth(np.random.default_rng([args.seed, 14]), args.thermal)

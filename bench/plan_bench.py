@@ -46,7 +46,8 @@ def main() -> None:
     from solver.estimator import solve
     from solver.io.plan import builtin_plan
     from solver.plan_check import check_plan
-    from solver.plan_design import design, parse_spec, predict
+    from solver.plan_design import design
+    from solver.plan_predict import parse_spec, predict
     from solver.plates import PLATES
     from solver.simulator import simulate_campaign
 

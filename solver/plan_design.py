@@ -1,20 +1,12 @@
-"""Predicted precision of a plan, and a plan designed to a specification (no data needed).
+"""A plan designed to a specification (no data needed).
 
-The estimator's 1 sigma is fixed before any data exist: each dataset's end errors are linear
-in the 30 corrections (sensitivity J, 6x30) with a noise covariance S (6x6) that depends
-only on the dataset's trajectory and the campaign's noise model (:mod:`solver.sensitivity`).
-So the information of a plan is the sum over its datasets of J^T S^-1 J, and its inverse is
-the covariance the estimator will report.  Both come from the public
-:func:`solver.sensitivity.linearize` on the noise-free trajectory (simulated at
-``rate_hz``: for white noise the result does not depend on the rate to ~1e-6), and the
-observability rule is the estimator's (:func:`solver.observability.analyse`).
-
-The designer draws candidate datasets from a library (plate poses x motions x start-rest
-lengths; the end rest is the protocol's short seal) and chooses, greedily by the drop of a
-soft maximum of log(sigma/spec) per second of bench time, then prunes and exchanges
-datasets for shorter ones while the specification holds.  Within a time budget that cannot
-reach the specification it minimizes the worst sigma/spec ratio instead and says what
-would reach it (more time, another pose, a faster motion).
+The designer draws candidate datasets from a library (:mod:`solver.plan_library`: plate
+poses x motions x start-rest lengths; the end rest is the protocol's short seal) and
+chooses, greedily by the drop of a soft maximum of log(sigma/spec) per second of bench time,
+then prunes and exchanges datasets for shorter ones while the specification holds.  Within a
+time budget that cannot reach the specification it minimizes the worst sigma/spec ratio
+instead and says what would reach it (more time, another pose, a faster motion).  The
+predicted precision it works with is :mod:`solver.plan_predict`'s.
 
 Everything is a pure function of plans, poses, noise and spec; :mod:`solver.cli.plan` does
 the files and the printing.
@@ -22,274 +14,26 @@ the files and the printing.
 
 from __future__ import annotations
 
-import math
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
 from solver.campaign import NoiseModel
 from solver.earth import Site
-from solver.model import HUMAN_LABEL, HUMAN_UNIT, N_PARAMS, PARAM_NAMES, Calibration
-from solver.observability import analyse
-from solver.plan_steps import CompoundStep, FlipStep, HoldStep, SeaStep, Step, TurnsStep
-from solver.plans import REST_S, DatasetPlan, Plan, PlanDataset
+from solver.model import HUMAN_LABEL, N_PARAMS, PARAM_NAMES
+from solver.plan_library import START_RESTS_S, Candidate, build_library
+from solver.plan_predict import (
+    LIBRARY_RATE_HZ,
+    Prediction,
+    Progress,
+    Spec,
+    assemble_prediction,
+    default_gravity_sigma,
+)
+from solver.plans import REST_S, Plan, PlanDataset
 from solver.plates import Plate
-from solver.sensitivity import linearize
-from solver.simulator import DEFAULT_SITE, simulate_dataset
-from solver.strapdown import navigate, prepare
-
-Progress = Callable[[float, str], None]
-LIBRARY_RATE_HZ = 10.0
-START_RESTS_S = (8.0, 30.0, 60.0, 120.0, 300.0)
-END_REST_S = REST_S
-UNDETERMINED = 1e-6  # null-space weight above which a parameter is not determined
-
-# Groups a spec key may name besides a parameter name or a dotted prefix of one.
-_GROUP_KEYS = {"scale", "misalignment", "bias", "quadratic", "lever_arm"}
-
-
-# --- specification -------------------------------------------------------------------------
-@dataclass(frozen=True)
-class Spec:
-    """Per-parameter 1-sigma limits in human units (NaN: not specified)."""
-
-    limits: np.ndarray  # (30,)
-    source: Mapping[str, float] = field(default_factory=dict)
-
-    @property
-    def specified(self) -> np.ndarray:
-        return np.isfinite(self.limits)
-
-
-def _key_matches(key: str, name: str) -> bool:
-    """``gyro.bias.x`` (a name), ``gyro.bias`` / ``gyro`` (prefixes), ``misalignment`` or
-    ``bias.x`` (the name without its triad)."""
-    parts, kp = name.split("."), key.split(".")
-    return parts[: len(kp)] == kp or parts[1 : 1 + len(kp)] == kp
-
-
-def parse_spec(doc: object, where: str = "spec") -> Spec:
-    """A spec object: keys are parameter names (``gyro.bias.x``) or groups (``gyro.bias``,
-    ``accel.scale``, ``misalignment``, ``gyro``...), values 1-sigma limits in the parameter
-    table's human units.  A more specific key overrides a more general one."""
-    if not isinstance(doc, Mapping) or not doc:
-        raise ValueError(f"{where}: expected a non-empty object of parameter names or groups "
-                         'to 1-sigma limits, e.g. {"gyro.bias": 0.01, "misalignment": 2}')
-    limits = np.full(N_PARAMS, np.nan)
-    depth = np.full(N_PARAMS, -1)
-    src: dict[str, float] = {}
-    for key, value in doc.items():
-        if isinstance(value, bool) or not isinstance(value, (int, float)) or not (
-                math.isfinite(value) and value > 0):
-            raise ValueError(f"{where}.{key}: expected a 1-sigma limit > 0 in human units, "
-                             f"got {value!r}")
-        hits = [i for i, n in enumerate(PARAM_NAMES) if isinstance(key, str)
-                and _key_matches(key, n)]
-        if not hits:
-            raise ValueError(
-                f"{where}.{key}: not a parameter name or group; use a name such as "
-                f"'gyro.bias.x', a group such as 'gyro.bias', 'accel.scale', 'gyro', or one of "
-                f"{sorted(_GROUP_KEYS)}")
-        d = key.count(".") + (0 if key.split(".")[0] in ("gyro", "accel") else 0.5)
-        for i in hits:
-            if d > depth[i]:
-                limits[i], depth[i] = float(value), d
-        src[key] = float(value)
-    return Spec(limits, src)
-
-
-# --- the analytic error model of one dataset -----------------------------------------------
-@dataclass(frozen=True)
-class DatasetModel:
-    """One dataset's error model, whitened by its noise covariance (S = L L^T):
-    ``rows`` = L^-1 J with columns in human units (its information is ``rows.T @ rows``), and
-    ``gravity`` = L^-1 de/dg, the end-error change per m/s^2 of gravity-magnitude error (the
-    estimator's consider parameter: the end velocity grows by -dg T along the down axis)."""
-
-    rows: np.ndarray  # (6, 30)
-    gravity: np.ndarray  # (6,)
-
-    @property
-    def info(self) -> np.ndarray:
-        return self.rows.T @ self.rows
-
-
-def dataset_model(
-    dp: DatasetPlan, site: Site, noise: NoiseModel, rate_hz: float = LIBRARY_RATE_HZ,
-    cal: Calibration | None = None,
-) -> DatasetModel:
-    """The error model of one planned dataset along its noise-free trajectory."""
-    cal = Calibration.nominal() if cal is None else cal
-    ds, _ = simulate_dataset(dp.name, dp.plate, dp.motion, site, cal, "rate", rate_hz, None,
-                             np.random.default_rng(0), dp.rest_start_s, rest_end_s=dp.rest_end_s)
-    p = prepare(ds, site)
-    nav = navigate(ds, cal, dp.plate.C_nb, site, prepared=p)
-    lin = linearize(p, cal, nav, noise)
-    L = np.linalg.cholesky(lin.covariance)
-    de = np.zeros(6)
-    de[5] = -p.duration
-    return DatasetModel(np.linalg.solve(L, lin.jacobian) * HUMAN_UNIT, np.linalg.solve(L, de))
-
-
-def default_gravity_sigma(site: Site) -> float:
-    """1 sigma [m/s^2] of the site's gravity magnitude as the estimator assumes it: the
-    declared or surveyed value's, else the estimator's default for normal gravity."""
-    from solver.estimator import SolveOptions
-
-    return float(site.gravity_sigma(SolveOptions().assumed_gravity_sigma_mgal))
-
-
-@dataclass(frozen=True)
-class Prediction:
-    """Predicted 1 sigma of a plan (what the estimator will report for its data)."""
-
-    bench_time_s: float
-    sigma: np.ndarray  # (30,) SI; inf where the plan does not determine the parameter
-    ratio: np.ndarray  # (30,) sigma / spec; NaN where no limit
-    meets_spec: bool | None
-    worst: tuple[str, float] | None  # (parameter, ratio) of the largest ratio
-    warnings: tuple[str, ...]  # observability messages, datasets not predicted, gravity
-    n_datasets: int
-    gravity_share: np.ndarray = field(default_factory=lambda: np.zeros(N_PARAMS))  # of var
-
-    @property
-    def sigma_human(self) -> np.ndarray:
-        return self.sigma / HUMAN_UNIT
-
-
-def _sigma(models: Sequence[DatasetModel], plates: Sequence[Plate], sigma_g: float
-           ) -> tuple[np.ndarray, tuple[str, ...], np.ndarray]:
-    """Per-parameter 1 sigma (human units, inf if not determined), observability words, and
-    the share of each variance that the gravity uncertainty carries."""
-    if not models:
-        return np.full(N_PARAMS, np.inf), ("no predictable datasets",), np.zeros(N_PARAMS)
-    A = np.vstack([m.rows for m in models])
-    gv = np.concatenate([m.gravity for m in models])
-    obs, U, sr, Vr = analyse(A, list(plates))
-    _, _, Vt = np.linalg.svd(A, full_matrices=True)
-    null = Vt[obs.rank:]
-    var = np.array(obs.sigma_human, dtype=float) ** 2
-    dx = Vr.T @ ((U.T @ gv) / sr)  # least-squares response to a unit gravity error
-    var_g = sigma_g**2 * dx**2
-    total = var + var_g
-    sig = np.sqrt(total)
-    if null.size:
-        sig[np.sum(null**2, axis=0) > UNDETERMINED] = np.inf
-    share = np.divide(var_g, total, out=np.zeros(N_PARAMS), where=total > 0)
-    return sig, obs.messages, share
-
-
-def _assess(sig_h: np.ndarray, spec: Spec | None) -> tuple[np.ndarray, bool | None,
-                                                            tuple[str, float] | None]:
-    if spec is None:
-        return np.full(N_PARAMS, np.nan), None, None
-    ratio = np.where(spec.specified, sig_h / np.where(spec.specified, spec.limits, 1.0), np.nan)
-    k = int(np.nanargmax(ratio))
-    return ratio, bool(np.nanmax(ratio) <= 1.0), (PARAM_NAMES[k], float(ratio[k]))
-
-
-def _prediction(models, plates, spec, sigma_g, time_s, n, extra=()) -> Prediction:
-    sig_h, msgs, share = _sigma(models, plates, sigma_g)
-    ratio, meets, worst = _assess(sig_h, spec)
-    notes = list(extra) + list(msgs)
-    if spec is not None and worst is not None and not meets:
-        k = PARAM_NAMES.index(worst[0])
-        if share[k] > 0.5:
-            notes.append(
-                f"{worst[0]}: {100 * share[k]:.0f} % of its variance is the gravity magnitude's "
-                f"1 sigma {sigma_g / 1e-5:.3g} mGal (no plan reduces it): survey gravity at the "
-                "bench (site.gravity_m_s2 and gravity_sigma_mgal in campaign.json)")
-    return Prediction(float(time_s), sig_h * HUMAN_UNIT, ratio, meets, worst, tuple(notes), n,
-                      share)
-
-
-def predict(
-    plan: Plan, site: Site = DEFAULT_SITE, noise: NoiseModel | None = None,
-    spec: Spec | None = None, rate_hz: float = LIBRARY_RATE_HZ, progress: Progress | None = None,
-    gravity_sigma: float | None = None,
-) -> Prediction:
-    """The 1 sigma the estimator will report for a campaign recorded to ``plan`` at ``site``
-    with ``noise``, the gravity magnitude known to ``gravity_sigma`` m/s^2 (default: as the
-    estimator assumes, :func:`default_gravity_sigma`).  Datasets with a motion done by hand
-    cannot be predicted: they are left out (said in warnings), so the prediction is
-    conservative."""
-    from solver.campaign import TABLE1_NOISE
-
-    noise = TABLE1_NOISE if noise is None else noise
-    sg = default_gravity_sigma(site) if gravity_sigma is None else float(gravity_sigma)
-    models, skipped = [], []
-    for i, d in enumerate(plan.datasets):
-        if not d.simulatable:
-            skipped.append(f"datasets[{i}] ({d.name}): motion done by hand, left out of the "
-                           "prediction")
-            continue
-        dp = DatasetPlan(d.name, plan.plate_of(d), d.motion_segments(), d.rest_start_s,
-                         d.rest_end_s)
-        models.append(dataset_model(dp, site, noise, rate_hz))
-        if progress is not None:
-            progress((i + 1) / len(plan.datasets), f"dataset {i + 1}/{len(plan.datasets)}")
-    plates = [plan.plate_of(d) for d in plan.datasets]
-    return _prediction(models, plates, spec, sg, plan.bench_time_s, len(plan.datasets), skipped)
-
-
-# --- the candidate library -----------------------------------------------------------------
-def _free_axes(plate: Plate, limit: float = 0.9) -> list[str]:
-    """Body axes not (nearly) vertical on this plate: flipping about them moves gravity."""
-    down_b = plate.C_nb.T @ np.array([0.0, 0.0, 1.0])
-    return [a for i, a in enumerate("xyz") if abs(down_b[i]) < limit]
-
-
-def library_motions(plate: Plate, fast_turns: float = 3.0) -> list[tuple[str, tuple[Step, ...]]]:
-    """Candidate motions from one plate: the standard plan's kinds (slow and fast turns each
-    way, flip-and-holds with a short and a long hold, compounds, a sea motion); every motion
-    stays <= 50 s, within the protocol's 60 s with time to re-lock."""
-    out: list[tuple[str, tuple[Step, ...]]] = []
-    for a in "xyz":
-        out.append((f"turns-{a}", (TurnsStep(a, 1, 18.0), HoldStep(4.0), TurnsStep(f"-{a}", 1,
-                                                                                18.0))))
-    for a in "xyz":
-        n = fast_turns
-        tag = "fast" if n == 3.0 else f"fast{n:g}"
-        out.append((f"{tag}-{a}", (TurnsStep(a, n, 16.0), HoldStep(8.0),
-                                   TurnsStep(f"-{a}", n, 16.0))))
-    free = _free_axes(plate)
-    for a in free:
-        out.append((f"flip-{a}", (FlipStep(a, 8.0, 24.0),)))
-        out.append((f"flip-{a}-long", (FlipStep(a, 8.0, 34.0),)))
-    for i, a1 in enumerate(free):
-        for a2 in free[i + 1:]:
-            out.append((f"compound-{a1}{a2}", (CompoundStep((a1, a2), 6.0, 16.0),)))
-    out.append(("sea", (SeaStep(40.0, scale=3.0),)))
-    return out
-
-
-@dataclass(frozen=True)
-class Candidate:
-    dataset: PlanDataset
-    model: DatasetModel
-    time_s: float
-
-
-def build_library(
-    plates: Mapping[str, Plate], site: Site, noise: NoiseModel,
-    rests: Sequence[float] = START_RESTS_S, rate_hz: float = LIBRARY_RATE_HZ,
-    fast_turns: float = 3.0, progress: Progress | None = None,
-) -> list[Candidate]:
-    """Candidate datasets: every plate x motion x start rest.  The sensitivity of a dataset
-    with a longer start rest is computed anew (the rest changes every later attitude error's
-    coupling to Earth rate and gravity)."""
-    specs = [(p, m, steps, r) for p in plates.values() for m, steps in
-             library_motions(p, fast_turns) for r in rests]
-    out = []
-    for k, (p, m, steps, r) in enumerate(specs):
-        d = PlanDataset(f"{p.name}/{m}" + ("" if r == REST_S else f"-rest{r:g}"), p.name, steps,
-                        rest_start_s=r, rest_end_s=END_REST_S)
-        dp = DatasetPlan(d.name, p, d.motion_segments(), r, END_REST_S)
-        out.append(Candidate(d, dataset_model(dp, site, noise, rate_hz), d.duration_s))
-        if progress is not None:
-            progress((k + 1) / len(specs), f"candidate datasets {k + 1}/{len(specs)}")
-    return out
+from solver.simulator import DEFAULT_SITE
 
 
 # --- the designer --------------------------------------------------------------------------
@@ -521,7 +265,7 @@ def _choose(cands: list[Candidate], spec: Spec, budget_s: float | None, max_time
             return full, False, None
     else:
         needed = None if full is None else float(full @ g.T)
-        if full is not None and (budget_s is None or needed <= budget_s):
+        if full is not None and needed is not None and (budget_s is None or needed <= budget_s):
             return full, True, needed
     limit = max_time_s if budget_s is None else budget_s
     counts, best = zero, np.inf
@@ -571,8 +315,8 @@ def design(
     desc = _description(spec, budget_s, met, float(counts @ g.T))
     plan = _plan_from_counts(g, counts, plates, name, desc)
     models = [g.c[k].model for k in np.flatnonzero(counts) for _ in range(int(counts[k]))]
-    pred = _prediction(models, [plan.plate_of(d) for d in plan.datasets], spec, sg,
-                       plan.bench_time_s, len(plan.datasets))
+    pred = assemble_prediction(models, [plan.plate_of(d) for d in plan.datasets], spec, sg,
+                               plan.bench_time_s, len(plan.datasets))
     advice: list[str] = []
     if not met and advise:
         advice = _advice(plates, spec, budget_s, site, noise, rate_hz, needed, pred, cands,
@@ -648,20 +392,3 @@ def _advice(plates, spec, budget_s, site, noise, rate_hz, needed, pred, cands, c
                f"instead of 3 give a worst ratio of {w2:.2f}"
                + (": meets the spec" if w2 <= 1.0 else ""))
     return out
-
-
-def spec_table(pred: Prediction, spec: Spec | None) -> list[str]:
-    """Lines: parameter, unit, predicted 1 sigma, limit, ratio."""
-    head = f"{'parameter':<24} {'unit':<14} {'1 sigma':>10} {'limit':>10} {'ratio':>7}"
-    lines = [head, "-" * len(head)]
-    sh = pred.sigma_human
-    for i, n in enumerate(PARAM_NAMES):
-        s = "not det." if not np.isfinite(sh[i]) else f"{sh[i]:10.4g}"
-        if spec is not None and spec.specified[i]:
-            r = pred.ratio[i]
-            flag = "" if r <= 1.0 else "  <- over"
-            lines.append(f"{n:<24} {HUMAN_LABEL[i]:<14} {s:>10} {spec.limits[i]:10.4g} "
-                         f"{r:7.2f}{flag}")
-        else:
-            lines.append(f"{n:<24} {HUMAN_LABEL[i]:<14} {s:>10} {'-':>10} {'-':>7}")
-    return lines

@@ -15,7 +15,8 @@ from solver.io.plan import builtin_plan
 from solver.io.result import cal_dict_to_vector
 from solver.model import HUMAN_UNIT, PARAM_NAMES
 from solver.plan_check import check_plan
-from solver.plan_design import design, parse_spec, predict
+from solver.plan_design import design
+from solver.plan_predict import parse_spec, predict
 from solver.plates import PLATES
 from solver.simulator import simulate_campaign
 

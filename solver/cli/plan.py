@@ -222,7 +222,7 @@ def _finite(v: Any) -> bool:
 
 
 def _spec(path: str | None):
-    from solver.plan_design import parse_spec
+    from solver.plan_predict import parse_spec
 
     if path is None:
         return None
@@ -233,7 +233,7 @@ def _spec(path: str | None):
 
 
 def _gravity_sigma(args: argparse.Namespace, site: Any) -> float:
-    from solver.plan_design import default_gravity_sigma
+    from solver.plan_predict import default_gravity_sigma
 
     g = args.gravity_sigma_mgal
     if g is None:
@@ -244,7 +244,7 @@ def _gravity_sigma(args: argparse.Namespace, site: Any) -> float:
 
 
 def _rate(args: argparse.Namespace) -> float:
-    from solver.plan_design import LIBRARY_RATE_HZ
+    from solver.plan_predict import LIBRARY_RATE_HZ
 
     r = LIBRARY_RATE_HZ if args.rate is None else float(args.rate)
     if not (math.isfinite(r) and 1.0 <= r <= 10000.0):
@@ -297,7 +297,7 @@ def _summary(pred: Any, spec: Any) -> list[str]:
 
 def _predict(args: argparse.Namespace) -> int:
     from solver.io.plan import resolve_plan
-    from solver.plan_design import predict, spec_table
+    from solver.plan_predict import predict, spec_table
 
     plan = resolve_plan(args.plan)
     spec = _spec(args.spec)
@@ -326,7 +326,8 @@ def _noise_words(noise: Any) -> str:
 def _design(args: argparse.Namespace) -> int:
     from solver.cli.solve import ProgressLine
     from solver.io.plan import parse_plates, write_plan
-    from solver.plan_design import design, spec_table
+    from solver.plan_design import design
+    from solver.plan_predict import spec_table
 
     out = Path(args.out)
     if out.is_dir():

@@ -5,23 +5,9 @@ The daemon feeds a :class:`DatasetProtocol` events; the object answers with the 
 clocks.  Device time (seconds, the IMU's own clock) comes inside the events; host time
 (unix seconds) is passed to :meth:`DatasetProtocol.handle` by the caller.
 
-States (contract)
------------------
-``armed``       declared for plate P, waiting for the technician's "locked".
-``plate_start`` recording; waiting for ``min_rest_s`` of device-time stillness.
-``ready``       start rest satisfied: "unlock and move".
-``motion``      recording the move (from "unlocked" to "locked").
-``plate_stop``  technician declared re-locked; waiting for ``min_rest_s`` of stillness again.
-``complete``    sealed (terminal).
-``aborted``     technician abort (terminal).
-``rejected``    a rule broke; ``reason`` says which (terminal).
-``interrupted`` device lost or daemon stopped (terminal).
-``static``      a static noise run (dataset kind ``static``): recording, locked and still,
-                until the technician's "stop" or the set duration (``duration_s``).
-
-Recording (samples go to the dataset's file) is on in ``plate_start``, ``ready``, ``motion``,
-``plate_stop`` and ``static``: it starts at the "locked" that leaves ``armed`` and stops at
-the transition into any terminal state.
+The states (``armed -> plate_start -> ready -> motion -> plate_stop -> complete``, the terminal
+``aborted`` / ``rejected`` / ``interrupted``, and ``static``) and their contract are in
+:mod:`benchd.protocol_events`, with the events and the transition record.
 
 Dataset kinds (:data:`DATASET_KINDS`): ``plate`` (the plate-to-plate dataset above) and
 ``static`` (armed -> locked -> ``static`` -> complete on "stop" or after ``duration_s`` of
@@ -29,16 +15,8 @@ device time; rules: no motion once at rest, at rest within ``rest_timeout_s`` of
 no gaps / CRC errors / invalid samples beyond the limits).  A static run is stored like any
 dataset; it feeds the noise report (``benchd noise``), never a calibration solve.
 
-Events (:data:`EVENT_KINDS`)
----------------------------
-``locked`` / ``unlocked`` / ``abort`` / ``stop``  technician actions (:class:`Action`, with
-                                       actor; ``stop`` ends a static run);
-``still`` / ``moving``                 stillness verdicts (:class:`Stillness`, device time,
-                                       duration of the current still run);
-``faults``                             device fault counts since the last report (:class:`Faults`);
-``device_lost``                        the device disappeared (:class:`DeviceLost`);
-``daemon_stop``                        the daemon is shutting down (:class:`DaemonStop`);
-``tick``                               device time advanced (:class:`Tick`).
+The limits (:class:`ProtocolConfig`) are in :mod:`benchd.protocol_config`; this module is
+the machine and its one table.
 
 :data:`TRANSITIONS` is the one explicit table: ``(state, event kind) -> handler``.  A pair
 not in the table is forbidden: :meth:`DatasetProtocol.handle` raises :class:`NotAllowed`
@@ -62,178 +40,38 @@ run, so a rest that began before "locked" does not count.
 
 from __future__ import annotations
 
-import math
-import numbers
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
 from typing import Any
 
-from solver.plan_limits import MAX_MOTION_S, MIN_REST_S
-
-ARMED = "armed"
-PLATE_START = "plate_start"
-READY = "ready"
-MOTION = "motion"
-PLATE_STOP = "plate_stop"
-COMPLETE = "complete"
-ABORTED = "aborted"
-REJECTED = "rejected"
-INTERRUPTED = "interrupted"
-STATIC = "static"
-
-STATES = (ARMED, PLATE_START, READY, MOTION, PLATE_STOP, COMPLETE, ABORTED, REJECTED, INTERRUPTED,
-          STATIC)
-TERMINAL_STATES = frozenset({COMPLETE, ABORTED, REJECTED, INTERRUPTED})
-RECORDING_STATES = frozenset({PLATE_START, READY, MOTION, PLATE_STOP, STATIC})
-ACTIVE_STATES = frozenset({ARMED}) | RECORDING_STATES
-
-DATASET_KINDS = ("plate", "static")
-ACTIONS = ("locked", "unlocked", "abort", "stop")
-EVENT_KINDS = ACTIONS + ("still", "moving", "faults", "device_lost", "daemon_stop", "tick")
-
-
-class NotAllowed(Exception):
-    """An event not allowed in the current state; nothing was changed (the API answers 409)."""
-
-    def __init__(self, state: str, event: str, allowed: tuple[str, ...]) -> None:
-        self.state = state
-        self.event = event
-        self.allowed = allowed
-        allowed_txt = ", ".join(allowed) if allowed else "none"
-        super().__init__(
-            f"{event!r} is not allowed in state {state!r}; allowed actions: {allowed_txt}"
-        )
-
-
-@dataclass(frozen=True)
-class ProtocolConfig:
-    """Protocol limits, device-time seconds and sample counts.  The defaults of the limits a
-    plan is checked against (``min_rest_s``, ``max_motion_s``) are the solver's plan limits
-    (:mod:`solver.plan_limits`)."""
-
-    min_rest_s: float = MIN_REST_S
-    rest_timeout_s: float = 60.0
-    motion_start_timeout_s: float = 30.0
-    max_motion_s: float = MAX_MOTION_S
-    max_gaps: int = 0
-    max_crc_errors: int = 0
-    max_invalid: int = 0
-    max_bus_errors: int = 0  # CAN error frames except bus-off (an outage)
-    # Device clock against host time: a clock off by d ppm scales every rate and increment's
-    # time base by d ppm (a KVH unit ran 962 Hz for 1000 Hz: -38000 ppm).
-    max_clock_drift_ppm: float = 2000.0
-
-    def __post_init__(self) -> None:
-        for name in ("min_rest_s", "rest_timeout_s", "motion_start_timeout_s", "max_motion_s",
-                     "max_clock_drift_ppm"):
-            v = getattr(self, name)
-            if not v > 0:
-                raise ValueError(f"protocol.{name} must be > 0 seconds, got {v!r}")
-        for name in ("max_gaps", "max_crc_errors", "max_invalid", "max_bus_errors"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 0):
-                raise ValueError(f"protocol.{name} must be an integer >= 0, got {v!r}")
-        if self.rest_timeout_s < self.min_rest_s:
-            raise ValueError(
-                f"protocol.rest_timeout_s ({self.rest_timeout_s}) must be >= "
-                f"protocol.min_rest_s ({self.min_rest_s})"
-            )
-
-
-# ---- events -------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Action:
-    """A technician action: ``locked``, ``unlocked`` or ``abort``."""
-
-    action: str
-    actor: str = "technician"
-    t: float | None = None  # device time if known; else the last device time seen
-
-    @property
-    def kind(self) -> str:
-        if self.action not in ACTIONS:
-            raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
-        return self.action
-
-
-@dataclass(frozen=True)
-class Stillness:
-    """A stillness verdict at device time ``t``; ``still_for`` is the length of the current
-    still run (0 when moving)."""
-
-    t: float
-    still: bool
-    still_for: float = 0.0
-
-    @property
-    def kind(self) -> str:
-        return "still" if self.still else "moving"
-
-
-@dataclass(frozen=True)
-class Faults:
-    """Device faults counted since the previous report."""
-
-    t: float
-    gaps: int = 0
-    crc_errors: int = 0
-    invalid: int = 0
-    clock_drift_ppm: float | None = None  # measured device-vs-host clock drift, if known
-    bus_errors: int = 0  # CAN error frames (bus-off excepted)
-    kind: str = field(default="faults", init=False)
-
-    def __post_init__(self) -> None:
-        for key in ("gaps", "crc_errors", "invalid", "bus_errors"):
-            v = getattr(self, key)
-            if isinstance(v, bool) or not isinstance(v, numbers.Integral) or v < 0:
-                raise ValueError(f"faults.{key} must be an integer >= 0, got {v!r}")
-            object.__setattr__(self, key, int(v))  # numpy counts become plain ints
-        d = self.clock_drift_ppm
-        if d is not None:
-            if isinstance(d, bool) or not isinstance(d, numbers.Real) or not math.isfinite(d):
-                raise ValueError(f"faults.clock_drift_ppm must be a finite number, got {d!r}")
-            object.__setattr__(self, "clock_drift_ppm", float(d))
-
-
-@dataclass(frozen=True)
-class DeviceLost:
-    t: float | None = None
-    detail: str = "device lost"
-    kind: str = field(default="device_lost", init=False)
-
-
-@dataclass(frozen=True)
-class DaemonStop:
-    t: float | None = None
-    detail: str = "daemon stopped"
-    kind: str = field(default="daemon_stop", init=False)
-
-
-@dataclass(frozen=True)
-class Tick:
-    t: float
-    kind: str = field(default="tick", init=False)
-
-
-Event = Action | Stillness | Faults | DeviceLost | DaemonStop | Tick
-
-
-@dataclass(frozen=True)
-class Transition:
-    """One state change, as stored and streamed."""
-
-    device_t: float | None
-    host_t: float
-    from_state: str
-    to_state: str
-    reason: str
-    actor: str
-
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
+from benchd.protocol_config import ProtocolConfig
+from benchd.protocol_events import (
+    ABORTED,
+    ACTIONS,
+    ACTIVE_STATES,
+    ARMED,
+    COMPLETE,
+    DATASET_KINDS,
+    EVENT_KINDS,
+    INTERRUPTED,
+    MOTION,
+    PLATE_START,
+    PLATE_STOP,
+    READY,
+    RECORDING_STATES,
+    REJECTED,
+    STATES,
+    STATIC,
+    TERMINAL_STATES,
+    Action,
+    DaemonStop,
+    DeviceLost,
+    Event,
+    Faults,
+    NotAllowed,
+    Stillness,
+    Tick,
+    Transition,
+)
 
 # ---- the machine --------------------------------------------------------------------------
 
@@ -641,3 +479,12 @@ TRANSITIONS: dict[tuple[str, str], Handler] = {
     # Terminal states accept nothing.
 }
 del P
+
+# The protocol's public names, as before the vocabulary and the limits had modules of their own.
+__all__ = [
+    "ABORTED", "ACTIONS", "ACTIVE_STATES", "ARMED", "COMPLETE", "DATASET_KINDS", "EVENT_KINDS",
+    "INTERRUPTED", "MOTION", "PLATE_START", "PLATE_STOP", "READY", "RECORDING_STATES",
+    "REJECTED", "STATES", "STATIC", "TERMINAL_STATES", "TRANSITIONS", "Action", "DaemonStop",
+    "DatasetProtocol", "DeviceLost", "Event", "Faults", "NotAllowed", "ProtocolConfig",
+    "Stillness", "Tick", "Transition",
+]

@@ -30,7 +30,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 from test_api_flow import campaign_spec  # noqa: E402
 
-from drivers.sim.device import SimSerialDevice  # noqa: E402
+from drivers.sim.serial_device import SimSerialDevice  # noqa: E402
 
 TOKEN = "bench-token-0123456789"
 HZ = os.sysconf("SC_CLK_TCK")

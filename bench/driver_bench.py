@@ -209,7 +209,7 @@ def run_can_device(fd: int, rate_hz: float) -> int:
     stdin closes."""
     import socket
 
-    from drivers.sim.device import SimCanDevice
+    from drivers.sim.can_device import SimCanDevice
     from drivers.sim.socketcan import SocketPairCanBus
 
     bus = SocketPairCanBus(socket.socket(fileno=fd), "device")
@@ -224,7 +224,7 @@ def run_can_device(fd: int, rate_hz: float) -> int:
 def run_device(fmt: str, rate_hz: float, baud: int) -> int:
     """Child process: a real-time simulated device; prints its pty path, runs until stdin
     closes."""
-    from drivers.sim.device import SimSerialDevice
+    from drivers.sim.serial_device import SimSerialDevice
 
     with SimSerialDevice(fmt, baud=baud, rate_hz=rate_hz, speed=1.0) as dev:
         print(dev.path, flush=True)

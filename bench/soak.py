@@ -15,7 +15,7 @@ the device injects CRC errors, garbage bursts, duplicated and lost frames.  Prin
   the warm-up (the first 5 minutes, or a quarter of a shorter run) to the end, and CPU share.
 
 The RSS is the whole process as `make run` has it: the simulated device's own record is
-bounded (drivers.sim.device.Record keeps runs and sparse indices), so nothing is compacted
+bounded (drivers.sim.faults.Record keeps runs and sparse indices), so nothing is compacted
 or subtracted.  Goals: 0 lost, every fault detected, RSS growth <= 5 MB after the warm-up.
 Exit status 0 when all goals hold.
 """
@@ -208,7 +208,7 @@ class Soak:
         import httpx
 
         from benchd.samplefile import read_samples
-        from drivers.sim.device import SENT
+        from drivers.sim.faults import SENT
 
         srv = threading.Thread(target=self._serve, name="soak-uvicorn", daemon=True)
         srv.start()

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from drivers.sim.device import SimSerialDevice
+from drivers.sim.serial_device import SimSerialDevice
 
 TOKEN = "flow-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}

@@ -24,7 +24,8 @@ from drivers.can_driver import CanDriver
 from drivers.can_errors import CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_LOSTARB
 from drivers.frames import SAMPLE_DTYPE
 from drivers.link import BUS_ERROR_CLASSES, BusErrors, LinkLost, LinkRestored
-from drivers.sim.device import CORRUPT, INCOMPLETE, SENT, Faults, SimCanDevice
+from drivers.sim.can_device import SimCanDevice
+from drivers.sim.faults import CORRUPT, INCOMPLETE, SENT, Faults
 from drivers.sim.imu import SimulatedImu
 
 

@@ -26,7 +26,8 @@ from drivers.can_rx import (
     frame_source,
 )
 from drivers.link import BusErrors, CrcErrors
-from drivers.sim.device import CORRUPT, INCOMPLETE, SENT, Faults, SimCanDevice
+from drivers.sim.can_device import SimCanDevice
+from drivers.sim.faults import CORRUPT, INCOMPLETE, SENT, Faults
 from drivers.sim.socketcan import SocketPairCanBus, socket_pair
 
 

@@ -12,8 +12,9 @@ from drivers.can_driver import CanDriver
 from drivers.registry import open_driver, parse_url, schemes
 from drivers.replay import ReplayDriver
 from drivers.serial_driver import SerialDriver
-from drivers.sim.device import SimCanDevice, SimSerialDevice
+from drivers.sim.can_device import SimCanDevice
 from drivers.sim.driver import SimCanDriver, SimSerialDriver
+from drivers.sim.serial_device import SimSerialDevice
 
 
 def first_samples(drv: Driver, n: int = 50, limit_s: float = 10.0) -> np.ndarray:

@@ -20,7 +20,7 @@ from test_api_flow import (
 from benchd.app import create_app
 from benchd.certificate import cal_vector
 from benchd.settings import load_settings
-from drivers.sim.device import SimSerialDevice
+from drivers.sim.serial_device import SimSerialDevice
 
 RATE = 100.0
 BACKENDS = ("sqlite", "postgresql")  # the protocol over REST on both engines (docs/lab.md)

@@ -15,7 +15,7 @@ from test_api_flow import wait_for
 from test_faults_daemon import Rig
 
 from drivers.can_errors import CAN_ERR_BUSOFF, CAN_ERR_CRTL
-from drivers.sim.device import CORRUPT, INCOMPLETE, SENT
+from drivers.sim.faults import CORRUPT, INCOMPLETE, SENT
 
 URL = "sim://?transport=can&format=fogq&rate=200&speed=10&seed=9"
 

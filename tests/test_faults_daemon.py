@@ -27,7 +27,7 @@ from test_api_flow import campaign_spec, wait_for
 from benchd.app import create_app
 from benchd.samplefile import read_samples
 from benchd.settings import load_settings
-from drivers.sim.device import DOWN, SENT
+from drivers.sim.faults import DOWN, SENT
 
 TOKEN = "faults-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}

@@ -16,7 +16,7 @@ from test_faults_daemon import AUTH, TOKEN, Rig, sha256
 
 from benchd.app import create_app
 from benchd.settings import load_settings
-from drivers.sim.device import SimSerialDevice
+from drivers.sim.serial_device import SimSerialDevice
 
 
 @pytest.mark.slow

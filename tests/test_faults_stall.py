@@ -20,7 +20,7 @@ import time
 import numpy as np
 import pytest
 
-from drivers.sim.device import SimSerialDevice
+from drivers.sim.serial_device import SimSerialDevice
 
 RATE = 1000.0
 

@@ -16,7 +16,7 @@ import httpx
 import pytest
 from test_api_flow import AUTH, TOKEN, campaign_spec, wait_for, wait_for_still_after_motion
 
-from drivers.sim.device import SimSerialDevice
+from drivers.sim.serial_device import SimSerialDevice
 
 RATE = 200.0
 BENCHD = str(Path(sys.executable).with_name("benchd"))

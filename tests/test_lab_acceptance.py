@@ -29,7 +29,7 @@ from test_kill9 import BENCHD, RATE, _small_campaign_zip, sha256, start_daemon
 
 from benchd import schema as S
 from benchd.storage import normalize_url
-from drivers.sim.device import SimSerialDevice
+from drivers.sim.serial_device import SimSerialDevice
 
 LEASE_S = 3  # the workers' lease: the second worker takes over this long after the kill
 T0 = time.monotonic()

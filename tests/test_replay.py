@@ -15,7 +15,9 @@ from drivers.frames import SAMPLE_DTYPE
 from drivers.registry import open_driver
 from drivers.replay import ReplayDriver
 from drivers.serial_driver import SerialDriver
-from drivers.sim.device import Faults, SimCanDevice, SimSerialDevice
+from drivers.sim.can_device import SimCanDevice
+from drivers.sim.faults import Faults
+from drivers.sim.serial_device import SimSerialDevice
 
 FIELDS = ("seq", "t_device", "gyro", "accel", "temperature", "temperature_accel", "status",
           "valid")

@@ -13,8 +13,9 @@ from drivers.base import DeviceError, DriverClosed, lower_envelope_slope
 from drivers.frames import SAMPLE_DTYPE
 from drivers.link import Batch, ClockWarning, CrcErrors, LinkEvent, LinkLost, LinkRestored
 from drivers.serial_driver import SerialDriver
-from drivers.sim.device import CORRUPT, SENT, Faults, SimSerialDevice
+from drivers.sim.faults import CORRUPT, SENT, Faults
 from drivers.sim.imu import SimulatedImu
+from drivers.sim.serial_device import SimSerialDevice
 
 
 def drain(drv, dev, limit_s: float = 120.0) -> np.ndarray:

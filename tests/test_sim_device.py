@@ -10,7 +10,9 @@ import numpy as np
 import pytest
 
 from drivers.serial_driver import SerialDriver
-from drivers.sim.device import DOWN, FATES, SENT, Faults, SimCanDevice, SimSerialDevice
+from drivers.sim.can_device import SimCanDevice
+from drivers.sim.faults import DOWN, FATES, SENT, Faults
+from drivers.sim.serial_device import SimSerialDevice
 
 
 def test_faults_are_validated():

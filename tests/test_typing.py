@@ -13,7 +13,9 @@ SEAMS = [
     "drivers/serial_driver.py", "drivers/can_driver.py", "drivers/can_errors.py",
     "drivers/can_rx.py", "drivers/sim/socketcan.py",
     "drivers/replay.py",
-    "drivers/sim/driver.py", "drivers/sim/control.py", "benchd/bench.py",
+    "drivers/sim/driver.py", "drivers/sim/control.py", "drivers/sim/device.py",
+    "drivers/sim/serial_device.py", "drivers/sim/can_device.py", "drivers/sim/faults.py",
+    "drivers/sim/imu.py", "benchd/bench.py",
 ]
 
 

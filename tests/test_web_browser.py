@@ -386,7 +386,7 @@ def test_tablet_layout_fits(browser: object, daemon: Daemon) -> None:
 def test_lost_device_shows_its_banner(browser: object, tmp_path: Path) -> None:
     """A real loss: the daemon reads a simulated serial IMU behind a pty that this test owns
     (through the real serial driver); closing the device ends the stream."""
-    from drivers.sim.device import SimSerialDevice
+    from drivers.sim.serial_device import SimSerialDevice
 
     dev = SimSerialDevice("kvh1750", rate_hz=100.0, speed=1.0)
     dev.start()

@@ -8,7 +8,10 @@ imported by name when such a URL is opened) and :mod:`drivers.sim.control` (the
 
     control.py    SimControl: what the daemon may ask of a simulated IMU
     driver.py     the sim:// backend: a simulated device plus the real serial or CAN driver
-    device.py     the simulated devices: a pty serial device and a virtual-bus CAN device
+    imu.py        SimulatedImu: the live, stateful IMU the devices emit (solver's truth chain)
+    device.py     the paced device: emission clock, IMU, fault decisions
+    serial_device.py, can_device.py   a pty serial device; a python-can (virtual) bus device
+    faults.py     the faults a device injects and its record of every sample's fate
     socketcan.py  python-can's SocketcanBus on a socket pair (socketcan without vcan)
 
 This file imports nothing, so importing :mod:`drivers.sim.control` stays light.

@@ -1,8 +1,8 @@
 """``sim://``: a simulated device plus the real driver reading it.
 
-The serial transport opens :class:`drivers.sim.device.SimSerialDevice` (a pty) and reads it
-with :class:`drivers.serial_driver.SerialDriver`; the CAN transport puts a
-:class:`drivers.sim.device.SimCanDevice` on a private python-can virtual channel read by
+The serial transport opens :class:`drivers.sim.serial_device.SimSerialDevice` (a pty) and
+reads it with :class:`drivers.serial_driver.SerialDriver`; the CAN transport puts a
+:class:`drivers.sim.can_device.SimCanDevice` on a private python-can virtual channel read by
 :class:`drivers.can_driver.CanDriver`.  Both drivers implement
 :class:`drivers.sim.control.SimControl`, the daemon's way to move the simulated IMU (``sit``,
 ``start_motion``); the device itself is ``driver.device`` (tests inject faults there).
@@ -18,8 +18,11 @@ import numpy as np
 
 from drivers.can_driver import CanDriver
 from drivers.serial_driver import SerialDriver
+from drivers.sim.can_device import SimCanDevice
 from drivers.sim.control import SimControl
-from drivers.sim.device import SENT, Faults, SimCanDevice, SimSerialDevice, _PacedDevice
+from drivers.sim.device import _PacedDevice
+from drivers.sim.faults import SENT, Faults
+from drivers.sim.serial_device import SimSerialDevice
 from drivers.url import FORMATS, GYRO_OUTPUTS, Option, ParsedUrl, choice, integer, number, text
 
 _channels = itertools.count()

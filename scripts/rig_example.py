@@ -22,7 +22,7 @@ from urllib.parse import parse_qs, urlsplit
 
 import httpx
 
-# The simulated bench's site and plate poses (solver/simulator.py, solver/plans.py): edit
+# The simulated bench's site and plate poses (solver/simulator.py, solver/plates.py): edit
 # these for a real bench.
 SITE = {"latitude_deg": 35.7, "longitude_deg": 51.4, "height_m": 1200.0}
 PLATES = {

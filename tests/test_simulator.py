@@ -8,26 +8,22 @@ import numpy as np
 import pytest
 from scipy.integrate import quad_vec
 
+from drivers.sim.imu import SimulatedImu
 from solver.campaign import TABLE1_NOISE, NoiseModel
 from solver.earth import OMEGA_IE
+from solver.io.plan import get_plan
 from solver.model import Calibration
 from solver.motion import Rest, Rotate, Sea, Trajectory, Turns
-from solver.plans import PLATES, get_plan
+from solver.plates import PLATES
 from solver.rotation import exp_so3
+from solver.sensor_errors import BiasInstability, Quantization, SensorErrors
+from solver.sim_truth import invert_rows, true_imu, true_increments, true_samples
 from solver.simulator import (
     DEFAULT_SITE,
-    BiasInstability,
-    Quantization,
-    SensorErrors,
-    SimulatedImu,
     default_truth,
-    invert_rows,
     n_samples,
     simulate_campaign,
     simulate_dataset,
-    true_imu,
-    true_increments,
-    true_samples,
 )
 
 SITE = DEFAULT_SITE

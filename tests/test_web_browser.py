@@ -199,7 +199,7 @@ def _wait_state(pg: Page, states: set[str], timeout_s: float, daemon: Daemon) ->
 
 def _first_motion_duration() -> float:
     """Duration of the first motion of the simulated bench's plan [s, device time]."""
-    from solver.plans import get_plan
+    from solver.io.plan import get_plan
 
     return get_plan("standard")[0].motion_duration
 
@@ -388,7 +388,7 @@ def test_tablet_layout_fits(browser: object, daemon: Daemon) -> None:
 def test_lost_device_shows_its_banner(browser: object, tmp_path: Path) -> None:
     """A real loss: the daemon reads a simulated serial IMU behind a pty that this test owns
     (through the real serial driver); closing the device ends the stream."""
-    from drivers.sim_device import SimSerialDevice
+    from drivers.sim.serial_device import SimSerialDevice
 
     dev = SimSerialDevice("kvh1750", rate_hz=100.0, speed=1.0)
     dev.start()

@@ -19,11 +19,12 @@ from typing import Any
 
 import numpy as np
 
-from solver.campaign import Dataset, Plate
+from solver.campaign import Dataset
 from solver.io.campaign_header import CAMPAIGN_FILE, CampaignHeader, parse_header
 from solver.io.dataset_csv import check_time, read_dataset_csv_bytes, read_file_bytes
 from solver.io.dataset_npy import BINARY_SUFFIX, parse_dataset_npy
 from solver.io.fields import CampaignError, is_hex64, relative_file_name, string
+from solver.plates import Plate
 
 
 @dataclass(frozen=True)

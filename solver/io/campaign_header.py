@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
-from solver.campaign import BIAS_NOISE_KEYS, SAMPLE_KINDS, Campaign, Dataset, NoiseModel, Plate
+from solver.campaign import BIAS_NOISE_KEYS, SAMPLE_KINDS, Campaign, Dataset, NoiseModel
 from solver.earth import Site
 from solver.io.fields import (
     CampaignError,
@@ -26,6 +26,7 @@ from solver.io.fields import (
     string,
 )
 from solver.model import Calibration
+from solver.plates import Plate
 
 if TYPE_CHECKING:
     from solver.plans import Plan

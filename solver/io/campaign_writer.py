@@ -18,12 +18,13 @@ from typing import Any
 
 import numpy as np
 
-from solver.campaign import SAMPLE_KINDS, Campaign, Plate
+from solver.campaign import SAMPLE_KINDS, Campaign
 from solver.io.campaign_header import CAMPAIGN_FILE, FORMAT, site_to_dict
 from solver.io.dataset_csv import MIN_DURATION_S, dataset_csv_bytes
 from solver.io.dataset_npy import binary_file_name, dataset_npy_bytes
 from solver.io.fields import CampaignError, relative_file_name
 from solver.io.files import fsync_dir, fsync_write, json_bytes
+from solver.plates import Plate
 
 
 def campaign_to_dict(campaign: Campaign, files: list[str],

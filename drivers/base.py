@@ -6,9 +6,9 @@ clock check and the receive-thread plumbing; a backend implements ``_read_intern
 whatever is available within a timeout, as a list of row blocks and link events in stream
 order) and, if it has a receive thread, pushes raw items with :meth:`Driver._push` from
 ``_receive_step``.  :class:`drivers.link.Batch` carries the rows and the events
-(:mod:`drivers.link`: link lost/restored, CRC errors, clock warnings, CAN bus errors), each
-placed among the rows where it happened, so a consumer never reconstructs events from
-counters.
+(:mod:`drivers.link`: link lost/restored, CRC errors, clock warnings, CAN bus errors, sample
+gaps), each placed among the rows where it happened, so a consumer never reconstructs events
+from counters.
 
 Errors: everything a driver raises is a :class:`DriverError`; an exception in a receive thread
 is stored and re-raised from :meth:`Driver.read` (``from`` the original), never swallowed
@@ -36,7 +36,15 @@ from typing import Any
 import numpy as np
 
 from drivers.frames import SAMPLE_DTYPE, CodecCounters, DriverCounters, SequenceTracker
-from drivers.link import Batch, ClockWarning, CrcErrors, LinkEvent, LinkLost, LinkRestored
+from drivers.link import (
+    Batch,
+    ClockWarning,
+    CrcErrors,
+    LinkEvent,
+    LinkLost,
+    LinkRestored,
+    SampleGap,
+)
 
 Piece = np.ndarray | LinkEvent  # what a backend's _read_internal returns, in stream order
 
@@ -321,8 +329,9 @@ class Driver(ABC):
                     self._mark_outage()
                 events.append(replace(p, at=n))
             elif p.size:
-                out = self._account(p)
+                out, gaps = self._account(p)
                 if out.size:
+                    events.extend(replace(g, at=n + g.at) for g in gaps)
                     blocks.append(out)
                     n += int(out.size)
                     warning = self._clock_warning()
@@ -382,7 +391,9 @@ class Driver(ABC):
         self._vlast, self._vraw = float(v[-1]), int(raw[-1])
         return v
 
-    def _account(self, rows: np.ndarray) -> np.ndarray:
+    def _account(self, rows: np.ndarray) -> tuple[np.ndarray, list[SampleGap]]:
+        """The kept rows (unwrapped ``seq``, ``t_device``) and a :class:`SampleGap` for each
+        counter jump, ``at`` the index of the kept row after it."""
         tr = self._tracker
         g, lo, d = tr.gaps, tr.lost, tr.duplicates
         if not self._use_host_time:
@@ -395,6 +406,11 @@ class Driver(ABC):
         out = rows[keep]
         out["seq"] = seq[keep]
         out["t_device"] = tr.device_time(out["seq"])
+        where, lost = tr.jumps
+        gaps: list[SampleGap] = []
+        if where.size:  # a jump is always at a kept sample: its index among the kept ones
+            at = np.cumsum(keep)[where] - 1
+            gaps = [SampleGap(at=int(i), lost=int(k)) for i, k in zip(at, lost, strict=True)]
         c = self._seq
         c.gaps += tr.gaps - g
         c.lost += tr.lost - lo
@@ -404,7 +420,7 @@ class Driver(ABC):
             s = self._clock.slope()
             self._drift = None if s is None else -s * 1e6
             self._drift_new = True
-        return out
+        return out, gaps
 
     def _clock_warning(self) -> ClockWarning | None:
         """A warning for a new clock estimate beyond the limit (real-time devices only)."""

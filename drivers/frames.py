@@ -126,6 +126,10 @@ class SequenceTracker:
         self.lost = 0
         self.duplicates = 0
         self.restarts = 0
+        # The last update's counter jumps: their positions in its input (the first sample
+        # after each jump) and the samples lost there (restarts are not jumps).
+        self.jumps: tuple[np.ndarray, np.ndarray] = (np.zeros(0, np.int64),
+                                                     np.zeros(0, np.int64))
         self._first: int | None = None
         self._last_raw = 0
         self._last_seq = 0
@@ -146,6 +150,7 @@ class SequenceTracker:
         raw = np.asarray(raw_seq).astype(np.int64, copy=False).ravel()
         n = raw.size
         if n == 0:
+            self.jumps = (np.zeros(0, np.int64), np.zeros(0, np.int64))
             return np.zeros(0, np.int64), np.zeros(0, bool)
         if raw.min() < 0 or raw.max() >= self.modulus:
             raise ValueError(
@@ -196,8 +201,9 @@ class SequenceTracker:
         keep = steps > 0
         jumps = steps > 1
         self.duplicates += int(n - np.count_nonzero(keep))
-        self.gaps += int(np.count_nonzero(jumps))
-        self.lost += int(np.sum(steps[jumps] - 1))
+        self.jumps = (np.flatnonzero(jumps), steps[jumps] - 1)
+        self.gaps += int(self.jumps[0].size)
+        self.lost += int(np.sum(self.jumps[1]))
         self._last_raw = int(raw[-1])
         self._last_seq = int(seq[-1])
         if th is not None:

@@ -25,6 +25,9 @@ Events
                    against host time).
 ``BusErrors``      CAN error frames and controller-state changes seen in the block just
                    before, counted by class (:data:`BUS_ERROR_CLASSES`).
+``SampleGap``      the device counter jumped just before the row at ``at``: ``lost`` samples
+                   are missing there (one gap of the driver's ``gaps`` counter).  Consumers
+                   count these; nobody recounts gaps from ``seq``.
 """
 
 from __future__ import annotations
@@ -87,6 +90,15 @@ class BusErrors(LinkEvent):
     @property
     def total(self) -> int:
         return sum(self.counts.values())
+
+
+@dataclass(frozen=True, kw_only=True)
+class SampleGap(LinkEvent):
+    """``lost`` samples are missing before the row at ``at`` (the counter jumped by
+    ``lost + 1``).  A device restart (a wide counter stepping back) is counted in the
+    driver's ``gaps`` but has no SampleGap: the unwrapped sequence runs on without a jump."""
+
+    lost: int
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,12 @@ class SimControl(ABC):
     def plates(self) -> frozenset[str]:
         """Names of the plates the simulated IMU can sit on."""
 
+    @property
+    @abstractmethod
+    def moving(self) -> bool:
+        """True while the simulated IMU still runs a motion (one started for a dataset that
+        has since ended keeps running to its end): it cannot sit on a plate until then."""
+
     @abstractmethod
     def sit(self, plate: str) -> None:
         """Put the IMU on ``plate``, at rest, from the next sample it generates."""

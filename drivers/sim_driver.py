@@ -35,6 +35,10 @@ class _SimDriverControl(SimControl):
     def plates(self) -> frozenset[str]:
         return frozenset(self.device.imu.plates)
 
+    @property
+    def moving(self) -> bool:
+        return self.device.moving
+
     def sit(self, plate: str) -> None:
         self.device.sit(plate)
 

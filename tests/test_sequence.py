@@ -124,6 +124,8 @@ def test_account_fills_time_drops_duplicates_counts_invalid():
     assert out["gyro"][:, 0].tolist() == [0, 1, 3, 4, 5]
     assert out["t_device"].tolist() == [0.0, 0.001, 0.004, 0.005, 0.006]
     assert (c.gaps, c.lost, c.duplicates, c.invalid) == (1, 2, 1, 1)
+    # The jump, where the driver places its SampleGap: before input row 3, 2 samples lost.
+    assert [a.tolist() for a in tr.jumps] == [[3], [2]]
     assert rows["seq"].tolist()[0] == 254  # input untouched
     c.add_codec(CodecCounters(frames=6, crc_errors=1, bytes_skipped=36, resyncs=1))
     assert c.as_dict() == {"frames": 6, "crc_errors": 1, "bytes_skipped": 36, "resyncs": 1,

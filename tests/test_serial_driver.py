@@ -11,7 +11,15 @@ import serial
 
 from drivers.base import DeviceError, DriverClosed, lower_envelope_slope
 from drivers.frames import SAMPLE_DTYPE
-from drivers.link import Batch, ClockWarning, CrcErrors, LinkEvent, LinkLost, LinkRestored
+from drivers.link import (
+    Batch,
+    ClockWarning,
+    CrcErrors,
+    LinkEvent,
+    LinkLost,
+    LinkRestored,
+    SampleGap,
+)
 from drivers.serial_driver import SerialDriver
 from drivers.sim_device import CORRUPT, SENT, Faults, SimSerialDevice
 from solver.simulator import SimulatedImu
@@ -233,6 +241,24 @@ def nominal_schedule_kept(dev: SimSerialDevice, within_s: float = 0.02) -> bool:
     w = np.array(dev.record.written)
     late = (w[:, 0] - dev._t0) - w[:, 1] / dev.true_rate_hz / dev.speed
     return bool(late.max() < within_s)
+
+
+def test_sample_gaps_arrive_in_the_stream_where_the_counter_jumped():
+    """Each counter jump is one SampleGap event, placed before the row after it, carrying
+    the samples lost there: the events add up to the driver's gaps and lost counters, so a
+    consumer counts them instead of recounting from seq."""
+    faults = Faults(lose=0.01, duplicate=0.01, flip=0.005)
+    pieces, c, dev = run_fogq(faults, drain_pieces, speed=5.0, duration_s=4.0, seed=8)
+    gaps = [p for p in pieces if isinstance(p, SampleGap)]
+    lost, runs = expected_gaps(dev.record.fate)
+    assert len(gaps) == c.gaps == runs > 5 and sum(g.lost for g in gaps) == c.lost == lost
+    prev = None  # the last row before each event, the first row after it
+    for i, p in enumerate(pieces):
+        if isinstance(p, np.ndarray):
+            prev = p[-1]
+        elif isinstance(p, SampleGap):
+            nxt = next(q for q in pieces[i:] if isinstance(q, np.ndarray))[0]
+            assert prev is not None and nxt["seq"] - prev["seq"] == p.lost + 1
 
 
 def test_drift_flag_for_a_962_hz_sync():

@@ -9,8 +9,8 @@
    loop) and its CPU time (time.process_time, all threads) is divided by wall time.
    Goals: >= 1,000,000 KVH frames/s decode; live 1 kHz acquisition <= 3 % of one core.
 3. Live CAN at 1 kHz, what the daemon's acquisition runs: the driver's receive thread and a
-   thread calling read() and writing the rows into a ring buffer (benchd/bench.py
-   ``_acquire``); the CPU of those threads only (each thread's CPU clock), never the
+   thread calling read() and writing the rows into a ring buffer (benchd/bench/acquire.py
+   ``Acquisition.run``); the CPU of those threads only (each thread's CPU clock), never the
    simulated device's.  Two links: (a) the socketcan receive path (drivers/can_rx.py's
    raw-socket source on a python-can SocketcanBus) on a loopback UDP socket pair
    (drivers/sim_socketcan.py) with the device in a subprocess, as a real adapter would be;
@@ -121,7 +121,7 @@ def _thread_sys(native_id: int) -> float:
 
 
 def _acquire(drv, seconds: float, others: list[threading.Thread] = ()) -> dict:
-    """What the daemon's acquire thread does (benchd/bench.py ``_acquire``/``_take``):
+    """What the daemon's acquire thread does (benchd/bench/acquire.py ``Acquisition``):
     ``read()`` and the rows into a ring buffer, for ``seconds`` after data flows.  CPU of the
     driver's receive thread(s) and of this reading thread, each from its own CPU clock;
     ``others`` (an in-process device) are timed apart."""

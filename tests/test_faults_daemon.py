@@ -254,7 +254,7 @@ def _unplug_case(rig: Rig, when: str) -> None:
     assert d["reason"].startswith("device lost"), d["reason"]
     assert [t["from_state"] for t in d["transitions"]][-1] == when
     # Every sample up to the cable pull is in the file, contiguous, and nothing after it.
-    assert k.size, (d["transitions"], a, b, rig.bench._active.t_min)
+    assert k.size, (d["transitions"], a, b, rig.bench.recorder.snapshot())
     assert np.all(np.diff(k) == 1)
     # (The simulated cable is pulled only once the reader has taken every byte written.)
     assert rig.dev.record.undrained_bytes == 0, "the reader was starved for 10 s"

@@ -1,5 +1,6 @@
 """The driver/simulator seams and the bench orchestrator type-check (issue 18): mypy on the
-driver interface, every backend, the simulated bench's control interface and bench.py."""
+driver interface, every backend, the simulated bench's control interface and the bench's
+stages (benchd/bench/)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ SEAMS = [
     "drivers/serial_driver.py", "drivers/can_driver.py", "drivers/can_errors.py",
     "drivers/can_rx.py", "drivers/sim_socketcan.py",
     "drivers/replay.py",
-    "drivers/sim_driver.py", "drivers/sim_control.py", "benchd/bench.py",
+    "drivers/sim_driver.py", "drivers/sim_control.py", "benchd/bench",
 ]
 
 
@@ -25,7 +26,10 @@ def test_mypy_is_clean_on_the_driver_and_simulator_seams_and_bench():
 
 
 def test_bench_has_no_duck_typing_on_the_driver():
-    src = (ROOT / "benchd" / "bench.py").read_text()
-    for banned in ("getattr(self.driver", "getattr(drv", "hasattr(", "_place_reconnect",
-                   "format=fogq", "reconnects_seen", "_crc_seen"):
-        assert banned not in src, banned
+    files = sorted((ROOT / "benchd" / "bench").glob("*.py"))
+    assert len(files) >= 7, files
+    for f in files:
+        src = f.read_text()
+        for banned in ("getattr(", "hasattr(", "_place_reconnect", "format=fogq",
+                       "reconnects_seen", "_crc_seen"):
+            assert banned not in src, (f.name, banned)

@@ -71,6 +71,36 @@ def test_unknown_plate_on_the_simulated_bench_is_refused_cleanly(tmp_path):
         r.close()
 
 
+def test_lock_while_the_simulated_imu_still_moves_is_refused(tmp_path):
+    """A dataset aborted during its motion leaves the simulated IMU moving until the motion
+    ends.  "locked" on the next dataset is refused then (409, nothing changed: the IMU
+    cannot be put on the plate) and accepted once the motion has ended."""
+    r = Rig(tmp_path)
+    try:
+        did, _ = r.arm()
+        r.act(did, "locked")
+        wait_for(lambda: r.state(did) in ("ready", "rejected"), 60)
+        assert r.state(did) == "ready"
+        r.act(did, "unlocked")  # the simulated IMU starts the plan's motion
+        r.act(did, "abort")
+        assert r.state(did) == "aborted" and r.dev.moving  # its motion runs on
+        nxt, _ = r.arm()
+        x = r.c.post(f"/api/datasets/{nxt}/actions", json={"action": "locked"},
+                     headers=AUTH)
+        assert r.dev.moving, "the motion ended before the refusal was tried"
+        assert x.status_code == 409, x.text
+        assert "simulated IMU is still moving" in x.json()["detail"]
+        assert x.json()["state"] == "armed" and "locked" in x.json()["allowed_actions"]
+        d = r.dataset(nxt)
+        assert d["state"] == "armed" and d["transitions"] == []
+        assert wait_for(lambda: not r.dev.moving, 60)
+        assert r.act(nxt, "locked")["state"] == "plate_start"
+        r.act(nxt, "abort")
+        assert r.c.get("/api/device").json()["thread_errors"] == 0
+    finally:
+        r.close()
+
+
 @pytest.mark.slow
 def test_database_locked_by_another_process(tmp_path):
     r = Rig(tmp_path)

@@ -90,6 +90,27 @@ class DatasetDetail(DatasetRow):
     transitions: list[TransitionRow]
 
 
+class CampaignWithDatasets(CampaignDetail):
+    """A campaign with its datasets (the answer of a campaign zip import)."""
+
+    datasets: list[DatasetRow]
+
+
+class SolveBrief(Row):
+    """A solve as a campaign lists it."""
+
+    id: int
+    status: str
+    progress: float
+    created_at: float
+
+
+class CampaignView(CampaignWithDatasets):
+    """``GET /api/campaigns/{id}``: the campaign, its datasets and its solves in brief."""
+
+    solves: list[SolveBrief]
+
+
 class SolveRow(Row):
     """A solve as the API shows it (the queue's job document is not a field of it)."""
 
@@ -123,7 +144,7 @@ class AuditRow(Row):
     bench_id: str
 
 
-class SealCheck(Row):
+class SealedFileCheck(Row):
     """The check of one sealed sample file against its stored sha256."""
 
     id: int

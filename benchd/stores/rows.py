@@ -120,7 +120,9 @@ class SolveRow(Row):
     progress: float
     message: str
     options: dict[str, Any]
-    inputs: list[dict[str, Any]]  # [{"id", "file", "plate", "sha256"}] at submission
+    # [{"id", "file", "plate", "sha256"}] at submission (rows of release 0.1.0 hold other
+    # shapes, e.g. [id, sha256]: kept as stored)
+    inputs: list[Any]
     software_version: str
     result: dict[str, Any] | None  # the benchd-result/1 document once done
     error: str | None

@@ -32,6 +32,7 @@ from alembic.script import ScriptDirectory
 from sqlalchemy import Connection, Engine, inspect, text
 
 from benchd import schema as S
+from benchd.errors import BenchdError
 
 MIGRATIONS_DIR = Path(__file__).resolve().parent / "migrations"
 UPGRADE_COMMAND = "benchd db upgrade"
@@ -39,7 +40,7 @@ UPGRADE_COMMAND = "benchd db upgrade"
 _PG_LOCK = 0x626E6368
 
 
-class SchemaError(Exception):
+class SchemaError(BenchdError):
     """The database's schema does not match this benchd."""
 
 

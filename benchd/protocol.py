@@ -68,6 +68,8 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
+from benchd.errors import BenchdError
+
 ARMED = "armed"
 PLATE_START = "plate_start"
 READY = "ready"
@@ -90,7 +92,7 @@ ACTIONS = ("locked", "unlocked", "abort", "stop")
 EVENT_KINDS = ACTIONS + ("still", "moving", "faults", "device_lost", "daemon_stop", "tick")
 
 
-class NotAllowed(Exception):
+class NotAllowed(BenchdError):
     """An event not allowed in the current state; nothing was changed (the API answers 409)."""
 
     def __init__(self, state: str, event: str, allowed: tuple[str, ...]) -> None:

@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 from numpy.lib.format import descr_to_dtype, dtype_to_descr
 
+from benchd.errors import BenchdError
 from drivers.frames import SAMPLE_DTYPE
 from solver.campaign import SAMPLE_KINDS, Dataset
 from solver.io.files import fsync_dir
@@ -46,7 +47,7 @@ _LEN = struct.Struct("<I")
 MAX_HEADER = 1 << 20
 
 
-class SampleFileError(ValueError):
+class SampleFileError(BenchdError, ValueError):
     """A sample file that cannot be read or written; the message names the file."""
 
 

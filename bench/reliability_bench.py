@@ -107,7 +107,7 @@ def prepare(data_dir: Path, n: int) -> tuple[int, list[int]]:
         items.append({"plate": next(iter(spec["plates"])), "sample_path": str(path),
                       "checksum": file_sha256(path), "n_samples": n})
     camp = st.import_campaign(spec, items)
-    ids = [d["id"] for d in st.list_datasets(camp["id"])]
+    ids = [d.id for d in st.list_datasets(camp.id)]
     st.close()
     return camp["id"], ids
 

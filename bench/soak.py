@@ -283,9 +283,9 @@ class Soak:
         recorded, holes, states = 0, 0, {}
         for did in self.datasets:
             d = bench.storage.get_dataset(did, with_transitions=False)
-            states[d["state"]] = states.get(d["state"], 0) + 1
-            if d.get("sample_path") and d.get("checksum"):
-                sf = read_samples(d["sample_path"])
+            states[d.state] = states.get(d.state, 0) + 1
+            if d.sample_path and d.checksum:
+                sf = read_samples(d.sample_path)
                 recorded += sf.records.size
                 if sf.records.size > 1:
                     holes += int(np.sum(np.diff(sf.records["seq"]) - 1))
@@ -307,7 +307,7 @@ class Soak:
             "rss_after_warmup_mb": round(rss0 / 2**20, 1),
             "sim_record_kb": round(rec.nbytes() / 1024, 1),
             "rss_series_mb": [[round(t), round(m / 2**20, 1)] for t, m in series],
-            "reasons": sorted({bench.storage.get_dataset(d, with_transitions=False)["reason"]
+            "reasons": sorted({bench.storage.get_dataset(d, with_transitions=False).reason
                                for d in self.datasets})[:5],
             "rss_mb": round(rss1 / 2**20, 1),
             "cpu_share": round(cpu / wall, 3),

@@ -297,7 +297,7 @@ class Bench:
     def dataset_view(self, dataset_id: int) -> dict[str, Any]:
         # No bench lock: a GET must answer even while the pipeline retries a storage write
         # under it (the protocol snapshot is read as it is at this instant).
-        d = self.storage.get_dataset(dataset_id)
+        d = self.storage.get_dataset(dataset_id).model_dump()  # typed row -> the API's dict
         d["kind"] = dataset_kind(d)
         a = self._active
         if a is not None and a.id == dataset_id:
@@ -322,7 +322,7 @@ class Bench:
     def sample_file(self, dataset_id: int) -> tuple[dict[str, Any], str | None]:
         """The dataset row and its sample file path (None when no samples were recorded);
         BenchBusy while it is still recording."""
-        d = self.storage.get_dataset(dataset_id, with_transitions=False)
+        d = self.storage.get_dataset(dataset_id, with_transitions=False).model_dump()
         path = d.get("sample_path")
         if not path or not Path(path).exists():
             return d, None
@@ -398,7 +398,7 @@ class Bench:
         """Arm a dataset on ``plate``: a plate-to-plate dataset, or (``kind="static"``) a
         static noise run until "stop" or ``duration_s`` device seconds."""
         proto = DatasetProtocol(plate, self.limits, kind, duration_s)  # ValueError: 422
-        camp = self.storage.get_campaign(campaign_id)
+        camp = self.storage.get_campaign(campaign_id).model_dump()
         with self._locked():
             a = self._active
             if a is not None and not a.protocol.terminal:
@@ -427,7 +427,7 @@ class Bench:
             disk = self.storage_status()
             if disk["free_bytes"] is not None and disk["free_bytes"] < disk["dataset_bytes"]:
                 raise RecordingError(disk["message"])
-            d = self.storage.create_dataset(campaign_id, plate, actor=actor)
+            d = self.storage.create_dataset(campaign_id, plate, actor=actor).model_dump()
             path = self.sample_dir / f"campaign{campaign_id}" / f"ds{d['id']:04d}.bsmp"
             if path.exists():
                 # A file of that name belongs to another dataset (the database was restored
@@ -461,7 +461,7 @@ class Bench:
             a = self._active
             if a is None or a.id != dataset_id:
                 d = self.storage.get_dataset(dataset_id, with_transitions=False)  # 404
-                raise NotAllowed(d["state"], action, ())
+                raise NotAllowed(d.state, action, ())
             if (action == "locked" and a.protocol.state == ARMED and self._sim is not None
                     and bool(getattr(self._sim, "moving", False))):
                 # The simulated IMU cannot be put on the plate while its last motion runs
@@ -521,10 +521,11 @@ class Bench:
         cache = self.__dict__.setdefault("_plan_cache", {})  # a campaign's plan never changes
         try:
             if a.campaign_id not in cache:
-                cache[a.campaign_id] = campaign_plan(self.storage.get_campaign(a.campaign_id))
+                cache[a.campaign_id] = campaign_plan(
+                    self.storage.get_campaign(a.campaign_id).model_dump())
             plan = cache[a.campaign_id]
             return None if plan is None else planned_motion(
-                plan, self.storage.list_datasets(a.campaign_id), a.id)
+                plan, [d.model_dump() for d in self.storage.list_datasets(a.campaign_id)], a.id)
         except Exception:  # noqa: BLE001 - the simulator then runs its own plan's motion
             return None
 

@@ -42,6 +42,7 @@ from typing import IO, Any
 
 import numpy as np
 
+from benchd.errors import BenchdError
 from benchd.guards import crashpoint
 from benchd.noise_run import is_static
 from benchd.samplefile import (
@@ -53,6 +54,8 @@ from benchd.samplefile import (
     to_dataset,
 )
 from benchd.storage import Storage
+from benchd.stores.campaigns import validate_spec
+from benchd.stores.rows import CampaignWithDatasets, DatasetRow
 from solver.campaign import Campaign, Dataset
 from solver.io.campaign import (
     CAMPAIGN_FILE,
@@ -70,7 +73,7 @@ ZIP_DATE = (1980, 1, 1, 0, 0, 0)
 PROVENANCE_FILE = "benchd-datasets.json"
 
 
-class CampaignZipError(ValueError):
+class CampaignZipError(BenchdError, ValueError):
     """A zip that cannot be imported or a campaign that cannot be exported (message says why)."""
 
 
@@ -271,7 +274,7 @@ def import_campaign_zip(
     storage: Storage, source: bytes | str | os.PathLike[str] | IO[bytes],
     samples_dir: str | os.PathLike[str], actor: str = "api", limits: ZipLimits | None = None,
     now: float | None = None, progress: Progress = _no_progress,
-) -> dict[str, Any]:
+) -> CampaignWithDatasets:
     """Validate and store a campaign zip; returns the campaign with its ``datasets``.
 
     Sample files go to ``<samples_dir>/imported/<uuid>/``; the rows are committed after
@@ -280,7 +283,7 @@ def import_campaign_zip(
     imported = Path(samples_dir) / "imported"
     campaign, doc = read_campaign_zip(source, limits, progress, tmp_dir=imported)
     spec = {k: v for k, v in doc.items() if k != "datasets"}
-    storage._validate_spec(spec)  # noqa: SLF001 - refuse a bad document before any file
+    validate_spec(spec)  # refuse a bad document before any file
     out_dir = imported / uuid.uuid4().hex
     items = []
     try:
@@ -301,13 +304,12 @@ def import_campaign_zip(
     except BaseException:
         shutil.rmtree(out_dir, ignore_errors=True)
         raise
-    camp["datasets"] = storage.list_datasets(camp["id"])
-    return camp
+    return CampaignWithDatasets(**dict(camp), datasets=storage.list_datasets(camp.id))
 
 
 def campaign_from_storage(
     storage: Storage, campaign_id: int, states: Iterable[str] = ("complete",)
-) -> tuple[Campaign, list[dict[str, Any]]]:
+) -> tuple[Campaign, list[DatasetRow]]:
     """The solver campaign of the stored ``complete`` datasets (checksums verified), and the
     dataset rows used, in id order.  Dataset names are ``dsNNNN.csv`` (NNNN = dataset id)."""
     from solver.io.campaign import parse_campaign_json
@@ -321,18 +323,18 @@ def campaign_from_storage(
                                f"{sorted(states)} to export")
     datasets: list[Dataset] = []
     for r in rows:
-        path = r["sample_path"]
+        path = r.sample_path
         if not path or not Path(path).exists():
-            raise CampaignZipError(f"dataset {r['id']}: sample file {path!r} is missing")
-        if r["checksum"] is None or file_sha256(path) != r["checksum"]:
-            raise CampaignZipError(f"dataset {r['id']}: sample file {path} does not match its "
+            raise CampaignZipError(f"dataset {r.id}: sample file {path!r} is missing")
+        if r.checksum is None or file_sha256(path) != r.checksum:
+            raise CampaignZipError(f"dataset {r.id}: sample file {path} does not match its "
                                    "stored sha256 checksum")
         try:
-            ds = to_dataset(read_samples(path), f"ds{r['id']:04d}.csv", r["plate"])
+            ds = to_dataset(read_samples(path), f"ds{r.id:04d}.csv", r.plate)
         except SampleFileError as err:
-            raise CampaignZipError(f"dataset {r['id']}: {err}") from None
+            raise CampaignZipError(f"dataset {r.id}: {err}") from None
         datasets.append(ds)
-    doc = {**row["spec"], "datasets": [{"file": "x.csv", "plate": rows[0]["plate"]}]}
+    doc = {**row.spec, "datasets": [{"file": "x.csv", "plate": rows[0].plate}]}
     try:
         header, _ = parse_campaign_json(doc, where=f"campaign {campaign_id}")
     except CampaignError as err:
@@ -368,26 +370,26 @@ def write_campaign_zip(storage: Storage, campaign_id: int, out: IO[bytes]) -> in
                                "['complete'] to export")
     verified = []
     for r in rows:
-        path = r["sample_path"]
+        path = r.sample_path
         if not path or not Path(path).exists():
-            raise CampaignZipError(f"dataset {r['id']}: sample file {path!r} is missing")
+            raise CampaignZipError(f"dataset {r.id}: sample file {path!r} is missing")
         try:
-            vf = verify_sealed_file(path, r["checksum"])
+            vf = verify_sealed_file(path, r.checksum)
         except SampleFileError as err:
-            raise CampaignZipError(f"dataset {r['id']}: {err}") from None
+            raise CampaignZipError(f"dataset {r.id}: {err}") from None
         if vf.n_samples == 0:
-            raise CampaignZipError(f"dataset {r['id']}: {path}: no samples")
+            raise CampaignZipError(f"dataset {r.id}: {path}: no samples")
         verified.append(vf)
-    spec = row["spec"]
-    doc = {**spec, "datasets": [{"file": "x.csv", "plate": rows[0]["plate"]}]}
+    spec = row.spec
+    doc = {**spec, "datasets": [{"file": "x.csv", "plate": rows[0].plate}]}
     try:
         header, _ = parse_campaign_json(doc, where=f"campaign {campaign_id}")
     except CampaignError as err:
         raise CampaignZipError(str(err)) from None
-    files = [f"ds{r['id']:04d}.csv" for r in rows]
+    files = [f"ds{r.id:04d}.csv" for r in rows]
     # The canonical campaign.json of these datasets: a campaign of one-sample stand-ins
     # (campaign_to_dict only reads each dataset's plate), never the samples themselves.
-    stand_ins = tuple(Dataset(f, r["plate"], header["sample_kind"], header["sample_rate_hz"],
+    stand_ins = tuple(Dataset(f, r.plate, header["sample_kind"], header["sample_rate_hz"],
                               np.zeros((1, 3)), np.zeros((1, 3)))
                       for f, r in zip(files, rows, strict=True))
     canonical = campaign_to_dict(Campaign(datasets=stand_ins, **header), files)
@@ -395,9 +397,9 @@ def write_campaign_zip(storage: Storage, campaign_id: int, out: IO[bytes]) -> in
     provenance = {
         "campaign_id": campaign_id,
         "datasets": [
-            {"file": f, "dataset_id": r["id"], "plate": r["plate"],
-             "sample_sha256": r["checksum"], "n_samples": r["n_samples"],
-             "transitions": storage.get_dataset(r["id"])["transitions"]}
+            {"file": f, "dataset_id": r.id, "plate": r.plate,
+             "sample_sha256": r.checksum, "n_samples": r.n_samples,
+             "transitions": [t.model_dump() for t in storage.get_dataset(r.id).transitions]}
             for f, r in zip(files, rows, strict=True)
         ],
     }
@@ -443,8 +445,7 @@ def import_zip(
     """What the REST layer calls: import, sample files under ``<data_dir>/samples``; returns
     the new campaign id."""
     where = Path(samples_dir) if samples_dir is not None else storage.data_dir / "samples"
-    return int(import_campaign_zip(storage, source, where, actor=actor,
-                                   progress=progress)["id"])
+    return import_campaign_zip(storage, source, where, actor=actor, progress=progress).id
 
 
 def clean_orphan_imports(storage: Storage, samples_dir: str | os.PathLike[str]) -> list[str]:
@@ -455,7 +456,7 @@ def clean_orphan_imports(storage: Storage, samples_dir: str | os.PathLike[str]) 
         return []
     used = set()
     for d in storage.list_datasets():
-        p = d.get("sample_path")
+        p = d.sample_path
         if p:
             used.add(Path(p).resolve().parent)
     removed = []

@@ -12,6 +12,7 @@ through the storage's transaction helper so SQLite's single writer is respected.
 
 from __future__ import annotations
 
+import builtins
 import hashlib
 import time
 from collections.abc import Callable
@@ -22,6 +23,8 @@ from sqlalchemy import func, insert, select, update
 from benchd import schema as S
 from benchd.certificate import certificate_id
 from benchd.storage import NotFound, StateConflict, Storage
+from benchd.stores.db import new_id
+from benchd.stores.rows import SolveRow
 
 
 def sha256_text(text: str) -> str:
@@ -67,7 +70,7 @@ class CertificateStore:
         return None if r is None else _row(r)
 
     # --- lifecycle ---------------------------------------------------------------------
-    def create(self, solve: dict[str, Any], verdict: str, reasons: list[str], actor: str,
+    def create(self, solve: SolveRow, verdict: str, reasons: builtins.list[str], actor: str,
                supersedes_id: int | None = None, now: float | None = None) -> dict[str, Any]:
         t = time.time() if now is None else now
         if supersedes_id is not None:
@@ -78,16 +81,16 @@ class CertificateStore:
                     "certificate can be superseded")
         with self.storage._tx() as conn:
             n = conn.execute(select(func.count()).select_from(S.certificates)
-                             .where(S.certificates.c.solve_id == solve["id"])).scalar_one()
-            number = f"{certificate_id(solve['campaign_id'], solve['id'])}-{int(n) + 1}"
+                             .where(S.certificates.c.solve_id == solve.id)).scalar_one()
+            number = f"{certificate_id(solve.campaign_id, solve.id)}-{int(n) + 1}"
             res = conn.execute(insert(S.certificates).values(
-                number=number, solve_id=solve["id"], campaign_id=solve["campaign_id"],
+                number=number, solve_id=solve.id, campaign_id=solve.campaign_id,
                 status="draft", valid=int(verdict == "ok"), verdict=verdict,
                 reasons=list(reasons), supersedes_id=supersedes_id, created_at=t,
                 created_by=actor))
-            cid = int(res.inserted_primary_key[0])
+            cid = new_id(res)
             self.storage._audit(conn, actor, "create_certificate", f"certificate:{cid}",
-                                {"solve_id": solve["id"], "number": number,
+                                {"solve_id": solve.id, "number": number,
                                  "verdict": verdict, "supersedes_id": supersedes_id}, t)
         return self.get(cid)
 

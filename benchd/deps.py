@@ -7,14 +7,15 @@ settings.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Annotated, Any
+from typing import TYPE_CHECKING, Annotated
 
 from fastapi import Depends, HTTPException, Path, Request, status
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from benchd.events import EventHub
-from benchd.jobs import JobManager
+from benchd.job_protocol import Jobs
 from benchd.settings import Settings
+from benchd.storage import Storage
 
 if TYPE_CHECKING:
     from benchd.bench import Bench
@@ -24,7 +25,7 @@ def get_settings(request: Request) -> Settings:
     return request.app.state.settings
 
 
-def get_storage(request: Request) -> Any:
+def get_storage(request: Request) -> Storage:
     return request.app.state.storage
 
 
@@ -32,7 +33,7 @@ def get_hub(request: Request) -> EventHub:
     return request.app.state.hub
 
 
-def get_jobs(request: Request) -> JobManager:
+def get_jobs(request: Request) -> Jobs:
     return request.app.state.jobs
 
 
@@ -67,9 +68,9 @@ def require_token(
 
 
 SettingsDep = Annotated[Settings, Depends(get_settings)]
-StorageDep = Annotated[Any, Depends(get_storage)]
+StorageDep = Annotated[Storage, Depends(get_storage)]
 HubDep = Annotated[EventHub, Depends(get_hub)]
-JobsDep = Annotated[JobManager, Depends(get_jobs)]
+JobsDep = Annotated[Jobs, Depends(get_jobs)]
 BenchDep = Annotated["Bench", Depends(get_bench)]
 Actor = Annotated[str, Depends(require_token)]
 

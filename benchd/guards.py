@@ -21,8 +21,12 @@ from typing import Any
 
 from starlette.middleware.trustedhost import TrustedHostMiddleware
 
+from benchd.errors import BenchdError
+from benchd.storage import Storage
+from benchd.stores.rows import SealedFileCheck
 
-class BodyTooLarge(Exception):
+
+class BodyTooLarge(BenchdError):
     pass
 
 
@@ -98,11 +102,11 @@ def trusted_hosts(app: Any, hosts: list[str]) -> None:
 class SealCheck:
     """Verify every sealed file in a background thread; :meth:`status` for health."""
 
-    def __init__(self, storage: Any) -> None:
+    def __init__(self, storage: Storage) -> None:
         self.storage = storage
         self.state = "pending"
         self.checked = 0
-        self.bad: list[dict[str, Any]] = []
+        self.bad: list[SealedFileCheck] = []
         self.error = ""
         self.started_at: float | None = None
         self.finished_at: float | None = None
@@ -117,7 +121,7 @@ class SealCheck:
         try:
             for r in self.storage.verify_sealed():
                 self.checked += 1
-                if not r["ok"]:
+                if not r.ok:
                     self.bad.append(r)
             self.state = "done"
         except Exception as err:  # a database error must not kill silently: health says
@@ -129,8 +133,9 @@ class SealCheck:
         self._thread.join(timeout)
 
     def status(self) -> dict[str, Any]:
-        return {"state": self.state, "checked": self.checked, "bad": list(self.bad[:20]),
-                "n_bad": len(self.bad), "error": self.error or None,
+        return {"state": self.state, "checked": self.checked,
+                "bad": [b.model_dump() for b in self.bad[:20]], "n_bad": len(self.bad),
+                "error": self.error or None,
                 "finished_at": self.finished_at}
 
 

@@ -19,7 +19,8 @@ from typing import Any
 from sqlalchemy import func, select
 
 from benchd import schema as S
-from benchd.storage import NotFound, StateConflict
+from benchd.storage import NotFound, StateConflict, Storage
+from benchd.stores.rows import SolveRow
 from solver.compare import Comparison, compare_results
 
 ISSUED = ("issued", "superseded")
@@ -30,7 +31,7 @@ def day(t: float | None) -> str:
     return "?" if t is None else dt.datetime.fromtimestamp(t, dt.UTC).date().isoformat()
 
 
-def list_imus(storage: Any) -> list[dict[str, Any]]:
+def list_imus(storage: Storage) -> list[dict[str, Any]]:
     """Every IMU with its campaign count and issued calibrations (count, last)."""
     c, k, i = S.certificates, S.campaigns, S.imus
     issued = (select(k.c.imu_id.label("imu_id"), func.count(c.c.id).label("n"),
@@ -52,7 +53,7 @@ def list_imus(storage: Any) -> list[dict[str, Any]]:
     return rows
 
 
-def calibrations(storage: Any, serial: str) -> dict[str, Any]:
+def calibrations(storage: Storage, serial: str) -> dict[str, Any]:
     """The IMU and its issued calibrations, oldest first, each with its parameters."""
     c, k, i, s = S.certificates, S.campaigns, S.imus, S.solves
     with storage.engine.connect() as conn:
@@ -80,30 +81,30 @@ def calibrations(storage: Any, serial: str) -> dict[str, Any]:
     return {"serial": imu.serial, "model": imu.model, "calibrations": out}
 
 
-def _label(storage: Any, solve: dict[str, Any]) -> str:
+def _label(storage: Storage, solve: SolveRow) -> str:
     with storage.engine.connect() as conn:
         t = conn.execute(select(func.min(S.certificates.c.issued_at))
-                         .where(S.certificates.c.solve_id == solve["id"],
+                         .where(S.certificates.c.solve_id == solve.id,
                                 S.certificates.c.status.in_(ISSUED))).scalar()
-    return day(t if t is not None else solve.get("finished_at"))
+    return day(t if t is not None else solve.finished_at)
 
 
-def compare_solves(storage: Any, a: int, b: int) -> tuple[Comparison, dict[str, Any]]:
+def compare_solves(storage: Storage, a: int, b: int) -> tuple[Comparison, dict[str, Any]]:
     """(comparison, about A and B).  NotFound for an unknown solve, StateConflict for one
     not done; ValueError for two IMUs or a result without parameters."""
     solves = []
     for sid in (a, b):
         sv = storage.get_solve(sid)
-        if sv["status"] != "done" or not sv.get("result"):
-            raise StateConflict(f"solve {sid} is {sv['status']}: only a done solve's result "
+        if sv.status != "done" or not sv.result:
+            raise StateConflict(f"solve {sid} is {sv.status}: only a done solve's result "
                                 "can be compared")
         solves.append(sv)
-    serials = [storage.get_campaign(sv["campaign_id"])["imu_serial"] for sv in solves]
+    serials = [storage.get_campaign(sv.campaign_id).imu_serial for sv in solves]
     if serials[0] != serials[1]:
         raise ValueError(f"solve {a} calibrated IMU {serials[0]!r} and solve {b} IMU "
                          f"{serials[1]!r}: compare calibrations of one IMU")
     la, lb = _label(storage, solves[0]), _label(storage, solves[1])
-    cmp = compare_results(solves[0]["result"], solves[1]["result"], since=la, until=lb)
-    about = {key: {"solve_id": sv["id"], "campaign_id": sv["campaign_id"], "label": lbl}
+    cmp = compare_results(solves[0].result or {}, solves[1].result or {}, since=la, until=lb)
+    about = {key: {"solve_id": sv.id, "campaign_id": sv.campaign_id, "label": lbl}
              for key, sv, lbl in (("a", solves[0], la), ("b", solves[1], lb))}
     return cmp, about

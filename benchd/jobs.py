@@ -18,26 +18,16 @@ import time
 import traceback
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
+from benchd.errors import JobExists, JobFinished, JobsShutDown, UnknownJob
 from benchd.guards import holdpoint
+from benchd.job_protocol import FINAL, STATUSES, Jobs, JobState, wait_until_final
+from benchd.solve_spec import SolveSpec
 
-STATUSES = ("queued", "running", "done", "failed", "cancelled")
-FINAL = ("done", "failed", "cancelled")
-
-
-@dataclass(frozen=True)
-class JobState:
-    id: str
-    status: str
-    progress: float = 0.0
-    message: str = ""
-    result: Any = None
-    error: str | None = None
-    started: float | None = None
-    finished: float | None = None
+__all__ = ["FINAL", "STATUSES", "JobManager", "JobState", "Jobs", "solve_campaign_job"]
 
 
 @dataclass
@@ -97,7 +87,8 @@ def _context() -> mp.context.BaseContext:
 
 
 class JobManager:
-    """Process-pool job runner with progress, cancel and a final state per job."""
+    """Process-pool job runner with progress, cancel and a final state per job (a
+    :class:`benchd.job_protocol.Jobs`)."""
 
     def __init__(
         self,
@@ -124,9 +115,9 @@ class JobManager:
         """Queue ``func(*args, progress=cb)`` (module-level, picklable) under ``job_id``."""
         with self._lock:
             if self._stop:
-                raise RuntimeError("job manager is shut down")
+                raise JobsShutDown("job manager is shut down")
             if job_id in self._jobs:
-                raise ValueError(f"job {job_id!r} exists")
+                raise JobExists(f"job {job_id!r} exists")
             job = _Job(JobState(job_id, "queued", message="queued"), func, args)
             self._jobs[job_id] = job
             self._queue.append(job_id)
@@ -144,10 +135,10 @@ class JobManager:
         with self._lock:
             job = self._jobs.get(job_id)
             if job is None:
-                raise KeyError(job_id)
+                raise UnknownJob(job_id)
             st = job.state.status
             if st in FINAL:
-                raise ValueError(
+                raise JobFinished(
                     f"job {job_id} is {st}; only queued or running jobs can be cancelled"
                 )
             if st == "queued":
@@ -169,16 +160,7 @@ class JobManager:
         return job.state
 
     def wait(self, job_id: str, timeout: float | None = None) -> JobState:
-        deadline = None if timeout is None else time.monotonic() + timeout
-        while True:
-            st = self.get(job_id)
-            if st is None:
-                raise KeyError(job_id)
-            if st.status in FINAL:
-                return st
-            if deadline is not None and time.monotonic() > deadline:
-                return st
-            time.sleep(0.02)
+        return wait_until_final(self.get, job_id, timeout, 0.02)
 
     def shutdown(self) -> None:
         """Terminate running workers, cancel queued jobs, stop the monitor."""
@@ -224,7 +206,7 @@ class JobManager:
             while self._queue and running < self.workers and not self._stop:
                 job = self._jobs[self._queue.popleft()]
                 r, w = self._ctx.Pipe(duplex=False)
-                proc = self._ctx.Process(
+                proc = self._ctx.Process(  # type: ignore[attr-defined]
                     target=_run_in_worker, args=(w, job.func, job.args, os.getpid()),
                     daemon=True
                 )
@@ -260,7 +242,7 @@ class JobManager:
                     except (EOFError, OSError):
                         pass
                     continue
-                self._handle(conns[c])
+                self._handle(conns[c])  # type: ignore[index]  # one of the job pipes
 
     def _handle(self, job: _Job) -> None:
         assert job.conn is not None
@@ -297,49 +279,48 @@ class JobManager:
 
 
 # --- the solve job ------------------------------------------------------------------------
-def solve_campaign_job(spec: dict[str, Any], progress: Callable[[float, str], None]) -> dict:
+def solve_campaign_job(spec: SolveSpec, progress: Callable[[float, str], None]) -> dict:
     """Worker side of a solve: verify every input file against its recorded sha256, build the
     solver campaign from the sealed sample files, solve, return the result document.
 
-    ``spec``: {"campaign": campaign.json fields (no datasets), "datasets": [{"id", "file",
-    "plate", "path", "sha256"}], "options": {"mode", "velocity_only"}, "software": {...}}.
+    ``spec``: the campaign.json fields (no datasets), the sealed dataset files (id, file,
+    plate, path, sha256), the options and the software (:class:`benchd.solve_spec.SolveSpec`).
     """
     from benchd.samplefile import file_sha256
     from benchd.sealed_datasets import SealedDatasets
     from solver.campaign import Campaign
-    from solver.estimator import SolveOptions, solve
+    from solver.estimator import solve
     from solver.io.campaign import FORMAT, parse_campaign_json
     from solver.io.result import result_to_dict
 
-    entries = spec["datasets"]
+    entries = spec.datasets
     if not entries:
         raise ValueError("the campaign has no complete datasets to solve")
     progress(0.0, f"checking {len(entries)} dataset files")
     for d in entries:
-        digest = file_sha256(d["path"])
-        if digest != d["sha256"]:
+        digest = file_sha256(d.path)
+        if digest != d.sha256:
             raise ValueError(
-                f"dataset {d['id']} ({d['path']}): sha256 {digest} differs from the sealed "
-                f"checksum {d['sha256']}; the file changed after it was sealed"
+                f"dataset {d.id} ({d.path}): sha256 {digest} differs from the sealed "
+                f"checksum {d.sha256}; the file changed after it was sealed"
             )
     # Read when the solve visits each dataset: one in memory at a time (issue 15).
-    datasets = SealedDatasets(entries)
+    datasets = SealedDatasets([asdict(d) for d in entries])
     doc = {
-        **spec["campaign"],
+        **spec.campaign,
         "format": FORMAT,
-        "datasets": [{"file": d["file"], "plate": d["plate"]} for d in entries],
+        "datasets": [{"file": d.file, "plate": d.plate} for d in entries],
     }
     header, _ = parse_campaign_json(doc, "campaign")
     campaign = Campaign(**header, datasets=datasets)  # type: ignore[arg-type]
-    opts = spec["options"]
-    result = solve(
-        campaign, SolveOptions(mode=opts["mode"], velocity_only=opts["velocity_only"]), progress
-    )
-    inputs = [
-        {"dataset_id": d["id"], "file": d["file"], "plate": d["plate"], "sha256": d["sha256"]}
+    opts = spec.options
+    result = solve(campaign, opts.solver_options(), progress)
+    inputs: list[dict[str, Any]] = [
+        {"dataset_id": d.id, "file": d.file, "plate": d.plate, "sha256": d.sha256}
         for d in entries
     ]
-    out = result_to_dict(result, campaign, inputs)
-    out["options"] = dict(opts)
-    out["software"] = spec["software"]
+    out = result_to_dict(result, campaign, inputs,
+                         max_temperature_span_c=opts.max_temperature_span_c)
+    out["options"] = opts.to_dict()
+    out["software"] = dict(spec.software)
     return out

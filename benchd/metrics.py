@@ -10,9 +10,11 @@ from prometheus_client import CollectorRegistry
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily
 from prometheus_client.registry import Collector
 
+from benchd.storage import Storage
+
 
 class BenchCollector(Collector):
-    def __init__(self, bench: Any, hub: Any, jobs: Any, storage: Any) -> None:
+    def __init__(self, bench: Any, hub: Any, jobs: Any, storage: Storage) -> None:
         self.bench, self.hub, self.jobs, self.storage = bench, hub, jobs, storage
 
     def collect(self) -> Iterator[Any]:
@@ -53,20 +55,20 @@ class BenchCollector(Collector):
                               labels=["state"])
         counts: dict[str, int] = {}
         for d in self.storage.list_datasets(bench_id=self.storage.bench_id):
-            counts[d["state"]] = counts.get(d["state"], 0) + 1
+            counts[d.state] = counts.get(d.state, 0) + 1
         for k, v in sorted(counts.items()):
             g.add_metric([k], float(v))
         yield g
         g = GaugeMetricFamily("benchd_solves", "solves by status", labels=["status"])
         counts = {}
         for s in self.storage.list_solves():
-            counts[s["status"]] = counts.get(s["status"], 0) + 1
+            counts[s.status] = counts.get(s.status, 0) + 1
         for k, v in sorted(counts.items()):
             g.add_metric([k], float(v))
         yield g
 
 
-def make_registry(bench: Any, hub: Any, jobs: Any, storage: Any) -> CollectorRegistry:
+def make_registry(bench: Any, hub: Any, jobs: Any, storage: Storage) -> CollectorRegistry:
     reg = CollectorRegistry(auto_describe=False)
     reg.register(BenchCollector(bench, hub, jobs, storage))
     return reg

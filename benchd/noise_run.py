@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from benchd.samplefile import MAX_HEADER, SampleFileError, _parse_header
+from benchd.stores.rows import DatasetRow
 
 # The numerics (solver.allan / solver.noise, allantools, scipy) are imported when a report is
 # computed, not when the daemon imports this module.
@@ -37,12 +38,13 @@ def static_quality(duration_s: float | None) -> dict[str, Any]:
     return {"dataset_kind": STATIC, "duration_s": duration_s}
 
 
-def dataset_kind(row: Mapping[str, Any]) -> str:
-    q = row.get("quality") or {}
+def dataset_kind(row: DatasetRow | Mapping[str, Any]) -> str:
+    """``plate`` or ``static``, from a dataset row (a typed row, or its dict)."""
+    q = row.quality if isinstance(row, DatasetRow) else row.get("quality") or {}
     return str(q.get("dataset_kind", "plate")) if isinstance(q, Mapping) else "plate"
 
 
-def is_static(row: Mapping[str, Any]) -> bool:
+def is_static(row: DatasetRow | Mapping[str, Any]) -> bool:
     return dataset_kind(row) == STATIC
 
 
@@ -90,18 +92,19 @@ def _lock_for(path: Path) -> threading.Lock:
         return _locks.setdefault(str(path), threading.Lock())
 
 
-def noise_report(row: Mapping[str, Any], gravity: float | None = None
+def noise_report(row: DatasetRow, gravity: float | None = None
                  ) -> tuple[dict[str, Any], str]:
     """(report, Kalibr YAML text) of a complete static dataset row, computed once."""
     from solver.io.noise_report import kalibr_yaml, write_noise_report
 
-    sample = row["sample_path"]
+    sample = row.sample_path
+    assert sample is not None, "a complete static run has a sample file"
     jpath, ypath = report_paths(sample)
     with _lock_for(jpath):
         if jpath.exists() and ypath.exists():
             return json.loads(jpath.read_text()), ypath.read_text()
-        doc = sample_file_report(sample, f"dataset {row['id']} ({Path(sample).name})", gravity)
-        doc["dataset_id"] = row["id"]
-        doc["sha256"] = row.get("checksum")
+        doc = sample_file_report(sample, f"dataset {row.id} ({Path(sample).name})", gravity)
+        doc["dataset_id"] = row.id
+        doc["sha256"] = row.checksum
         write_noise_report(jpath, doc, ypath)
         return doc, kalibr_yaml(doc)

@@ -27,14 +27,19 @@ import socket
 import threading
 import time
 import traceback
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 from sqlalchemy import Connection, and_, or_, select, text, update
 
 from benchd import schema as S
-from benchd.jobs import FINAL, JobManager, JobState, solve_campaign_job
+from benchd.errors import JobFinished
+from benchd.job_protocol import FINAL, JobState, wait_until_final
+from benchd.jobs import JobManager, solve_campaign_job
+from benchd.solve_spec import SolveSpec
 from benchd.storage import NotFound, StateConflict, Storage
+from benchd.stores.rows import SolveRow
 
 LEASE_S = 30.0
 MAX_ATTEMPTS = 3
@@ -165,7 +170,7 @@ class SolveQueue:
                 message=f"released by {self.owner} (stopping)"))
             return res.rowcount == 1
 
-    def cancel(self, solve_id: int, actor: str = "api") -> dict[str, Any]:
+    def cancel(self, solve_id: int, actor: str = "api") -> SolveRow:
         """Cancel a queued or running solve (its worker stops at its next renewal)."""
         with self.storage._tx() as conn:
             c = S.solves.c
@@ -231,9 +236,10 @@ class Worker:
     def _run_one(self, claim: Claim) -> None:
         self._log(f"solve {claim.solve_id}: attempt {claim.attempt} on {self.queue.owner}")
         jid = f"{claim.solve_id}.{claim.attempt}"
-        self._current, _ = claim, self._lost.clear()
+        self._current = claim
+        self._lost.clear()
         try:
-            self._jobs.submit(jid, solve_campaign_job, claim.job)
+            self._jobs.submit(jid, solve_campaign_job, SolveSpec.from_json(claim.job))
             while True:
                 st = self._jobs.wait(jid, timeout=self.queue.lease_s / 3)
                 if st.status in FINAL:
@@ -266,11 +272,12 @@ class Worker:
 
 
 class QueueJobs:
-    """The daemon's side on PostgreSQL, in place of :class:`benchd.jobs.JobManager` (same
-    calls): ``submit`` enqueues the solve in the database; ``get``/``cancel``/``wait`` read
-    and change its row; with ``run_worker`` the daemon also runs a :class:`Worker` thread
-    (a lab with a worker host turns it off).  ``on_change(row)`` is called for every change
-    of a solve's status or progress seen by a 0.5 s poll (the page's SSE events)."""
+    """The daemon's side on PostgreSQL, in place of :class:`benchd.jobs.JobManager` (both
+    are a :class:`benchd.job_protocol.Jobs`): ``submit`` enqueues the solve in the database;
+    ``get``/``cancel``/``wait`` read and change its row; with ``run_worker`` the daemon also
+    runs a :class:`Worker` thread (a lab with a worker host turns it off).
+    ``on_change(row)`` is called for every change of a solve's status or progress seen by a
+    0.5 s poll (the page's SSE events)."""
 
     def __init__(self, storage: Storage, run_worker: bool = True, lease_s: float = LEASE_S,
                  on_change: Any = None, owner: str | None = None) -> None:
@@ -289,10 +296,12 @@ class QueueJobs:
         for t in self._threads:
             t.start()
 
-    def submit(self, job_id: str, func: Any, spec: dict[str, Any]) -> JobState:
-        if func is not solve_campaign_job:
-            raise ValueError("the solve queue runs solve_campaign_job only")
-        self.queue.enqueue(int(job_id), spec)
+    def submit(self, job_id: str, func: Callable[..., Any], *args: Any) -> JobState:
+        """Enqueue ``solve_campaign_job(spec)``: the only job the queue runs."""
+        if func is not solve_campaign_job or len(args) != 1 or not isinstance(
+                args[0], SolveSpec):
+            raise ValueError("the solve queue runs solve_campaign_job only, with one SolveSpec")
+        self.queue.enqueue(int(job_id), args[0].to_json())
         return JobState(job_id, "queued", message="queued")
 
     def get(self, job_id: str) -> JobState | None:
@@ -300,27 +309,20 @@ class QueueJobs:
             s = self.storage.get_solve(int(job_id))
         except NotFound:
             return None
-        return JobState(job_id, s["status"], s["progress"], s["message"], s["result"],
-                        s["error"], s["started_at"], s["finished_at"])
+        return JobState(job_id, s.status, s.progress, s.message, s.result, s.error,
+                        s.started_at, s.finished_at)
 
     def cancel(self, job_id: str) -> JobState:
         try:
             self.queue.cancel(int(job_id))
         except StateConflict as err:
-            raise ValueError(str(err)) from None
+            raise JobFinished(str(err)) from None
         st = self.get(job_id)
         assert st is not None
         return st
 
     def wait(self, job_id: str, timeout: float | None = None) -> JobState:
-        deadline = None if timeout is None else time.monotonic() + timeout
-        while True:
-            st = self.get(job_id)
-            if st is None:
-                raise KeyError(job_id)
-            if st.status in FINAL or (deadline is not None and time.monotonic() > deadline):
-                return st
-            time.sleep(0.05)
+        return wait_until_final(self.get, job_id, timeout, 0.05)
 
     def _watch(self) -> None:
         """Every change of an unfinished solve, and every solve finished since the last

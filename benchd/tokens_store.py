@@ -9,6 +9,7 @@ Rows live in table ``tokens`` of :mod:`benchd.schema` (migration 0100_people_tok
 
 from __future__ import annotations
 
+import builtins
 import hashlib
 import re
 import secrets
@@ -23,7 +24,8 @@ from sqlalchemy import func, insert, select, update
 
 from benchd import schema as S
 from benchd.roles import parse_roles
-from benchd.storage import InvalidInput, NotFound, StateConflict
+from benchd.storage import InvalidInput, NotFound, StateConflict, Storage
+from benchd.stores.db import new_id
 
 TOKEN_RE = re.compile(r"^bdt_([1-9][0-9]{0,18})_([A-Za-z0-9_-]{20,100})$")
 NAME_RE = re.compile(r"^[^\x00-\x1f\x7f]{1,100}$")
@@ -52,7 +54,7 @@ def _row(r: Any) -> dict[str, Any]:
 
 
 class TokenStore:
-    def __init__(self, storage: Any) -> None:
+    def __init__(self, storage: Storage) -> None:
         self.storage = storage
         self.engine = storage.engine
         self._verified: dict[str, tuple[int, float]] = {}
@@ -78,7 +80,7 @@ class TokenStore:
         return int(n) > 0
 
     # --- lifecycle ---------------------------------------------------------------------
-    def add(self, name: str, roles: list[str] | str, actor: str,
+    def add(self, name: str, roles: builtins.list[str] | str, actor: str,
             now: float | None = None) -> tuple[dict[str, Any], str]:
         """A new token for ``name``; returns (row, the token) - the only time it is seen."""
         name = (name or "").strip()
@@ -93,9 +95,8 @@ class TokenStore:
         secret = secrets.token_urlsafe(32)
         with self.storage._tx() as conn:
             # the hash covers the id, so the row is written first with a placeholder
-            tid = int(conn.execute(insert(S.tokens).values(
-                name=name, roles=rl, hash="", created_at=t, created_by=actor)
-            ).inserted_primary_key[0])
+            tid = new_id(conn.execute(insert(S.tokens).values(
+                name=name, roles=rl, hash="", created_at=t, created_by=actor)))
             token = f"bdt_{tid}_{secret}"
             conn.execute(update(S.tokens).where(S.tokens.c.id == tid)
                          .values(hash=_HASHER.hash(token)))

@@ -185,7 +185,7 @@ def test_daemon_export_carries_binaries(tmp_path: Path) -> None:
             zf.write(f, f.name)
     store = Storage(data_dir=tmp_path / "var")
     try:
-        cid = import_campaign_zip(store, buf.getvalue(), tmp_path / "samples")["id"]
+        cid = import_campaign_zip(store, buf.getvalue(), tmp_path / "samples").id
         out = export_campaign_zip(store, cid)
     finally:
         store.close()

@@ -75,22 +75,22 @@ def assert_same_campaign(a, b):
 def test_import_export_round_trip(store, tmp_path, campaign_dir, sim_campaign, prefix):
     data = zip_dir(campaign_dir, prefix)
     camp = import_campaign_zip(store, data, tmp_path / "samples", actor="ann")
-    assert camp["imu_serial"] == sim_campaign.imu_serial and camp["spec"]["operator"] == "ann"
-    assert [d["state"] for d in camp["datasets"]] == ["complete"] * 3
-    assert [d["plate"] for d in camp["datasets"]] == [d.plate for d in sim_campaign.datasets]
-    assert all(v["ok"] for v in store.verify_sealed(camp["id"]))
+    assert camp.imu_serial == sim_campaign.imu_serial and camp.spec["operator"] == "ann"
+    assert [d.state for d in camp.datasets] == ["complete"] * 3
+    assert [d.plate for d in camp.datasets] == [d.plate for d in sim_campaign.datasets]
+    assert all(v.ok for v in store.verify_sealed(camp.id))
     # The daemon's view of the stored campaign equals the imported directory, bit for bit.
-    daemon_view, rows = campaign_from_storage(store, camp["id"])
+    daemon_view, rows = campaign_from_storage(store, camp.id)
     assert_same_campaign(daemon_view, read_campaign(campaign_dir))
-    out = export_campaign_zip(store, camp["id"])
-    assert out == export_campaign_zip(store, camp["id"])  # deterministic bytes
+    out = export_campaign_zip(store, camp.id)
+    assert out == export_campaign_zip(store, camp.id)  # deterministic bytes
     exported, doc = read_campaign_zip(out)
     assert_same_campaign(exported, sim_campaign)
     assert doc["operator"] == "ann"
     with zipfile.ZipFile(io.BytesIO(out)) as zf:
         names = zf.namelist()
     assert "campaign.json" in names and "benchd-datasets.json" in names
-    assert [f"ds{r['id']:04d}.csv" for r in rows] == [d.name for d in exported.datasets]
+    assert [f"ds{r.id:04d}.csv" for r in rows] == [d.name for d in exported.datasets]
 
 
 def test_recorded_dataset_exports_exactly(store, tmp_path, sim_campaign):
@@ -99,25 +99,25 @@ def test_recorded_dataset_exports_exactly(store, tmp_path, sim_campaign):
     spec = campaign_to_dict(dataclasses.replace(sim_campaign, datasets=()), [])
     camp = store.create_campaign(spec)
     src = sim_campaign.datasets[0]
-    ds = store.create_dataset(camp["id"], src.plate)
+    ds = store.create_dataset(camp.id, src.plate)
     path = tmp_path / "rec.samples"
-    store.set_sample_path(ds["id"], str(path))
+    store.set_sample_path(ds.id, str(path))
     p = DatasetProtocol(src.plate)
     w = SampleWriter(path, {"sample_kind": src.kind, "sample_rate_hz": src.rate_hz})
     rec = records_from_dataset(src, t0=100.0)
     for tr in p.handle(Stillness(100.0, True, 2.0), 0) + p.handle(Action("locked"), 0):
-        store.record_transition(ds["id"], tr)
+        store.record_transition(ds.id, tr)
     w.append(rec)
     for ev in (Stillness(106.0, True, 8.0), Action("unlocked"), Stillness(110.0, False),
                Stillness(150.0, True, 1.0), Action("locked"), Stillness(156.0, True, 7.0)):
         for tr in p.handle(ev, 0):
             if tr.to_state == "complete":
                 info = w.seal()
-                store.seal_dataset(ds["id"], info.sha256, info.n_samples, transition=tr)
+                store.seal_dataset(ds.id, info.sha256, info.n_samples, transition=tr)
             else:
-                store.record_transition(ds["id"], tr)
-    assert store.get_dataset(ds["id"])["state"] == "complete"
-    exported, _ = read_campaign_zip(export_campaign_zip(store, camp["id"]))
+                store.record_transition(ds.id, tr)
+    assert store.get_dataset(ds.id).state == "complete"
+    exported, _ = read_campaign_zip(export_campaign_zip(store, camp.id))
     [got] = exported.datasets
     np.testing.assert_array_equal(got.gyro, src.gyro)
     np.testing.assert_array_equal(got.accel, src.accel)
@@ -126,15 +126,15 @@ def test_recorded_dataset_exports_exactly(store, tmp_path, sim_campaign):
     raw[-3] ^= 1
     path.write_bytes(bytes(raw))
     with pytest.raises(CampaignZipError, match="does not match its stored sha256"):
-        export_campaign_zip(store, camp["id"])
+        export_campaign_zip(store, camp.id)
 
 
 def test_export_needs_complete_datasets(store, sim_campaign):
     spec = campaign_to_dict(dataclasses.replace(sim_campaign, datasets=()), [])
     camp = store.create_campaign(spec)
-    store.create_dataset(camp["id"], "level")
+    store.create_dataset(camp.id, "level")
     with pytest.raises(CampaignZipError, match="no datasets in state"):
-        export_campaign_zip(store, camp["id"])
+        export_campaign_zip(store, camp.id)
 
 
 def _zip(entries: list[tuple[zipfile.ZipInfo | str, bytes]]) -> bytes:
@@ -211,8 +211,8 @@ def test_rest_entry_points(store, campaign_dir):
     from benchd.campaign_zip import export_zip, import_zip
 
     cid = import_zip(store, zip_dir(campaign_dir), actor="bob")
-    assert isinstance(cid, int) and store.get_campaign(cid)["created_by"] == "bob"
-    paths = [Path(d["sample_path"]) for d in store.list_datasets(cid)]
+    assert isinstance(cid, int) and store.get_campaign(cid).created_by == "bob"
+    paths = [Path(d.sample_path) for d in store.list_datasets(cid)]
     assert all(p.is_relative_to(store.data_dir / "samples") and p.exists() for p in paths)
     exported, _ = read_campaign_zip(export_zip(store, cid))
     assert_same_campaign(exported, read_campaign(campaign_dir))

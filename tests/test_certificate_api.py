@@ -78,7 +78,7 @@ def _solve(c: TestClient, result: dict) -> tuple[int, int]:
     cid = c.post("/api/campaigns", json=spec, headers=AUTH).json()["id"]
     st = c.app.state.storage
     sid = st.create_solve(cid, options={"mode": "gauss-newton"}, inputs=[],
-                          software_version="t")["id"]
+                          software_version="t").id
     st.update_solve(sid, status="done", result=result, finished_at=1.7e9)
     return cid, sid
 

@@ -116,7 +116,7 @@ class Rig:
         self.dev.raise_error()
         # Sealed data never changes: every sealed file still matches its stored sha256.
         checks = self.bench.storage.verify_sealed()
-        assert checks and all(v["ok"] for v in checks), checks
+        assert checks and all(v.ok for v in checks), checks
         return last
 
     # --- the technician -------------------------------------------------------------------

@@ -95,9 +95,9 @@ def test_full_disk_ends_the_dataset_and_the_api_keeps_answering(small_disk):
         assert len(rig.c.get(f"/api/campaigns/{rig.cid}").json()["datasets"]) == n
         # Space comes back: the final state is (or already was) stored, sealed, whole records.
         filler.unlink()
-        d = wait_for(lambda: (lambda j: j if j["state"] == "interrupted" and j["checksum"]
+        d = wait_for(lambda: (lambda j: j if j.state == "interrupted" and j.checksum
                               else None)(rig.bench.storage.get_dataset(did)), 30, 0.2)
-        assert d["checksum"] == sha256(d["sample_path"])
+        assert d.checksum == sha256(d.sample_path)
         sf = read_samples(d["sample_path"])
         assert sf.torn_bytes == 0 and sf.records.size == d["n_samples"] > 0
         assert d["reason"] == seen["reason"]
@@ -149,9 +149,9 @@ def test_database_locked_beyond_the_retry_budget_ends_interrupted(tmp_path):
         assert st["storage_errors"] > 1  # retried, not one failed attempt
         holder.wait(30)
         # The lock is gone: the final state is stored (one transition from plate_start).
-        d = wait_for(lambda: (lambda j: j if j["state"] == "interrupted" else None)(
+        d = wait_for(lambda: (lambda j: j if j.state == "interrupted" else None)(
             rig.bench.storage.get_dataset(did)), 20, 0.2)
-        assert [(t["from_state"], t["to_state"]) for t in d["transitions"]] == [
+        assert [(t.from_state, t.to_state) for t in d.transitions] == [
             ("armed", "plate_start"), ("plate_start", "interrupted")]
         assert d["reason"] == seen["reason"] and d["checksum"] == sha256(d["sample_path"])
         sf = read_samples(d["sample_path"])

@@ -71,7 +71,7 @@ def running_daemon():
         # A done solve of the recorded campaign, its result as the worker stores it.
         st = c.app.state.storage
         sid = st.create_solve(rec.json()["id"], options={"mode": "gauss-newton"}, inputs=[],
-                              software_version="t")["id"]
+                              software_version="t").id
         st.update_solve(sid, status="done", result=_result(), finished_at=1.7e9)
         cert = c.post(f"/api/solves/{sid}/certificates", headers=AUTH)
         assert cert.status_code == 201, cert.text

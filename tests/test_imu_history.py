@@ -49,7 +49,7 @@ def _spec(serial: str = SERIAL) -> dict[str, Any]:
 def _issue(post, storage, cid: int, result: dict, finished: float,
            issue: bool = True) -> int:
     sid = storage.create_solve(cid, options={"mode": "gauss-newton"}, inputs=[],
-                               software_version="t")["id"]
+                               software_version="t").id
     storage.update_solve(sid, status="done", result=result, finished_at=finished)
     cert = post(f"/api/solves/{sid}/certificates")
     if issue:
@@ -107,7 +107,7 @@ def test_history_and_compare_api(client: TestClient, results) -> None:
     assert f"since {cals[0]['day']}" in gx["words"]
     r = client.get("/api/compare", params={"a": s1, "b": s_other})  # another IMU's solve
     assert r.status_code == 422 and "SN-OTHER" in r.json()["detail"]
-    running = st.create_solve(c3, options={}, inputs=[], software_version="t")["id"]
+    running = st.create_solve(c3, options={}, inputs=[], software_version="t").id
     r = client.get("/api/compare", params={"a": s1, "b": running})
     assert r.status_code == 409 and "queued" in r.json()["detail"]
     assert client.get("/api/compare", params={"a": s1, "b": 999999}).status_code == 404

@@ -10,6 +10,7 @@ import pytest
 
 from benchd.jobs import JobManager, solve_campaign_job
 from benchd.samplefile import SampleWriter, records_from_dataset
+from benchd.solve_spec import SolveSpec
 
 
 def slow_job(n: int, dt: float, progress) -> dict:
@@ -98,9 +99,10 @@ def test_solve_worker_recovers_truth_and_refuses_a_changed_file(tmp_path, manage
 
     sim = simulate_campaign(seed=3, rate_hz=100.0)
     entries = _write_sealed(tmp_path, sim)
-    spec = {"campaign": _campaign_fields(sim.campaign), "datasets": entries,
-            "options": {"mode": "gauss-newton", "velocity_only": False},
-            "software": {"name": "benchd", "version": "test"}}
+    spec = SolveSpec.from_json({
+        "campaign": _campaign_fields(sim.campaign), "datasets": entries,
+        "options": {"mode": "gauss-newton", "velocity_only": False},
+        "software": {"name": "benchd", "version": "test"}})
     manager.submit("s", solve_campaign_job, spec)
     st = manager.wait("s", 300)
     assert st.status == "done", st.error
@@ -177,9 +179,10 @@ def test_the_solve_job_holds_one_dataset_at_a_time(tmp_path, monkeypatch):
 
     sim = simulate_campaign(seed=3, rate_hz=50.0)
     entries = _write_sealed(tmp_path, sim)
-    spec = {"campaign": _campaign_fields(sim.campaign), "datasets": entries,
-            "options": {"mode": "gauss-newton", "velocity_only": False},
-            "software": {"name": "benchd", "version": "test"}}
+    spec = SolveSpec.from_json({
+        "campaign": _campaign_fields(sim.campaign), "datasets": entries,
+        "options": {"mode": "gauss-newton", "velocity_only": False},
+        "software": {"name": "benchd", "version": "test"}})
     alive: list[weakref.ref] = []
     peak, loads = [0], [0]
     load = sealed_datasets.SealedDatasets._load

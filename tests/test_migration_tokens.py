@@ -45,6 +45,6 @@ def test_people_tokens_revision_upgrades_a_database_of_the_previous_revision(
         assert not ts.any_active()
         row, tok = ts.add("quinn", ["quality_manager"], "setup@cli")
         assert ts.verify(tok).roles == ("quality_manager",) and ts.any_active()
-        assert st.list_audit(limit=1)[0]["action"] == "add_token"
+        assert st.list_audit(limit=1)[0].action == "add_token"
     finally:
         st.close()

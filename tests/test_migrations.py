@@ -153,11 +153,11 @@ def test_previous_release_database_upgrades_in_place(db_url, tmp_path, capsys) -
                     assert got["bench_id"] == "bench-7", name
         # ... and the store works on them: the next ids follow the old rows.
         camp = st.get_campaign(1)
-        assert camp["imu_serial"] == "SN-OLD" and camp["dataset_states"] == {"complete": 1}
-        assert st.get_dataset(1)["transitions"][0]["to_state"] == "complete"
-        assert st.get_solve(1)["result"] == {"verdict": "ok"}
+        assert camp.imu_serial == "SN-OLD" and camp.dataset_states == {"complete": 1}
+        assert st.get_dataset(1).transitions[0].to_state == "complete"
+        assert st.get_solve(1).result == {"verdict": "ok"}
         ds = st.create_dataset(1, "level", actor="ann")
-        assert ds["id"] == 2 and ds["bench_id"] == "bench-7"
+        assert ds.id == 2 and ds.bench_id == "bench-7"
         st.update_dataset_state(1, "complete", reason="locked")  # its own, after the upgrade
     finally:
         st.close()

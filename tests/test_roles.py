@@ -86,13 +86,13 @@ def test_state_changes_name_their_person(client, lab) -> None:
     ab = client.post(f"/api/datasets/{did}/actions", json={"action": "abort"},
                      headers=_bearer(lab["technician"]))
     assert ab.status_code == 200, ab.text
-    trs = st.get_dataset(did)["transitions"]
-    assert trs and {t["actor"] for t in trs if t["to_state"] == "aborted"} == {"ann"}
+    trs = st.get_dataset(did).transitions
+    assert trs and {t.actor for t in trs if t.to_state == "aborted"} == {"ann"}
     # a done solve (as test_certificate_api makes one) -> draft, review, issue
     from test_certificate_api import _result
 
     sid = st.create_solve(cid, options={"mode": "gauss-newton"}, inputs=[],
-                          software_version="t", actor="eve")["id"]
+                          software_version="t", actor="eve").id
     st.update_solve(sid, status="done", result=_result(), finished_at=1.7e9)
     c = client.post(f"/api/solves/{sid}/certificates", headers=_bearer(lab["engineer"]))
     assert c.status_code == 201, c.text
@@ -104,15 +104,15 @@ def test_state_changes_name_their_person(client, lab) -> None:
     iss = client.post(f"/api/certificates/{cert}/issue", headers=_bearer(lab["quality_manager"]))
     assert rv.json()["reviewed_by"] == "quinn" and iss.json()["issued_by"] == "quinn"
     assert iss.json()["created_by"] == "eve"
-    audit = {(a["action"], a["target"]): a["actor"] for a in st.list_audit(limit=500)}
+    audit = {(a.action, a.target): a.actor for a in st.list_audit(limit=500)}
     assert audit[("create_campaign", f"campaign:{cid}")] == "eve"
     assert audit[("create_dataset", f"dataset:{did}")] == "ann"
-    assert "technician" not in {a["actor"] for a in st.list_audit(limit=500)
-                                if a["target"] in (f"campaign:{cid}", f"dataset:{did}")}
+    assert "technician" not in {a.actor for a in st.list_audit(limit=500)
+                                if a.target in (f"campaign:{cid}", f"dataset:{did}")}
     # The solve's status changes are the daemon's (or a worker's) on behalf of its submitter.
     status_rows = st.list_audit(limit=500, target=f"solve:{sid}")
-    status_rows = [a for a in status_rows if a["action"] == "solve_status"]
-    assert status_rows and all(a["detail"]["for"] == "eve" for a in status_rows), status_rows
+    status_rows = [a for a in status_rows if a.action == "solve_status"]
+    assert status_rows and all(a.detail["for"] == "eve" for a in status_rows), status_rows
 
 
 def test_shared_token_until_people_exist(client: TestClient) -> None:

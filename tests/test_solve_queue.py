@@ -30,7 +30,7 @@ def _queued(store: Storage, n: int = 1) -> list[int]:
     c = store.create_campaign(spec())
     ids = []
     for _ in range(n):
-        sid = store.create_solve(c["id"], {"mode": "gauss-newton"}, [], "0.1.0")["id"]
+        sid = store.create_solve(c.id, {"mode": "gauss-newton"}, [], "0.1.0").id
         SolveQueue(store).enqueue(sid, {"job": sid})
         ids.append(sid)
     return ids
@@ -44,7 +44,7 @@ def _expire(store: Storage, sid: int) -> None:
 
 def _done_audits(store: Storage, sid: int) -> list[dict]:
     return [a for a in store.list_audit(1000, target=f"solve:{sid}")
-            if a["action"] == "solve_status" and a["detail"]["to"] == "done"]
+            if a.action == "solve_status" and a.detail["to"] == "done"]
 
 
 def test_a_taken_over_lease_writes_nothing_and_the_solve_completes_once(store) -> None:
@@ -53,14 +53,14 @@ def test_a_taken_over_lease_writes_nothing_and_the_solve_completes_once(store) -
     got = a.claim()
     assert got is not None and (got.solve_id, got.job, got.attempt) == (sid, {"job": sid}, 1)
     row = store.get_solve(sid)
-    assert row["status"] == "running" and row["lease_owner"] == "worker-a"
-    assert row["attempts"] == 1 and "job" not in row  # the job is the worker's, not the API's
+    assert row.status == "running" and row.lease_owner == "worker-a"
+    assert row.attempts == 1 and "job" not in row.model_dump()  # the worker's, not the API's
     assert b.claim() is None  # the lease holds
-    assert a.renew(sid, 0.4, "fitting") and store.get_solve(sid)["progress"] == 0.4
+    assert a.renew(sid, 0.4, "fitting") and store.get_solve(sid).progress == 0.4
     _expire(store, sid)  # worker a is gone (or stalled) past its lease
     again = b.claim()
     assert again is not None and again.solve_id == sid and again.attempt == 2
-    assert "restarted after the lease of worker-a expired" in store.get_solve(sid)["message"]
+    assert "restarted after the lease of worker-a expired" in store.get_solve(sid).message
     # worker a comes back: every write of it is refused, its result is never stored
     assert not a.renew(sid, 0.9)
     assert not a.finish(sid, "done", result={"by": "a"})
@@ -68,9 +68,9 @@ def test_a_taken_over_lease_writes_nothing_and_the_solve_completes_once(store) -
     assert b.finish(sid, "done", result={"by": "b"})
     assert not b.finish(sid, "done", result={"by": "b twice"})
     row = store.get_solve(sid)
-    assert (row["status"], row["result"], row["progress"]) == ("done", {"by": "b"}, 1.0)
-    assert row["attempts"] == 2 and row["lease_until"] is None
-    assert [x["detail"]["worker"] for x in _done_audits(store, sid)] == ["worker-b"]
+    assert (row.status, row.result, row.progress) == ("done", {"by": "b"}, 1.0)
+    assert row.attempts == 2 and row.lease_until is None
+    assert [x.detail["worker"] for x in _done_audits(store, sid)] == ["worker-b"]
     assert a.claim() is None and b.claim() is None  # done is never claimed again
 
 
@@ -83,19 +83,19 @@ def test_a_solve_whose_worker_keeps_dying_fails_after_max_attempts(store) -> Non
         _expire(store, sid)
     assert q.claim() is None
     row = store.get_solve(sid)
-    assert row["status"] == "failed" and "started 3 times" in row["error"]
-    assert row["error"].endswith("not retried again")
+    assert row.status == "failed" and "started 3 times" in row.error
+    assert row.error.endswith("not retried again")
 
 
 def test_cancel_queued_and_running(store) -> None:
     s1, s2 = _queued(store, 2)
     q = SolveQueue(store, "w", lease_s=60)
-    assert q.cancel(s2)["status"] == "cancelled"
+    assert q.cancel(s2).status == "cancelled"
     got = q.claim()
     assert got is not None and got.solve_id == s1
-    assert q.cancel(s1)["message"] == "cancelled while running"
+    assert q.cancel(s1).message == "cancelled while running"
     assert not q.renew(s1) and not q.finish(s1, "done", result={})
-    assert store.get_solve(s1)["status"] == "cancelled"
+    assert store.get_solve(s1).status == "cancelled"
     with pytest.raises(StateConflict, match="is cancelled"):
         q.cancel(s1)
     assert q.claim() is None
@@ -109,14 +109,14 @@ def test_a_stopping_worker_hands_its_solve_back_at_once(store) -> None:
     assert a.claim() is not None and b.claim() is None
     assert a.release(sid) and not a.release(sid)
     row = store.get_solve(sid)
-    assert (row["status"], row["lease_owner"], row["attempts"]) == ("queued", None, 0)
+    assert (row.status, row.lease_owner, row.attempts) == ("queued", None, 0)
     got = b.claim()
     assert got is not None and got.attempt == 1 and not a.renew(sid)
 
 
 def test_a_solve_without_its_job_is_not_claimed(store) -> None:
     c = store.create_campaign(spec())
-    sid = store.create_solve(c["id"], {}, [], "0.1.0")["id"]
+    sid = store.create_solve(c.id, {}, [], "0.1.0").id
     assert SolveQueue(store).claim() is None
     jobs = QueueJobs(store, run_worker=False)
     try:

@@ -69,17 +69,17 @@ def run_protocol(store: Storage, ds_id: int, plate: str = "level") -> DatasetPro
 
 def test_campaign_create_list_get(store):
     c = store.create_campaign(spec(), actor="ann", now=10.0)
-    assert c["imu_serial"] == "SN-1" and c["imu_model"] == "FOG-Q"
-    assert c["sample_kind"] == "rate" and c["sample_rate_hz"] == 100.0
-    assert set(c["plates"]) == {"level", "side"} and c["name"] == "first campaign"
-    assert c["spec"]["operator_note"] == "extra keys are kept"
-    assert c["spec"]["format"] == "benchd-campaign/1" and "datasets" not in c["spec"]
-    assert c["created_at"] == 10.0 and c["dataset_states"] == {}
+    assert c.imu_serial == "SN-1" and c.imu_model == "FOG-Q"
+    assert c.sample_kind == "rate" and c.sample_rate_hz == 100.0
+    assert set(c.plates) == {"level", "side"} and c.name == "first campaign"
+    assert c.spec["operator_note"] == "extra keys are kept"
+    assert c.spec["format"] == "benchd-campaign/1" and "datasets" not in c.spec
+    assert c.created_at == 10.0 and c.dataset_states == {}
     c2 = store.create_campaign(spec(), actor="ann")
-    assert c2["imu_id"] == c["imu_id"]  # same IMU serial, one IMU row
-    assert [x["id"] for x in store.list_campaigns()] == [c["id"], c2["id"]]
+    assert c2.imu_id == c.imu_id  # same IMU serial, one IMU row
+    assert [x.id for x in store.list_campaigns()] == [c.id, c2.id]
     assert len(store.list_imus()) == 1
-    assert store.get_campaign(c["id"])["initial_calibration"] == spec()["initial_calibration"]
+    assert store.get_campaign(c.id).initial_calibration == spec()["initial_calibration"]
     with pytest.raises(NotFound, match="campaign 999 not found"):
         store.get_campaign(999)
 
@@ -105,20 +105,21 @@ def test_campaign_bad_fields_are_named(store, mutate, match):
 
 def test_dataset_lifecycle_transitions_and_audit(store):
     c = store.create_campaign(spec())
-    ds = store.create_dataset(c["id"], "level", actor="ann")
-    assert ds["state"] == "armed" and ds["transitions"] == [] and ds["checksum"] is None
-    p = run_protocol(store, ds["id"])
-    got = store.get_dataset(ds["id"])
-    assert got["state"] == "complete" and got["checksum"] == "ab" * 32
-    assert got["n_samples"] == 3501 and got["quality"] == {"rest_s": 5.0}
-    assert got["reason"] == p.reason and got["sealed_at"] is not None
-    assert got["start_device_t"] == 0.0 and got["end_device_t"] == 35.0
-    stored = [Transition(**{k: t[k] for k in ("device_t", "host_t", "from_state", "to_state",
-                                               "reason", "actor")}) for t in got["transitions"]]
+    ds = store.create_dataset(c.id, "level", actor="ann")
+    assert ds.state == "armed" and ds.transitions == [] and ds.checksum is None
+    p = run_protocol(store, ds.id)
+    got = store.get_dataset(ds.id)
+    assert got.state == "complete" and got.checksum == "ab" * 32
+    assert got.n_samples == 3501 and got.quality == {"rest_s": 5.0}
+    assert got.reason == p.reason and got.sealed_at is not None
+    assert got.start_device_t == 0.0 and got.end_device_t == 35.0
+    stored = [Transition(**{k: getattr(t, k) for k in (
+        "device_t", "host_t", "from_state", "to_state", "reason", "actor")})
+        for t in got.transitions]
     assert stored == p.transitions
-    assert [t["seq"] for t in got["transitions"]] == list(range(1, 6))
-    assert store.get_campaign(c["id"])["dataset_states"] == {"complete": 1}
-    actions = [a["action"] for a in store.list_audit(target=f"dataset:{ds['id']}")]
+    assert [t.seq for t in got.transitions] == list(range(1, 6))
+    assert store.get_campaign(c.id).dataset_states == {"complete": 1}
+    actions = [a.action for a in store.list_audit(target=f"dataset:{ds.id}")]
     assert actions.count("transition") == 5 and "seal_dataset" in actions
     assert "create_dataset" in actions
 
@@ -126,53 +127,53 @@ def test_dataset_lifecycle_transitions_and_audit(store):
 def test_dataset_bad_inputs_change_nothing(store):
     c = store.create_campaign(spec())
     with pytest.raises(InvalidInput, match=r"unknown plate 'nose'.*\['level', 'side'\]"):
-        store.create_dataset(c["id"], "nose")
+        store.create_dataset(c.id, "nose")
     with pytest.raises(NotFound):
         store.create_dataset(12345, "level")
-    ds = store.create_dataset(c["id"], "level")
+    ds = store.create_dataset(c.id, "level")
     wrong = Transition(1.0, 2.0, "ready", "motion", "unlocked", "ann")
     with pytest.raises(StateConflict, match="stored state is 'armed'"):
-        store.record_transition(ds["id"], wrong)
+        store.record_transition(ds.id, wrong)
     with pytest.raises(StateConflict, match="only a dataset in a final state"):
-        store.seal_dataset(ds["id"], "00" * 32, 0)
+        store.seal_dataset(ds.id, "00" * 32, 0)
     with pytest.raises(InvalidInput, match="sha256"):
-        store.seal_dataset(ds["id"], "nothex", 0)
+        store.seal_dataset(ds.id, "nothex", 0)
     with pytest.raises(InvalidInput, match="state: 'flying'"):
-        store.update_dataset_state(ds["id"], "flying")
-    after = store.get_dataset(ds["id"])
-    assert after["state"] == "armed" and after["transitions"] == []
+        store.update_dataset_state(ds.id, "flying")
+    after = store.get_dataset(ds.id)
+    assert after.state == "armed" and after.transitions == []
     with pytest.raises(NotFound, match="dataset 999"):
         store.get_dataset(999)
-    store.update_dataset_state(ds["id"], "aborted", reason="by test")
+    store.update_dataset_state(ds.id, "aborted", reason="by test")
     with pytest.raises(StateConflict, match="final"):
-        store.update_dataset_state(ds["id"], "armed")
-    store.seal_dataset(ds["id"], "00" * 32, 0)
+        store.update_dataset_state(ds.id, "armed")
+    store.seal_dataset(ds.id, "00" * 32, 0)
     with pytest.raises(StateConflict, match="already sealed"):
-        store.seal_dataset(ds["id"], "00" * 32, 0)
+        store.seal_dataset(ds.id, "00" * 32, 0)
 
 
 def test_solves(store):
     c = store.create_campaign(spec())
     inputs = [{"dataset_id": 1, "sha256": "ab" * 32}]
-    sv = store.create_solve(c["id"], {"mode": "gauss-newton"}, inputs, "0.1.0", actor="ann")
-    assert sv["status"] == "queued" and sv["progress"] == 0.0 and sv["inputs"] == inputs
-    store.update_solve(sv["id"], status="running", started_at=5.0)
-    store.update_solve(sv["id"], progress=0.5, message="iteration 1")
+    sv = store.create_solve(c.id, {"mode": "gauss-newton"}, inputs, "0.1.0", actor="ann")
+    assert sv.status == "queued" and sv.progress == 0.0 and sv.inputs == inputs
+    store.update_solve(sv.id, status="running", started_at=5.0)
+    store.update_solve(sv.id, progress=0.5, message="iteration 1")
     result = {"parameters": [1.0, 2.5e-6], "chi2_dof": 0.93, "notes": ["all observable"]}
-    done = store.update_solve(sv["id"], status="done", progress=1.0, result=result,
+    done = store.update_solve(sv.id, status="done", progress=1.0, result=result,
                               finished_at=9.0)
-    assert done["result"] == result and done["status"] == "done" and done["progress"] == 1.0
-    assert [s["id"] for s in store.list_solves(c["id"])] == [sv["id"]]
+    assert done.result == result and done.status == "done" and done.progress == 1.0
+    assert [s.id for s in store.list_solves(c.id)] == [sv.id]
     with pytest.raises(InvalidInput, match="solve.status"):
-        store.update_solve(sv["id"], status="finished")
+        store.update_solve(sv.id, status="finished")
     with pytest.raises(InvalidInput, match="unknown fields"):
-        store.update_solve(sv["id"], colour="red")
+        store.update_solve(sv.id, colour="red")
     with pytest.raises(NotFound):
         store.update_solve(999, status="done")
     with pytest.raises(NotFound):
         store.create_solve(999, {}, [], "0.1.0")
-    audits = [a["detail"] for a in store.list_audit(target=f"solve:{sv['id']}")
-              if a["action"] == "solve_status"]
+    audits = [a.detail for a in store.list_audit(target=f"solve:{sv.id}")
+              if a.action == "solve_status"]
     assert [(a["from"], a["to"]) for a in reversed(audits)] == [("queued", "running"),
                                                               ("running", "done")]
 
@@ -188,40 +189,41 @@ def write_samples(path: Path, n: int) -> str:
 
 def test_recover_after_crash(store, tmp_path):
     c = store.create_campaign(spec())
-    sealed = store.create_dataset(c["id"], "level")
+    sealed = store.create_dataset(c.id, "level")
     sealed_path = tmp_path / "sealed.samples"
-    store.set_sample_path(sealed["id"], str(sealed_path))
+    store.set_sample_path(sealed.id, str(sealed_path))
     write_samples(sealed_path, 3501)
-    run_protocol(store, sealed["id"])
-    store.update_dataset_state(sealed["id"], "complete")  # no-op on the state
-    armed = store.create_dataset(c["id"], "side")
-    moving = store.create_dataset(c["id"], "level")
+    run_protocol(store, sealed.id)
+    store.update_dataset_state(sealed.id, "complete")  # no-op on the state
+    armed = store.create_dataset(c.id, "side")
+    moving = store.create_dataset(c.id, "level")
     mpath = tmp_path / "moving.samples"
-    store.set_sample_path(moving["id"], str(mpath))
+    store.set_sample_path(moving.id, str(mpath))
     p = DatasetProtocol("level")
     for tr in p.handle(Action("locked"), 1.0):
-        store.record_transition(moving["id"], tr)
+        store.record_transition(moving.id, tr)
     w = SampleWriter(mpath, {"sample_kind": "rate", "sample_rate_hz": 100.0})
     w.append(empty_samples(250))
     with open(mpath, "ab") as fh:  # the crash tore the last record
         fh.write(b"\x01" * 40)
-    running = store.create_solve(c["id"], {}, [], "0.1.0")
-    store.update_solve(running["id"], status="running")
+    running = store.create_solve(c.id, {}, [], "0.1.0")
+    store.update_solve(running.id, status="running")
 
     out = store.recover_after_crash(now=77.0)
-    assert sorted(d["id"] for d in out["datasets"]) == sorted([armed["id"], moving["id"]])
-    m = store.get_dataset(moving["id"])
-    assert m["state"] == "interrupted" and m["n_samples"] == 250
-    assert "while plate_start" in m["reason"] and "250 samples kept" in m["reason"]
-    assert "torn last record of 40 bytes" in m["reason"]
-    assert m["checksum"] == file_sha256(mpath)
-    assert m["transitions"][-1]["actor"] == "recovery"
-    a = store.get_dataset(armed["id"])
-    assert a["state"] == "interrupted" and "no samples" in a["reason"]
-    assert store.get_dataset(sealed["id"])["state"] == "complete"
-    sv = store.get_solve(running["id"])
-    assert sv["status"] == "failed" and "restarted" in sv["error"]
-    assert store.recover_after_crash() == {"datasets": [], "solves": []}  # idempotent
+    assert sorted(d.id for d in out.datasets) == sorted([armed.id, moving.id])
+    m = store.get_dataset(moving.id)
+    assert m.state == "interrupted" and m.n_samples == 250
+    assert "while plate_start" in m.reason and "250 samples kept" in m.reason
+    assert "torn last record of 40 bytes" in m.reason
+    assert m.checksum == file_sha256(mpath)
+    assert m.transitions[-1].actor == "recovery"
+    a = store.get_dataset(armed.id)
+    assert a.state == "interrupted" and "no samples" in a.reason
+    assert store.get_dataset(sealed.id).state == "complete"
+    sv = store.get_solve(running.id)
+    assert sv.status == "failed" and "restarted" in sv.error
+    # idempotent
+    assert store.recover_after_crash().model_dump() == {"datasets": [], "solves": []}
     w.close()
 
 
@@ -232,60 +234,61 @@ def test_benches_sharing_a_database_own_their_datasets(store, tmp_path):
     other = Storage(store.url, data_dir=tmp_path / "bench2", bench_id="bench-2")
     try:
         c = store.create_campaign(spec())
-        assert [x["id"] for x in other.list_campaigns()] == [c["id"]]  # lab-wide
-        mine = store.create_dataset(c["id"], "level", actor="ann")
-        theirs = other.create_dataset(c["id"], "side", actor="bob")
-        assert (mine["bench_id"], theirs["bench_id"]) == ("bench-1", "bench-2")
+        assert [x.id for x in other.list_campaigns()] == [c.id]  # lab-wide
+        mine = store.create_dataset(c.id, "level", actor="ann")
+        theirs = other.create_dataset(c.id, "side", actor="bob")
+        assert (mine.bench_id, theirs.bench_id) == ("bench-1", "bench-2")
         # bench 1 never touches bench 2's active dataset, whatever the call
         p = DatasetProtocol("side")
         tr = p.handle(Action("locked"), 1.0)[0]
-        for change in (lambda: store.record_transition(theirs["id"], tr),
-                       lambda: store.update_dataset_state(theirs["id"], "aborted"),
-                       lambda: store.set_sample_path(theirs["id"], str(tmp_path / "x")),
-                       lambda: store.settle_dataset(theirs["id"], "interrupted", "x", None,
+        for change in (lambda: store.record_transition(theirs.id, tr),
+                       lambda: store.update_dataset_state(theirs.id, "aborted"),
+                       lambda: store.set_sample_path(theirs.id, str(tmp_path / "x")),
+                       lambda: store.settle_dataset(theirs.id, "interrupted", "x", None,
                                                     None, 0)):
             with pytest.raises(NotYourBench, match="recorded by bench 'bench-2'"):
                 change()
-        assert other.get_dataset(theirs["id"])["state"] == "armed"
-        other.record_transition(theirs["id"], tr)  # its own bench may
-        sv = other.create_solve(c["id"], {}, [], "0.1.0")
-        assert sv["bench_id"] == "bench-2" and store.get_solve(sv["id"])["status"] == "queued"
+        assert other.get_dataset(theirs.id).state == "armed"
+        other.record_transition(theirs.id, tr)  # its own bench may
+        sv = other.create_solve(c.id, {}, [], "0.1.0")
+        assert sv.bench_id == "bench-2" and store.get_solve(sv.id).status == "queued"
         # bench 1 restarts after a crash: only its own dataset and solves are recovered
         out = store.recover_after_crash(now=5.0)
-        assert [d["id"] for d in out["datasets"]] == [mine["id"]] and out["solves"] == []
-        assert other.get_dataset(theirs["id"])["state"] == tr.to_state
-        assert store.get_solve(sv["id"])["status"] == "queued"
+        assert [d.id for d in out.datasets] == [mine.id] and out.solves == []
+        assert other.get_dataset(theirs.id).state == tr.to_state
+        assert store.get_solve(sv.id).status == "queued"
         out = other.recover_after_crash(now=6.0)
-        assert [d["id"] for d in out["datasets"]] == [theirs["id"]]
-        assert [s["id"] for s in out["solves"]] == [sv["id"]]
-        t = other.get_dataset(theirs["id"])["transitions"]
-        assert {x["bench_id"] for x in t} == {"bench-2"} and t[-1]["actor"] == "recovery"
-        assert {d["id"]: d["bench_id"] for d in store.list_datasets(bench_id="bench-2")} == {
-            theirs["id"]: "bench-2"}
-        audit = {(a["target"], a["action"]): a["bench_id"] for a in store.list_audit(500)}
-        assert audit[(f"dataset:{mine['id']}", "create_dataset")] == "bench-1"
-        assert audit[(f"dataset:{theirs['id']}", "create_dataset")] == "bench-2"
-        assert audit[(f"campaign:{c['id']}", "create_campaign")] == "bench-1"
+        assert [d.id for d in out.datasets] == [theirs.id]
+        assert [s.id for s in out.solves] == [sv.id]
+        t = other.get_dataset(theirs.id).transitions
+        assert {x.bench_id for x in t} == {"bench-2"} and t[-1].actor == "recovery"
+        assert {d.id: d.bench_id for d in store.list_datasets(bench_id="bench-2")} == {
+            theirs.id: "bench-2"}
+        audit = {(a.target, a.action): a.bench_id for a in store.list_audit(500)}
+        assert audit[(f"dataset:{mine.id}", "create_dataset")] == "bench-1"
+        assert audit[(f"dataset:{theirs.id}", "create_dataset")] == "bench-2"
+        assert audit[(f"campaign:{c.id}", "create_campaign")] == "bench-1"
     finally:
         other.close()
 
 
 def test_verify_sealed_detects_corruption(store, tmp_path):
     c = store.create_campaign(spec())
-    ds = store.create_dataset(c["id"], "level")
+    ds = store.create_dataset(c.id, "level")
     path = tmp_path / "a.samples"
     sha = write_samples(path, 100)
-    store.set_sample_path(ds["id"], str(path))
-    store.update_dataset_state(ds["id"], "complete")
-    store.seal_dataset(ds["id"], sha, 100)
-    assert store.verify_sealed() == [{"id": ds["id"], "ok": True, "problem": ""}]
+    store.set_sample_path(ds.id, str(path))
+    store.update_dataset_state(ds.id, "complete")
+    store.seal_dataset(ds.id, sha, 100)
+    assert [v.model_dump() for v in store.verify_sealed()] == [
+        {"id": ds.id, "ok": True, "problem": ""}]
     data = bytearray(path.read_bytes())
     data[-5] ^= 0xFF
     path.write_bytes(bytes(data))
-    [res] = store.verify_sealed(c["id"])
-    assert not res["ok"] and "does not match" in res["problem"]
+    [res] = store.verify_sealed(c.id)
+    assert not res.ok and "does not match" in res.problem
     path.unlink()
-    assert "missing" in store.verify_sealed()[0]["problem"]
+    assert "missing" in store.verify_sealed()[0].problem
 
 
 def test_concurrent_threads(store):
@@ -295,8 +298,8 @@ def test_concurrent_threads(store):
     def worker(k: int) -> None:
         try:
             for _ in range(5):
-                ds = store.create_dataset(c["id"], "level", actor=f"t{k}")
-                run_protocol(store, ds["id"])
+                ds = store.create_dataset(c.id, "level", actor=f"t{k}")
+                run_protocol(store, ds.id)
         except BaseException as err:  # reported below
             errors.append(err)
 
@@ -306,7 +309,7 @@ def test_concurrent_threads(store):
     for t in threads:
         t.join()
     assert errors == []
-    states = [d["state"] for d in store.list_datasets(c["id"])]
+    states = [d.state for d in store.list_datasets(c.id)]
     assert states == ["complete"] * 30
     with store.engine.connect() as conn:
         n = len(conn.execute(select(S.transitions.c.id)).all())
@@ -316,11 +319,11 @@ def test_concurrent_threads(store):
 def test_reopen_keeps_everything(tmp_path):
     s = Storage(data_dir=tmp_path)
     c = s.create_campaign(spec())
-    ds = s.create_dataset(c["id"], "level")
-    run_protocol(s, ds["id"])
+    ds = s.create_dataset(c.id, "level")
+    run_protocol(s, ds.id)
     s.close()
     s2 = Storage(data_dir=tmp_path)
-    assert s2.get_dataset(ds["id"])["state"] == "complete"
+    assert s2.get_dataset(ds.id).state == "complete"
     assert s2.url.startswith("sqlite:///") and (tmp_path / "benchd.sqlite").exists()
     assert SQLITE_NAME == "benchd.sqlite"  # the daemon's file, one name everywhere
     with s2.engine.connect() as conn:

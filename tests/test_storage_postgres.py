@@ -46,16 +46,16 @@ def test_sample_paths_are_absolute_on_a_shared_database(pg_url, tmp_path):
     b2 = Storage(pg_url, data_dir=tmp_path / "bench-2", bench_id="bench-2")
     try:
         c = b1.create_campaign(spec())
-        d = b1.create_dataset(c["id"], "level")
+        d = b1.create_dataset(c.id, "level")
         f = tmp_path / "bench-1" / "samples" / "campaign1" / "ds0001.bsmp"
         f.parent.mkdir(parents=True)
         f.write_bytes(b"x")
-        b1.set_sample_path(d["id"], str(f))
+        b1.set_sample_path(d.id, str(f))
         with b1.engine.connect() as conn:
             stored = conn.exec_driver_sql(
-                f"SELECT sample_path FROM datasets WHERE id = {d['id']}").scalar_one()
+                f"SELECT sample_path FROM datasets WHERE id = {d.id}").scalar_one()
         assert stored == str(f.resolve())
-        assert b2.get_dataset(d["id"])["sample_path"] == str(f.resolve())
+        assert b2.get_dataset(d.id).sample_path == str(f.resolve())
         assert b2.normalize_sample_paths() == 0 and b1.normalize_sample_paths() == 0
     finally:
         b1.close()

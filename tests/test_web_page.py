@@ -148,8 +148,8 @@ def invalid(api: Api, daemon: Daemon, solved: dict) -> dict:
     st = Storage(f"sqlite:///{daemon.data_dir / 'benchd.sqlite'}", data_dir=daemon.data_dir)
     try:
         src = st.get_solve(solved["sid"])
-        sid = st.create_solve(solved["cid"], options=src["options"], inputs=src["inputs"],
-                              software_version="test")["id"]
+        sid = st.create_solve(solved["cid"], options=src.options, inputs=src.inputs,
+                              software_version="test").id
         st.update_solve(sid, status="done", result=r, finished_at=time.time())
     finally:
         st.close()
@@ -783,8 +783,8 @@ def test_9_thermal_coefficients_stay_out_of_the_parameter_table(
     st = Storage(f"sqlite:///{daemon.data_dir / 'benchd.sqlite'}", data_dir=daemon.data_dir)
     try:
         src = st.get_solve(solved["sid"])
-        sid = st.create_solve(solved["cid"], options=src["options"], inputs=src["inputs"],
-                              software_version="test")["id"]
+        sid = st.create_solve(solved["cid"], options=src.options, inputs=src.inputs,
+                              software_version="test").id
         st.update_solve(sid, status="done", result=r, finished_at=time.time())
     finally:
         st.close()

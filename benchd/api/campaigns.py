@@ -17,7 +17,14 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from benchd.deps import Actor, Id, StorageDep
 from benchd.downloads import spooled, stream
-from solver.io.campaign import FORMAT
+from benchd.storage import Storage
+from benchd.stores.rows import (
+    CampaignDetail,
+    CampaignRow,
+    CampaignView,
+    CampaignWithDatasets,
+    SolveBrief,
+)
 
 router = APIRouter(tags=["campaigns"])
 
@@ -58,7 +65,7 @@ class CampaignIn(BaseModel):
     """campaign.json without ``datasets`` (the bench records those); extra keys are kept."""
 
     model_config = ConfigDict(extra="allow")
-    format: Literal["benchd-campaign/1"] = FORMAT
+    format: Literal["benchd-campaign/1"] = "benchd-campaign/1"  # solver.io.campaign.FORMAT
     name: str = Field("", max_length=200)
     imu: ImuIn
     site: SiteIn
@@ -102,7 +109,7 @@ def _resolve_plan(spec: dict[str, Any]) -> None:
         spec["plan"] = plan_to_dict(read_builtin(plan))
 
 
-def _resolve_noise_report(storage: Any, spec: dict[str, Any]) -> None:
+def _resolve_noise_report(storage: Storage, spec: dict[str, Any]) -> None:
     """No report: no key (stored as before); ``{"dataset_id": N}``: that static run's
     report; a document: kept.  Either is stored compact and checked by the storage."""
     from solver.noise import compact_report
@@ -123,12 +130,12 @@ def _resolve_noise_report(storage: Any, spec: dict[str, Any]) -> None:
     spec["noise_report"] = compact_report(rep)
 
 
-def _campaign_or_404(storage: Any, campaign_id: int) -> dict[str, Any]:
+def _campaign_or_404(storage: Storage, campaign_id: int) -> CampaignDetail:
     return storage.get_campaign(campaign_id)  # NotFound -> 404 (app exception handler)
 
 
 @router.post("/api/campaigns", status_code=status.HTTP_201_CREATED)
-def create_campaign(body: CampaignIn, storage: StorageDep, actor: Actor) -> dict[str, Any]:
+def create_campaign(body: CampaignIn, storage: StorageDep, actor: Actor) -> CampaignDetail:
     spec = body.model_dump()
     reject_datasets(spec)
     _resolve_plan(spec)
@@ -139,25 +146,23 @@ def create_campaign(body: CampaignIn, storage: StorageDep, actor: Actor) -> dict
 
 
 @router.get("/api/campaigns")
-def list_campaigns(storage: StorageDep) -> list[dict[str, Any]]:
+def list_campaigns(storage: StorageDep) -> list[CampaignRow]:
     return storage.list_campaigns()
 
 
 @router.get("/api/campaigns/{campaign_id}")
-def get_campaign(campaign_id: Id, storage: StorageDep) -> dict[str, Any]:
+def get_campaign(campaign_id: Id, storage: StorageDep) -> CampaignView:
     c = _campaign_or_404(storage, campaign_id)
-    c["datasets"] = storage.list_datasets(campaign_id)
-    c["solves"] = [
-        {k: s[k] for k in ("id", "status", "progress", "created_at") if k in s}
-        for s in storage.list_solves(campaign_id)
-    ]
-    return c
+    return CampaignView(
+        **dict(c), datasets=storage.list_datasets(campaign_id),
+        solves=[SolveBrief(id=s.id, status=s.status, progress=s.progress,
+                           created_at=s.created_at) for s in storage.list_solves(campaign_id)])
 
 
 @router.post("/api/campaigns/import", status_code=status.HTTP_201_CREATED)
 async def import_campaign(
     file: UploadFile, request: Request, storage: StorageDep, actor: Actor
-) -> dict[str, Any]:
+) -> CampaignWithDatasets:
     """Import a campaign zip.  The upload is already spooled to a temporary file; the zip
     is extracted, validated and written in a worker thread (the event loop, the live stream
     and /api/health keep running), with ``import`` events on /api/events giving progress
@@ -179,7 +184,7 @@ async def import_campaign(
             hub.publish("import", {"id": ident, "file": file.filename, "stage": stage,
                                    "done": done, "total": total})
 
-    def work() -> dict[str, Any]:
+    def work() -> CampaignWithDatasets:
         try:
             cid = campaign_zip.import_zip(storage, file.file, actor=actor, progress=progress)
         except ValueError as err:
@@ -187,8 +192,8 @@ async def import_campaign(
                                    "error": str(err)})
             raise HTTPException(status.HTTP_422_UNPROCESSABLE_CONTENT,
                                 detail=str(err)) from None
-        c = _campaign_or_404(storage, cid)
-        c["datasets"] = storage.list_datasets(cid)
+        c = CampaignWithDatasets(**dict(_campaign_or_404(storage, cid)),
+                                 datasets=storage.list_datasets(cid))
         hub.publish("import", {"id": ident, "file": file.filename, "stage": "done",
                                "campaign_id": cid})
         return c

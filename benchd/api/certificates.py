@@ -30,6 +30,8 @@ from benchd.certificates_store import CertificateStore
 from benchd.deps import Actor, Id, SettingsDep, StorageDep
 from benchd.names import dataset_name, verdict_of
 from benchd.samplefile import SampleFileError, read_samples
+from benchd.storage import Storage
+from benchd.stores.rows import DatasetDetail, SolveRow
 
 router = APIRouter(tags=["certificates"])
 
@@ -43,12 +45,12 @@ class CertificateIn(BaseModel):
                                       description="an issued certificate this one replaces")
 
 
-def _done_solve(storage: Any, solve_id: int) -> dict[str, Any]:
+def _done_solve(storage: Storage, solve_id: int) -> SolveRow:
     s = storage.get_solve(solve_id)
-    if s["status"] != "done" or not s.get("result"):
+    if s.status != "done" or not s.result:
         raise HTTPException(
             status.HTTP_409_CONFLICT,
-            detail=f"solve {solve_id} is {s['status']}; a certificate exists only for a done "
+            detail=f"solve {solve_id} is {s.status}; a certificate exists only for a done "
             "solve")
     return s
 
@@ -69,49 +71,52 @@ def _temperature(path: str | None) -> dict[str, float] | None:
     return {"mean_c": float(t.mean()), "min_c": float(t.min()), "max_c": float(t.max())}
 
 
-def certificate_datasets(storage: Any, solve: dict[str, Any]) -> list[dict[str, Any]]:
+def certificate_datasets(storage: Storage, solve: SolveRow) -> list[dict[str, Any]]:
     out = []
-    for inp in solve["inputs"]:
+    for inp in solve.inputs:
+        d: DatasetDetail | None
         try:
             d = storage.get_dataset(inp["id"])
         except LookupError:
-            d = {}
+            d = None
         # Measured on this bench: the protocol went through its rests.  An imported dataset has
         # one armed -> complete transition at the import instant, which is no measurement date.
-        trs = d.get("transitions") or []
-        recorded = any(tr["to_state"] in RECORDING_STATES for tr in trs)
-        hosts = [tr["host_t"] for tr in trs] if recorded else []
+        trs = d.transitions if d is not None else []
+        recorded = any(tr.to_state in RECORDING_STATES for tr in trs)
+        hosts = [tr.host_t for tr in trs] if recorded else []
         out.append({
             "name": dataset_name(inp["id"]), "plate": inp["plate"],
-            "state": d.get("state", "?"), "n_samples": d.get("n_samples", ""),
+            "state": d.state if d is not None else "?",
+            "n_samples": d.n_samples if d is not None else "",
             "sha256": inp["sha256"],
             "measured_from": min(hosts) if hosts else None,
             "measured_to": max(hosts) if hosts else None,
-            "temperature": _temperature(d.get("sample_path")),
+            "temperature": _temperature(d.sample_path if d is not None else None),
         })
     return out
 
 
-def render_for(storage: Any, settings: Any, solve: dict[str, Any],
+def render_for(storage: Storage, settings: Any, solve: SolveRow,
                cert: dict[str, Any] | None) -> str:
-    camp = storage.get_campaign(solve["campaign_id"])
+    camp = storage.get_campaign(solve.campaign_id)
+    result = solve.result or {}
     if cert is not None and cert.get("supersedes_id"):
         old = CertificateStore(storage).get(cert["supersedes_id"])
         cert = {**cert, "supersedes": {"number": old["number"],
                                        "issued_at": old["issued_at"]}}
     return render_certificate(
-        solve={"id": solve["id"], "options": solve["options"], "inputs": solve["inputs"],
-               "software": solve["result"].get("software"),
-               "created": solve.get("created_at"), "finished": solve.get("finished_at")},
-        campaign={**camp["spec"], "id": camp["id"]},
+        solve={"id": solve.id, "options": solve.options, "inputs": solve.inputs,
+               "software": result.get("software"),
+               "created": solve.created_at, "finished": solve.finished_at},
+        campaign={**camp.spec, "id": camp.id},
         datasets=certificate_datasets(storage, solve),
-        result=solve["result"],
+        result=result,
         lab=settings.lab_identity(),
         cert=cert,
     )
 
 
-def _html_of(storage: Any, settings: Any, cert_id: int) -> tuple[dict[str, Any], str]:
+def _html_of(storage: Storage, settings: Any, cert_id: int) -> tuple[dict[str, Any], str]:
     store = CertificateStore(storage)
     c = store.get(cert_id, with_html=True)
     frozen = c.pop("html", None)
@@ -130,7 +135,7 @@ def certificate_preview(solve_id: Id, storage: StorageDep, settings: SettingsDep
 def create_certificate(solve_id: Id, storage: StorageDep, actor: Actor,
                        body: CertificateIn | None = None) -> dict[str, Any]:
     s = _done_solve(storage, solve_id)
-    verdict, reasons = verdict_of(s["result"])
+    verdict, reasons = verdict_of(s.result or {})
     return CertificateStore(storage).create(
         s, verdict, reasons, actor, supersedes_id=body.supersedes_id if body else None)
 

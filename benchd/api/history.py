@@ -17,27 +17,28 @@ from fastapi import APIRouter, HTTPException, Query, Response, status
 from benchd.bench import Bench
 from benchd.deps import BenchDep, Id, SettingsDep, StorageDep
 from benchd.names import dataset_name, verdict_of
+from benchd.stores.rows import DatasetRow, SolveRow
 
 router = APIRouter(tags=["history"])
 
 OptId = Annotated[int | None, Query(ge=1, le=2**63 - 1)]
 
 
-def dataset_summary(d: dict[str, Any]) -> dict[str, Any]:
-    out = {k: v for k, v in d.items() if k != "sample_path"}
-    out["name"] = dataset_name(d["id"])
+def dataset_summary(d: DatasetRow) -> dict[str, Any]:
+    out = d.model_dump(exclude={"sample_path"})
+    out["name"] = dataset_name(d.id)
     return out
 
 
-def solve_summary(s: dict[str, Any], certificates: list[dict[str, Any]] | None = None
+def solve_summary(s: SolveRow, certificates: list[dict[str, Any]] | None = None
                   ) -> dict[str, Any]:
-    r = s.get("result") or {}
-    out = {k: s.get(k) for k in ("id", "campaign_id", "status", "progress", "message",
-                                 "options", "software_version", "error", "created_at",
-                                 "started_at", "finished_at", "created_by")}
-    out["n_inputs"] = len(s.get("inputs") or [])
-    out["inputs"] = [{**i, "name": dataset_name(i["id"])} for i in s.get("inputs") or []]
-    if s.get("status") == "done" and r:
+    r = s.result or {}
+    out = s.model_dump(include={"id", "campaign_id", "status", "progress", "message",
+                                "options", "software_version", "error", "created_at",
+                                "started_at", "finished_at", "created_by"})
+    out["n_inputs"] = len(s.inputs)
+    out["inputs"] = [{**i, "name": dataset_name(i["id"])} for i in s.inputs]
+    if s.status == "done" and r:
         verdict, reasons = verdict_of(r)
         out.update(verdict=verdict, reasons=reasons, converged=r.get("converged"),
                    chi2_dof=r.get("chi2_dof"), iterations=r.get("iterations"))
@@ -46,7 +47,7 @@ def solve_summary(s: dict[str, Any], certificates: list[dict[str, Any]] | None =
     if certificates is not None:
         out["certificates"] = [
             {k: c[k] for k in ("id", "number", "status", "valid")}
-            for c in certificates if c["solve_id"] == s["id"]
+            for c in certificates if c["solve_id"] == s.id
         ]
     return out
 
@@ -75,12 +76,12 @@ def list_solves(storage: StorageDep, campaign_id: OptId = None) -> list[dict[str
 @router.get("/api/solves/{solve_id}/result.json", response_class=Response)
 def solve_result_file(solve_id: Id, storage: StorageDep) -> Response:
     s = storage.get_solve(solve_id)
-    if s["status"] != "done" or not s.get("result"):
+    if s.status != "done" or not s.result:
         raise HTTPException(
             status.HTTP_409_CONFLICT,
-            detail=f"solve {solve_id} is {s['status']}; a result file exists only for a done "
+            detail=f"solve {solve_id} is {s.status}; a result file exists only for a done "
             "solve")
-    body = json.dumps(s["result"], indent=1, allow_nan=False).encode()
+    body = json.dumps(s.result, indent=1, allow_nan=False).encode()
     return Response(body, media_type="application/json", headers={
         "Content-Disposition": f'attachment; filename="solve-{solve_id}-result.json"'})
 

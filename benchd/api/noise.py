@@ -18,15 +18,16 @@ from fastapi.concurrency import run_in_threadpool
 from benchd.deps import Id, StorageDep
 from benchd.noise_run import dataset_kind, noise_report
 from benchd.samplefile import SampleFileError
+from benchd.storage import Storage
 
 router = APIRouter(tags=["noise"])
 
 
-async def _report(storage: Any, dataset_id: int) -> tuple[dict[str, Any], str]:
+async def _report(storage: Storage, dataset_id: int) -> tuple[dict[str, Any], str]:
     return await run_in_threadpool(static_run_report, storage, dataset_id)
 
 
-def static_run_report(storage: Any, dataset_id: int) -> tuple[dict[str, Any], str]:
+def static_run_report(storage: Storage, dataset_id: int) -> tuple[dict[str, Any], str]:
     """(report, YAML) of a complete static run; HTTP errors naming what is wrong."""
     row = storage.get_dataset(dataset_id, with_transitions=False)  # 404
     kind = dataset_kind(row)
@@ -34,13 +35,13 @@ def static_run_report(storage: Any, dataset_id: int) -> tuple[dict[str, Any], st
         raise HTTPException(status.HTTP_409_CONFLICT,
                             detail=f"dataset {dataset_id} is a {kind!r} dataset; noise reports "
                             "are for static runs (kind 'static')")
-    if row["state"] != "complete" or not row.get("sample_path"):
+    if row.state != "complete" or not row.sample_path:
         raise HTTPException(status.HTTP_409_CONFLICT,
-                            detail=f"dataset {dataset_id} is {row['state']!r}; its noise report "
+                            detail=f"dataset {dataset_id} is {row.state!r}; its noise report "
                             "is available once the static run is complete")
     from solver.earth import Site
 
-    site = storage.get_campaign(row["campaign_id"])["site"]
+    site = storage.get_campaign(row.campaign_id).site
     gravity = float(Site(**site).gravity)
     try:
         return noise_report(row, gravity)

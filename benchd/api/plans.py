@@ -17,11 +17,11 @@ router = APIRouter(tags=["campaigns"])
 @router.get("/api/campaigns/{campaign_id}/plan")
 def get_campaign_plan(campaign_id: Id, storage: StorageDep) -> dict[str, Any]:
     c = storage.get_campaign(campaign_id)  # NotFound -> 404
-    plan = campaign_plan(c)
+    plan = campaign_plan(c.model_dump())
     if plan is None:
         raise HTTPException(status.HTTP_404_NOT_FOUND,
                             detail=f"campaign {campaign_id} has no plan (create it with a "
                                    "'plan': a benchd-plan/1 document or a built-in plan name)")
-    out = checklist(plan, storage.list_datasets(campaign_id))
-    out["plan"] = c["spec"]["plan"]
+    out = checklist(plan, [d.model_dump() for d in storage.list_datasets(campaign_id)])
+    out["plan"] = c.spec["plan"]
     return out

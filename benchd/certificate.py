@@ -392,12 +392,12 @@ vertical-align:top}}
     gm = group_maxima(bud["rows"])
     bud_rows = []
     for g, (sensor, kind) in GROUP_WORDS.items():
-        cells = gm.get(g, {})
+        maxima = gm.get(g, {})
         unit = _unit(HUMAN_LABEL[PARAM_GROUPS.index(g)])
         bud_rows.append([f"{sensor}, {kind} [{unit}]",
-                         *(_num(cells.get(k), 2) if cells.get(k) is not None else "—"
+                         *(_num(maxima.get(k), 2) if maxima.get(k) is not None else "—"
                            for k, _ in SOURCES),
-                         _num(cells.get("combined"), 2) if cells.get("combined") is not None
+                         _num(maxima.get("combined"), 2) if maxima.get("combined") is not None
                          else "not determined"])
     inp = bud["inputs"]
     budget_html = _table(["quantity (largest in group)", *(w for _, w in SOURCES),

@@ -42,9 +42,9 @@ class LabSettings(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
     name: str = ""
     address: str = ""
-    accreditation: str = Field("", description="accreditation body and number, or empty")
-    customer: str = Field("", description="default customer when the campaign names none")
-    authorised_by: str = Field("", description="name and function printed on the sign line")
+    accreditation: str = Field(default="", description="accreditation body and number, or empty")
+    customer: str = Field(default="", description="default customer when the campaign names none")
+    authorised_by: str = Field(default="", description="name and function printed on the sign line")
     plate_certificates: dict[str, str] = Field(
         default_factory=dict, description="plate name -> the plate's own certificate id")
 

@@ -63,7 +63,7 @@ def budget(result: Mapping[str, Any], sigma_human: Sequence[float | None],
     birge = float(np.sqrt(max(chi - 1.0, 0.0)))
     theta = _plate_survey_arcsec(result, plate_survey_arcsec)
     sg, g_src = _gravity_sigma_mgal(result)
-    rows = []
+    rows: list[dict[str, float | None]] = []
     for i, group in enumerate(PARAM_GROUPS):
         s = sigma_human[i]
         if s is None or not np.isfinite(s):
@@ -95,7 +95,8 @@ def group_maxima(rows: Sequence[Mapping[str, Any]]) -> dict[str, dict[str, float
     """Per group, the largest contribution of each source (the budget table's cells)."""
     out: dict[str, dict[str, float | None]] = {}
     for group, r in zip(PARAM_GROUPS, rows, strict=True):
-        g = out.setdefault(group, {k: None for k, _ in SOURCES} | {"combined": None})
+        empty: dict[str, float | None] = {k: None for k, _ in SOURCES}
+        g = out.setdefault(group, empty | {"combined": None})
         for k in [*(s for s, _ in SOURCES), "combined"]:
             v = r.get(k)
             if v is not None and (g[k] is None or v > g[k]):

@@ -8,7 +8,7 @@ foreign keys stay off while tables are rebuilt (batch mode), as SQLite's ALTER T
 from __future__ import annotations
 
 from alembic import context
-from sqlalchemy import create_engine
+from sqlalchemy import Connection, create_engine
 
 from benchd import schema as S
 
@@ -16,7 +16,7 @@ config = context.config
 target_metadata = S.metadata
 
 
-def _run(connection) -> None:  # type: ignore[no-untyped-def]
+def _run(connection: Connection) -> None:
     context.configure(
         connection=connection, target_metadata=target_metadata,
         render_as_batch=connection.dialect.name == "sqlite",
@@ -33,7 +33,9 @@ def run_migrations_online() -> None:
     if conn is not None:
         _run(conn)
         return
-    engine = create_engine(config.get_main_option("sqlalchemy.url"))
+    url = config.get_main_option("sqlalchemy.url")
+    assert url is not None, "benchd.dbmigrate sets sqlalchemy.url"
+    engine = create_engine(url)
     try:
         with engine.connect() as connection:
             _run(connection)

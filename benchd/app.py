@@ -24,6 +24,7 @@ from benchd.bench import Bench, BenchBusy, BenchLocked, RecordingError, StorageU
 from benchd.downloads import DownloadSlots
 from benchd.events import EventHub
 from benchd.guards import BodyLimit, SealCheck, crashpoint, trusted_hosts
+from benchd.job_protocol import Jobs
 from benchd.jobs import JobManager, JobState
 from benchd.memtrim import MemoryTrim
 from benchd.metrics import make_registry
@@ -156,7 +157,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.state.seals.start()
         app.state.downloads = DownloadSlots(settings.max_downloads)
         hub = EventHub(settings.sse_queue)
-        jobs: Any
+        jobs: Jobs  # either runner (benchd.job_protocol)
         if queue:
             from benchd.solve_queue import QueueJobs
 

@@ -340,3 +340,37 @@ def test_urls(monkeypatch, tmp_path):
     assert resolve_url(None, tmp_path) == "postgresql+psycopg://lab/benchd"
     monkeypatch.delenv("BENCHD_DATABASE_URL")
     assert resolve_url(None, tmp_path) == f"sqlite:///{tmp_path / SQLITE_NAME}"
+
+
+def test_typed_rows_are_the_tables_columns_and_dump_as_stored(store):
+    """The typed rows (benchd.stores.rows, the API's response models) have exactly the
+    columns of their tables, and their JSON is the stored row's."""
+    import json
+
+    from benchd.stores import rows as R
+
+    def cols(t, drop=()):
+        return {c.name for c in t.c} - set(drop)
+
+    assert set(R.ImuRow.model_fields) == cols(S.imus)
+    assert set(R.CampaignRow.model_fields) == cols(S.campaigns) | {"imu_serial", "imu_model"}
+    assert set(R.DatasetRow.model_fields) == cols(S.datasets)
+    assert set(R.TransitionRow.model_fields) == cols(S.transitions, ("id", "dataset_id"))
+    assert set(R.SolveRow.model_fields) == cols(S.solves, ("job",))
+    assert set(R.AuditRow.model_fields) == cols(S.audit)
+    c = store.create_campaign(spec())
+    ds = store.create_dataset(c.id, "level")
+    run_protocol(store, ds.id)
+    sv = store.create_solve(c.id, {"mode": "paper"}, [{"id": ds.id}], "0.1.0")
+    store.update_solve(sv.id, status="done", result={"chi2_dof": 1.25, "notes": ["a"]})
+    with store.engine.connect() as conn:
+        raw = {t.name: [dict(r._mapping) for r in conn.execute(select(t).order_by(t.c.id))]
+               for t in (S.datasets, S.solves, S.audit)}
+    [d] = raw["datasets"]
+    [s] = raw["solves"]
+    s.pop("job")
+    same = [(store.get_dataset(ds.id, with_transitions=False), d),
+            (store.get_solve(sv.id), s)]
+    same += list(zip(reversed(store.list_audit(1000)), raw["audit"], strict=True))
+    for row, stored in same:
+        assert row.model_dump(mode="json") == json.loads(json.dumps(stored))

@@ -98,9 +98,9 @@ def test_full_disk_ends_the_dataset_and_the_api_keeps_answering(small_disk):
         d = wait_for(lambda: (lambda j: j if j.state == "interrupted" and j.checksum
                               else None)(rig.bench.storage.get_dataset(did)), 30, 0.2)
         assert d.checksum == sha256(d.sample_path)
-        sf = read_samples(d["sample_path"])
-        assert sf.torn_bytes == 0 and sf.records.size == d["n_samples"] > 0
-        assert d["reason"] == seen["reason"]
+        sf = read_samples(d.sample_path)
+        assert sf.torn_bytes == 0 and sf.records.size == d.n_samples > 0
+        assert d.reason == seen["reason"]
         h = wait_for(lambda: (lambda j: j if j["status"] == "ok" else None)(
             rig.c.get("/api/health").json()), 20, 0.2)
         assert h["problems"] == []
@@ -153,9 +153,9 @@ def test_database_locked_beyond_the_retry_budget_ends_interrupted(tmp_path):
             rig.bench.storage.get_dataset(did)), 20, 0.2)
         assert [(t.from_state, t.to_state) for t in d.transitions] == [
             ("armed", "plate_start"), ("plate_start", "interrupted")]
-        assert d["reason"] == seen["reason"] and d["checksum"] == sha256(d["sample_path"])
-        sf = read_samples(d["sample_path"])
-        assert sf.torn_bytes == 0 and sf.records.size == d["n_samples"] > 0
+        assert d.reason == seen["reason"] and d.checksum == sha256(d.sample_path)
+        sf = read_samples(d.sample_path)
+        assert sf.torn_bytes == 0 and sf.records.size == d.n_samples > 0
         assert rig.c.get("/api/health").json()["status"] == "ok"
         did2 = rig.run()  # the bench records again
         assert rig.dataset(did2)["state"] == "complete"

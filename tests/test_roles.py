@@ -186,13 +186,13 @@ def test_token_cli_add_list_revoke(make_client, tmp_path, capsys) -> None:
     assert "Ann Smith" in listed and "technician" in listed and tok not in listed
     c = make_client(data_dir=data, sim_rate_hz=100.0, token=TOKEN)
     camp = c.app.state.storage.create_campaign(SPEC, actor="eve")
-    r = c.post(f"/api/campaigns/{camp['id']}/datasets", json={"plate": "level"},
+    r = c.post(f"/api/campaigns/{camp.id}/datasets", json={"plate": "level"},
                headers=_bearer(tok))
     assert r.status_code == 201 and r.json()["created_by"] == "Ann Smith"
     assert c.post(f"/api/datasets/{r.json()['id']}/actions", json={"action": "abort"},
                   headers=_bearer(tok)).status_code == 200
     assert cli_main(["token", "revoke", "1", "--data-dir", str(data)]) == 0
-    assert c.post(f"/api/campaigns/{camp['id']}/datasets", json={"plate": "level"},
+    assert c.post(f"/api/campaigns/{camp.id}/datasets", json={"plate": "level"},
                   headers=_bearer(tok)).status_code == 401
     assert cli_main(["token", "revoke", "1", "--data-dir", str(data)]) == 2
     assert "already revoked" in capsys.readouterr().err

@@ -95,12 +95,12 @@ def test_full_disk_ends_the_dataset_and_the_api_keeps_answering(small_disk):
         assert len(rig.c.get(f"/api/campaigns/{rig.cid}").json()["datasets"]) == n
         # Space comes back: the final state is (or already was) stored, sealed, whole records.
         filler.unlink()
-        d = wait_for(lambda: (lambda j: j if j["state"] == "interrupted" and j["checksum"]
+        d = wait_for(lambda: (lambda j: j if j.state == "interrupted" and j.checksum
                               else None)(rig.bench.storage.get_dataset(did)), 30, 0.2)
-        assert d["checksum"] == sha256(d["sample_path"])
-        sf = read_samples(d["sample_path"])
-        assert sf.torn_bytes == 0 and sf.records.size == d["n_samples"] > 0
-        assert d["reason"] == seen["reason"]
+        assert d.checksum == sha256(d.sample_path)
+        sf = read_samples(d.sample_path)
+        assert sf.torn_bytes == 0 and sf.records.size == d.n_samples > 0
+        assert d.reason == seen["reason"]
         h = wait_for(lambda: (lambda j: j if j["status"] == "ok" else None)(
             rig.c.get("/api/health").json()), 20, 0.2)
         assert h["problems"] == []
@@ -144,7 +144,7 @@ def test_database_locked_beyond_the_retry_budget_ends_interrupted(tmp_path):
         # Decided, not stored: it still ranks above what is stored (plate_start, 1), by the
         # protocol's count (plate_start, ready, interrupted): a page keeps it.
         assert seen["transition_seq"] == 3, seen
-        assert rig.bench.storage.get_dataset(did)["transition_seq"] == 1
+        assert rig.bench.storage.get_dataset(did).transition_seq == 1
         assert seen["reason"].startswith(
             "recording stopped: cannot store to the database (database is locked)"), seen
         h = timed_get(rig, "/api/health")
@@ -153,16 +153,16 @@ def test_database_locked_beyond_the_retry_budget_ends_interrupted(tmp_path):
         assert st["storage_errors"] > 1  # retried, not one failed attempt
         holder.wait(30)
         # The lock is gone: the final state is stored (one transition from plate_start).
-        d = wait_for(lambda: (lambda j: j if j["state"] == "interrupted" else None)(
+        d = wait_for(lambda: (lambda j: j if j.state == "interrupted" else None)(
             rig.bench.storage.get_dataset(did)), 20, 0.2)
-        assert [(t["from_state"], t["to_state"]) for t in d["transitions"]] == [
+        assert [(t.from_state, t.to_state) for t in d.transitions] == [
             ("armed", "plate_start"), ("plate_start", "interrupted")]
         # Stored as one transition (seq 2); the daemon still answers the number it streamed.
-        assert d["transition_seq"] == 2
+        assert d.transition_seq == 2
         assert rig.c.get(f"/api/datasets/{did}").json()["transition_seq"] == 3
-        assert d["reason"] == seen["reason"] and d["checksum"] == sha256(d["sample_path"])
-        sf = read_samples(d["sample_path"])
-        assert sf.torn_bytes == 0 and sf.records.size == d["n_samples"] > 0
+        assert d.reason == seen["reason"] and d.checksum == sha256(d.sample_path)
+        sf = read_samples(d.sample_path)
+        assert sf.torn_bytes == 0 and sf.records.size == d.n_samples > 0
         assert rig.c.get("/api/health").json()["status"] == "ok"
         did2 = rig.run()  # the bench records again
         assert rig.dataset(did2)["state"] == "complete"

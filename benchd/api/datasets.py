@@ -70,7 +70,7 @@ def dataset_samples(dataset_id: Id, bench: BenchDep, request: Request) -> Respon
     slots = request.app.state.downloads
     slots.take()
     try:
-        vf = verify_sealed_file(path, d["checksum"])
+        vf = verify_sealed_file(path, d.checksum)
         if vf.n_samples == 0:
             raise HTTPException(status.HTTP_404_NOT_FOUND,
                                 detail=f"dataset {dataset_id}: no samples were recorded")

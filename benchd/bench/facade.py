@@ -164,14 +164,14 @@ class Bench:
                 raise BenchBusy(f"no device is open ({self.device_error or self.url}); "
                                 "connect the IMU first", state="no_device")
             rate = float(drv.rate_hz)
-            if abs(camp["sample_rate_hz"] - rate) > 1e-9 * rate:
+            if abs(camp.sample_rate_hz - rate) > 1e-9 * rate:
                 raise BenchBusy(
-                    f"campaign {campaign_id} is for {camp['sample_rate_hz']:g} Hz samples but "
+                    f"campaign {campaign_id} is for {camp.sample_rate_hz:g} Hz samples but "
                     f"the device delivers {rate:g} Hz; create a campaign for this device",
                     state="device_mismatch")
-            if camp["sample_kind"] != self.kind:
+            if camp.sample_kind != self.kind:
                 raise BenchBusy(
-                    f"campaign {campaign_id} is for {camp['sample_kind']!r} samples but the "
+                    f"campaign {campaign_id} is for {camp.sample_kind!r} samples but the "
                     f"device delivers {self.kind!r}", state="device_mismatch")
             self.recorder.check_plate(plate)
             problem = self.storage.database_problem()

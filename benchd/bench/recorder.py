@@ -57,6 +57,7 @@ from benchd.samplefile import SampleFileError, SampleWriter
 from benchd.settings import Settings
 from benchd.stillness import StillnessDetector
 from benchd.storage import InvalidInput, Storage
+from benchd.stores.rows import CampaignDetail
 from drivers.frames import SAMPLE_DTYPE
 from drivers.link import BusErrors, ClockWarning, CrcErrors, SampleGap
 from drivers.sim.control import SimControl
@@ -164,22 +165,22 @@ class Recorder:
                 f"plate: the simulated IMU has no plate {plate!r}; its plates are "
                 f"{sorted(self._sim.plates)}")
 
-    def arm(self, campaign_id: int, camp: dict[str, Any], proto: DatasetProtocol,
+    def arm(self, campaign_id: int, camp: CampaignDetail, proto: DatasetProtocol,
             rate_hz: float, actor: str, duration_s: float | None) -> int:
-        d = self.storage.create_dataset(campaign_id, proto.plate, actor=actor)
-        path = self.sample_dir / f"campaign{campaign_id}" / f"ds{d['id']:04d}.bsmp"
+        did = self.storage.create_dataset(campaign_id, proto.plate, actor=actor).id
+        path = self.sample_dir / f"campaign{campaign_id}" / f"ds{did:04d}.bsmp"
         if path.exists():
             # A file of that name belongs to another dataset (the database was restored
             # from an older backup): never touch it, record under a unique name.
-            path = path.with_name(f"ds{d['id']:04d}-{time.time_ns():x}.bsmp")
-        self.storage.set_sample_path(d["id"], str(path))
+            path = path.with_name(f"ds{did:04d}-{time.time_ns():x}.bsmp")
+        self.storage.set_sample_path(did, str(path))
         if proto.kind != "plate":  # the kind travels in the row's quality (no schema change)
             self.storage.update_dataset_state(
-                d["id"], "armed", quality=static_quality(duration_s), actor=actor)
-        a = ActiveDataset(d["id"], campaign_id, proto.plate, camp["sample_kind"], rate_hz,
+                did, "armed", quality=static_quality(duration_s), actor=actor)
+        a = ActiveDataset(did, campaign_id, proto.plate, camp.sample_kind, rate_hz,
                           path, proto)
         self._active = a
-        self._detector = StillnessDetector.for_site(Site(**camp["site"]), rate_hz, a.kind)
+        self._detector = StillnessDetector.for_site(Site(**camp.site), rate_hz, a.kind)
         self._publish(a)
         return a.id
 
@@ -187,7 +188,7 @@ class Recorder:
         a = self._active
         if a is None or a.id != dataset_id:
             d = self.storage.get_dataset(dataset_id, with_transitions=False)  # 404
-            raise NotAllowed(d["state"], action, ())
+            raise NotAllowed(d.state, action, ())
         p = a.protocol
         if action == "locked" and p.state == ARMED and self._sim is not None \
                 and self._sim.moving:
@@ -320,10 +321,10 @@ class Recorder:
         try:
             if a.campaign_id not in self._plans:
                 self._plans[a.campaign_id] = campaign_plan(
-                    self.storage.get_campaign(a.campaign_id))
+                    self.storage.get_campaign(a.campaign_id).model_dump())
             plan = self._plans[a.campaign_id]
             return None if plan is None else planned_motion(
-                plan, self.storage.list_datasets(a.campaign_id), a.id)
+                plan, [d.model_dump() for d in self.storage.list_datasets(a.campaign_id)], a.id)
         except Exception:  # noqa: BLE001 - the simulator then runs its own plan's motion
             return None
 

@@ -21,6 +21,7 @@ from benchd.protocol import ProtocolConfig
 from benchd.samplefile import read_samples, to_csv_bytes
 from benchd.settings import Settings
 from benchd.storage import Storage
+from benchd.stores.rows import DatasetRow
 from drivers.frames import SAMPLE_DTYPE
 
 
@@ -93,7 +94,7 @@ class Views:
 
     # --- datasets -------------------------------------------------------------------------
     def dataset_view(self, dataset_id: int) -> dict[str, Any]:
-        d = self.storage.get_dataset(dataset_id)
+        d = self.storage.get_dataset(dataset_id).model_dump()  # the row, extended below
         d["kind"] = dataset_kind(d)
         a = self._rec.snapshot()
         if a is not None and a.id == dataset_id:
@@ -120,11 +121,11 @@ class Views:
             d["storage_error"] = pending.error
         return d
 
-    def sample_file(self, dataset_id: int) -> tuple[dict[str, Any], str | None]:
+    def sample_file(self, dataset_id: int) -> tuple[DatasetRow, str | None]:
         """The dataset row and its sample file path (None when no samples were recorded);
         BenchBusy while it is still recording."""
         d = self.storage.get_dataset(dataset_id, with_transitions=False)
-        path = d.get("sample_path")
+        path = d.sample_path
         if not path or not Path(path).exists():
             return d, None
         a = self._rec.snapshot()
@@ -140,7 +141,7 @@ class Views:
         if path is None:
             return "no samples were recorded", None
         sf = read_samples(path)
-        return f"ds{dataset_id:04d}.csv", to_csv_bytes(sf, f"ds{dataset_id:04d}", d["plate"])
+        return f"ds{dataset_id:04d}.csv", to_csv_bytes(sf, f"ds{dataset_id:04d}", d.plate)
 
     # --- disk -----------------------------------------------------------------------------
     def dataset_bytes(self, rate_hz: float) -> int:

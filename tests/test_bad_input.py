@@ -12,7 +12,7 @@ import zipfile
 from pathlib import Path
 
 import pytest
-from test_api_flow import campaign_spec
+from helpers.rest_flow import campaign_spec
 
 from solver.simulator import SimulatedImu
 

@@ -7,15 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from test_api_flow import (
-    AUTH,
-    TOKEN,
-    campaign_spec,
-    run_dataset,
-    sit_on_plate,
-    state,
-    wait_for,
-)
+from helpers.rest_flow import AUTH, TOKEN, campaign_spec, run_dataset, sit_on_plate, state
+from helpers.waits import wait_for
 
 from benchd.app import create_app
 from benchd.certificate import cal_vector

@@ -11,7 +11,7 @@ import re
 
 import numpy as np
 import pytest
-from test_api_flow import wait_for
+from helpers.waits import wait_for
 from test_faults_daemon import Rig
 
 from drivers.can_errors import CAN_ERR_BUSOFF, CAN_ERR_CRTL

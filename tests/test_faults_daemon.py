@@ -22,7 +22,8 @@ from typing import Any
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
-from test_api_flow import campaign_spec, wait_for
+from helpers.rest_flow import campaign_spec
+from helpers.waits import wait_for
 
 from benchd.app import create_app
 from benchd.samplefile import read_samples

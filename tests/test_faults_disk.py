@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_api_flow import wait_for
+from helpers.waits import wait_for
 from test_faults_daemon import AUTH, Rig, sha256
 
 from benchd.samplefile import read_samples

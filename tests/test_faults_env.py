@@ -11,7 +11,8 @@ import time
 
 import pytest
 from fastapi.testclient import TestClient
-from test_api_flow import campaign_spec, wait_for
+from helpers.rest_flow import campaign_spec
+from helpers.waits import wait_for
 from test_faults_daemon import AUTH, TOKEN, Rig, sha256
 
 from benchd.app import create_app

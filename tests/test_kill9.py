@@ -14,7 +14,8 @@ from pathlib import Path
 
 import httpx
 import pytest
-from test_api_flow import AUTH, TOKEN, campaign_spec, wait_for, wait_for_still_after_motion
+from helpers.rest_flow import AUTH, TOKEN, campaign_spec, wait_for_still_after_motion
+from helpers.waits import wait_for
 
 from drivers.sim_device import SimSerialDevice
 

@@ -23,8 +23,9 @@ from pathlib import Path
 
 import httpx
 import pytest
+from helpers.rest_flow import AUTH, campaign_spec, run_dataset
+from helpers.waits import wait_for
 from sqlalchemy import create_engine, select
-from test_api_flow import AUTH, campaign_spec, run_dataset, wait_for
 from test_kill9 import BENCHD, RATE, _small_campaign_zip, sha256, start_daemon
 
 from benchd import schema as S

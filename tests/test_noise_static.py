@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import pytest
 from conftest import AUTH
-from test_api_flow import wait_for
+from helpers.waits import wait_for
 
 from benchd.protocol import (
     COMPLETE,

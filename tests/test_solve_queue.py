@@ -151,7 +151,8 @@ def test_the_daemon_runs_queued_solves_itself_on_postgresql(make_client) -> None
     """solve_worker = "daemon" (the default): a daemon on PostgreSQL queues the solve in the
     database and its own queue worker runs it; a second solve is cancelled while queued or
     running; the API shows the lease."""
-    from test_api_flow import AUTH, TOKEN, wait_for
+    from helpers.rest_flow import AUTH, TOKEN
+    from helpers.waits import wait_for
     from test_kill9 import _small_campaign_zip
 
     c = make_client(token=TOKEN, sim_rate_hz=100.0)

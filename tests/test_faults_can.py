@@ -11,8 +11,8 @@ import re
 
 import numpy as np
 import pytest
+from helpers.faults_rig import Rig
 from helpers.waits import wait_for
-from test_faults_daemon import Rig
 
 from drivers.can_errors import CAN_ERR_BUSOFF, CAN_ERR_CRTL
 from drivers.sim_device import CORRUPT, INCOMPLETE, SENT

@@ -11,8 +11,9 @@ import time
 from pathlib import Path
 
 import pytest
+from helpers.faults_rig import AUTH, Rig
+from helpers.files import sha256
 from helpers.waits import wait_for
-from test_faults_daemon import AUTH, Rig, sha256
 
 from benchd.samplefile import read_samples
 

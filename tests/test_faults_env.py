@@ -11,9 +11,10 @@ import time
 
 import pytest
 from fastapi.testclient import TestClient
+from helpers.faults_rig import AUTH, TOKEN, Rig
+from helpers.files import sha256
 from helpers.rest_flow import campaign_spec
 from helpers.waits import wait_for
-from test_faults_daemon import AUTH, TOKEN, Rig, sha256
 
 from benchd.app import create_app
 from benchd.settings import load_settings

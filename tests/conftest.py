@@ -6,6 +6,9 @@ from settings under the test's ``tmp_path``.
 need their own device or token pass settings to ``make_client`` instead of declaring their
 own ``create_app`` fixture.
 
+``browser`` is Debian's Chromium through Playwright, one per test module (the page tests;
+tests/helpers/browser.py has the rest of their kit and skips them when a need is missing).
+
 Backends: the apps run on SQLite unless the test module lists more in a module-level
 ``BACKENDS`` tuple, e.g. ``BACKENDS = ("sqlite", "postgresql")``: each of its tests then runs
 once per backend (the ``backend`` fixture; ``db_url`` is the test's database: None = SQLite
@@ -79,3 +82,13 @@ def make_client(tmp_path, db_url) -> Iterator[MakeClient]:
 def client(make_client: MakeClient) -> TestClient:
     """The app on the simulated bench (100 Hz), token :data:`TOKEN`."""
     return make_client(sim_rate_hz=100.0)
+
+
+@pytest.fixture(scope="module")
+def browser() -> Iterator[object]:
+    from helpers.browser import CHROME_ARGS, CHROMIUM, sync_api
+
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROME_ARGS)
+        yield b
+        b.close()

@@ -19,7 +19,6 @@ import itertools
 import os
 import pwd
 import shutil
-import socket
 import subprocess
 import tempfile
 from collections.abc import Iterator
@@ -27,6 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from helpers.ports import free_port
 
 SEARCH = ["/usr/local/bin", *sorted(glob.glob("/usr/lib/postgresql/*/bin"), reverse=True)]
 PG_USER = "postgres"  # the system account used when the tests run as root
@@ -39,12 +39,6 @@ def find_bin(name: str) -> str | None:
         if p.is_file() and os.access(p, os.X_OK):
             return str(p)
     return shutil.which(name)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass(frozen=True)
@@ -91,7 +85,7 @@ def pg_server() -> Iterator[PgServer]:
         os.chown(root, pw.pw_uid, pw.pw_gid)
         as_user = PG_USER
     datadir, sockdir, log = root / "data", root, root / "server.log"
-    port = _free_port()
+    port = free_port()
     started = False
     try:
         _run([initdb, "-D", str(datadir), "-U", DB_USER, "--auth=trust", "-E", "UTF8",

@@ -10,24 +10,21 @@ paths too; ``test_every_mutating_route_reached_2xx`` checks that it was."""
 
 from __future__ import annotations
 
-import dataclasses
-import io
 import itertools
 import tempfile
-import zipfile
 from collections import defaultdict
 
 import pytest
 import schemathesis
 from fastapi.testclient import TestClient
+from helpers.files import small_campaign_zip
 from hypothesis import HealthCheck, settings
 from test_certificate_api import _result
 
 from benchd.app import create_app
 from benchd.settings import load_settings
 from benchd.tokens_store import TokenStore
-from solver.io.campaign import write_campaign
-from solver.simulator import SimulatedImu, simulate_campaign
+from solver.simulator import SimulatedImu
 
 TOKEN = "fuzz-token-0123456789"
 _DIR = tempfile.mkdtemp(prefix="benchd-fuzz-")
@@ -42,17 +39,6 @@ STATUS: dict[tuple[str, str], list[int]] = defaultdict(list)
 _turn = itertools.count()
 
 
-def _campaign_zip() -> bytes:
-    sim = simulate_campaign("standard", seed=5, rate_hz=50.0)
-    camp = dataclasses.replace(sim.campaign, datasets=sim.campaign.datasets[:2])
-    root = write_campaign(tempfile.mkdtemp(prefix="benchd-fuzz-src-") + "/c", camp)
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
-        for p in sorted(root.rglob("*")):
-            zf.writestr(p.relative_to(root).as_posix(), p.read_bytes())
-    return buf.getvalue()
-
-
 @pytest.fixture(scope="module", autouse=True)
 def running_daemon():
     # One lifespan (storage, bench, jobs on app.state): the one schemathesis keeps for the
@@ -62,7 +48,7 @@ def running_daemon():
     asgi._start_lifespan(APP)  # noqa: SLF001 - the same call its ASGI transport makes
     c = running_client()
     if True:
-        ZIP.append(_campaign_zip())
+        ZIP.append(small_campaign_zip(2))
         imp = c.post("/api/campaigns/import", headers=AUTH,
                      files={"file": ("c.zip", ZIP[0], "application/zip")})
         assert imp.status_code == 201, imp.text

@@ -119,7 +119,8 @@ def test_imu_page_shows_drift_and_changes(tmp_path, results) -> None:
     """#/imu/SN-H1 in Chromium: the issued calibrations, 30 drift plots (value ± 1σ), the
     comparison of the last two with the gyro x scale drift in words; the IMU list on the
     History section links there."""
-    from test_web_browser import CHROME_ARGS, CHROMIUM, Daemon, Page, sync_api
+    from helpers.browser import CHROME_ARGS, CHROMIUM, Page, sync_api
+    from helpers.serve import Daemon
 
     from benchd.storage import Storage
 

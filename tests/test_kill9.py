@@ -3,24 +3,20 @@ verified), the one in flight `interrupted` with its samples kept, the API answer
 
 from __future__ import annotations
 
-import hashlib
 import os
 import re
 import signal
 import subprocess
-import sys
-import time
-from pathlib import Path
 
 import httpx
 import pytest
-from helpers.rest_flow import AUTH, TOKEN, campaign_spec, wait_for_still_after_motion
+from helpers.files import sha256, small_campaign_zip
+from helpers.rest_flow import AUTH, RATE, campaign_spec, wait_for_still_after_motion
+from helpers.serve import start_daemon
 from helpers.waits import wait_for
 
 from drivers.sim_device import SimSerialDevice
 
-RATE = 200.0
-BENCHD = str(Path(sys.executable).with_name("benchd"))
 # The tests that take ``db_url`` run on SQLite and on the real PostgreSQL server (conftest.py):
 # a kill while recording, and in the seal's window between the file and the database commit.
 # The solve-result window is SQLite's in-daemon pool; on PostgreSQL a solve dies with its
@@ -30,40 +26,6 @@ BACKENDS = ("sqlite", "postgresql")
 
 def _db_env(db_url: str | None) -> dict[str, str]:
     return {} if db_url is None else {"BENCHD_DATABASE_URL": db_url}
-
-
-def start_daemon(tmp_path: Path, dev: SimSerialDevice, crash_at: str | None = None,
-                 **env_extra: str) -> tuple[subprocess.Popen, str]:
-    cmd = [BENCHD, "serve", "--port", "0", "--data-dir", str(tmp_path / "var"),
-           "--token", TOKEN, "--device", f"serial://{dev.path}?format=kvh1750&rate={RATE:g}"]
-    # The 20x-accelerated device's clock is fast by design: relax the clock-drift rule.  The
-    # test moves the device after the "unlocked" answer, by when a loaded host's pipeline
-    # can lag the device by more than the 30 s (device time, 1.5 s here) motion-start
-    # timeout: relax the motion limits too (this test is about kill -9, not those rules).
-    env = dict(os.environ, BENCHD_MAX_CLOCK_DRIFT_PPM="1e9",
-               BENCHD_MOTION_START_TIMEOUT_S="600", BENCHD_MAX_MOTION_S="1200")
-    env.pop("BENCHD_CRASH_AT", None)
-    if crash_at is not None:  # benchd.guards.crashpoint: SIGKILL at that point
-        env["BENCHD_CRASH_AT"] = crash_at
-    env.update(env_extra)
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=env)
-    deadline = time.monotonic() + 60
-    assert proc.stdout is not None
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        m = re.search(r"(http://127\.0\.0\.1:\d+)/\?token=(\S+)", line)
-        if m:
-            assert m.group(2) == TOKEN
-            return proc, m.group(1)
-        if not line and proc.poll() is not None:
-            break
-    proc.kill()
-    raise AssertionError("benchd serve did not print its URL")
-
-
-def sha256(path: str) -> str:
-    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
 @pytest.mark.slow
@@ -226,28 +188,9 @@ def test_kill9_between_the_file_fsync_and_the_database_commit_of_a_seal(tmp_path
     _restart_case(tmp_path, "seal", scenario, check, db_url)
 
 
-def _small_campaign_zip() -> bytes:
-    import dataclasses
-    import io
-    import tempfile
-    import zipfile
-
-    from solver.io.campaign import write_campaign
-    from solver.simulator import simulate_campaign
-
-    sim = simulate_campaign("standard", seed=5, rate_hz=50.0)
-    camp = dataclasses.replace(sim.campaign, datasets=sim.campaign.datasets[:3])
-    root = write_campaign(Path(tempfile.mkdtemp(prefix="benchd-k9-")) / "c", camp)
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as zf:
-        for p in sorted(root.rglob("*")):
-            zf.writestr(p.relative_to(root).as_posix(), p.read_bytes())
-    return buf.getvalue()
-
-
 @pytest.mark.slow
 def test_kill9_during_an_import_leaves_nothing(tmp_path):
-    blob = _small_campaign_zip()
+    blob = small_campaign_zip()
 
     def scenario(c, proc, dev):
         with pytest.raises(httpx.HTTPError):
@@ -271,7 +214,7 @@ def test_kill9_during_an_import_leaves_nothing(tmp_path):
 
 @pytest.mark.slow
 def test_kill9_while_a_solve_result_is_written(tmp_path):
-    blob = _small_campaign_zip()
+    blob = small_campaign_zip()
 
     def scenario(c, proc, dev):
         cid = c.post("/api/campaigns/import",

@@ -23,10 +23,11 @@ from pathlib import Path
 
 import httpx
 import pytest
-from helpers.rest_flow import AUTH, campaign_spec, run_dataset
+from helpers.files import sha256, small_campaign_zip
+from helpers.rest_flow import AUTH, RATE, campaign_spec, run_dataset
+from helpers.serve import BENCHD, start_daemon
 from helpers.waits import wait_for
 from sqlalchemy import create_engine, select
-from test_kill9 import BENCHD, RATE, _small_campaign_zip, sha256, start_daemon
 
 from benchd import schema as S
 from benchd.storage import normalize_url
@@ -110,7 +111,7 @@ def test_two_benches_and_workers_on_one_postgresql(tmp_path, pg_url) -> None:
         phase("both datasets recorded")
 
         # a solve submitted on bench 1 waits in the queue: no daemon runs solves here
-        blob = _small_campaign_zip()
+        blob = small_campaign_zip()
         r = c1.post("/api/campaigns/import", files={"file": ("c.zip", blob, "application/zip")})
         assert r.status_code == 201, r.text
         imported = r.json()

@@ -8,7 +8,8 @@ import time
 import urllib.request
 
 import pytest
-from test_web_browser import Daemon, Page, browser  # noqa: F401  (module fixture)
+from helpers.browser import Page
+from helpers.serve import Daemon
 
 from solver.model import Calibration
 
@@ -22,7 +23,7 @@ def _post(d: Daemon, path: str, body: dict) -> dict:
 
 
 @pytest.mark.slow
-def test_noise_view_shows_plots_terms_and_downloads(tmp_path, browser):  # noqa: F811
+def test_noise_view_shows_plots_terms_and_downloads(tmp_path, browser):
     d = Daemon(tmp_path, "--sim-speed", "200", "--sim-rate", "5")
     try:
         deadline = time.monotonic() + 30

@@ -13,8 +13,9 @@ import urllib.request
 from collections.abc import Iterator
 
 import pytest
+from helpers.browser import Page
+from helpers.serve import Daemon
 from playwright import sync_api
-from test_web_browser import Daemon, Page, browser  # noqa: F401 - the shared fixtures
 
 from solver.io.plan import plan_to_dict
 from solver.plans import (
@@ -146,7 +147,7 @@ def _follow(pg: Page, daemon: Daemon, steps: int, seen: list[str]) -> list[str]:
     return finals
 
 
-def test_bench_card_follows_a_five_dataset_plan(browser: object, daemon: Daemon) -> None:  # noqa: F811
+def test_bench_card_follows_a_five_dataset_plan(browser: object, daemon: Daemon) -> None:
     pg = Page(browser, daemon, viewport={"width": 1366, "height": 900})
     try:
         p = pg.page

@@ -151,9 +151,9 @@ def test_the_daemon_runs_queued_solves_itself_on_postgresql(make_client) -> None
     """solve_worker = "daemon" (the default): a daemon on PostgreSQL queues the solve in the
     database and its own queue worker runs it; a second solve is cancelled while queued or
     running; the API shows the lease."""
+    from helpers.files import small_campaign_zip
     from helpers.rest_flow import AUTH, TOKEN
     from helpers.waits import wait_for
-    from test_kill9 import _small_campaign_zip
 
     c = make_client(token=TOKEN, sim_rate_hz=100.0)
     assert c.app.state.storage.dialect == "postgresql"
@@ -167,7 +167,7 @@ def test_the_daemon_runs_queued_solves_itself_on_postgresql(make_client) -> None
 
     hub.publish = spy  # the page's SSE "solve" events, from the queue's watcher
     r = c.post("/api/campaigns/import", headers=AUTH,
-               files={"file": ("c.zip", _small_campaign_zip(), "application/zip")})
+               files={"file": ("c.zip", small_campaign_zip(), "application/zip")})
     assert r.status_code == 201, r.text
     cid = r.json()["id"]
     sid = c.post(f"/api/campaigns/{cid}/solves", json={}, headers=AUTH).json()["id"]

@@ -10,126 +10,15 @@ Needs: `pip install playwright` (Python package only), `apt-get install chromium
 
 from __future__ import annotations
 
-import io
-import json
-import os
-import re
-import shutil
-import signal
-import socket
-import subprocess
-import sys
-import threading
 import time
 import urllib.request
-import zipfile
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-
-ROOT = Path(__file__).resolve().parents[1]
-ARTIFACTS = ROOT / "test-artifacts"
-CHROMIUM = Path("/usr/bin/chromium")
-UPLOT = ROOT / "web" / "node_modules" / "uplot" / "dist" / "uPlot.iife.min.js"
-CHROME_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
-SIM_SPEED = "8"  # simulated clock acceleration: a 5 s rest takes ~0.6 s
-SIM_RATE = "100"  # Hz
-URL_RE = re.compile(r"(http://127\.0\.0\.1:\d+/\?token=[\w\-]+)")
-
-sync_api = pytest.importorskip("playwright.sync_api", reason="pip install playwright")
-if not CHROMIUM.exists():
-    pytest.skip("Debian chromium missing: apt-get install -y chromium", allow_module_level=True)
-if not UPLOT.exists():
-    pytest.skip("uPlot missing: run `npm ci` in web/", allow_module_level=True)
-if not (ROOT / "benchd" / "serve.py").exists():
-    pytest.skip("benchd serve not available yet (benchd/serve.py)", allow_module_level=True)
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Daemon:
-    """`benchd serve` as a subprocess; its output is kept for failure messages."""
-
-    def __init__(self, data_dir: Path, *extra: str) -> None:
-        self.port = _free_port()
-        benchd = Path(sys.executable).with_name("benchd")
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        env.pop("BENCHD_DATABASE_URL", None)  # this test uses the embedded SQLite default
-        # The simulated IMU runs 8x faster than the wall clock: the 60 s motion limit is 7.5 s
-        # of wall time, which a browser (screenshots, a loaded host) can spend between seeing
-        # the IMU still and pressing Locked, and the dataset was rejected under load.  These
-        # tests are about the page; the protocol's limits are tested in test_protocol*.py.
-        env.setdefault("BENCHD_MAX_MOTION_S", "1200")
-        env.setdefault("BENCHD_MOTION_START_TIMEOUT_S", "600")
-        cmd = [str(benchd), "serve", "--port", str(self.port), "--data-dir", str(data_dir)]
-        cmd += list(extra) or ["--sim-speed", SIM_SPEED, "--sim-rate", SIM_RATE]
-        self.proc = subprocess.Popen(
-            cmd,
-            cwd=data_dir,
-            env=env,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            text=True,
-            start_new_session=True,
-        )
-        self.lines: list[str] = []
-        self.url: str | None = None
-        threading.Thread(target=self._read, daemon=True).start()
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and (self.url is None or not self._healthy()):
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"benchd serve exited {self.proc.returncode}:\n{self.log()}")
-            time.sleep(0.2)
-        if self.url is None or not self._healthy():
-            self.stop()
-            raise RuntimeError(f"benchd serve did not come up in 60 s:\n{self.log()}")
-        self.base = f"http://127.0.0.1:{self.port}"
-        self.token = self.url.split("token=", 1)[1]
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.append(line)
-            m = URL_RE.search(line)
-            if m and self.url is None:
-                self.url = m.group(1)
-
-    def _healthy(self) -> bool:
-        try:
-            with urllib.request.urlopen(f"http://127.0.0.1:{self.port}/api/health", timeout=2):
-                return True
-        except OSError:
-            return False
-
-    def log(self) -> str:
-        return "".join(self.lines[-60:])
-
-    def get(self, path: str) -> object:
-        with urllib.request.urlopen(self.base + path, timeout=10) as r:
-            return json.loads(r.read())
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            os.killpg(self.proc.pid, signal.SIGTERM)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                os.killpg(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(5)
+from helpers.browser import Page
+from helpers.files import standard_campaign_zip
+from helpers.serve import Daemon
 
 
 @pytest.fixture(scope="module")
@@ -137,38 +26,6 @@ def daemon(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Daemon]:
     d = Daemon(tmp_path_factory.mktemp("benchd-web"))
     yield d
     d.stop()
-
-
-@pytest.fixture(scope="module")
-def browser() -> Iterator[object]:
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROME_ARGS)
-        yield b
-        b.close()
-
-
-class Page:
-    """A fresh browser context with the page loaded; collects console errors."""
-
-    def __init__(self, browser: object, daemon: Daemon, **ctx: object) -> None:
-        self.ctx = browser.new_context(**ctx)
-        self.page = self.ctx.new_page()
-        self.errors: list[str] = []
-        self.page.on(
-            "console", lambda m: self.errors.append(m.text) if m.type == "error" else None
-        )
-        self.page.on("pageerror", lambda e: self.errors.append(f"pageerror: {e}"))
-        self.page.goto(daemon.url)
-        self.page.wait_for_function("window.benchdLive !== undefined")
-
-    def shot(self, name: str, full_page: bool = True) -> Path:
-        ARTIFACTS.mkdir(exist_ok=True)
-        path = ARTIFACTS / f"{name}.png"
-        self.page.screenshot(path=str(path), full_page=full_page)
-        return path
-
-    def close(self) -> None:
-        self.ctx.close()
 
 
 @pytest.fixture()
@@ -323,24 +180,10 @@ def test_live_plot_keeps_up(page: Page) -> None:
     p.wait_for_function("benchdLive.gyro.pushed - benchdLive.gyro.drawn <= 2", timeout=20000)
 
 
-def _campaign_zip(tmp: Path) -> bytes:
-    from solver.io.campaign import write_campaign
-    from solver.simulator import simulate_campaign
-
-    sim = simulate_campaign(plan="standard", seed=7, rate_hz=50.0)
-    d = write_campaign(tmp / "camp", sim.campaign)
-    buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
-        for f in sorted(d.iterdir()):
-            z.write(f, f.name)
-    shutil.rmtree(d)
-    return buf.getvalue()
-
-
 def test_solve_imported_campaign(page: Page, tmp_path: Path) -> None:
     p = page.page
     zpath = tmp_path / "campaign.zip"
-    zpath.write_bytes(_campaign_zip(tmp_path))
+    zpath.write_bytes(standard_campaign_zip(tmp_path))
     p.set_input_files("#import-file", str(zpath))
     p.click("#import-form button[type=submit]")
     p.wait_for_function(

@@ -16,15 +16,15 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from test_web_browser import CHROME_ARGS, CHROMIUM, Daemon, Page, _campaign_zip, sync_api
+from helpers.browser import ARTIFACTS, Page
+from helpers.files import standard_campaign_zip
+from helpers.serve import Daemon
 
 from solver.io.result import vector_to_cal_dict
 from solver.model import PARAM_NAMES, Calibration
 
 pypdf = pytest.importorskip("pypdf", reason="pip install pypdf")
 
-ROOT = Path(__file__).resolve().parents[1]
-ARTIFACTS = ROOT / "test-artifacts"
 RATE = "50"
 
 
@@ -68,14 +68,6 @@ def api(daemon: Daemon) -> Api:
     return Api(daemon)
 
 
-@pytest.fixture(scope="module")
-def browser() -> Iterator[object]:
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=str(CHROMIUM), args=CHROME_ARGS)
-        yield b
-        b.close()
-
-
 def _open(browser: object, daemon: Daemon, hash_: str = "", **ctx: object) -> Page:
     ctx.setdefault("viewport", {"width": 1366, "height": 900})
     pg = Page(browser, daemon, **ctx)
@@ -110,7 +102,8 @@ def _multipart(name: str, data: bytes) -> tuple[bytes, str]:
 @pytest.fixture(scope="module")
 def solved(api: Api, tmp_path_factory: pytest.TempPathFactory) -> dict:
     """An imported standard campaign, solved (Gauss-Newton), and its ids."""
-    body, ctype = _multipart("campaign.zip", _campaign_zip(tmp_path_factory.mktemp("zip")))
+    body, ctype = _multipart("campaign.zip",
+                             standard_campaign_zip(tmp_path_factory.mktemp("zip")))
     cid = api.post("/api/campaigns/import", data=body, ctype=ctype)["id"]
     sid = api.post(f"/api/campaigns/{cid}/solves", {"mode": "gauss-newton"})["id"]
     deadline = time.monotonic() + 180

@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from helpers.documents import noise_report_doc
 
 from solver.bias_noise import (
     ACCEL_BIAS_COLUMNS,
@@ -128,20 +129,8 @@ def test_simulated_random_walk_has_the_stated_intensity_and_is_chunk_independent
         np.testing.assert_allclose(steps.std(axis=0) / np.sqrt(1.0 / rate), k, rtol=0.03)
 
 
-def _report(arw=0.01, vrw=0.05, bi=(0.002, None, 0.003), rrw=None):
-    return {"format": "benchd-noise/1", "source": "static run",
-            "gyro": {"arw_deg_per_sqrt_h": [arw, arw * 0.9, arw * 0.8],
-                     "bias_instability_deg_per_h": list(bi),
-                     "rate_random_walk_deg_per_h_per_sqrt_h": rrw or [4.0, 4.0, 4.0]},
-            "accel": {"vrw_m_per_s_per_sqrt_h": [vrw, vrw, vrw * 0.5],
-                      "bias_instability_ug": [5.0, 6.0, 7.0],
-                      "random_walk_m_per_s2_per_sqrt_s": [1e-4, 1e-4, 1e-4]},
-            "upper_bounds": {"bias_instability_deg_per_h": [0.01, 0.02, 0.03]},
-            "warnings": []}
-
-
 def test_noise_model_from_report_carries_the_bias_terms():
-    nm = noise_model_from_report(_report(), 1.5, relock_arcsec=0.5)
+    nm = noise_model_from_report(noise_report_doc(), 1.5, relock_arcsec=0.5)
     assert nm.arw == pytest.approx(TABLE1_NOISE.arw)
     # the unresolved y axis takes the report's upper bound
     np.testing.assert_allclose(nm.gyro_bias_instability, np.array([0.002, 0.02, 0.003])
@@ -152,7 +141,7 @@ def test_noise_model_from_report_carries_the_bias_terms():
     assert nm.relock_sigma == pytest.approx(0.5 * np.pi / 648000)
     h = nm.to_human()
     assert h["gyro_rate_random_walk_deg_per_h_per_sqrt_h"] == pytest.approx([4.0] * 3)
-    bad = _report()
+    bad = noise_report_doc()
     bad["accel"]["bias_instability_ug"] = [1.0, -2.0, 3.0]
     with pytest.raises(ValueError, match=r"accel.bias_instability_ug\[1\]"):
         noise_model_from_report(bad, 1.0)
@@ -170,7 +159,7 @@ def _small_campaign(tmp_path, **fields):
 def test_campaign_noise_report_reference_and_inline(tmp_path):
     d, doc = _small_campaign(tmp_path, noise_report="reports/static.json")
     (d / "reports").mkdir()
-    (d / "reports" / "static.json").write_text(json.dumps(_report()))
+    (d / "reports" / "static.json").write_text(json.dumps(noise_report_doc()))
     c = read_campaign(d)
     assert c.noise.gyro_rate_random_walk == pytest.approx((KG,) * 3)
     assert c.noise.plate_sigma == pytest.approx(doc["noise"]["plate_repeatability_arcsec"]
@@ -186,7 +175,7 @@ def test_campaign_noise_report_reference_and_inline(tmp_path):
     again = read_campaign(write_campaign(tmp_path / "again", c))
     assert again.noise == c.noise and again.noise_report == c.noise_report
     # inline document: the same model
-    doc["noise_report"] = _report()
+    doc["noise_report"] = noise_report_doc()
     (d / "campaign.json").write_text(json.dumps(doc))
     assert read_campaign(d).noise == c.noise
     # a campaign without it reads as before: no bias terms
@@ -199,7 +188,7 @@ def test_campaign_noise_report_reference_and_inline(tmp_path):
     ("missing.json", r"missing.json: file not found"),
     ("../outside.json", r"noise_report: '../outside.json' must not contain '..'"),
     ({"format": "x"}, r"noise_report: expected a 'benchd-noise/1' document"),
-    ({**_report(), "gyro": {"arw_deg_per_sqrt_h": [None, 1, 1]}},
+    ({**noise_report_doc(), "gyro": {"arw_deg_per_sqrt_h": [None, 1, 1]}},
      r"noise_report.gyro.arw_deg_per_sqrt_h: not resolved on axis x"),
 ])
 def test_bad_noise_report_is_named(tmp_path, ref, match):

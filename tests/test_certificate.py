@@ -6,50 +6,14 @@ import re
 from datetime import UTC, datetime
 
 import numpy as np
+from helpers.documents import certificate_inputs
 
 from benchd.certificate import cal_vector, certificate_id, parameter_rows, render_certificate
-from solver.io.result import vector_to_cal_dict
-from solver.model import PARAM_NAMES, Calibration
-from solver.simulator import default_truth
-
-
-def _inputs(seed=1):
-    rng = np.random.default_rng(seed)
-    truth = default_truth(rng)
-    sigma = np.abs(rng.normal(size=30)) * 1e-6 + 1e-7
-    result = {
-        "format": "benchd-result/1",
-        "calibration": truth.to_dict(),
-        "sigma": vector_to_cal_dict(sigma),
-        "initial_calibration": Calibration.nominal().to_dict(),
-        "chi2_dof": 0.93,
-        "iterations": 2,
-        "converged": True,
-        "unobservable": ["a rotation about the plate vertical is weakly observable"],
-        "residuals": {
-            "before": [{"file": f"ds{i}", "attitude_arcsec": [30.0 * i, 1, 2],
-                        "velocity_m_s": [0.1, 0.2, 0.0]} for i in range(3)],
-            "after": [{"file": f"ds{i}", "attitude_arcsec": [0.5, 0.1, 0.2],
-                       "velocity_m_s": [0.001, 0.0, 0.002]} for i in range(3)],
-        },
-    }
-    campaign = {
-        "id": 7, "imu": {"serial": "SN<42>", "model": "FOG-Q"},
-        "site": {"latitude_deg": 35.7, "longitude_deg": 51.4, "height_m": 1200.0},
-        "sample_kind": "rate", "sample_rate_hz": 100.0,
-        "plates": {"level": {"roll_deg": 0, "pitch_deg": 0, "yaw_deg": 0}},
-        "noise": {"arw_deg_per_sqrt_h": 0.01}, "initial_calibration": result["initial_calibration"],
-    }
-    datasets = [{"name": f"ds{i}", "plate": "level", "state": "complete", "n_samples": 5600,
-                 "sha256": f"{i:064x}", "measured_from": 1.7e9 + 100 * i,
-                 "measured_to": 1.7e9 + 100 * i + 90,
-                 "temperature": {"mean_c": 30.0 + i, "min_c": 29.5, "max_c": 33.0}}
-                for i in range(3)]
-    return truth, sigma, result, campaign, datasets
+from solver.model import PARAM_NAMES
 
 
 def test_parameter_rows_are_human_units_of_the_vectors():
-    truth, sigma, result, _, _ = _inputs()
+    truth, sigma, result, _, _ = certificate_inputs()
     rows = parameter_rows(result["initial_calibration"], result["calibration"], result["sigma"])
     assert [r["name"] for r in rows] == list(PARAM_NAMES)
     np.testing.assert_allclose([r["estimate"] for r in rows], truth.human(), rtol=1e-12)
@@ -61,7 +25,7 @@ def test_parameter_rows_are_human_units_of_the_vectors():
 
 
 def test_page_has_the_17025_contents_and_escapes_input():
-    truth, _, result, campaign, datasets = _inputs()
+    truth, _, result, campaign, datasets = certificate_inputs()
     result["quality"] = {"verdict": "ok", "reasons": [], "chi2_p_value": 0.4}
     lab = {"name": "Nav Lab", "address": "Bench 2", "customer": "ACME & Co",
            "authorised_by": "J. Doe, head of lab"}
@@ -96,7 +60,7 @@ def test_page_has_the_17025_contents_and_escapes_input():
 
 
 def test_not_valid_undetermined_and_imported_datasets():
-    _, _, result, campaign, datasets = _inputs()
+    _, _, result, campaign, datasets = certificate_inputs()
     result["quality"] = {"verdict": "suspect", "reasons": ["chi2 p-value 1e-9 < 0.001"]}
     result["sigma"]["gyro"]["quadratic"][0] = None
     result["parameters"] = [{"name": n, "determined": n != "gyro.quadratic.x"}

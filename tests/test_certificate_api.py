@@ -11,44 +11,14 @@ from pathlib import Path
 
 import pytest
 from fastapi.testclient import TestClient
+from helpers.documents import result_doc
 
 from benchd.app import create_app
 from benchd.settings import load_settings
-from solver.io.result import vector_to_cal_dict
-from solver.model import PARAM_NAMES, Calibration
+from solver.model import Calibration
 
 TOKEN = "cert-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
-
-
-def _result(verdict: str | None = "ok", undetermined: tuple[str, ...] = ()) -> dict:
-    sigma = [1e-6] * 30
-    for n in undetermined:
-        sigma[PARAM_NAMES.index(n)] = None
-    r = {
-        "format": "benchd-result/1",
-        "calibration": Calibration.nominal().to_dict(),
-        "initial_calibration": Calibration.nominal().to_dict(),
-        "sigma": vector_to_cal_dict([0.0 if s is None else s for s in sigma]),
-        "chi2_dof": 1.1, "iterations": 2, "converged": True, "unobservable": [],
-        "residuals": {"before": [{"file": "ds0001.csv", "attitude_arcsec": [10, 1, 1],
-                                  "velocity_m_s": [0.1, 0, 0]}],
-                      "after": [{"file": "ds0001.csv", "attitude_arcsec": [0.1, 0, 0],
-                                 "velocity_m_s": [1e-4, 0, 0]}]},
-        "parameters": [{"name": n, "unit": "", "initial": 0, "estimate": 0, "correction": 0,
-                        "sigma": s, "determined": s is not None}
-                       for n, s in zip(PARAM_NAMES, sigma, strict=True)],
-    }
-    for n in undetermined:  # the sigma CAL carries null in that slot (the contract)
-        triad, key, axis = n.split(".")
-        if key == "misalignment":
-            r["sigma"][triad]["misalignment"][axis] = None
-        else:
-            r["sigma"][triad][key]["xyz".index(axis)] = None
-    if verdict is not None:
-        r["quality"] = {"verdict": verdict, "reasons": [] if verdict == "ok"
-                        else ["16 directions are not observable"], "chi2_p_value": 0.3}
-    return r
 
 
 @pytest.fixture(scope="module")
@@ -93,7 +63,7 @@ def test_bench_config_template_matches_the_device(client: TestClient) -> None:
 
 
 def test_lists_and_result_file(client: TestClient) -> None:
-    cid, sid = _solve(client, _result())
+    cid, sid = _solve(client, result_doc())
     solves = client.get("/api/solves", params={"campaign_id": cid}).json()
     assert [s["id"] for s in solves] == [sid] and solves[0]["verdict"] == "ok"
     assert "result" not in solves[0]
@@ -106,7 +76,7 @@ def test_lists_and_result_file(client: TestClient) -> None:
 
 
 def test_lifecycle_issue_freeze_verify_supersede(client: TestClient) -> None:
-    cid, sid = _solve(client, _result())
+    cid, sid = _solve(client, result_doc())
     c1 = client.post(f"/api/solves/{sid}/certificates", headers=AUTH).json()
     assert c1["status"] == "draft" and c1["valid"] and c1["created_by"] == "technician"
     # Issue before review: refused, nothing changed.
@@ -149,7 +119,7 @@ def test_lifecycle_issue_freeze_verify_supersede(client: TestClient) -> None:
 
 
 def test_not_valid_stays_a_draft(client: TestClient) -> None:
-    _, sid = _solve(client, _result("not determined", ("gyro.quadratic.x",)))
+    _, sid = _solve(client, result_doc("not determined", ("gyro.quadratic.x",)))
     c = client.post(f"/api/solves/{sid}/certificates", headers=AUTH).json()
     assert c["valid"] is False and c["verdict"] == "not determined"
     r = client.post(f"/api/certificates/{c['id']}/review", headers=AUTH)
@@ -159,7 +129,7 @@ def test_not_valid_stays_a_draft(client: TestClient) -> None:
     assert "16 directions are not observable" in text
     assert "not determined" in text
     # An old result (no quality) with unobservable directions is not valid either.
-    old = _result(None)
+    old = result_doc(None)
     old["unobservable"] = ["gyro.quadratic.x + accel.bias.z"] * 16
     _, sid2 = _solve(client, old)
     c2 = client.post(f"/api/solves/{sid2}/certificates", headers=AUTH).json()
@@ -170,7 +140,7 @@ def test_pdf_without_chromium_says_why(tmp_path) -> None:
     s = load_settings(None, data_dir=tmp_path, token=TOKEN, sim_speed=8.0,
                       chromium_path=tmp_path / "no-chromium")
     with TestClient(create_app(s)) as c:
-        _, sid = _solve(c, _result())
+        _, sid = _solve(c, result_doc())
         cert = c.post(f"/api/solves/{sid}/certificates", headers=AUTH).json()
         r = c.get(f"/api/certificates/{cert['id']}/certificate.pdf")
         assert r.status_code == 503 and "chromium_path" in r.json()["detail"]

@@ -17,9 +17,9 @@ from collections import defaultdict
 import pytest
 import schemathesis
 from fastapi.testclient import TestClient
+from helpers.documents import result_doc
 from helpers.files import small_campaign_zip
 from hypothesis import HealthCheck, settings
-from test_certificate_api import _result
 
 from benchd.app import create_app
 from benchd.settings import load_settings
@@ -58,7 +58,7 @@ def running_daemon():
         st = c.app.state.storage
         sid = st.create_solve(rec.json()["id"], options={"mode": "gauss-newton"}, inputs=[],
                               software_version="t")["id"]
-        st.update_solve(sid, status="done", result=_result(), finished_at=1.7e9)
+        st.update_solve(sid, status="done", result=result_doc(), finished_at=1.7e9)
         cert = c.post(f"/api/solves/{sid}/certificates", headers=AUTH)
         assert cert.status_code == 201, cert.text
         SEED.update(campaign_id=[imp.json()["id"], rec.json()["id"]],

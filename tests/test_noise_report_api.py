@@ -3,7 +3,7 @@ item 3): an uploaded benchd-noise/1 document is stored compact with the campaign
 one is refused naming the field, a static-run reference must name a static run."""
 
 from conftest import AUTH
-from test_bias_noise import _report
+from helpers.documents import noise_report_doc
 
 from solver.simulator import SimulatedImu
 
@@ -14,7 +14,8 @@ def _spec(client):
 
 def test_campaign_api_takes_a_noise_report(client):
     spec = _spec(client)
-    rep = {**_report(), "allan": {"tau_s": [1.0], "gyro": [[1.0]] * 3, "accel": [[1.0]] * 3}}
+    rep = {**noise_report_doc(),
+           "allan": {"tau_s": [1.0], "gyro": [[1.0]] * 3, "accel": [[1.0]] * 3}}
     r = client.post("/api/campaigns", json={**spec, "noise_report": rep}, headers=AUTH)
     assert r.status_code == 201, r.text
     got = client.get(f"/api/campaigns/{r.json()['id']}").json()
@@ -32,7 +33,7 @@ def test_campaign_api_takes_a_noise_report(client):
 
 def test_campaign_api_refuses_bad_noise_reports(client):
     spec = _spec(client)
-    bad = _report()
+    bad = noise_report_doc()
     bad["gyro"]["arw_deg_per_sqrt_h"] = [None, 0.01, 0.01]
     r = client.post("/api/campaigns", json={**spec, "noise_report": bad}, headers=AUTH)
     assert r.status_code == 422

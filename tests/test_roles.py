@@ -89,11 +89,11 @@ def test_state_changes_name_their_person(client, lab) -> None:
     trs = st.get_dataset(did)["transitions"]
     assert trs and {t["actor"] for t in trs if t["to_state"] == "aborted"} == {"ann"}
     # a done solve (as test_certificate_api makes one) -> draft, review, issue
-    from test_certificate_api import _result
+    from helpers.documents import result_doc
 
     sid = st.create_solve(cid, options={"mode": "gauss-newton"}, inputs=[],
                           software_version="t", actor="eve")["id"]
-    st.update_solve(sid, status="done", result=_result(), finished_at=1.7e9)
+    st.update_solve(sid, status="done", result=result_doc(), finished_at=1.7e9)
     c = client.post(f"/api/solves/{sid}/certificates", headers=_bearer(lab["engineer"]))
     assert c.status_code == 201, c.text
     cert = c.json()["id"]

@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from test_certificate import _inputs
+from helpers.documents import certificate_inputs
 
 from benchd.certificate import render_certificate, thermal_html, thermal_unit
 from solver.estimator import solve
@@ -119,7 +119,7 @@ def test_coefficients_in_result_file_export_table_and_certificate(soaked, tmp_pa
     for unit in ("ppm/°C", "arcsec/°C", "(°/h)/°C", "µg/°C"):
         assert unit in html, unit
     assert thermal_unit(PARAM_NAMES.index("gyro.bias.z"), 2) == "(°/h)/°C²"
-    _, _, _, campaign_d, datasets_d = _inputs()
+    _, _, _, campaign_d, datasets_d = certificate_inputs()
     page = render_certificate(solve={"id": 1, "options": {}}, campaign=campaign_d,
                               datasets=datasets_d, result=doc, lab={"name": "L"})
     assert "<h2>Temperature coefficients</h2>" in page and "T0 = 25.00 °C" in page

@@ -6,19 +6,18 @@ from __future__ import annotations
 import io
 import json
 import subprocess
-import sys
 import warnings
 import zipfile
 from pathlib import Path
 
 import pytest
+from helpers.cli import BENCHD
 from helpers.rest_flow import campaign_spec
 
 from solver.simulator import SimulatedImu
 
 TOKEN = "bad-input-token-0123456789"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
-BENCHD = str(Path(sys.executable).with_name("benchd"))
 
 
 @pytest.fixture

@@ -6,11 +6,11 @@ from __future__ import annotations
 import json
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.cli import benchd
 
 from solver.cli.simulate import read_truth
 from solver.io.campaign import read_campaign
@@ -24,16 +24,8 @@ from solver.io.result import (
 from solver.io.tables import format_table, truth_z
 from solver.model import HUMAN_UNIT, PARAM_NAMES, Calibration
 
-BENCHD = Path(sys.executable).with_name("benchd")
-if not BENCHD.exists():  # pragma: no cover - a venv without the console script
-    BENCHD = Path(shutil.which("benchd") or "benchd")
-
 CONTRACT_KEYS = {"format", "calibration", "sigma", "chi2_dof", "iterations", "converged",
                  "unobservable", "residuals", "history"}
-
-
-def benchd(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([str(BENCHD), *args], capture_output=True, text=True, timeout=timeout)
 
 
 @pytest.fixture(scope="module")

@@ -23,9 +23,10 @@ from pathlib import Path
 
 import httpx
 import pytest
+from helpers.cli import BENCHD
 from helpers.files import sha256, small_campaign_zip
 from helpers.rest_flow import AUTH, RATE, campaign_spec, run_dataset
-from helpers.serve import BENCHD, start_daemon
+from helpers.serve import start_daemon
 from helpers.waits import wait_for
 from sqlalchemy import create_engine, select
 

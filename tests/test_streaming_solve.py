@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.cli import BENCHD
 
 from solver.estimator import SolveOptions, solve
 from solver.io.campaign import read_campaign, write_campaign
@@ -20,9 +21,6 @@ from solver.io.stream import StreamedDatasets, open_campaign
 from solver.io.workers import ProcessPool
 from solver.simulator import simulate_campaign
 
-BENCHD = Path(sys.executable).with_name("benchd")
-if not BENCHD.exists():  # pragma: no cover - e.g. a venv without console scripts
-    BENCHD = Path(shutil.which("benchd") or "benchd")
 RSS_BOUND_MB = 300.0
 
 

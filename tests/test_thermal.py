@@ -219,7 +219,7 @@ def test_simulated_truth_follows_the_temperature():
 def test_cli_simulates_and_solves_a_thermal_ramp(tmp_path):
     """`benchd simulate --temperature 10 --temperature-ramp 60 --thermal 1` then `benchd
     solve`: the table lists the coefficients; against thermal_truth.json within 4 sigma."""
-    from test_cli_solver import benchd
+    from helpers.cli import benchd
 
     out = tmp_path / "c"
     r = benchd("simulate", "--out", str(out), "--rate", "25", "--temperature", "10",

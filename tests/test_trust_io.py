@@ -4,13 +4,12 @@ exit code 3, and the plate-offset sensitivity behind the nuisance parameters."""
 from __future__ import annotations
 
 import json
-import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.cli import BENCHD
 
 from solver.campaign import NoiseModel, Plate
 from solver.io.campaign import CampaignError, read_campaign, write_campaign
@@ -22,10 +21,6 @@ from solver.sensitivity import linearize
 from solver.simulator import DEFAULT_SITE, default_truth, simulate_campaign, simulate_dataset
 from solver.strapdown import navigate, prepare
 from solver.units import ARCSEC
-
-BENCHD = Path(sys.executable).with_name("benchd")
-if not BENCHD.exists():  # pragma: no cover
-    BENCHD = Path(shutil.which("benchd") or "benchd")
 
 
 def test_plate_offset_sensitivity_matches_the_navigation():

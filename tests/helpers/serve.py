@@ -20,10 +20,10 @@ import urllib.request
 from pathlib import Path
 
 from drivers.sim_device import SimSerialDevice
+from helpers.cli import BENCHD
 from helpers.ports import free_port
 from helpers.rest_flow import RATE, TOKEN
 
-BENCHD = str(Path(sys.executable).with_name("benchd"))
 SIM_SPEED = "8"  # simulated clock acceleration: a 5 s rest takes ~0.6 s
 SIM_RATE = "100"  # Hz
 URL_RE = re.compile(r"(http://127\.0\.0\.1:\d+/\?token=[\w\-]+)")

@@ -4,9 +4,11 @@ table (so the bench stays in single-token mode) and takes people's tokens after.
 
 from __future__ import annotations
 
-from conftest_pg import pg_server, pg_url  # noqa: F401  (fixtures)
+from helpers.old_release_db import (  # noqa: F401  (migration_db_url: the db_url fixture)
+    migration_db_url,
+    old_release_database,
+)
 from sqlalchemy import create_engine, inspect, select
-from test_migrations import _old_release_database, db_url  # noqa: F401  (fixture)
 
 from benchd import dbmigrate
 from benchd import schema as S
@@ -17,10 +19,10 @@ REVISION = "0100_people_tokens"
 
 
 def test_people_tokens_revision_upgrades_a_database_of_the_previous_revision(
-        db_url, tmp_path) -> None:  # noqa: F811
+        db_url, tmp_path) -> None:
     down = dbmigrate.script().get_revision(REVISION).down_revision
     assert isinstance(down, str)
-    rows = _old_release_database(db_url)
+    rows = old_release_database(db_url)
     engine = create_engine(db_url)
     try:
         dbmigrate.upgrade(engine, revision=down)  # the schema just before this revision

@@ -187,14 +187,14 @@ def test_the_daemon_runs_queued_solves_itself_on_postgresql(make_client) -> None
 
 
 def test_benchd_worker_refuses_sqlite_and_a_schema_behind(pg_url, tmp_path, capsys) -> None:
-    from test_migrations import _old_release_database
+    from helpers.old_release_db import old_release_database
 
     from benchd.cli import main
     from benchd.storage import normalize_url
 
     assert main(["worker", "--database-url", f"sqlite:///{tmp_path / 'x.sqlite'}"]) == 2
     assert "needs the lab's PostgreSQL database" in capsys.readouterr().err
-    _old_release_database(normalize_url(pg_url))
+    old_release_database(normalize_url(pg_url))
     assert main(["worker", "--database-url", pg_url]) == 1
     err = capsys.readouterr().err
     assert "`benchd db upgrade`" in err and "release 0.1.0" in err

@@ -6,8 +6,8 @@ Lease expiry is injected (lease_until moved into the past), never waited for."""
 from __future__ import annotations
 
 import pytest
+from helpers.storage_inputs import spec
 from sqlalchemy import select, text, update
-from test_storage import spec
 
 from benchd import schema as S
 from benchd.solve_queue import QueueJobs, SolveQueue

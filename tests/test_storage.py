@@ -1,5 +1,5 @@
-"""Storage on SQLite (this module) and on a real PostgreSQL (test_storage_postgres.py reuses
-these tests with its own ``store`` fixture)."""
+"""Storage on SQLite and on a real PostgreSQL server (conftest_pg): every test that takes the
+``store`` fixture runs on both backends; test_storage_postgres.py has PostgreSQL's own."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.storage_inputs import spec
 from sqlalchemy import select
 
 from benchd import schema as S
@@ -24,28 +25,19 @@ from benchd.storage import (
     resolve_url,
 )
 from drivers.frames import empty_samples
-from solver.model import Calibration
 
-
-def spec(serial: str = "SN-1") -> dict:
-    return {
-        "name": "first campaign",
-        "imu": {"serial": serial, "model": "FOG-Q"},
-        "site": {"latitude_deg": 45.0, "longitude_deg": 7.5, "height_m": 250.0},
-        "sample_kind": "rate",
-        "sample_rate_hz": 100.0,
-        "plates": {"level": {"roll_deg": 0, "pitch_deg": 0, "yaw_deg": 0},
-                   "side": {"roll_deg": 90, "pitch_deg": 0, "yaw_deg": 0}},
-        "noise": {"arw_deg_per_sqrt_h": 0.01, "vrw_m_per_s_per_sqrt_h": 0.05,
-                  "plate_repeatability_arcsec": 1.0},
-        "initial_calibration": Calibration.nominal().to_dict(),
-        "operator_note": "extra keys are kept",
-    }
+# The storage layer on SQLite and on the real PostgreSQL server (conftest.py; docs/lab.md):
+# every test that takes ``store`` runs once per backend.
+BACKENDS = ("sqlite", "postgresql")
 
 
 @pytest.fixture
-def store(tmp_path):
-    s = Storage(data_dir=tmp_path / "var")
+def store(tmp_path, db_url):
+    if db_url is None:
+        s = Storage(data_dir=tmp_path / "var")
+    else:
+        s = Storage(url=db_url)
+        assert s.dialect == "postgresql" and s.url.startswith("postgresql+psycopg://")
     yield s
     s.close()
 

@@ -1,29 +1,12 @@
-"""The storage tests of test_storage.py against a REAL PostgreSQL server (see conftest_pg)."""
+"""Storage on a REAL PostgreSQL server only (see conftest_pg): the database URL from the
+environment, sample paths shared by benches.  The storage tests that run on both backends are
+in test_storage.py."""
 
 from __future__ import annotations
 
-import pytest
-from test_storage import (  # noqa: F401  (collected again here with the PostgreSQL store)
-    test_benches_sharing_a_database_own_their_datasets,
-    test_campaign_bad_fields_are_named,
-    test_campaign_create_list_get,
-    test_concurrent_threads,
-    test_dataset_bad_inputs_change_nothing,
-    test_dataset_lifecycle_transitions_and_audit,
-    test_recover_after_crash,
-    test_solves,
-    test_verify_sealed_detects_corruption,
-)
+from helpers.storage_inputs import spec
 
 from benchd.storage import Storage
-
-
-@pytest.fixture
-def store(pg_url):
-    s = Storage(url=pg_url)
-    assert s.dialect == "postgresql" and s.url.startswith("postgresql+psycopg://")
-    yield s
-    s.close()
 
 
 def test_postgres_url_from_environment(monkeypatch, pg_url):
@@ -40,8 +23,6 @@ def test_postgres_url_from_environment(monkeypatch, pg_url):
 def test_sample_paths_are_absolute_on_a_shared_database(pg_url, tmp_path):
     """Each bench has its own data directory: on PostgreSQL a sample path is stored absolute,
     so another bench's daemon (or a worker) resolves it to the same file."""
-    from test_storage import spec
-
     b1 = Storage(pg_url, data_dir=tmp_path / "bench-1", bench_id="bench-1")
     b2 = Storage(pg_url, data_dir=tmp_path / "bench-2", bench_id="bench-2")
     try:

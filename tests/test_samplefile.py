@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from helpers.sample_records import make_records
 
 from benchd.samplefile import (
     SampleFileError,
@@ -22,22 +23,11 @@ from benchd.samplefile import (
     to_csv_bytes,
     to_dataset,
 )
-from drivers.frames import SAMPLE_DTYPE, empty_samples
+from drivers.frames import SAMPLE_DTYPE
 from solver.campaign import Dataset
 from solver.io.campaign import read_dataset_csv
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def make_records(start: int, n: int, rate: float = 100.0) -> np.ndarray:
-    rec = empty_samples(n)
-    seq = np.arange(start, start + n)
-    rec["seq"] = seq
-    rec["t_device"] = seq / rate
-    rec["gyro"] = np.column_stack([seq * 1e-3, -seq * 2e-3, np.sin(seq)])
-    rec["accel"] = np.column_stack([np.cos(seq), seq * 1e-4, -9.8 + 0 * seq])
-    rec["valid"] = True
-    return rec
 
 
 def same(a: np.ndarray, b: np.ndarray) -> bool:
@@ -141,7 +131,7 @@ WRITER = textwrap.dedent(
     sys.path.insert(0, {root!r})
     from benchd.samplefile import SampleWriter
     sys.path.insert(0, {tests!r})
-    from test_samplefile import make_records
+    from helpers.sample_records import make_records
     w = SampleWriter({path!r}, {{"sample_kind": "rate", "sample_rate_hz": 100.0}},
                      fsync_interval_s=1e9)  # no fsync: a process kill must not need one
     n = 0

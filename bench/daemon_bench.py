@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "tests"))
 
-from test_api_flow import campaign_spec  # noqa: E402
+from helpers.rest_flow import campaign_spec  # noqa: E402
 
 from drivers.sim_device import SimSerialDevice  # noqa: E402
 

@@ -1,7 +1,7 @@
-"""The layout of tests/: no module imports a test module.  What several test modules share
-lives in tests/helpers/ (plain helpers) or tests/conftest.py (fixtures); a test module that
-imported another one ran that module's fixtures and module-level skips in its own, and bound
-the two together for xdist's ``--dist loadfile``."""
+"""The layout of tests/: no module imports a test module, nor does a benchmark script.
+What several test modules share lives in tests/helpers/ (plain helpers) or tests/conftest.py
+(fixtures); a test module that imported another one ran that module's fixtures and
+module-level skips in its own, and bound the two together for xdist's ``--dist loadfile``."""
 
 from __future__ import annotations
 
@@ -42,6 +42,11 @@ def test_no_module_of_tests_imports_a_test_module() -> None:
     assert found == [], (
         "test modules imported (move what they share to tests/helpers/ or a conftest.py "
         "fixture):\n" + "\n".join(found))
+
+
+def test_no_benchmark_script_imports_a_test_module() -> None:
+    found = imports_of_test_modules(TESTS.parent / "bench")
+    assert found == [], "bench/ imports test modules (use tests/helpers/):\n" + "\n".join(found)
 
 
 def test_the_checker_sees_an_import_of_a_test_module(tmp_path: Path) -> None:

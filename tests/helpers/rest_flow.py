@@ -80,3 +80,4 @@ def run_dataset(c, dev, cid, plate):
     d = c.get(f"/api/datasets/{did}").json()
     assert [t["to_state"] for t in d["transitions"]] == [
         "plate_start", "ready", "motion", "plate_stop", "complete"]
+    return did

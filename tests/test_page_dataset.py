@@ -5,16 +5,15 @@ test_1_e; the daemon's numbering is test_transition_seq.py."""
 
 from __future__ import annotations
 
-from test_web_page import (  # noqa: F401  (module fixtures)
+from helpers.page_daemon import (  # noqa: F401 (the api, daemon fixtures)
     Api,
-    Daemon,
-    _hold_next_poll,
-    _open,
-    _template_campaign,
-    api,
-    browser,
-    daemon,
+    hold_next_poll,
+    open_page,
+    page_api,
+    page_daemon,
+    template_campaign,
 )
+from helpers.serve import Daemon
 
 
 def test_a_late_answer_about_the_previous_dataset_never_replaces_the_next(
@@ -22,11 +21,11 @@ def test_a_late_answer_about_the_previous_dataset_never_replaces_the_next(
     """The poll's GET of dataset 1, sent while it was armed, is answered after it was aborted
     and dataset 2 armed: the card stays on dataset 2 (the page that compared states only
     within one dataset showed dataset 1 armed again, with its buttons)."""
-    a = _template_campaign(api)
+    a = template_campaign(api)
     plate = next(iter(api.get(f"/api/campaigns/{a}")["plates"]))
     did = api.post(f"/api/campaigns/{a}/datasets", {"plate": plate})["id"]
     did2 = None
-    pg = _open(browser, daemon)
+    pg = open_page(browser, daemon)
     p = pg.page
     path = f"/api/datasets/{did}"
     asked: list[object] = []  # every GET of dataset 1 the page sent, held or not
@@ -35,7 +34,7 @@ def test_a_late_answer_about_the_previous_dataset_never_replaces_the_next(
         p.wait_for_function(f"document.getElementById('ds-id').textContent === 'ds{did:04d}'"
                             " && document.getElementById('state').dataset.state === 'armed'",
                             timeout=30000)
-        route, armed = _hold_next_poll(p, did, "armed")  # delivered once dataset 2 is shown
+        route, armed = hold_next_poll(p, did, "armed")  # delivered once dataset 2 is shown
         api.post(f"/api/datasets/{did}/actions", {"action": "abort"})
         did2 = api.post(f"/api/campaigns/{a}/datasets", {"plate": plate})["id"]
         p.wait_for_function(f"document.getElementById('ds-id').textContent === 'ds{did2:04d}'"

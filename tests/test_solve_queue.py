@@ -6,8 +6,8 @@ Lease expiry is injected (lease_until moved into the past), never waited for."""
 from __future__ import annotations
 
 import pytest
+from helpers.storage_inputs import spec
 from sqlalchemy import select, text, update
-from test_storage import spec
 
 from benchd import schema as S
 from benchd.solve_queue import QueueJobs, SolveQueue
@@ -151,8 +151,9 @@ def test_the_daemon_runs_queued_solves_itself_on_postgresql(make_client) -> None
     """solve_worker = "daemon" (the default): a daemon on PostgreSQL queues the solve in the
     database and its own queue worker runs it; a second solve is cancelled while queued or
     running; the API shows the lease."""
-    from test_api_flow import AUTH, TOKEN, wait_for
-    from test_kill9 import _small_campaign_zip
+    from helpers.files import small_campaign_zip
+    from helpers.rest_flow import AUTH, TOKEN
+    from helpers.waits import wait_for
 
     c = make_client(token=TOKEN, sim_rate_hz=100.0)
     assert c.app.state.storage.dialect == "postgresql"
@@ -166,7 +167,7 @@ def test_the_daemon_runs_queued_solves_itself_on_postgresql(make_client) -> None
 
     hub.publish = spy  # the page's SSE "solve" events, from the queue's watcher
     r = c.post("/api/campaigns/import", headers=AUTH,
-               files={"file": ("c.zip", _small_campaign_zip(), "application/zip")})
+               files={"file": ("c.zip", small_campaign_zip(), "application/zip")})
     assert r.status_code == 201, r.text
     cid = r.json()["id"]
     sid = c.post(f"/api/campaigns/{cid}/solves", json={}, headers=AUTH).json()["id"]
@@ -186,14 +187,14 @@ def test_the_daemon_runs_queued_solves_itself_on_postgresql(make_client) -> None
 
 
 def test_benchd_worker_refuses_sqlite_and_a_schema_behind(pg_url, tmp_path, capsys) -> None:
-    from test_migrations import _old_release_database
+    from helpers.old_release_db import old_release_database
 
     from benchd.cli import main
     from benchd.storage import normalize_url
 
     assert main(["worker", "--database-url", f"sqlite:///{tmp_path / 'x.sqlite'}"]) == 2
     assert "needs the lab's PostgreSQL database" in capsys.readouterr().err
-    _old_release_database(normalize_url(pg_url))
+    old_release_database(normalize_url(pg_url))
     assert main(["worker", "--database-url", pg_url]) == 1
     err = capsys.readouterr().err
     assert "`benchd db upgrade`" in err and "release 0.1.0" in err

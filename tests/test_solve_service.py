@@ -46,10 +46,10 @@ def test_choices_map_to_the_solver_and_store_as_before() -> None:
 
 
 def test_a_solve_over_rest_runs_with_every_option(client) -> None:
-    from test_kill9 import _small_campaign_zip
+    from helpers.files import small_campaign_zip
 
     r = client.post("/api/campaigns/import", headers=AUTH,
-                    files={"file": ("c.zip", _small_campaign_zip(), "application/zip")})
+                    files={"file": ("c.zip", small_campaign_zip(), "application/zip")})
     assert r.status_code == 201, r.text
     cid = r.json()["id"]
     options = {"mode": "gauss-newton", "velocity_only": False, "noise": "declared",

@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from test_certificate import _inputs
+from helpers.documents import certificate_inputs
 
 from benchd.certificate import render_certificate, thermal_html, thermal_unit
 from solver.estimator import solve
@@ -120,7 +120,7 @@ def test_coefficients_in_result_file_export_table_and_certificate(soaked, tmp_pa
     for unit in ("ppm/°C", "arcsec/°C", "(°/h)/°C", "µg/°C"):
         assert unit in html, unit
     assert thermal_unit(PARAM_NAMES.index("gyro.bias.z"), 2) == "(°/h)/°C²"
-    _, _, _, campaign_d, datasets_d = _inputs()
+    _, _, _, campaign_d, datasets_d = certificate_inputs()
     page = render_certificate(solve={"id": 1, "options": {}}, campaign=campaign_d,
                               datasets=datasets_d, result=doc, lab={"name": "L"})
     assert "<h2>Temperature coefficients</h2>" in page and "T0 = 25.00 °C" in page
@@ -220,7 +220,7 @@ def test_simulated_truth_follows_the_temperature():
 def test_cli_simulates_and_solves_a_thermal_ramp(tmp_path):
     """`benchd simulate --temperature 10 --temperature-ramp 60 --thermal 1` then `benchd
     solve`: the table lists the coefficients; against thermal_truth.json within 4 sigma."""
-    from test_cli_solver import benchd
+    from helpers.cli import benchd
 
     out = tmp_path / "c"
     r = benchd("simulate", "--out", str(out), "--rate", "25", "--temperature", "10",

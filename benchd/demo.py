@@ -53,7 +53,7 @@ def run(args: argparse.Namespace) -> int:
             result = solve(campaign)
             t3 = time.perf_counter()
             say(f"solved in {t3 - t2:.2f} s")
-            write_result(root / "result.json", result, campaign)
+            write_result(root / "result.json", result)
         except (CampaignError, ValueError, OSError) as err:
             print(f"benchd run-demo: error: {err}", file=sys.stderr)
             return 2

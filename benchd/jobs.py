@@ -310,6 +310,7 @@ def solve_campaign_job(spec: dict[str, Any], progress: Callable[[float, str], No
     from solver.estimator import SolveOptions, solve
     from solver.io.campaign import FORMAT, parse_campaign_json
     from solver.io.result import result_to_dict
+    from solver.result_sections import InputFile, RequestedOptions, Software
 
     entries = spec["datasets"]
     if not entries:
@@ -335,11 +336,12 @@ def solve_campaign_job(spec: dict[str, Any], progress: Callable[[float, str], No
     result = solve(
         campaign, SolveOptions(mode=opts["mode"], velocity_only=opts["velocity_only"]), progress
     )
-    inputs = [
-        {"dataset_id": d["id"], "file": d["file"], "plate": d["plate"], "sha256": d["sha256"]}
-        for d in entries
-    ]
-    out = result_to_dict(result, campaign, inputs)
-    out["options"] = dict(opts)
-    out["software"] = spec["software"]
-    return out
+    # What the daemon knows and the solve does not: the sealed inputs, the options asked
+    # for and the software the solve was submitted with.
+    result = replace(
+        result,
+        inputs=tuple(InputFile(d["file"], d["sha256"], d["id"], d["plate"]) for d in entries),
+        options=RequestedOptions.from_dict(opts),
+        software=Software.from_dict(spec["software"]),
+    )
+    return result_to_dict(result)

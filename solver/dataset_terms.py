@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol, TypeVar
+from typing import Protocol, TypeVar
 
 import numpy as np
 
@@ -30,6 +30,7 @@ from solver.campaign import Campaign, Dataset, NoiseModel, Plate
 from solver.earth import Site
 from solver.model import Calibration
 from solver.rests import RestBlocks, rest_blocks, rest_windows
+from solver.result_sections import DatasetTemperature
 from solver.rotation import log_so3
 from solver.sensitivity import linearize
 from solver.strapdown import navigate, prepare
@@ -79,7 +80,7 @@ class DatasetScan:
     rest: RestBlocks  # the rest-window noise blocks (solver.rests)
     rest_cuts: tuple[int, int] | None  # rows ending the start rest / starting the end rest
     rest_times: tuple[float, float] | None  # their durations from the start, s
-    conditions: dict[str, Any] | None  # solver.temperature.dataset_conditions
+    conditions: DatasetTemperature | None  # solver.temperature.dataset_conditions
 
 
 def rest_cuts(ds: Dataset, wins: list[slice] | None = None) -> tuple[int, int] | None:
@@ -173,11 +174,11 @@ def dataset_terms(ds: Dataset, C_plate: np.ndarray, site: Site, cal: Calibration
         prep_q = prepare(part, site)
         nav_q = navigate(part, cal, C_plate, site, prepared=prep_q)
         Y[3 * q:3 * q + 3] = nav_q.v_end
-        if jacobian:
+        if JY is not None and PY is not None:
             lq = linearize(prep_q, cal, nav_q, None)
             JY[3 * q:3 * q + 3] = lq.jacobian[3:]
             PY[3 * q:3 * q + 3] = lq.plate[3:]
     Y[6:] = E[3:]
-    if jacobian:
+    if JY is not None and PY is not None and J is not None and P is not None:
         JY[6:], PY[6:] = J[3:], P[3:]
     return DatasetTerms(E, Y, J, P, JY, PY, cov)

@@ -31,15 +31,19 @@ raises.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from dataclasses import replace
+
 import numpy as np
 
 from solver.campaign import Campaign
-from solver.dataset_terms import DatasetPool, SerialPool
+from solver.dataset_terms import DatasetPool, DatasetScan, SerialPool
 from solver.gauss_newton import iterate
 from solver.quality import noise_report
 from solver.rests import pool_rest_blocks
 from solver.result import Outlier, Residual, SolveResult
 from solver.result_assembly import assemble, block_tests_of, outlier, residual_table
+from solver.result_sections import ValidationSection
 from solver.snooping import worst
 from solver.solve_options import (
     MODES,
@@ -58,6 +62,7 @@ from solver.stacked_problem import (
     rest_covariance,
     scan_campaign,
 )
+from solver.validation import ValidationStep
 
 # The solve's modules: solver.solve_options (options, progress), solver.stacked_problem (the
 # linearized problem), solver.gauss_newton (the iteration), solver.result_assembly (the
@@ -86,7 +91,7 @@ def solve(
     pool = SerialPool(campaign) if pool is None else pool
     scans = scan_campaign(campaign, pool, progress)
     measured = pool_rest_blocks([sc.rest for sc in scans])
-    noise_doc, used = noise_report(campaign.noise, measured, options.noise)
+    noise, used = noise_report(campaign.noise, measured, options.noise, campaign.noise_report)
     prob = StackedProblem(campaign, options, used, scans, pool)
     m = len(campaign.datasets)
     active = list(range(m))
@@ -124,8 +129,21 @@ def solve(
     E_after[fit.active] = fit.E_after
     if excluded:
         E_after[excluded] = prob.evaluate(fit.cal, excluded, False, None, 0, 0, "").E
+    result = assemble(campaign, options, prob, fit, E_before, E_after, outliers, iterations,
+                      history, noise)
+    if options.validation:
+        result = replace(result, validation=_validation(result, scans, pool))
     if progress is not None:
         progress(1.0, "done")
-    return assemble(campaign, options, prob, fit, E_before, E_after, outliers, iterations,
-                     history, noise_doc)
+    return result
+
+
+def _validation(result: SolveResult, scans: Sequence[DatasetScan], pool: DatasetPool
+                ) -> ValidationSection:
+    """The validation step (:class:`solver.validation.ValidationStep`) on the longest
+    dataset (the first of them): the one more dataset read of a solve."""
+    longest = max(range(len(scans)), key=lambda d: scans[d].n)
+    assert result.initial is not None
+    step = ValidationStep(result.initial, result.calibration)
+    return next(iter(pool.map(step, [longest])))
 

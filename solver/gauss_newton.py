@@ -73,6 +73,9 @@ def iterate(prob: StackedProblem, active: list[int], cal: Calibration, nu: np.nd
     for it in range(1, n_steps + 1):
         new = prob.evaluate(cal, active, relinearize, progress, *window(it), f"iteration {it}")
         if lin is None or new.J is not None:
+            # a pass with the Jacobian (always the first)
+            assert new.J is not None and new.P is not None
+            assert new.JY is not None and new.PY is not None
             lin = new
             D = prob.nuisance_design(active, new.PY, new.JY)
             D6 = prob.nuisance_design(active, new.P, new.J)
@@ -80,6 +83,7 @@ def iterate(prob: StackedProblem, active: list[int], cal: Calibration, nu: np.nd
             lin = Linearization(new.E, lin.J, lin.P, new.Y, lin.JY, lin.PY)
         if E_first is None:
             E_first = new.E
+        assert lin.JY is not None
         b, A, N = prob.stack(active, lin.Y, lin.JY, D, nu)
         if basis is None:
             # The determined subspace of the first linearization; the other directions stay
@@ -98,6 +102,9 @@ def iterate(prob: StackedProblem, active: list[int], cal: Calibration, nu: np.nd
         if st.ratio < options.step_tolerance:
             converged = True
             break
+    assert lin is not None and lin.J is not None and lin.JY is not None and lin.PY is not None
+    assert basis is not None and determined is not None and obs is not None
+    assert E_first is not None
     if converged:
         E_after = lin.E + lin.J @ step + (np.einsum("mij,j->mi", D6, nu) if prob.q else 0.0)
         b_after = b + A @ step + N @ nu_step

@@ -23,6 +23,12 @@ from solver.model import PARAM_NAMES
 from solver.observability import Observability
 from solver.rests import MeasuredNoise
 from solver.result import Outlier, PlateEstimate, Quality
+from solver.result_sections import (
+    MeasuredNoiseFigures,
+    NoiseFigures,
+    NoiseReportSource,
+    NoiseSection,
+)
 from solver.temperature import TEMPERATURE_SPAN_NOTE
 from solver.thermal import THERMAL_NOTE
 from solver.units import ARCSEC, DEG_PER_SQRT_H, M_PER_S_PER_SQRT_H
@@ -32,9 +38,10 @@ NOISE_RATIO_SUSPECT = 1.25  # declared vs measured beyond this (and the interval
 MIN_MEASURED = 1e-3  # measured/declared below this: noise-free data, declared noise used
 
 
-def noise_report(declared: NoiseModel, measured: MeasuredNoise | None,
-                 source: str) -> tuple[dict[str, Any], NoiseModel]:
-    """The result's ``noise`` object and the model the weights use."""
+def noise_report(declared: NoiseModel, measured: MeasuredNoise | None, source: str,
+                 report: Mapping[str, Any] | None = None) -> tuple[NoiseSection, NoiseModel]:
+    """The result's ``noise`` section and the model the weights use; ``report``: the
+    campaign's noise report the declared model came from, if any."""
     warnings: list[str] = []
     used = "declared"
     model = declared
@@ -60,10 +67,11 @@ def noise_report(declared: NoiseModel, measured: MeasuredNoise | None,
     else:
         warnings.append("no rest windows found in the datasets: the declared noise model "
                         "weights the solve")
-    doc = {"declared": declared.to_human(),
-           "measured": None if measured is None else measured.to_human(),
-           "used": used, "warnings": warnings}
-    return doc, model
+    sec = NoiseSection(
+        NoiseFigures.from_dict(declared.to_human()),
+        None if measured is None else MeasuredNoiseFigures.from_dict(measured.to_human()),
+        used, tuple(warnings), None if report is None else NoiseReportSource.from_dict(report))
+    return sec, model
 
 
 def plate_estimates(campaign: Campaign, names: Sequence[str], nu: np.ndarray,
@@ -86,7 +94,7 @@ def plate_estimates(campaign: Campaign, names: Sequence[str], nu: np.ndarray,
 
 def assess(campaign: Campaign, determined: np.ndarray, chi2_total: float, dof: int,
            options: Any, converged: bool, outliers: Sequence[Outlier],
-           plates: Mapping[str, PlateEstimate], noise_doc: Mapping[str, Any],
+           plates: Mapping[str, PlateEstimate], noise: NoiseSection,
            obs: Observability, plate_reasons: Sequence[str] = (),
            notes: Sequence[str] = ()) -> Quality:
     reasons: list[str] = []
@@ -123,16 +131,19 @@ def assess(campaign: Campaign, determined: np.ndarray, chi2_total: float, dof: i
             suspect(pe.warning)
     for text in plate_reasons:
         suspect(text)
-    if noise_doc.get("used") == "declared" and noise_doc.get("measured"):
-        meas = noise_doc["measured"]
-        dec = noise_doc["declared"]
-        for key in ("arw_deg_per_sqrt_h", "vrw_m_per_s_per_sqrt_h"):
-            for a, (v, (lo, hi)) in enumerate(zip(meas[key], meas["intervals"][key],
-                                                  strict=True)):
-                r = v / dec[key]
-                if not lo <= dec[key] <= hi and not 1 / NOISE_RATIO_SUSPECT <= r <= (
+    if noise.used == "declared" and noise.measured is not None:
+        meas, dec = noise.measured, noise.declared
+        for key, vals, ivs, d in (
+            ("arw_deg_per_sqrt_h", meas.arw_deg_per_sqrt_h, meas.arw_interval,
+             dec.arw_deg_per_sqrt_h),
+            ("vrw_m_per_s_per_sqrt_h", meas.vrw_m_per_s_per_sqrt_h, meas.vrw_interval,
+             dec.vrw_m_per_s_per_sqrt_h),
+        ):
+            for a, (v, (lo, hi)) in enumerate(zip(vals, ivs, strict=True)):
+                r = v / d
+                if not lo <= d <= hi and not 1 / NOISE_RATIO_SUSPECT <= r <= (
                         NOISE_RATIO_SUSPECT) and r > MIN_MEASURED:
-                    suspect(f"declared {key} {dec[key]:.4g} disagrees with the rest windows "
+                    suspect(f"declared {key} {d:.4g} disagrees with the rest windows "
                             f"({v:.4g} on axis {'xyz'[a]}): the weights use the declared noise")
     # Informational: stated with the verdict, not changing it.
     reasons += [n for n in notes

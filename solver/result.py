@@ -1,10 +1,17 @@
 """The one result type of a solve, shared by the estimator and the result file reader.
 
-:class:`SolveResult` is what :func:`solver.estimator.solve` returns and what
-:func:`solver.io.result.read_result` gives back from a ``benchd-result/1`` file; the reports
-(:mod:`solver.io.tables`, :mod:`solver.io.result`) take only this type.  A few members exist
-only in memory (``observability``, a result read from an old file may lack ``initial`` or
-``covariance``): those are typed ``| None`` and the readers cope.
+:class:`SolveResult` is what :func:`solver.estimator.solve` returns, finished: every section
+of the result file is computed in the solve (validation and temperature included) and held
+as a small frozen record (:mod:`solver.result_sections`), so writing it is serialization
+only (:func:`solver.io.result.result_to_dict`) and :func:`solver.io.result.read_result`
+gives the same object back from a ``benchd-result/1`` file, like scipy's
+``OptimizeResult``: computed once, then only data.  What the caller knows and the solve does
+not (the input files' sha256, the options a daemon solve was asked for, the software that
+ran it) is stamped with :func:`dataclasses.replace` before writing.
+
+A few members exist only in memory (``observability``, ``Outlier.dof``); a result read from
+an old file may lack ``initial``, ``covariance`` or a section: those are typed ``| None``
+and the readers and the writer cope.
 
 Parameters the data do not determine (``determined`` false) are kept at their initial value
 and have ``sigma`` NaN (``null`` in the file, "not determined" in tables): a number there
@@ -13,14 +20,26 @@ would claim a precision the data do not have.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
 from typing import Any
 
 import numpy as np
 
 from solver.model import HUMAN_UNIT, N_PARAMS, Calibration
 from solver.observability import Observability
+from solver.result_sections import (
+    CampaignSummary,
+    GravitySection,
+    InputFile,
+    NoiseSection,
+    RequestedOptions,
+    Software,
+    TemperatureSection,
+    ThermalSection,
+    ValidationSection,
+)
 
 VERDICTS = ("ok", "suspect", "not determined")
 
@@ -42,7 +61,7 @@ class Outlier:
     p_value: float
     excluded: bool
     cause: str
-    dof: int = 6
+    dof: int = field(default=6, compare=False)  # in memory only (not in the result file)
 
     def to_dict(self) -> dict[str, Any]:
         return {"file": self.file, "plate": self.plate, "statistic": float(self.statistic),
@@ -102,13 +121,24 @@ class SolveResult:
     determined: np.ndarray = field(default_factory=lambda: np.ones(N_PARAMS, dtype=bool))
     quality: Quality | None = None
     outliers: tuple[Outlier, ...] = ()
-    noise: Mapping[str, Any] | None = None  # the result file's "noise" object
+    noise: NoiseSection | None = None
     plates_estimated: Mapping[str, PlateEstimate] = field(default_factory=dict)
-    gravity: Mapping[str, Any] | None = None  # the result file's "gravity" object
+    gravity: GravitySection | None = None
     uncertainty_notes: tuple[str, ...] = ()
-    # the result file's "thermal" object (solver/thermal.py) when the campaign asks for
-    # temperature coefficients; the calibration is then the one at its reference temperature
-    thermal: Mapping[str, Any] | None = None
+    # when the campaign asks for temperature coefficients; the calibration is then the one
+    # at its reference temperature
+    thermal: ThermalSection | None = None
+    campaign: CampaignSummary | None = None
+    software: Software | None = None  # what computed it (the daemon: what was asked for)
+    validation: ValidationSection | None = None  # None: SolveOptions(validation=False)
+    temperature: TemperatureSection | None = None  # None: no dataset has temperatures
+    inputs: tuple[InputFile, ...] | None = None  # stamped by the caller (with_inputs)
+    options: RequestedOptions | None = None  # a daemon solve's requested options
+
+    def with_inputs(self, inputs: Iterable[Mapping[str, Any] | InputFile]) -> SolveResult:
+        """This result stamped with the files it was computed from (and their sha256)."""
+        return replace(self, inputs=tuple(x if isinstance(x, InputFile) else
+                                          InputFile.from_dict(x) for x in inputs))
 
     @property
     def sigma_human(self) -> np.ndarray:
@@ -123,3 +153,15 @@ class SolveResult:
     @property
     def verdict(self) -> str:
         return "ok" if self.quality is None else self.quality.verdict
+
+
+@lru_cache(maxsize=1)
+def software_stamp() -> Software:
+    """The installed benchd's name and version (package metadata, read once)."""
+    from importlib import metadata
+
+    try:
+        version = metadata.version("benchd")
+    except metadata.PackageNotFoundError:  # running from a source tree that is not installed
+        version = "unknown"
+    return Software("benchd", version)

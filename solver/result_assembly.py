@@ -14,7 +14,8 @@ from solver.earth import NORMAL_GRAVITY_FORMULA
 from solver.gauss_newton import Fit
 from solver.model import HUMAN_UNIT, N_PARAMS, PARAM_NAMES, Calibration
 from solver.quality import assess, plate_estimates
-from solver.result import Outlier, Residual, SolveResult
+from solver.result import Outlier, Residual, SolveResult, software_stamp
+from solver.result_sections import CampaignSummary, GravitySection, NoiseSection
 from solver.snooping import BlockTest, block_tests, describe_cause
 from solver.solve_options import SolveOptions
 from solver.stacked_problem import StackedProblem
@@ -93,9 +94,10 @@ def _gravity_covariance(prob: StackedProblem, fit: Fit, sigma_g: float) -> np.nd
 
 def assemble(campaign: Campaign, options: SolveOptions, prob: StackedProblem, fit: Fit,
               E_before: np.ndarray, E_after: np.ndarray, outliers: list[Outlier],
-              iterations: int, history: list[np.ndarray], noise_doc: dict) -> SolveResult:
+              iterations: int, history: list[np.ndarray], noise: NoiseSection) -> SolveResult:
     """The result: undetermined parameters back at the initial value with NaN sigma,
-    gravity's share in the covariance, plate estimates, messages and the verdict."""
+    gravity's share in the covariance, plate estimates, the temperature and thermal
+    sections, messages and the verdict (everything but the validation step's section)."""
     site = campaign.site
     sigma_g = site.gravity_sigma(options.assumed_gravity_sigma_mgal)
     cov_g = _gravity_covariance(prob, fit, sigma_g)
@@ -125,35 +127,31 @@ def assemble(campaign: Campaign, options: SolveOptions, prob: StackedProblem, fi
     plates = plate_estimates(campaign, prob.nu_plates, fit.nu, fit.step.nuisance_covariance)
     i_scale = [PARAM_NAMES.index(f"accel.scale.{a}") for a in "xyz"]
     g_ppm = float(np.sqrt(np.max(np.diag(cov_g)[i_scale]))) / 1e-6 if sigma_g > 0 else 0.0
-    gravity = {
-        "value_m_s2": site.gravity,
-        "source": "surveyed" if site.surveyed else "normal",
-        "formula": None if site.surveyed else NORMAL_GRAVITY_FORMULA,
-        "sigma_mgal": sigma_g / 1e-5,
-        "deflection_arcsec": None if site.deflection_arcsec is None else
-        [float(x) for x in site.deflection_arcsec],
-        "accel_scale_sigma_ppm": g_ppm,
-    }
+    gravity = GravitySection(
+        site.gravity, "surveyed" if site.surveyed else "normal",
+        None if site.surveyed else NORMAL_GRAVITY_FORMULA, sigma_g / 1e-5,
+        None if site.deflection_arcsec is None else
+        tuple(float(x) for x in site.deflection_arcsec), g_ppm)
     notes = []
     if site.surveyed:
         notes.append(f"surveyed gravity {site.gravity:.6f} m/s^2 (1 sigma {sigma_g / 1e-5:.3g} "
                      f"mGal): accel scale carries {g_ppm:.2g} ppm from it")
     else:
-        notes.append(f"normal gravity, not surveyed ({gravity['formula']}): accel scale carries "
+        notes.append(f"normal gravity, not surveyed ({gravity.formula}): accel scale carries "
                      f"{g_ppm:.2g} ppm from an assumed {sigma_g / 1e-5:.3g} mGal")
     # The IMU's temperature over the campaign (when recorded): a span beyond the limit means
     # the estimate averages temperature-dependent errors; said with the verdict.
     temp = section_from_conditions([sc.conditions for sc in prob.scans],
                                    options.max_temperature_span_c)
-    thermal_doc = None
+    thermal_sec = None
     if prob.thermal is not None:  # modelled: the coefficients and their own reasons instead
-        thermal_doc, th_notes = thermal.section(prob.thermal, fit.nu,
+        thermal_sec, th_notes = thermal.section(prob.thermal, fit.nu,
                                                 fit.step.nuisance_covariance)
         notes += th_notes
     elif temp is not None:
-        notes += [w for w in temp["warnings"] if w.startswith(TEMPERATURE_SPAN_NOTE)]
+        notes += [w for w in temp.warnings if w.startswith(TEMPERATURE_SPAN_NOTE)]
     quality = assess(
-        campaign, det, chi2_total, dof, options, fit.converged, outliers, plates, noise_doc,
+        campaign, det, chi2_total, dof, options, fit.converged, outliers, plates, noise,
         obs, _plate_tests(prob, fit, options), notes)
     names = prob.names
     return SolveResult(
@@ -176,11 +174,15 @@ def assemble(campaign: Campaign, options: SolveOptions, prob: StackedProblem, fi
         determined=det,
         quality=quality,
         outliers=tuple(outliers),
-        noise=noise_doc,
+        noise=noise,
         plates_estimated=plates,
         gravity=gravity,
         uncertainty_notes=tuple(notes),
-        thermal=thermal_doc,
+        thermal=thermal_sec,
+        campaign=CampaignSummary(campaign.imu_serial, campaign.imu_model, campaign.sample_kind,
+                                 float(campaign.sample_rate_hz), len(campaign.datasets)),
+        software=software_stamp(),
+        temperature=temp,
     )
 
 

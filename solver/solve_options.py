@@ -40,6 +40,9 @@ class SolveOptions:
     chi2_alpha: float = 1e-3  # global chi-square test level for the verdict
     assumed_gravity_sigma_mgal: float = 5.0  # normal gravity (not surveyed)
     max_temperature_span_c: float = DEFAULT_MAX_SPAN_C  # beyond it: a reason (informational)
+    # The validation step (solver.validation): the longest dataset navigated once more with
+    # the initial and the estimated calibration; False leaves the result without it.
+    validation: bool = True
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:

@@ -51,6 +51,7 @@ def _weights(campaign: Campaign, options: SolveOptions) -> np.ndarray | None:
 def _whitener(cov: np.ndarray | None, W: np.ndarray | None, name: str) -> np.ndarray:
     """R with |R e|^2 = e^T W e, W = cov^-1 by default or the explicit weight matrix."""
     if W is None:
+        assert cov is not None
         L = np.linalg.cholesky(cov)
         return np.linalg.inv(L)
     evals, evecs = np.linalg.eigh(0.5 * (W + W.T))
@@ -84,7 +85,7 @@ def rest_covariance(times: Sequence[float], noise: NoiseModel, g: float) -> np.n
     C = np.zeros((6, 6))
     C[:3, :3] = (noise.plate_sigma**2 + noise.relock_sigma**2) * np.eye(3)
     t_prev = 0.0
-    states = []
+    states: list[tuple[np.ndarray, np.ndarray]] = []  # (Phi from the previous time, C)
     for t in times:
         tau = t - t_prev
         Phi = np.eye(6)
@@ -94,9 +95,8 @@ def rest_covariance(times: Sequence[float], noise: NoiseModel, g: float) -> np.n
         Q[3:, 3:] = a2 * tau**3 / 3.0 * G @ G.T + v2 * tau * np.eye(3)
         Q[3:, :3] = a2 * tau**2 / 2.0 * G
         Q[:3, 3:] = Q[3:, :3].T
-        states.append(Phi)
         C = Phi @ C @ Phi.T + Q
-        states[-1] = (Phi, C.copy())
+        states.append((Phi, C.copy()))
         t_prev = t
     n = len(times)
     out = np.zeros((3 * n, 3 * n))
@@ -181,9 +181,11 @@ class StackedProblem:
         for j, (d, t) in enumerate(zip(active, self.pool.map(req, active), strict=True)):
             E[j], Y[j] = t.E, t.Y
             if jacobian:
+                assert J is not None and P is not None and JY is not None and PY is not None
                 J[j], P[j], JY[j], PY[j] = t.J, t.P, t.JY, t.PY
             if d in want:
                 if self.mode != "rests":
+                    assert t.covariance is not None  # asked for in this pass
                     Wd = None if self.W is None else self.W[d][self.sel, self.sel]
                     self.R[d] = _whitener(t.covariance[self.sel, self.sel], Wd, self.names[d])
                 else:
@@ -279,6 +281,7 @@ def linearized(campaign: Campaign, options: SolveOptions | None = None) -> Linea
     prob = StackedProblem(campaign, options, used, scans, pool)
     active = list(range(len(campaign.datasets)))
     lin = prob.evaluate(campaign.initial_calibration, active, True, None, 0, 0, "")
+    assert lin.JY is not None and lin.PY is not None
     D = prob.nuisance_design(active, lin.PY, lin.JY)
     _, A, N = prob.stack(active, lin.Y, lin.JY, D, np.zeros(prob.q))
     basis = determined_basis(reduce(A, N).A * HUMAN_UNIT, options.rcond,
@@ -293,8 +296,8 @@ def linear_false_alarms(lp: LinearProblem, alpha: float, draws: int,
     m = len(lp.whiteners)
     alarms = 0
     for _ in range(draws):
-        b = rng.standard_normal(lp.A.shape[0])
-        b[m * lp.k:] = rng.standard_normal(lp.A.shape[0] - m * lp.k)  # prior rows
+        b = rng.standard_normal((lp.A.shape[0],))
+        b[m * lp.k:] = rng.standard_normal((lp.A.shape[0] - m * lp.k,))  # prior rows
         st = wls_step(lp.A, b, lp.N, lp.basis, HUMAN_UNIT)
         r = b + lp.A @ st.step + lp.N @ st.nuisance_step
         blocks = [st.hat_block(slice(j * lp.k, (j + 1) * lp.k)) for j in range(m)]

@@ -1,5 +1,6 @@
 """Temperature conditions of a campaign: per-dataset mean/min/max and slope of the IMU's own
-temperature, and the span over the campaign.  Pure: datasets in, a dict out.
+temperature, and the span over the campaign.  Pure: datasets in, a
+:class:`~solver.result_sections.TemperatureSection` out (computed in the solve's scan).
 
 The ``temperature`` section of the result file (and what the page and certificate show as
 conditions)::
@@ -17,17 +18,17 @@ no section (None).
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
 from solver.campaign import Dataset
+from solver.result_sections import DatasetTemperature, TemperatureSection
 
 DEFAULT_MAX_SPAN_C = 2.0
 TEMPERATURE_SPAN_NOTE = "temperature spans"  # how the span warning starts (quality reasons)
 
 
-def dataset_conditions(ds: Dataset) -> dict[str, Any] | None:
+def dataset_conditions(ds: Dataset) -> DatasetTemperature | None:
     """Mean, min, max and least-squares slope (deg C per hour) of one dataset's temperature."""
     tc = ds.temperature
     if tc is None or tc.size == 0 or not np.all(np.isfinite(tc)):
@@ -37,18 +38,19 @@ def dataset_conditions(ds: Dataset) -> dict[str, Any] | None:
     if tc.size > 1:
         tt = t - t.mean()
         slope = float(tt @ (tc - tc.mean()) / (tt @ tt)) * 3600.0
-    return {"file": ds.name, "mean_c": float(tc.mean()), "min_c": float(tc.min()),
-            "max_c": float(tc.max()), "slope_c_per_h": slope}
+    return DatasetTemperature(ds.name, float(tc.mean()), float(tc.min()), float(tc.max()),
+                              slope)
 
 
 def temperature_section(datasets: Sequence[Dataset], max_span_c: float = DEFAULT_MAX_SPAN_C
-                        ) -> dict[str, Any] | None:
+                        ) -> TemperatureSection | None:
     """The result's ``temperature`` section, or None when no dataset has temperatures."""
     return section_from_conditions([dataset_conditions(ds) for ds in datasets], max_span_c)
 
 
-def section_from_conditions(conditions: Sequence[dict[str, Any] | None],
-                            max_span_c: float = DEFAULT_MAX_SPAN_C) -> dict[str, Any] | None:
+def section_from_conditions(conditions: Sequence[DatasetTemperature | None],
+                            max_span_c: float = DEFAULT_MAX_SPAN_C
+                            ) -> TemperatureSection | None:
     """:func:`temperature_section` from each dataset's :func:`dataset_conditions` (None for
     a dataset without temperatures): a solve that streams its datasets keeps only these."""
     if not max_span_c > 0:
@@ -57,17 +59,16 @@ def section_from_conditions(conditions: Sequence[dict[str, Any] | None],
     rows = [r for r in conditions if r is not None]
     if not rows:
         return None
-    span = max(r["max_c"] for r in rows) - min(r["min_c"] for r in rows)
+    span = max(r.max_c for r in rows) - min(r.min_c for r in rows)
     warnings = []
     if span > max_span_c:
-        hot = max(rows, key=lambda r: r["max_c"])
-        cold = min(rows, key=lambda r: r["min_c"])
+        hot = max(rows, key=lambda r: r.max_c)
+        cold = min(rows, key=lambda r: r.min_c)
         warnings.append(
             f"{TEMPERATURE_SPAN_NOTE} {span:.2f} deg C over the campaign (limit {max_span_c:g} "
-            f"deg C; {cold['file']} down to {cold['min_c']:.2f}, {hot['file']} up to "
-            f"{hot['max_c']:.2f}): the estimate averages temperature-dependent errors")
+            f"deg C; {cold.file} down to {cold.min_c:.2f}, {hot.file} up to "
+            f"{hot.max_c:.2f}): the estimate averages temperature-dependent errors")
     missing = n_datasets - len(rows)
     if missing:
         warnings.append(f"{missing} of {n_datasets} datasets have no temperature")
-    return {"per_dataset": rows, "span_c": float(span), "max_span_c": float(max_span_c),
-            "warnings": warnings}
+    return TemperatureSection(tuple(rows), float(span), float(max_span_c), tuple(warnings))

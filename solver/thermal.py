@@ -26,13 +26,14 @@ when that spread is large (tested up to 60 degC/h: 0.9 degC across a 56 s datase
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from solver.model import HUMAN_LABEL, HUMAN_UNIT, N_PARAMS, PARAM_GROUPS, PARAM_NAMES
+from solver.result_sections import ThermalCoefficient, ThermalSection
 
 ORDERS = (1, 2)
 DEFAULT_MIN_SPAN_C = 5.0
@@ -127,7 +128,7 @@ def design_for(datasets: Sequence[Any], options: ThermalOptions | None, first: i
 
 
 def section(design: ThermalDesign, nu: np.ndarray, nu_cov: np.ndarray
-            ) -> tuple[dict[str, Any], list[str]]:
+            ) -> tuple[ThermalSection, list[str]]:
     """The result's ``thermal`` section and its quality notes, from the estimator's
     nuisance estimate and covariance (all nuisance columns; the design's are taken)."""
     x = nu[design.cols]
@@ -135,18 +136,18 @@ def section(design: ThermalDesign, nu: np.ndarray, nu_cov: np.ndarray
     prior = design.prior_sigma
     det = sig < DETERMINED_FRACTION * prior
     o = design.options
-    coeffs: dict[str, Any] = {}
+    coeffs = []
     undetermined: list[str] = []
     for p in range(1, o.order + 1):
-        block = {}
+        block = []
         for i, name in enumerate(PARAM_NAMES):
             j = (p - 1) * N_PARAMS + i
             if not det[j]:
                 undetermined.append(f"k{p} {name}")
-            block[name] = {"value": float(x[j]) if det[j] else None,
-                           "sigma": float(sig[j]) if det[j] else None,
-                           "unit": unit_label(i, p), "determined": bool(det[j])}
-        coeffs[f"k{p}"] = block
+            block.append((name, ThermalCoefficient(float(x[j]) if det[j] else None,
+                                                   float(sig[j]) if det[j] else None,
+                                                   unit_label(i, p), bool(det[j]))))
+        coeffs.append((f"k{p}", tuple(block)))
     notes = []
     if design.span_c < o.min_span_c:
         notes.append(f"{THERMAL_NOTE} asked (order {o.order}) but the datasets' mean "
@@ -157,22 +158,24 @@ def section(design: ThermalDesign, nu: np.ndarray, nu_cov: np.ndarray
         notes.append(f"{THERMAL_NOTE}: {len(undetermined)} of {det.size} not determined by the "
                      f"temperatures of these datasets (no value reported): "
                      f"{', '.join(undetermined[:6])}{' ...' if len(undetermined) > 6 else ''}")
-    doc = {"order": o.order, "reference_temp_c": design.reference_c,
-           "span_c": design.span_c, "min_span_c": o.min_span_c,
-           "dataset_mean_temp_c": (design.dT + design.reference_c).tolist(),
-           "model": "k(T) = k0 + k1 (T - T0)" + (" + k2 (T - T0)^2" if o.order == 2 else "")
-           + "; k0 is the calibration (at T0); scale coefficients are those of S - 1",
-           "coefficients": coeffs, "notes": notes}
-    return doc, notes
+    sec = ThermalSection(
+        o.order, design.reference_c, design.span_c, o.min_span_c,
+        tuple((design.dT + design.reference_c).tolist()),
+        "k(T) = k0 + k1 (T - T0)" + (" + k2 (T - T0)^2" if o.order == 2 else "")
+        + "; k0 is the calibration (at T0); scale coefficients are those of S - 1",
+        tuple(coeffs), tuple(notes))
+    return sec, notes
 
 
-def coefficient_vectors(doc: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    """(values (order, 30), sigmas (order, 30)) in human units, NaN where not determined."""
+def coefficient_vectors(sec: ThermalSection | Mapping[str, Any]
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """(values (order, 30), sigmas (order, 30)) in human units, NaN where not determined;
+    from the section or its result-file object."""
+    if not isinstance(sec, ThermalSection):
+        sec = ThermalSection.from_dict(sec)
     rows_v, rows_s = [], []
-    for p in range(1, int(doc["order"]) + 1):
-        block = doc["coefficients"][f"k{p}"]
-        rows_v.append([np.nan if block[n]["value"] is None else block[n]["value"]
-                       for n in PARAM_NAMES])
-        rows_s.append([np.nan if block[n]["sigma"] is None else block[n]["sigma"]
-                       for n in PARAM_NAMES])
+    for p in range(1, int(sec.order) + 1):
+        cs = [sec.coefficient(f"k{p}", n) for n in PARAM_NAMES]
+        rows_v.append([np.nan if c.value is None else c.value for c in cs])
+        rows_s.append([np.nan if c.sigma is None else c.sigma for c in cs])
     return np.array(rows_v, float), np.array(rows_s, float)

@@ -3,7 +3,8 @@
 Navigating a dataset that starts on the plate and never translates, any velocity is error:
 the velocity-error curve with the initial and with the estimated parameters shows what the
 calibration bought.  In the rest windows of a dataset, the mean |f| must equal local gravity
-and the mean |w| Earth rate.
+and the mean |w| Earth rate.  :class:`ValidationStep` is the solve's last step: both on the
+campaign's longest dataset, the result's ``validation`` section.
 """
 
 from __future__ import annotations
@@ -12,9 +13,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from solver.campaign import Dataset
+from solver.campaign import Dataset, Plate
 from solver.earth import OMEGA_IE, Site
 from solver.model import Calibration
+from solver.result_sections import StaticCheckRecord, ValidationRun, ValidationSection
 from solver.strapdown import navigate, prepare
 from solver.units import DEG_PER_H, UG
 
@@ -69,6 +71,7 @@ def velocity_curve(
 ) -> VelocityCurve:
     """Velocity error along ``ds`` navigated with ``cal`` from ``C0``, decimated for plots."""
     nav = navigate(ds, cal, C0, site, keep_trace=True, prepared=prepare(ds, site))
+    assert nav.v_t is not None and nav.v is not None  # kept: keep_trace
     step = max(1, int(np.ceil(nav.v_t.size / max_points)))
     idx = np.unique(np.r_[np.arange(0, nav.v_t.size, step), nav.v_t.size - 1])
     v = nav.v[idx]
@@ -113,3 +116,30 @@ def static_checks(
             OMEGA_IE,
         ))
     return out[0], out[1]
+
+
+# --- the solve's validation step ----------------------------------------------------------
+VALIDATION_POINTS = 500  # points of the result file's velocity-error curves
+
+
+@dataclass(frozen=True)
+class ValidationStep:
+    """The validation step of a solve, a :data:`solver.dataset_terms.Task` run on the
+    campaign's longest dataset: its velocity-error curve navigated with the initial and
+    with the estimated calibration, and the static checks of its rests (mean |f| - g in
+    ug, mean |w| - Earth rate in deg/h)."""
+
+    initial: Calibration
+    estimated: Calibration
+    max_points: int = VALIDATION_POINTS
+
+    def __call__(self, index: int, ds: Dataset, plate: Plate, site: Site) -> ValidationSection:
+        runs = []
+        t = np.zeros(0)
+        for cal in (self.initial, self.estimated):
+            curve = velocity_curve(ds, cal, plate.C_nb, site, self.max_points)
+            checks = tuple(StaticCheckRecord(tuple(c.window_s), c.f_error_ug, c.w_error_deg_h)
+                           for c in static_checks(ds, cal, site))
+            runs.append(ValidationRun(tuple(curve.speed.tolist()), curve.max_speed, checks))
+            t = curve.t
+        return ValidationSection(ds.name, tuple(t.tolist()), runs[0], runs[1])

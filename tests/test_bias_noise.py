@@ -179,7 +179,7 @@ def test_campaign_noise_report_reference_and_inline(tmp_path):
     assert c.noise_report["source"] == "static run"
     # the result says where its declared noise model came from; a written campaign keeps it
     r = solve(c, SolveOptions(noise="declared"))
-    doc_r = result_to_dict(r, c)
+    doc_r = result_to_dict(r)
     assert doc_r["noise"]["from_report"]["source"] == "static run"
     assert doc_r["noise"]["declared"]["gyro_rate_random_walk_deg_per_h_per_sqrt_h"] == \
         pytest.approx([4.0] * 3)

@@ -98,7 +98,7 @@ def test_result_file_round_trip(simulated: Path, solved, tmp_path: Path) -> None
     res = read_result(out)
     doc = json.loads(out.read_text())
     again = tmp_path / "again.json"
-    write_result(again, res, read_campaign(simulated))
+    write_result(again, res)
     doc2 = json.loads(again.read_text())
     for key in ("calibration", "sigma", "chi2_dof", "iterations", "converged", "residuals",
                 "history", "initial_calibration", "parameters", "covariance"):
@@ -199,7 +199,7 @@ def test_result_to_dict_writes_null_for_non_finite(simulated: Path, solved) -> N
 
     out, _ = solved
     res = read_result(out)
-    doc = result_to_dict(replace(res, chi2_dof=float("nan")), read_campaign(simulated))
+    doc = result_to_dict(replace(res, chi2_dof=float("nan")))
     assert doc["chi2_dof"] is None
     json.dumps(doc, allow_nan=False)
     assert np.isnan(read_result_doc(doc).chi2_dof)

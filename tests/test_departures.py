@@ -33,12 +33,12 @@ def test_clean_campaign_is_ok_without_outliers():
     r = solve(sc.campaign)
     assert r.verdict == "ok" and r.outliers == ()
     assert r.quality.chi2_p_value > 1e-3
-    assert r.noise["used"] == "measured" and r.determined.all()
+    assert r.noise.used == "measured" and r.determined.all()
     assert np.max(np.abs(_z(r, sc))) < 4.0
     # The gravity statement: normal gravity, which formula, and its share of accel scale.
-    assert r.gravity["source"] == "normal" and "Somigliana" in r.gravity["formula"]
+    assert r.gravity.source == "normal" and "Somigliana" in r.gravity.formula
     assert any(n.startswith("normal gravity, not surveyed") for n in r.uncertainty_notes)
-    assert 4.5 < r.gravity["accel_scale_sigma_ppm"] < 5.6  # 5 mGal = 5.1 ppm of g
+    assert 4.5 < r.gravity.accel_scale_sigma_ppm < 5.6  # 5 mGal = 5.1 ppm of g
 
 
 def test_bad_relock_is_named_excluded_and_the_rest_is_honest():
@@ -66,8 +66,8 @@ def test_surveyed_gravity_removes_the_accel_scale_bias():
     sc = simulate_campaign(seed=12, rate_hz=RATE, true_site=true, site=true)
     surveyed = solve(sc.campaign)
     assert np.max(np.abs(_z(surveyed, sc))) < 4.0
-    assert surveyed.gravity["source"] == "surveyed" and surveyed.gravity["formula"] is None
-    assert surveyed.gravity["accel_scale_sigma_ppm"] < 0.2  # 0.1 mGal default
+    assert surveyed.gravity.source == "surveyed" and surveyed.gravity.formula is None
+    assert surveyed.gravity.accel_scale_sigma_ppm < 0.2  # 0.1 mGal default
     # Without the survey the 30 mGal land in the accel scale (30 ppm); the assumed 5 mGal
     # keep it below 5 sigma, and the reasons say the gravity was not surveyed.
     zn = _never_confidently_wrong(normal, sc)
@@ -98,17 +98,17 @@ def test_noise_measured_from_rests_when_declared_is_wrong():
     dec = NoiseModel(TABLE1_NOISE.arw / 2.5, TABLE1_NOISE.vrw / 2.5, TABLE1_NOISE.plate_sigma)
     sc = simulate_campaign(seed=14, rate_hz=RATE, declared_noise=dec)
     r = solve(sc.campaign)
-    meas = r.noise["measured"]
-    assert r.noise["used"] == "measured" and r.verdict == "ok"
-    assert np.allclose(meas["arw_deg_per_sqrt_h"], 0.01, rtol=0.04)
-    assert np.allclose(meas["vrw_m_per_s_per_sqrt_h"], 0.05, rtol=0.04)
-    for lo, hi in meas["intervals"]["arw_deg_per_sqrt_h"]:
+    meas = r.noise.measured
+    assert r.noise.used == "measured" and r.verdict == "ok"
+    assert np.allclose(meas.arw_deg_per_sqrt_h, 0.01, rtol=0.04)
+    assert np.allclose(meas.vrw_m_per_s_per_sqrt_h, 0.05, rtol=0.04)
+    for lo, hi in meas.arw_interval:
         assert lo < 0.01 < hi and hi - lo < 0.001
-    assert len(r.noise["warnings"]) == 6  # every axis named: declared outside the interval
-    assert "ARW x" in r.noise["warnings"][0]
+    assert len(r.noise.warnings) == 6  # every axis named: declared outside the interval
+    assert "ARW x" in r.noise.warnings[0]
     assert np.max(np.abs(_z(r, sc))) < 4.0 and 0.6 < r.chi2_dof < 1.5
     d = solve(sc.campaign, SolveOptions(noise="declared"))
-    assert d.verdict == "suspect" and d.noise["used"] == "declared"
+    assert d.verdict == "suspect" and d.noise.used == "declared"
     assert any("disagrees with the rest windows" in x for x in d.quality.reasons)
 
 

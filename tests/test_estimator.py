@@ -28,7 +28,7 @@ def test_noise_free_recovery_within_a_millionth_of_a_human_unit(kind):
     worst = int(np.argmax(np.abs(err)))
     # docs/solver.md: ~4e-7 human units (ppm, arcsec, deg/h, ug, mm).
     assert np.max(np.abs(err)) < 2e-6, (PARAM_NAMES[worst], err[worst])
-    assert r.unobservable == () and r.verdict == "ok" and r.noise["used"] == "declared"
+    assert r.unobservable == () and r.verdict == "ok" and r.noise.used == "declared"
     after = np.array([np.r_[x.attitude_arcsec, x.velocity_m_s * 1e3] for x in r.residuals_after])
     assert np.max(np.abs(after)) < 1e-3
     before = np.array([np.r_[x.attitude_arcsec, x.velocity_m_s] for x in r.residuals_before])

@@ -15,7 +15,7 @@ import pytest
 from conftest import AUTH
 from fastapi.testclient import TestClient
 
-from solver.estimator import solve
+from solver.estimator import SolveOptions, solve
 from solver.io.campaign import campaign_to_dict, dataset_file_names
 from solver.io.result import result_to_dict
 from solver.model import PARAM_NAMES, Calibration
@@ -33,7 +33,7 @@ def results() -> list[dict[str, Any]]:
     v[PARAM_NAMES.index("gyro.scale.x")] += 15 * PPM
     s2 = simulate_campaign("standard", seed=42, rate_hz=50.0, imu_serial=SERIAL,
                            truth=Calibration(v))
-    return [result_to_dict(solve(s.campaign), s.campaign, validation=False) for s in (s1, s2)]
+    return [result_to_dict(solve(s.campaign, SolveOptions(validation=False))) for s in (s1, s2)]
 
 
 def _spec(serial: str = SERIAL) -> dict[str, Any]:

@@ -86,42 +86,41 @@ def test_conditions_of_a_ramp():
         simulate_campaign(seed=1, rate_hz=20.0).campaign.datasets[0], name="ramp.csv")
     ds = dataclasses.replace(ds, temperature=np.interp(ds.times(), k / 50.0, tc))
     row = dataset_conditions(ds)
-    assert row["file"] == "ramp.csv"
-    assert row["slope_c_per_h"] == pytest.approx(6.0, rel=1e-9)
-    assert row["min_c"] == pytest.approx(25.0, abs=1e-9)
-    assert row["max_c"] == pytest.approx(25.0 + 6.0 * ds.times()[-1] / 3600.0, rel=1e-12)
-    assert row["mean_c"] == pytest.approx((row["min_c"] + row["max_c"]) / 2, rel=1e-9)
+    assert row.file == "ramp.csv"
+    assert row.slope_c_per_h == pytest.approx(6.0, rel=1e-9)
+    assert row.min_c == pytest.approx(25.0, abs=1e-9)
+    assert row.max_c == pytest.approx(25.0 + 6.0 * ds.times()[-1] / 3600.0, rel=1e-12)
+    assert row.mean_c == pytest.approx((row.min_c + row.max_c) / 2, rel=1e-9)
 
 
 def test_span_warning_default_and_configurable(sim):
     camp = _with_ramps(sim.campaign, step_c=0.1, ramp_c_per_h=0.0)  # 30 datasets: 2.9 C span
     sec = temperature_section(camp.datasets)
-    assert sec["span_c"] == pytest.approx(0.1 * (len(camp.datasets) - 1))
-    assert sec["max_span_c"] == 2.0 and len(sec["warnings"]) == 1
-    assert "spans 2.90 deg C" in sec["warnings"][0]
-    assert temperature_section(camp.datasets, max_span_c=5.0)["warnings"] == []
+    assert sec.span_c == pytest.approx(0.1 * (len(camp.datasets) - 1))
+    assert sec.max_span_c == 2.0 and len(sec.warnings) == 1
+    assert "spans 2.90 deg C" in sec.warnings[0]
+    assert temperature_section(camp.datasets, max_span_c=5.0).warnings == ()
     assert temperature_section(sim.campaign.datasets) is None  # no temperatures: no section
 
 
 def test_result_carries_the_temperature_section(sim):
     camp = _with_ramps(sim.campaign, step_c=0.1)
-    res = solve(camp, SolveOptions())
-    doc = json.loads(json.dumps(result_to_dict(res, camp, validation=False)))
+    res = solve(camp, SolveOptions(validation=False))
+    doc = json.loads(json.dumps(result_to_dict(res)))
     t = doc["temperature"]
     assert [r["file"] for r in t["per_dataset"]] == [ds.name for ds in camp.datasets]
     assert set(t["per_dataset"][0]) == {"file", "mean_c", "min_c", "max_c", "slope_c_per_h"}
     assert t["per_dataset"][0]["slope_c_per_h"] == pytest.approx(3.6, rel=1e-9)
     assert t["span_c"] > 2.0 and t["warnings"]
-    plain = result_to_dict(res, sim.campaign, validation=False)
+    plain = result_to_dict(solve(sim.campaign, SolveOptions(validation=False)))
     assert "temperature" not in plain
-    quiet = result_to_dict(res, camp, validation=False, max_temperature_span_c=10.0)
-    assert quiet["temperature"]["warnings"] == []
+    wide = solve(camp, SolveOptions(max_temperature_span_c=10.0, validation=False))
+    assert result_to_dict(wide)["temperature"]["warnings"] == []
     # The span is said among the verdict's reasons (informational: the verdict stays ok) ...
     spans = [r for r in doc["quality"]["reasons"] if r.startswith("temperature spans")]
     assert len(spans) == 1 and "limit 2 deg C" in spans[0]
     assert doc["quality"]["verdict"] == res.quality.verdict
     # ... and not when the limit is wider than the span.
-    wide = solve(camp, SolveOptions(max_temperature_span_c=10.0))
     assert not [r for r in wide.quality.reasons if r.startswith("temperature spans")]
 
 

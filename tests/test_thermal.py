@@ -91,7 +91,7 @@ def test_linear_coefficients_recovered_within_4_sigma(soaked):
 @pytest.mark.slow
 def test_coefficients_in_result_file_export_table_and_certificate(soaked, tmp_path):
     camp, truth, tt, r = soaked
-    path = write_result(tmp_path / "result.json", r, camp)
+    path = write_result(tmp_path / "result.json", r)
     doc = json.loads(path.read_text())
     th = doc["thermal"]
     assert th["order"] == 1 and th["reference_temp_c"] == 25.0
@@ -103,7 +103,8 @@ def test_coefficients_in_result_file_export_table_and_certificate(soaked, tmp_pa
     assert len(doc["parameters"]) == 60
     assert extra["accel.bias.y.k1"]["unit"] == "ug/degC"
     back = read_result(path)
-    assert back.thermal == th and bool(np.all(back.determined))
+    assert back.thermal == r.thermal and back.thermal.to_dict() == th
+    assert bool(np.all(back.determined))
     # the export passes them through with units; the CLI table lists them
     comp = compensation(doc)
     assert "gyro.scale.x.k1" in comp["extra_parameters"]
@@ -133,10 +134,10 @@ def test_quadratic_coefficients_across_a_thermal_ramp():
     camp, truth, tt = _campaign(3, 2, (5.0, None, None), 30.0, t0=25.0, per_start_ramp=False)
     r = solve(camp)
     z1, z0 = _z(r, truth, tt)
-    assert r.converged and r.thermal["order"] == 2
+    assert r.converged and r.thermal.order == 2
     assert np.all(np.isfinite(z1)) and np.max(np.abs(z1)) < 4.0, np.nanmax(np.abs(z1), axis=1)
     assert np.max(np.abs(z0)) < 4.0
-    assert r.thermal["span_c"] > 35.0
+    assert r.thermal.span_c > 35.0
 
 
 @pytest.mark.slow
@@ -160,7 +161,7 @@ def test_small_span_is_said_and_gives_no_tiny_sigma():
     assert any("30 of 30 not determined" in x for x in rc.quality.reasons)
     # the calibration at T0 = 30 degC (the mean, no reference given) still is determined: it
     # is the truth at the temperature the data were really simulated at (the labels lie)
-    assert rc.thermal["reference_temp_c"] == 30.0 and np.all(rc.determined)
+    assert rc.thermal.reference_temp_c == 30.0 and np.all(rc.determined)
     t_sim = float(np.mean([d.temperature.mean() for d in camp.datasets]))
     assert np.max(np.abs((rc.calibration.vector - tt.at(truth, t_sim).vector) / rc.sigma)) < 5
     # ... but not at 25 degC: extrapolating with unknown slopes gives no small sigma

@@ -61,7 +61,7 @@ def test_result_file_carries_the_validation_section():
 
     sc = simulate_campaign(plan="standard", seed=24, rate_hz=50.0, kind="rate")
     r = solve(sc.campaign)
-    doc = result_to_dict(r, sc.campaign)
+    doc = result_to_dict(r)
     v = doc["validation"]
     assert set(v["series"]) == {"initial", "estimated"}
     assert len(v["t"]) == len(v["series"]["initial"]) == len(v["series"]["estimated"]) <= 501

@@ -135,8 +135,7 @@ def run(args: argparse.Namespace) -> int:
                 if progress is not None:
                     progress.done()
             elapsed = time.perf_counter() - t0
-            write_result(out, result, campaign, inputs=inputs,
-                         max_temperature_span_c=args.max_temperature_span)
+            write_result(out, result.with_inputs(inputs))
     except (CampaignError, ValueError, OSError) as err:
         text = str(err).splitlines()[0] if str(err) else type(err).__name__
         return _fail(text)

@@ -15,12 +15,15 @@ determined, ``note``), ``covariance`` ({names, values}, SI), ``dof``, ``mode``,
 ``velocity_only``, ``message``, ``software`` {name, version}, ``campaign`` (IMU, sample kind
 and rate, dataset count), ``inputs`` (files with sha256), and the trust fields ``quality``,
 ``outliers``, ``noise``, ``plates_estimated``, ``gravity``, ``uncertainty_notes`` (see
-docs/formats.md), and ``thermal`` (temperature coefficients, :mod:`solver.thermal`; also
-appended to ``parameters`` as ``NAME.k1`` ...).  Non-finite numbers are written as
-``null`` (JSON has no NaN) and read back as NaN.
+docs/formats.md), ``thermal`` (temperature coefficients, :mod:`solver.thermal`; also
+appended to ``parameters`` as ``NAME.k1`` ...), ``validation`` (:mod:`solver.validation`),
+``temperature`` (:mod:`solver.temperature`) and, from the daemon, ``options``.  Non-finite
+numbers are written as ``null`` (JSON has no NaN) and read back as NaN.
 
-:func:`read_result` gives back a :class:`solver.result.SolveResult`, the type the estimator
-returns: the reports take only that type.
+The writer is serialization only: :func:`solver.estimator.solve` computes every section
+(:mod:`solver.result_sections`).  :func:`read_result` gives back a
+:class:`solver.result.SolveResult`, the type the estimator returns, with every section: the
+reports take only that type, and writing a result read back gives the same bytes.
 """
 
 from __future__ import annotations
@@ -28,13 +31,11 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from solver.campaign import Campaign
 from solver.io.campaign import CampaignError, load_json
 from solver.io.files import json_bytes, write_bytes_atomic
 from solver.model import (
@@ -48,6 +49,17 @@ from solver.model import (
     Calibration,
 )
 from solver.result import Outlier, PlateEstimate, Quality, Residual, SolveResult
+from solver.result_sections import (
+    CampaignSummary,
+    GravitySection,
+    InputFile,
+    NoiseSection,
+    RequestedOptions,
+    Software,
+    TemperatureSection,
+    ThermalSection,
+    ValidationSection,
+)
 
 RESULT_FORMAT = "benchd-result/1"
 
@@ -118,28 +130,16 @@ def _finite_or_none(x: Any) -> Any:
     return x
 
 
-def software() -> dict[str, str]:
-    try:
-        version = metadata.version("benchd")
-    except metadata.PackageNotFoundError:
-        version = "unknown"
-    return {"name": "benchd", "version": version}
-
-
 def _residuals(rs: Sequence[Residual]) -> list[dict[str, Any]]:
     return [{"file": r.file, "attitude_arcsec": [float(x) for x in r.attitude_arcsec],
              "velocity_m_s": [float(x) for x in r.velocity_m_s]} for r in rs]
 
 
-def result_to_dict(result: SolveResult, campaign: Campaign,
-                   inputs: Sequence[Mapping[str, str]] | None = None,
-                   validation: bool = True,
-                   max_temperature_span_c: float | None = None) -> dict[str, Any]:
-    """The ``benchd-result/1`` document of a solve (see the module docstring)."""
-    k0 = np.asarray(result.initial.vector)
-    k1 = np.asarray(result.calibration.vector)
+def result_to_dict(result: SolveResult) -> dict[str, Any]:
+    """The ``benchd-result/1`` document of a result (see the module docstring): only
+    serialization, every section was computed by the solve.  Members a result read from an
+    old file lacks (None) are left out, so a result read back writes the same document."""
     sigma = np.asarray(result.sigma, dtype=float)
-    h0, h1, hs = human(k0), human(k1), sigma / HUMAN_UNIT
     doc: dict[str, Any] = {
         "format": RESULT_FORMAT,
         "calibration": result.calibration.to_dict(),
@@ -152,61 +152,51 @@ def result_to_dict(result: SolveResult, campaign: Campaign,
                       "after": _residuals(result.residuals_after)},
         "history": {"names": list(PARAM_NAMES),
                     "values": np.asarray(result.history, dtype=float).tolist()},
-        "initial_calibration": result.initial.to_dict(),
-        "parameters": [_parameter(i, h0, h1, hs, bool(result.determined[i]))
-                       for i in range(N_PARAMS)] + thermal_parameters(result.thermal),
-        "covariance": {"names": list(PARAM_NAMES),
-                       "values": np.asarray(result.covariance, dtype=float).tolist()},
-        "dof": int(result.dof),
-        "mode": str(result.mode),
-        "velocity_only": bool(result.velocity_only),
-        "message": str(result.message),
-        "software": software(),
-        "campaign": {"imu": {"serial": campaign.imu_serial, "model": campaign.imu_model},
-                     "sample_kind": campaign.sample_kind,
-                     "sample_rate_hz": float(campaign.sample_rate_hz),
-                     "datasets": len(campaign.datasets)},
     }
-    if result.quality is not None:
-        doc["quality"] = result.quality.to_dict()
+    if result.initial is not None:
+        h0, h1, hs = human(result.initial.vector), human(result.calibration.vector), \
+            sigma / HUMAN_UNIT
+        doc["initial_calibration"] = result.initial.to_dict()
+        doc["parameters"] = [_parameter(i, h0, h1, hs, bool(result.determined[i]))
+                             for i in range(N_PARAMS)] + thermal_parameters(result.thermal)
+    if result.covariance is not None:
+        doc["covariance"] = {"names": list(PARAM_NAMES),
+                             "values": np.asarray(result.covariance, dtype=float).tolist()}
+    doc.update(dof=int(result.dof), mode=str(result.mode),
+               velocity_only=bool(result.velocity_only), message=str(result.message))
+    optional: list[tuple[str, Any]] = [
+        ("software", result.software), ("campaign", result.campaign),
+        ("quality", result.quality)]
+    doc.update((k, v.to_dict()) for k, v in optional if v is not None)
     doc["outliers"] = [o.to_dict() for o in result.outliers]
     if result.noise is not None:
-        doc["noise"] = dict(result.noise)
-        if campaign.noise_report is not None:  # where the declared model came from
-            rep = campaign.noise_report
-            doc["noise"]["from_report"] = {k: rep.get(k) for k in (
-                "source", "dataset_id", "sha256", "duration_s", "warnings")}
+        doc["noise"] = result.noise.to_dict()
     doc["plates_estimated"] = {k: v.to_dict() for k, v in result.plates_estimated.items()}
     if result.gravity is not None:
-        doc["gravity"] = dict(result.gravity)
+        doc["gravity"] = result.gravity.to_dict()
     doc["uncertainty_notes"] = list(result.uncertainty_notes)
     if result.thermal is not None:
-        doc["thermal"] = dict(result.thermal)
-    if inputs is not None:
-        doc["inputs"] = [dict(x) for x in inputs]
-    if validation and campaign.datasets:
-        doc["validation"] = validation_section(result, campaign)
-    # conditions: the IMU temperature per dataset (solver.temperature), when recorded
-    from solver.temperature import DEFAULT_MAX_SPAN_C, temperature_section
-
-    temp = temperature_section(campaign.datasets, max_temperature_span_c or DEFAULT_MAX_SPAN_C)
-    if temp is not None:
-        doc["temperature"] = temp
+        doc["thermal"] = result.thermal.to_dict()
+    if result.inputs is not None:
+        doc["inputs"] = [x.to_dict() for x in result.inputs]
+    optional = [("validation", result.validation), ("temperature", result.temperature),
+                ("options", result.options)]
+    doc.update((k, v.to_dict()) for k, v in optional if v is not None)
     return _finite_or_none(doc)
 
 
-def thermal_parameters(thermal: Mapping[str, Any] | None) -> list[dict[str, Any]]:
+def thermal_parameters(thermal: ThermalSection | None) -> list[dict[str, Any]]:
     """The temperature coefficients as extra ``parameters`` entries (``NAME.k1`` ...), human
     units per degC (what the export passes through)."""
     if thermal is None:
         return []
-    t0 = thermal.get("reference_temp_c")
+    t0 = thermal.reference_temp_c
     out = []
-    for key, block in thermal["coefficients"].items():
-        for name, c in block.items():
-            det = bool(c["determined"])
-            out.append({"name": f"{name}.{key}", "unit": c["unit"], "initial": 0.0,
-                        "estimate": c["value"], "correction": c["value"], "sigma": c["sigma"],
+    for key, block in thermal.coefficients:
+        for name, c in block:
+            det = bool(c.determined)
+            out.append({"name": f"{name}.{key}", "unit": c.unit, "initial": 0.0,
+                        "estimate": c.value, "correction": c.value, "sigma": c.sigma,
                         "determined": det,
                         "note": (f"temperature coefficient of (T - T0)^{key[1:]}, T0 = "
                                  f"{t0:.2f} degC" if det else
@@ -224,43 +214,14 @@ def _parameter(i: int, h0: np.ndarray, h1: np.ndarray, hs: np.ndarray,
     return out
 
 
-def validation_section(result: SolveResult, campaign: Campaign,
-                       max_points: int = 500) -> dict[str, Any]:
-    """Paper Fig 10-11 on the campaign's longest dataset: its velocity-error curve navigated
-    with the initial and with the estimated calibration, and the static checks of its rests
-    (mean |f| - g in ug, mean |w| - Earth rate in deg/h)."""
-    from solver.validation import static_checks, velocity_curve
-
-    ds = max(campaign.datasets, key=lambda d: d.n)
-    C0 = campaign.plate_of(ds).C_nb
-    curves = {name: velocity_curve(ds, cal, C0, campaign.site, max_points)
-              for name, cal in (("initial", result.initial), ("estimated", result.calibration))}
-    checks = {}
-    for name, cal in (("initial", result.initial), ("estimated", result.calibration)):
-        start, end = static_checks(ds, cal, campaign.site)
-        checks[name] = [{"window_s": list(c.window_s), "f_error_ug": c.f_error_ug,
-                         "w_error_deg_h": c.w_error_deg_h} for c in (start, end)]
-    return {
-        "dataset": ds.name,
-        "t": curves["estimated"].t.tolist(),
-        "series": {name: c.speed.tolist() for name, c in curves.items()},
-        "max_speed_m_s": {name: c.max_speed for name, c in curves.items()},
-        "static_checks": checks,
-    }
-
-
-def write_result(path: str | os.PathLike[str], result: SolveResult, campaign: Campaign,
-                 inputs: Sequence[Mapping[str, str]] | None = None,
-                 max_temperature_span_c: float | None = None) -> Path:
+def write_result(path: str | os.PathLike[str], result: SolveResult) -> Path:
     """Write the result file atomically (temp file beside it, fsync, rename)."""
     path = Path(path)
     if not path.parent.is_dir():
         raise CampaignError(f"{path}: directory {path.parent} does not exist")
     if path.is_dir():
         raise CampaignError(f"{path}: is a directory, expected a result file name")
-    doc = result_to_dict(result, campaign, inputs,
-                         max_temperature_span_c=max_temperature_span_c)
-    return write_bytes_atomic(path, json_bytes(doc))
+    return write_bytes_atomic(path, json_bytes(result_to_dict(result)))
 
 
 # --- reading back ---------------------------------------------------------------------------
@@ -305,8 +266,6 @@ def _read_trust(doc: Mapping[str, Any], where: str) -> dict[str, Any]:
         for i, p in enumerate(params[:N_PARAMS]):
             if isinstance(p, Mapping) and p.get("determined") is False:
                 det[i] = False
-    if isinstance(doc.get("thermal"), Mapping):
-        out["thermal"] = doc["thermal"]
     out["determined"] = det
     q = doc.get("quality")
     if q is not None:
@@ -328,10 +287,6 @@ def _read_trust(doc: Mapping[str, Any], where: str) -> dict[str, Any]:
     except (KeyError, TypeError):
         raise CampaignError(f"{where}.outliers: expected objects with file, plate, statistic, "
                             "p_value, excluded, cause") from None
-    if isinstance(doc.get("noise"), Mapping):
-        out["noise"] = doc["noise"]
-    if isinstance(doc.get("gravity"), Mapping):
-        out["gravity"] = doc["gravity"]
     plates = doc.get("plates_estimated", {})
     if isinstance(plates, Mapping):
         try:
@@ -345,7 +300,28 @@ def _read_trust(doc: Mapping[str, Any], where: str) -> dict[str, Any]:
                                 "sigma_arcsec, declared_sigma_arcsec per plate") from None
     notes = doc.get("uncertainty_notes", [])
     out["uncertainty_notes"] = tuple(str(n) for n in notes) if isinstance(notes, list) else ()
+    for key, cls in SECTIONS.items():
+        if doc.get(key) is not None:
+            try:
+                out[key] = cls.from_dict(doc[key])
+            except (KeyError, TypeError, ValueError) as err:
+                raise CampaignError(f"{where}.{key}: not a {key} section ({err!r})") from None
+    inputs = doc.get("inputs")
+    if inputs is not None:
+        try:
+            out["inputs"] = tuple(InputFile.from_dict(x) for x in inputs)
+        except (KeyError, TypeError, ValueError):
+            raise CampaignError(f"{where}.inputs: expected a list of objects with file, "
+                                "sha256") from None
     return out
+
+
+# The sections read back as records (solver.result_sections), by their key in the file.
+SECTIONS: dict[str, Any] = {
+    "software": Software, "campaign": CampaignSummary, "noise": NoiseSection,
+    "gravity": GravitySection, "thermal": ThermalSection, "validation": ValidationSection,
+    "temperature": TemperatureSection, "options": RequestedOptions,
+}
 
 
 def result_from_dict(doc: Any, where: str = "result") -> SolveResult:

@@ -40,7 +40,7 @@ def format_quality(result: SolveResult) -> list[str]:
         state = "excluded" if o.excluded else "kept"
         lines.append(f"  outlier {o.file} ({state}): statistic {o.statistic:.1f}, "
                      f"p = {o.p_value:.2g}")
-    for w in (result.noise or {}).get("warnings", []):
+    for w in (result.noise.warnings if result.noise is not None else ()):
         lines.append(f"  noise: {w}")
     lines += [f"  note: {n}" for n in result.uncertainty_notes]
     return lines + [""]
@@ -89,24 +89,23 @@ def format_thermal(result: SolveResult) -> list[str]:
     th = result.thermal
     if th is None:
         return []
-    order = int(th["order"])
+    order = int(th.order)
     lines = ["", "temperature coefficients: k(T) = k0 + k1 (T - T0)"
              + (" + k2 (T - T0)^2" if order == 2 else "")
-             + f", T0 = {th['reference_temp_c']:.2f} degC (the calibration above is k0); "
-             f"dataset temperatures span {th['span_c']:.2f} degC"]
+             + f", T0 = {th.reference_temp_c:.2f} degC (the calibration above is k0); "
+             + ("" if th.span_c is None else f"dataset temperatures span {th.span_c:.2f} degC")]
     head = f"{'parameter':<24} " + " ".join(f"{'k' + str(p):>16} {'1 sigma':>10} {'unit':<22}"
                                               for p in range(1, order + 1))
     lines += [head, "-" * len(head)]
     for name in PARAM_NAMES:
         cells = []
         for p in range(1, order + 1):
-            c = th["coefficients"][f"k{p}"][name]
-            if c["determined"]:
-                d = _decimals(c["sigma"])
-                cells.append(f"{_fmt(c['value'], d, 16)} {_fmt(c['sigma'], d, 10)} "
-                             f"{c['unit']:<22}")
+            c = th.coefficient(f"k{p}", name)
+            if c.determined and c.value is not None and c.sigma is not None:
+                d = _decimals(c.sigma)
+                cells.append(f"{_fmt(c.value, d, 16)} {_fmt(c.sigma, d, 10)} {c.unit:<22}")
             else:
-                cells.append(f"{'not determined':>27} {c['unit']:<22}")
+                cells.append(f"{'not determined':>27} {c.unit:<22}")
         lines.append(f"{name:<24} " + " ".join(cells))
     return lines
 

@@ -291,6 +291,7 @@ def solve_campaign_job(spec: SolveSpec, progress: Callable[[float, str], None]) 
     from solver.estimator import solve
     from solver.io.campaign_header import CampaignHeader
     from solver.io.result import result_to_dict
+    from solver.result_sections import InputFile, RequestedOptions, Software
 
     entries = spec.datasets
     if not entries:
@@ -310,12 +311,12 @@ def solve_campaign_job(spec: SolveSpec, progress: Callable[[float, str], None]) 
     campaign = header.campaign(SealedDatasets([asdict(d) for d in entries]))
     opts = spec.options
     result = solve(campaign, opts.solver_options(), progress)
-    inputs: list[dict[str, Any]] = [
-        {"dataset_id": d.id, "file": d.file, "plate": d.plate, "sha256": d.sha256}
-        for d in entries
-    ]
-    out = result_to_dict(result, campaign, inputs,
-                         max_temperature_span_c=opts.max_temperature_span_c)
-    out["options"] = opts.to_dict()
-    out["software"] = dict(spec.software)
-    return out
+    # What the daemon knows and the solve does not: the sealed inputs, the options asked
+    # for and the software the solve was submitted with.
+    result = replace(
+        result,
+        inputs=tuple(InputFile(d.file, d.sha256, d.id, d.plate) for d in entries),
+        options=RequestedOptions.from_dict(opts.to_dict()),
+        software=Software.from_dict(spec.software),
+    )
+    return result_to_dict(result)

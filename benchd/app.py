@@ -19,6 +19,7 @@ from fastapi.staticfiles import StaticFiles
 from sqlalchemy.exc import OperationalError
 
 from benchd.api import ROUTERS
+from benchd.api.contract import install_openapi, operation_id
 from benchd.api.events import QuietDisconnect
 from benchd.bench import Bench, BenchBusy, BenchLocked, RecordingError, StorageUnavailable
 from benchd.downloads import DownloadSlots
@@ -189,6 +190,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         title="benchd",
         summary="IMU calibration bench daemon: plate-to-plate protocol, storage, solves",
         lifespan=lifespan,
+        generate_unique_id_function=operation_id,
     )
     app.state.settings = settings
     app.add_middleware(QuietDisconnect)  # innermost: a gone live-stream client is no error
@@ -203,6 +205,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     _handlers(app)
     for r in ROUTERS:
         app.include_router(r)
+    install_openapi(app)
     if (WEB_DIR / "index.html").is_file():
         # Mounted last so every /api route wins; html=True serves index.html at "/".
         app.mount("/", StaticFiles(directory=WEB_DIR, html=True), name="web")

@@ -11,15 +11,17 @@ import time
 import uuid
 from typing import Any, Literal
 
-from fastapi import APIRouter, HTTPException, Request, Response, UploadFile, status
+from fastapi import HTTPException, Request, Response, UploadFile, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field
 
+from benchd.api.contract import Router
+from benchd.api.schemas import CampaignDetail, CampaignRow, CampaignView, CampaignWithDatasets
 from benchd.deps import Actor, Id, StorageDep
 from benchd.downloads import spooled, stream
 from solver.io.campaign import FORMAT
 
-router = APIRouter(tags=["campaigns"])
+router = Router(tags=["campaigns"])
 
 
 class ImuIn(BaseModel):
@@ -127,7 +129,8 @@ def _campaign_or_404(storage: Any, campaign_id: int) -> dict[str, Any]:
     return storage.get_campaign(campaign_id)  # NotFound -> 404 (app exception handler)
 
 
-@router.post("/api/campaigns", status_code=status.HTTP_201_CREATED)
+@router.post("/api/campaigns", status_code=status.HTTP_201_CREATED, name="create",
+             response_model=CampaignDetail)
 def create_campaign(body: CampaignIn, storage: StorageDep, actor: Actor) -> dict[str, Any]:
     spec = body.model_dump()
     reject_datasets(spec)
@@ -138,12 +141,12 @@ def create_campaign(body: CampaignIn, storage: StorageDep, actor: Actor) -> dict
     return storage.create_campaign(spec, actor=actor)
 
 
-@router.get("/api/campaigns")
+@router.get("/api/campaigns", name="list", response_model=list[CampaignRow])
 def list_campaigns(storage: StorageDep) -> list[dict[str, Any]]:
     return storage.list_campaigns()
 
 
-@router.get("/api/campaigns/{campaign_id}")
+@router.get("/api/campaigns/{campaign_id}", name="get", response_model=CampaignView)
 def get_campaign(campaign_id: Id, storage: StorageDep) -> dict[str, Any]:
     c = _campaign_or_404(storage, campaign_id)
     c["datasets"] = storage.list_datasets(campaign_id)
@@ -154,7 +157,8 @@ def get_campaign(campaign_id: Id, storage: StorageDep) -> dict[str, Any]:
     return c
 
 
-@router.post("/api/campaigns/import", status_code=status.HTTP_201_CREATED)
+@router.post("/api/campaigns/import", status_code=status.HTTP_201_CREATED, name="import",
+             response_model=CampaignWithDatasets)
 async def import_campaign(
     file: UploadFile, request: Request, storage: StorageDep, actor: Actor
 ) -> dict[str, Any]:
@@ -196,7 +200,7 @@ async def import_campaign(
     return await run_in_threadpool(work)
 
 
-@router.get("/api/campaigns/{campaign_id}/export", response_class=Response)
+@router.get("/api/campaigns/{campaign_id}/export", response_class=Response, name="export")
 def export_campaign(campaign_id: Id, storage: StorageDep, request: Request) -> Response:
     """The campaign zip, written to a temporary file in bounded memory (each sealed file
     verified first: 409 when one was changed), then streamed."""

@@ -21,17 +21,19 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import numpy as np
-from fastapi import APIRouter, HTTPException, Query, Response, status
+from fastapi import HTTPException, Query, Response, status
 from fastapi.responses import HTMLResponse
 from pydantic import BaseModel, ConfigDict, Field
 
+from benchd.api.contract import Router
+from benchd.api.schemas import CertificateRow, CertificateVerification
 from benchd.certificate import render_certificate
 from benchd.certificates_store import CertificateStore
 from benchd.deps import Actor, Id, SettingsDep, StorageDep
 from benchd.names import dataset_name, verdict_of
 from benchd.samplefile import SampleFileError, read_samples
 
-router = APIRouter(tags=["certificates"])
+router = Router(tags=["certificates"])
 
 PDF_TIMEOUT_S = 60.0
 RECORDING_STATES = ("plate_start", "ready", "motion", "plate_stop")
@@ -120,13 +122,15 @@ def _html_of(storage: Any, settings: Any, cert_id: int) -> tuple[dict[str, Any],
     return c, render_for(storage, settings, storage.get_solve(c["solve_id"]), c)
 
 
-@router.get("/api/solves/{solve_id}/certificate.html", response_class=HTMLResponse)
+@router.get("/api/solves/{solve_id}/certificate.html", response_class=HTMLResponse,
+            name="preview")
 def certificate_preview(solve_id: Id, storage: StorageDep, settings: SettingsDep) -> Response:
     s = _done_solve(storage, solve_id)
     return HTMLResponse(render_for(storage, settings, s, None))
 
 
-@router.post("/api/solves/{solve_id}/certificates", status_code=status.HTTP_201_CREATED)
+@router.post("/api/solves/{solve_id}/certificates", status_code=status.HTTP_201_CREATED,
+             name="create", response_model=CertificateRow)
 def create_certificate(solve_id: Id, storage: StorageDep, actor: Actor,
                        body: CertificateIn | None = None) -> dict[str, Any]:
     s = _done_solve(storage, solve_id)
@@ -135,7 +139,7 @@ def create_certificate(solve_id: Id, storage: StorageDep, actor: Actor,
         s, verdict, reasons, actor, supersedes_id=body.supersedes_id if body else None)
 
 
-@router.get("/api/certificates")
+@router.get("/api/certificates", name="list", response_model=list[CertificateRow])
 def list_certificates(
     storage: StorageDep,
     campaign_id: Annotated[int | None, Query(ge=1, le=2**63 - 1)] = None,
@@ -144,7 +148,8 @@ def list_certificates(
     return CertificateStore(storage).list(campaign_id=campaign_id, solve_id=solve_id)
 
 
-@router.get("/api/certificates/verify")
+@router.get("/api/certificates/verify", name="verify_sha256",
+            response_model=CertificateVerification)
 def verify_by_checksum(
     storage: StorageDep, sha256: Annotated[str, Query(pattern="^[0-9a-fA-F]{64}$")]
 ) -> dict[str, Any]:
@@ -160,17 +165,17 @@ def verify_by_checksum(
                if c["status"] == "superseded" else "")}
 
 
-@router.get("/api/certificates/{cert_id}")
+@router.get("/api/certificates/{cert_id}", name="get", response_model=CertificateRow)
 def get_certificate(cert_id: Id, storage: StorageDep) -> dict[str, Any]:
     return CertificateStore(storage).get(cert_id)
 
 
-@router.post("/api/certificates/{cert_id}/review")
+@router.post("/api/certificates/{cert_id}/review", name="review", response_model=CertificateRow)
 def review_certificate(cert_id: Id, storage: StorageDep, actor: Actor) -> dict[str, Any]:
     return CertificateStore(storage).review(cert_id, actor)
 
 
-@router.post("/api/certificates/{cert_id}/issue")
+@router.post("/api/certificates/{cert_id}/issue", name="issue", response_model=CertificateRow)
 def issue_certificate(cert_id: Id, storage: StorageDep, settings: SettingsDep,
                       actor: Actor) -> dict[str, Any]:
     store = CertificateStore(storage)
@@ -179,12 +184,14 @@ def issue_certificate(cert_id: Id, storage: StorageDep, settings: SettingsDep,
     return store.issue(cert_id, actor, lambda row: render_for(storage, settings, solve, row))
 
 
-@router.get("/api/certificates/{cert_id}/verify")
+@router.get("/api/certificates/{cert_id}/verify", name="verify",
+            response_model=CertificateVerification)
 def verify_certificate(cert_id: Id, storage: StorageDep) -> dict[str, Any]:
     return CertificateStore(storage).verify(cert_id)
 
 
-@router.get("/api/certificates/{cert_id}/certificate.html", response_class=HTMLResponse)
+@router.get("/api/certificates/{cert_id}/certificate.html", response_class=HTMLResponse,
+            name="html")
 def certificate_html(cert_id: Id, storage: StorageDep, settings: SettingsDep) -> Response:
     c, html = _html_of(storage, settings, cert_id)
     headers = {"X-Certificate-Status": c["status"]}
@@ -215,7 +222,8 @@ def print_pdf(chromium: Path, html: str) -> bytes:
         return out.read_bytes()
 
 
-@router.get("/api/certificates/{cert_id}/certificate.pdf", response_class=Response)
+@router.get("/api/certificates/{cert_id}/certificate.pdf", response_class=Response,
+            name="pdf")
 def certificate_pdf(cert_id: Id, storage: StorageDep, settings: SettingsDep) -> Response:
     chromium = Path(settings.chromium_path)
     if not chromium.is_file():

@@ -11,13 +11,15 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from fastapi import APIRouter, HTTPException, Request, Response, status
+from fastapi import HTTPException, Request, Response, status
 from pydantic import BaseModel, ConfigDict, Field
 
+from benchd.api.contract import Router
+from benchd.api.schemas import DatasetView
 from benchd.deps import Actor, BenchDep, Id
 from benchd.downloads import stream
 
-router = APIRouter(tags=["datasets"])
+router = Router(tags=["datasets"])
 
 
 class DatasetIn(BaseModel):
@@ -35,7 +37,8 @@ class ActionIn(BaseModel):
     action: Literal["locked", "unlocked", "abort", "stop"]
 
 
-@router.post("/api/campaigns/{campaign_id}/datasets", status_code=status.HTTP_201_CREATED)
+@router.post("/api/campaigns/{campaign_id}/datasets", status_code=status.HTTP_201_CREATED,
+             name="create", response_model=DatasetView)
 def create_dataset(
     campaign_id: Id, body: DatasetIn, bench: BenchDep, actor: Actor
 ) -> dict[str, Any]:
@@ -45,19 +48,19 @@ def create_dataset(
     return bench.arm(campaign_id, body.plate, actor, body.kind, body.duration_s)
 
 
-@router.post("/api/datasets/{dataset_id}/actions")
+@router.post("/api/datasets/{dataset_id}/actions", name="action", response_model=DatasetView)
 def dataset_action(
     dataset_id: Id, body: ActionIn, bench: BenchDep, actor: Actor
 ) -> dict[str, Any]:
     return bench.action(dataset_id, body.action, actor)
 
 
-@router.get("/api/datasets/{dataset_id}")
+@router.get("/api/datasets/{dataset_id}", name="get", response_model=DatasetView)
 def get_dataset(dataset_id: Id, bench: BenchDep) -> dict[str, Any]:
     return bench.dataset_view(dataset_id)
 
 
-@router.get("/api/datasets/{dataset_id}/samples.csv", response_class=Response)
+@router.get("/api/datasets/{dataset_id}/samples.csv", response_class=Response, name="samples_csv")
 def dataset_samples(dataset_id: Id, bench: BenchDep, request: Request) -> Response:
     """The dataset's samples as campaign CSV, streamed (bounded memory).  The sealed file
     is verified against its stored sha256 first: a changed file is refused (409)."""

@@ -11,16 +11,17 @@ from collections.abc import AsyncIterator
 from typing import Any
 
 import anyio
-from fastapi import APIRouter, Request
+from fastapi import Request
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 
+from benchd.api.contract import Router
 from benchd.deps import BenchDep, HubDep
 from benchd.guards import TrackedSend
 
-router = APIRouter(tags=["events"])
+router = Router(tags=["events"])
 
 
-@router.get("/api/events", response_class=EventSourceResponse)
+@router.get("/api/events", response_class=EventSourceResponse, name="stream")
 async def events(request: Request, hub: HubDep, bench: BenchDep) -> AsyncIterator[ServerSentEvent]:
     sub = hub.subscribe()
     try:

@@ -5,15 +5,17 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from fastapi import APIRouter, Request
+from fastapi import Request
 
+from benchd.api.contract import Router
+from benchd.api.schemas_status import Health
 from benchd.certificate import software_version
 from benchd.deps import BenchDep, SettingsDep
 
-router = APIRouter(tags=["health"])
+router = Router(tags=["health"])
 
 
-@router.get("/api/health")
+@router.get("/api/health", name="get", response_model=Health)
 async def health(request: Request, settings: SettingsDep, bench: BenchDep) -> dict[str, Any]:
     # async: answered on the event loop, never queued behind busy worker threads (heavy
     # downloads, storage retries).

@@ -12,13 +12,16 @@ from __future__ import annotations
 import json
 from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Query, Response, status
+from fastapi import HTTPException, Query, Response, status
 
+from benchd.api.contract import Router
+from benchd.api.schemas import DatasetSummary, SolveSummary
+from benchd.api.schemas_status import BenchConfig
 from benchd.bench import Bench
 from benchd.deps import BenchDep, Id, SettingsDep, StorageDep
 from benchd.names import dataset_name, verdict_of
 
-router = APIRouter(tags=["history"])
+router = Router()  # each route is tagged with its resource
 
 OptId = Annotated[int | None, Query(ge=1, le=2**63 - 1)]
 
@@ -51,7 +54,8 @@ def solve_summary(s: dict[str, Any], certificates: list[dict[str, Any]] | None =
     return out
 
 
-@router.get("/api/datasets")
+@router.get("/api/datasets", tags=["datasets"], name="list",
+            response_model=list[DatasetSummary])
 def list_datasets(
     storage: StorageDep, campaign_id: OptId = None,
     state: Annotated[str | None, Query(max_length=20)] = None,
@@ -62,7 +66,7 @@ def list_datasets(
     return [dataset_summary(d) for d in rows]
 
 
-@router.get("/api/solves")
+@router.get("/api/solves", tags=["solves"], name="list", response_model=list[SolveSummary])
 def list_solves(storage: StorageDep, campaign_id: OptId = None) -> list[dict[str, Any]]:
     from benchd.certificates_store import CertificateStore
 
@@ -72,7 +76,8 @@ def list_solves(storage: StorageDep, campaign_id: OptId = None) -> list[dict[str
     return [solve_summary(s, certs) for s in storage.list_solves(campaign_id)]
 
 
-@router.get("/api/solves/{solve_id}/result.json", response_class=Response)
+@router.get("/api/solves/{solve_id}/result.json", response_class=Response, tags=["solves"],
+            name="result_file")
 def solve_result_file(solve_id: Id, storage: StorageDep) -> Response:
     s = storage.get_solve(solve_id)
     if s["status"] != "done" or not s.get("result"):
@@ -91,7 +96,7 @@ def _sim_template(bench: Bench, rate_hz: float | None) -> dict[str, Any] | None:
     return None if sim is None else sim.campaign_fields(rate_hz=rate_hz)
 
 
-@router.get("/api/bench/config")
+@router.get("/api/bench/config", tags=["bench"], name="config", response_model=BenchConfig)
 def bench_config(bench: BenchDep, settings: SettingsDep) -> dict[str, Any]:
     """What the page needs before any dataset: the protocol limits, the device's rate, kind
     and serial, and a campaign template that records on this device without edits."""

@@ -12,14 +12,16 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, HTTPException, Response, status
+from fastapi import HTTPException, Response, status
 from fastapi.concurrency import run_in_threadpool
 
+from benchd.api.contract import Router
+from benchd.api.schemas_status import NoiseReport
 from benchd.deps import Id, StorageDep
 from benchd.noise_run import dataset_kind, noise_report
 from benchd.samplefile import SampleFileError
 
-router = APIRouter(tags=["noise"])
+router = Router(tags=["datasets"])
 
 
 async def _report(storage: Any, dataset_id: int) -> tuple[dict[str, Any], str]:
@@ -49,13 +51,13 @@ def static_run_report(storage: Any, dataset_id: int) -> tuple[dict[str, Any], st
                             detail=f"dataset {dataset_id}: {err}") from None
 
 
-@router.get("/api/datasets/{dataset_id}/noise")
+@router.get("/api/datasets/{dataset_id}/noise", name="noise", response_model=NoiseReport)
 async def dataset_noise(dataset_id: Id, storage: StorageDep) -> dict[str, Any]:
     doc, _ = await _report(storage, dataset_id)
     return doc
 
 
-@router.get("/api/datasets/{dataset_id}/noise.yaml", response_class=Response)
+@router.get("/api/datasets/{dataset_id}/noise.yaml", response_class=Response, name="noise_yaml")
 async def dataset_noise_yaml(dataset_id: Id, storage: StorageDep) -> Response:
     _, text = await _report(storage, dataset_id)
     return Response(text, media_type="application/yaml",

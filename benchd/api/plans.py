@@ -6,15 +6,17 @@ from __future__ import annotations
 
 from typing import Any
 
-from fastapi import APIRouter, HTTPException, status
+from fastapi import HTTPException, status
 
+from benchd.api.contract import Router
+from benchd.api.schemas_status import PlanChecklist
 from benchd.deps import Id, StorageDep
 from benchd.plan_progress import campaign_plan, checklist
 
-router = APIRouter(tags=["campaigns"])
+router = Router(tags=["campaigns"])
 
 
-@router.get("/api/campaigns/{campaign_id}/plan")
+@router.get("/api/campaigns/{campaign_id}/plan", name="plan", response_model=PlanChecklist)
 def get_campaign_plan(campaign_id: Id, storage: StorageDep) -> dict[str, Any]:
     c = storage.get_campaign(campaign_id)  # NotFound -> 404
     plan = campaign_plan(c)

@@ -10,16 +10,18 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from fastapi import APIRouter, HTTPException, status
+from fastapi import HTTPException, status
 from pydantic import BaseModel, ConfigDict
 
+from benchd.api.contract import Router
+from benchd.api.schemas import SolveCancelled, SolveRow, SolveStarted
 from benchd.certificate import software_version
 from benchd.deps import Actor, Id, JobsDep, StorageDep
 from benchd.jobs import FINAL, solve_campaign_job
 from benchd.names import dataset_name
 from benchd.noise_run import is_static
 
-router = APIRouter(tags=["solves"])
+router = Router(tags=["solves"])
 
 
 class SolveIn(BaseModel):
@@ -36,7 +38,8 @@ def dataset_file_name(d: dict[str, Any]) -> str:
     return f"{dataset_name(d['id'])}.csv"
 
 
-@router.post("/api/campaigns/{campaign_id}/solves", status_code=status.HTTP_202_ACCEPTED)
+@router.post("/api/campaigns/{campaign_id}/solves", status_code=status.HTTP_202_ACCEPTED,
+             name="start", response_model=SolveStarted)
 def start_solve(
     campaign_id: Id, body: SolveIn, storage: StorageDep, jobs: JobsDep, actor: Actor
 ) -> dict[str, Any]:
@@ -73,7 +76,7 @@ def start_solve(
             "inputs": inputs, "options": options}
 
 
-@router.get("/api/solves/{solve_id}")
+@router.get("/api/solves/{solve_id}", name="get", response_model=SolveRow)
 def get_solve(solve_id: Id, storage: StorageDep, jobs: JobsDep) -> dict[str, Any]:
     s = _solve_or_404(storage, solve_id)
     live = jobs.get(str(solve_id))
@@ -84,7 +87,7 @@ def get_solve(solve_id: Id, storage: StorageDep, jobs: JobsDep) -> dict[str, Any
     return s
 
 
-@router.post("/api/solves/{solve_id}/cancel")
+@router.post("/api/solves/{solve_id}/cancel", name="cancel", response_model=SolveCancelled)
 def cancel_solve(solve_id: Id, storage: StorageDep, jobs: JobsDep, actor: Actor) -> dict:
     s = _solve_or_404(storage, solve_id)
     if s["status"] in FINAL or jobs.get(str(solve_id)) is None:

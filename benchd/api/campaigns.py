@@ -11,10 +11,11 @@ import time
 import uuid
 from typing import Any, Literal
 
-from fastapi import APIRouter, HTTPException, Request, Response, UploadFile, status
+from fastapi import HTTPException, Request, Response, UploadFile, status
 from fastapi.concurrency import run_in_threadpool
 from pydantic import BaseModel, ConfigDict, Field
 
+from benchd.api.contract import Router
 from benchd.deps import Actor, Id, StorageDep
 from benchd.downloads import spooled, stream
 from benchd.storage import Storage
@@ -26,7 +27,7 @@ from benchd.stores.rows import (
     SolveBrief,
 )
 
-router = APIRouter(tags=["campaigns"])
+router = Router(tags=["campaigns"])
 
 
 class ImuIn(BaseModel):
@@ -134,7 +135,7 @@ def _campaign_or_404(storage: Storage, campaign_id: int) -> CampaignDetail:
     return storage.get_campaign(campaign_id)  # NotFound -> 404 (app exception handler)
 
 
-@router.post("/api/campaigns", status_code=status.HTTP_201_CREATED)
+@router.post("/api/campaigns", status_code=status.HTTP_201_CREATED, name="create")
 def create_campaign(body: CampaignIn, storage: StorageDep, actor: Actor) -> CampaignDetail:
     spec = body.model_dump()
     reject_datasets(spec)
@@ -145,12 +146,12 @@ def create_campaign(body: CampaignIn, storage: StorageDep, actor: Actor) -> Camp
     return storage.create_campaign(spec, actor=actor)
 
 
-@router.get("/api/campaigns")
+@router.get("/api/campaigns", name="list")
 def list_campaigns(storage: StorageDep) -> list[CampaignRow]:
     return storage.list_campaigns()
 
 
-@router.get("/api/campaigns/{campaign_id}")
+@router.get("/api/campaigns/{campaign_id}", name="get")
 def get_campaign(campaign_id: Id, storage: StorageDep) -> CampaignView:
     c = _campaign_or_404(storage, campaign_id)
     return CampaignView(
@@ -159,7 +160,7 @@ def get_campaign(campaign_id: Id, storage: StorageDep) -> CampaignView:
                            created_at=s.created_at) for s in storage.list_solves(campaign_id)])
 
 
-@router.post("/api/campaigns/import", status_code=status.HTTP_201_CREATED)
+@router.post("/api/campaigns/import", status_code=status.HTTP_201_CREATED, name="import")
 async def import_campaign(
     file: UploadFile, request: Request, storage: StorageDep, actor: Actor
 ) -> CampaignWithDatasets:
@@ -201,7 +202,7 @@ async def import_campaign(
     return await run_in_threadpool(work)
 
 
-@router.get("/api/campaigns/{campaign_id}/export", response_class=Response)
+@router.get("/api/campaigns/{campaign_id}/export", response_class=Response, name="export")
 def export_campaign(campaign_id: Id, storage: StorageDep, request: Request) -> Response:
     """The campaign zip, written to a temporary file in bounded memory (each sealed file
     verified first: 409 when one was changed), then streamed."""

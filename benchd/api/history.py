@@ -12,14 +12,17 @@ from __future__ import annotations
 import json
 from typing import Annotated, Any
 
-from fastapi import APIRouter, HTTPException, Query, Response, status
+from fastapi import HTTPException, Query, Response, status
 
+from benchd.api.contract import Router
+from benchd.api.schemas import DatasetSummary, SolveSummary
+from benchd.api.schemas_status import BenchConfig
 from benchd.bench import Bench
 from benchd.deps import BenchDep, Id, SettingsDep, StorageDep
 from benchd.names import dataset_name, verdict_of
 from benchd.stores.rows import DatasetRow, SolveRow
 
-router = APIRouter(tags=["history"])
+router = Router()  # each route is tagged with its resource
 
 OptId = Annotated[int | None, Query(ge=1, le=2**63 - 1)]
 
@@ -52,7 +55,8 @@ def solve_summary(s: SolveRow, certificates: list[dict[str, Any]] | None = None
     return out
 
 
-@router.get("/api/datasets")
+@router.get("/api/datasets", tags=["datasets"], name="list",
+            response_model=list[DatasetSummary])
 def list_datasets(
     storage: StorageDep, campaign_id: OptId = None,
     state: Annotated[str | None, Query(max_length=20)] = None,
@@ -63,7 +67,7 @@ def list_datasets(
     return [dataset_summary(d) for d in rows]
 
 
-@router.get("/api/solves")
+@router.get("/api/solves", tags=["solves"], name="list", response_model=list[SolveSummary])
 def list_solves(storage: StorageDep, campaign_id: OptId = None) -> list[dict[str, Any]]:
     from benchd.certificates_store import CertificateStore
 
@@ -73,7 +77,8 @@ def list_solves(storage: StorageDep, campaign_id: OptId = None) -> list[dict[str
     return [solve_summary(s, certs) for s in storage.list_solves(campaign_id)]
 
 
-@router.get("/api/solves/{solve_id}/result.json", response_class=Response)
+@router.get("/api/solves/{solve_id}/result.json", response_class=Response, tags=["solves"],
+            name="result_file")
 def solve_result_file(solve_id: Id, storage: StorageDep) -> Response:
     s = storage.get_solve(solve_id)
     if s.status != "done" or not s.result:
@@ -92,7 +97,7 @@ def _sim_template(bench: Bench, rate_hz: float | None) -> dict[str, Any] | None:
     return None if sim is None else sim.campaign_fields(rate_hz=rate_hz)
 
 
-@router.get("/api/bench/config")
+@router.get("/api/bench/config", tags=["bench"], name="config", response_model=BenchConfig)
 def bench_config(bench: BenchDep, settings: SettingsDep) -> dict[str, Any]:
     """What the page needs before any dataset: the protocol limits, the device's rate, kind
     and serial, and a campaign template that records on this device without edits."""

@@ -9,9 +9,11 @@ from __future__ import annotations
 
 from typing import Any, Literal
 
-from fastapi import APIRouter, HTTPException, status
+from fastapi import HTTPException, status
 from pydantic import BaseModel, ConfigDict, Field
 
+from benchd.api.contract import Router
+from benchd.api.schemas import SolveCancelled, SolveStarted
 from benchd.deps import Actor, Id, JobsDep, StorageDep
 from benchd.jobs import FINAL
 from benchd.solve_service import start_solve as start
@@ -19,7 +21,7 @@ from benchd.solve_spec import SolveChoices
 from benchd.storage import Storage
 from benchd.stores.rows import SolveRow
 
-router = APIRouter(tags=["solves"])
+router = Router(tags=["solves"])
 
 
 class SolveIn(BaseModel):
@@ -48,7 +50,8 @@ def _solve_or_404(storage: Storage, solve_id: int) -> SolveRow:
     return storage.get_solve(solve_id)  # NotFound -> 404 (app exception handler)
 
 
-@router.post("/api/campaigns/{campaign_id}/solves", status_code=status.HTTP_202_ACCEPTED)
+@router.post("/api/campaigns/{campaign_id}/solves", status_code=status.HTTP_202_ACCEPTED,
+             name="start", response_model=SolveStarted)
 def start_solve(
     campaign_id: Id, body: SolveIn, storage: StorageDep, jobs: JobsDep, actor: Actor
 ) -> dict[str, Any]:
@@ -59,7 +62,7 @@ def start_solve(
             "inputs": started.spec.inputs, "options": started.spec.options.to_dict()}
 
 
-@router.get("/api/solves/{solve_id}")
+@router.get("/api/solves/{solve_id}", name="get")
 def get_solve(solve_id: Id, storage: StorageDep, jobs: JobsDep) -> SolveRow:
     s = _solve_or_404(storage, solve_id)
     live = jobs.get(str(solve_id))
@@ -71,7 +74,7 @@ def get_solve(solve_id: Id, storage: StorageDep, jobs: JobsDep) -> SolveRow:
     return s
 
 
-@router.post("/api/solves/{solve_id}/cancel")
+@router.post("/api/solves/{solve_id}/cancel", name="cancel", response_model=SolveCancelled)
 def cancel_solve(solve_id: Id, storage: StorageDep, jobs: JobsDep, actor: Actor
                  ) -> dict[str, Any]:
     s = _solve_or_404(storage, solve_id)

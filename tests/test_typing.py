@@ -56,3 +56,14 @@ def test_bench_has_no_duck_typing_on_the_driver():
         for banned in ("getattr(", "hasattr(", "_place_reconnect", "format=fogq",
                        "reconnects_seen", "_crc_seen"):
             assert banned not in src, (f.name, banned)
+
+
+def test_the_simulated_hardware_does_not_probe_its_parts():
+    """The simulated devices hold a typed SimulatedImu and a codec with a ``kind``: they call
+    them, never ask whether an attribute is there (issue 26)."""
+    files = sorted((ROOT / "drivers" / "sim").glob("*.py"))
+    assert len(files) >= 8, files
+    for f in files:
+        src = f.read_text()
+        for banned in ("getattr(self.", "hasattr("):
+            assert banned not in src, (f.name, banned)

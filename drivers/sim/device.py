@@ -40,7 +40,7 @@ class _PacedDevice:
         duration_s: float | None = None,
         tick_s: float = 0.002,
         temperature: float = 40.0,
-        imu: Any = None,
+        imu: SimulatedImu | None = None,
     ) -> None:
         if not (rate_hz > 0 and speed > 0):
             raise ValueError(f"rate_hz and speed must be > 0, got {rate_hz!r}, {speed!r}")
@@ -248,9 +248,8 @@ class _PacedDevice:
         raise NotImplementedError
 
     def _temperatures(self, k0: int, n: int) -> np.ndarray | float:
-        """The IMU model's temperature for samples k0..k0+n (constant without a model)."""
-        at = getattr(self.imu, "temperature_at", None)
-        return self.temperature if at is None else at(np.arange(k0, k0 + n))
+        """The IMU model's temperature for samples k0..k0+n."""
+        return self.imu.temperature_at(np.arange(k0, k0 + n))
 
     def _wait_until(self, t_rel: float) -> None:
         d = t_rel - (time.monotonic() - self._t0)

@@ -47,8 +47,7 @@ class SimSerialDevice(_PacedDevice):
     ) -> None:
         opts = {"gyro": gyro} if format == "kvh1750" else {}
         self.codec = make_codec(format, **opts)
-        kind = getattr(self.codec, "kind", "rate")
-        super().__init__(kind=kw.pop("kind", kind), **kw)
+        super().__init__(kind=kw.pop("kind", self.codec.kind), **kw)
         self.format = format
         self.baud = int(baud)
         bits = self.true_rate_hz * self.codec.frame_size * 10

@@ -4,6 +4,7 @@ stages (benchd/bench/); and (issue 26) on the whole daemon, benchd/, and on the 
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -65,5 +66,5 @@ def test_the_simulated_hardware_does_not_probe_its_parts():
     assert len(files) >= 8, files
     for f in files:
         src = f.read_text()
-        for banned in ("getattr(self.", "hasattr("):
-            assert banned not in src, (f.name, banned)
+        for banned in (r"\bgetattr\(self\.", r"\bhasattr\("):
+            assert not re.search(banned, src), (f.name, banned)

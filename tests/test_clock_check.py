@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from drivers.base import ClockCheck, lower_envelope_slope
+from drivers.clock_check import ClockCheck, lower_envelope_slope
 
 
 def _offsets(seed: int, skew: float, stall: tuple[int, int] | None = None):

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 import serial
 
-from drivers.base import DeviceError, DriverClosed, lower_envelope_slope
+from drivers.base import DeviceError, DriverClosed
+from drivers.clock_check import lower_envelope_slope
 from drivers.frames import SAMPLE_DTYPE
 from drivers.link import (
     Batch,

@@ -13,7 +13,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 SEAMS = [
-    "drivers/base.py", "drivers/clock_check.py", "drivers/link.py", "drivers/url.py", "drivers/registry.py",
+    "drivers/base.py", "drivers/clock_check.py", "drivers/link.py", "drivers/url.py",
+    "drivers/registry.py",
     "drivers/serial_driver.py", "drivers/can_driver.py", "drivers/can_errors.py",
     "drivers/can_rx.py", "drivers/sim/socketcan.py",
     "drivers/replay.py",

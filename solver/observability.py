@@ -61,7 +61,7 @@ def _rotation_templates(offsets: tuple[int, ...] = (0, 15)) -> np.ndarray:
 
 def _fit(T: np.ndarray, v: np.ndarray) -> tuple[float, np.ndarray]:
     coef, *_ = np.linalg.lstsq(T, v, rcond=None)
-    return float(np.linalg.norm(T @ coef) / max(np.linalg.norm(v), 1e-300)), coef
+    return float(np.linalg.norm(T @ coef) / max(float(np.linalg.norm(v)), 1e-300)), coef
 
 
 def _describe(v: np.ndarray, sigma: float, constrained: bool, plates: Sequence[Plate]) -> str:
@@ -154,9 +154,10 @@ def analyse(
     # 1 sigma exceeds ``factor`` times the median over all directions (human units).
     if rank:
         limit = factor * float(np.median(1.0 / sr))
-        for k in np.flatnonzero(1.0 / sr > limit):
-            if int(k) not in seen:
-                seen.add(int(k))
+        for weak in np.flatnonzero(1.0 / sr > limit):
+            k = int(weak)
+            if k not in seen:
+                seen.add(k)
                 directions.append(_direction(Vr[k], 1.0 / sr[k], False, plates))
     obs = Observability(
         s, rank, sigma, tuple(PARAM_NAMES[i] for i in flagged), tuple(directions)

@@ -154,8 +154,8 @@ def dcm_to_quat(C: np.ndarray) -> np.ndarray:
         z = 0.5 * np.sqrt(1 + 2 * C[2, 2] - tr)
         q = [(C[1, 0] - C[0, 1]) / (4 * z), (C[0, 2] + C[2, 0]) / (4 * z),
              (C[1, 2] + C[2, 1]) / (4 * z), z]
-    q = np.array(q)
-    return q if q[0] >= 0 else -q
+    qv = np.array(q)
+    return qv if qv[0] >= 0 else -qv
 
 
 def _qmul_soa(a, b):

@@ -76,8 +76,8 @@ class NoiseModel:
             plate_arcsec * ARCSEC,
         )
 
-    def to_human(self) -> dict[str, float]:
-        out = {
+    def to_human(self) -> dict[str, float | list[float]]:
+        out: dict[str, float | list[float]] = {
             "arw_deg_per_sqrt_h": self.arw / DEG_PER_SQRT_H,
             "vrw_m_per_s_per_sqrt_h": self.vrw / M_PER_S_PER_SQRT_H,
             "plate_repeatability_arcsec": self.plate_sigma / ARCSEC,

@@ -35,7 +35,7 @@ import sys
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 EXIT_CHECK_FAILED = 1
 EXIT_BAD_INPUT = 2
@@ -217,7 +217,7 @@ def _noise_and_site(args: argparse.Namespace, campaign_doc: Any = None):
     return NoiseModel.from_human(*vals), site
 
 
-def _finite(v: Any) -> bool:
+def _finite(v: Any) -> TypeGuard[float]:
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 

@@ -111,7 +111,8 @@ def parse_plate(d: Any, name: str, where: str) -> Plate:
         if key not in d:
             raise PlanError(f"{where}.{key}: missing (expected a number of degrees)")
         vals.append(finite_number(d[key], f"{where}.{key}", error=PlanError))
-    return Plate(name, *vals)
+    roll, pitch, yaw = vals
+    return Plate(name, roll, pitch, yaw)
 
 
 def parse_plates(d: Any, where: str) -> dict[str, Plate]:

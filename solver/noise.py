@@ -46,6 +46,10 @@ def _num(v: float | None, scale: float) -> float | None:
     return None if v is None else float(v) / scale
 
 
+def _interval(iv: tuple[float, float] | None, scale: float) -> list[float] | None:
+    return None if iv is None else [iv[0] / scale, iv[1] / scale]
+
+
 def _sensor(fits: list[AxisFit], keys: dict[str, tuple[str, float]]
             ) -> tuple[dict[str, Any], dict[str, Any], dict[str, Any]]:
     values: dict[str, Any] = {}
@@ -53,9 +57,7 @@ def _sensor(fits: list[AxisFit], keys: dict[str, tuple[str, float]]
     upper: dict[str, Any] = {}
     for key, (term, scale) in keys.items():
         values[key] = [_num(f.terms[term].value, scale) for f in fits]
-        intervals[key] = [None if f.terms[term].interval is None else
-                          [f.terms[term].interval[0] / scale, f.terms[term].interval[1] / scale]
-                          for f in fits]
+        intervals[key] = [_interval(f.terms[term].interval, scale) for f in fits]
         upper[key] = [f.terms[term].upper / scale for f in fits]
     return values, intervals, upper
 
@@ -166,7 +168,8 @@ BIAS_REPORT_KEYS = (
 )
 
 
-def _bias_term(doc: dict[str, Any], sensor: str, key: str, where: str) -> tuple[float, ...]:
+def _bias_term(doc: dict[str, Any], sensor: str, key: str, where: str
+               ) -> tuple[float, float, float]:
     """Per-axis SI values of one bias term; an axis the record does not resolve (null)
     takes the report's upper bound (too large a sigma is safer than too small), else 0."""
     scale = (GYRO_KEYS if sensor == "gyro" else ACCEL_KEYS)[key][1]
@@ -176,7 +179,7 @@ def _bias_term(doc: dict[str, Any], sensor: str, key: str, where: str) -> tuple[
     if not isinstance(vals, list) or len(vals) != 3:
         raise ValueError(f"{where}.{sensor}.{key}: expected 3 values (x, y, z) or null")
     upper = (doc.get("upper_bounds") or {}).get(key)
-    out = []
+    out: list[float] = []
     for i, v in enumerate(vals):
         if v is None and isinstance(upper, list) and len(upper) == 3:
             v = upper[i]
@@ -187,7 +190,8 @@ def _bias_term(doc: dict[str, Any], sensor: str, key: str, where: str) -> tuple[
             raise ValueError(f"{where}.{sensor}.{key}[{i}]: expected a finite number >= 0 or "
                              f"null, got {v!r}")
         out.append(float(v) * scale)
-    return tuple(out)
+    x, y, z = out
+    return (x, y, z)
 
 
 def noise_model_from_report(doc: Any, plate_repeatability_arcsec: float,
@@ -218,7 +222,11 @@ def noise_model_from_report(doc: Any, plate_repeatability_arcsec: float,
         out.append(max(float(v) for v in vals))
     model = NoiseModel.from_human(out[0], out[1], plate_repeatability_arcsec)
     bias = {field: _bias_term(doc, sensor, key, where) for sensor, key, field in BIAS_REPORT_KEYS}
-    return replace(model, relock_sigma=relock_arcsec * ARCSEC, **bias)
+    return replace(model, relock_sigma=relock_arcsec * ARCSEC,
+                   gyro_bias_instability=bias["gyro_bias_instability"],
+                   gyro_rate_random_walk=bias["gyro_rate_random_walk"],
+                   accel_bias_instability=bias["accel_bias_instability"],
+                   accel_random_walk=bias["accel_random_walk"])
 
 
 # The parts of a report a campaign keeps inline (the daemon stores it with the campaign).

@@ -134,8 +134,10 @@ def compensation(doc: Mapping[str, Any], source: str = "", source_sha256: str = 
             last: _vec(k, li), f"{last}_sigma": _vec(s, li), f"{last}_unit": last_unit,
             "bias_before_matrix": [_f(x) for x in -np.linalg.solve(M, b)],
         }
-    camp = doc.get("campaign") if isinstance(doc.get("campaign"), Mapping) else {}
-    imu = camp.get("imu") if isinstance(camp.get("imu"), Mapping) else {}
+    camp_doc = doc.get("campaign")
+    camp: Mapping[str, Any] = camp_doc if isinstance(camp_doc, Mapping) else {}
+    imu_doc = camp.get("imu")
+    imu: Mapping[str, Any] = imu_doc if isinstance(imu_doc, Mapping) else {}
     params = []
     for p in doc.get("parameters") or []:
         if isinstance(p, Mapping) and "name" in p:
@@ -206,7 +208,7 @@ def compensation_csv(comp: Mapping[str, Any]) -> str:
         buf.write(f"# {line}\n")
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["quantity", "row", "col", "value", "sigma", "unit", "parameter"])
-    names = {}
+    names: dict[tuple[str, str, int, int | None], str] = {}
     for off, triad in ((0, "gyro"), (15, "accel")):
         for i in range(3):
             for j in range(3):

@@ -129,6 +129,7 @@ def _chunks(rec: Record, rate_hz: float | None) -> Iterator[tuple[str, float, np
                 if abs(t[0] - t0) > TIME_TOLERANCE * h:
                     raise NoiseInputError(f"{label} line 2 column t: first t must be {t0!r} "
                                           f"({kind} kind at {rate:g} Hz), got {t[0]!r}")
+            assert rate is not None  # set (or refused) by the first chunk, row0 == 0
             h = 1.0 / rate
             grid = t0 + (row0 + np.arange(t.size)) * h
             dev = np.abs(t - grid)

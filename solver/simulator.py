@@ -25,6 +25,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -40,6 +41,9 @@ from solver.sensor_errors import BiasInstability, BiasRandomWalk, Quantization, 
 from solver.sim_truth import ThermalTruth, check_kind_rate
 from solver.thermal import ThermalOptions
 from solver.units import ARCSEC, DEG_PER_H, MM, PPM, UG
+
+if TYPE_CHECKING:
+    from typing_extensions import TypeIs  # typing.TypeIs is Python 3.13
 
 DEFAULT_SITE = Site(latitude_deg=35.7, longitude_deg=51.4, height_m=1200.0)
 
@@ -114,7 +118,10 @@ def simulate_dataset(
         temp = temperature[0] + temperature[1] * t / 3600.0
     elif thermal_truth is not None:
         raise ValueError("thermal_truth needs a temperature (start deg C, ramp deg C/h)")
-    rows = None if thermal_truth is None else thermal_truth.vectors(truth, temp)
+    rows = None
+    if thermal_truth is not None:
+        assert temp is not None  # a thermal truth without a temperature is refused above
+        rows = thermal_truth.vectors(truth, temp)
     g_raw, a_raw = errs.sample(traj, site, n, truth_rows=rows)
     ds = Dataset(name=name, plate=plate.name, kind=kind, rate_hz=float(rate_hz),
                  gyro=g_raw, accel=a_raw, temperature=temp)
@@ -155,6 +162,12 @@ class SimulatedCampaign:
     truth: Calibration
     infos: tuple[DatasetInfo, ...]
     plan: str
+
+
+def _one_temperature(temperature_c: float | Sequence[float]) -> TypeIs[float]:
+    """Whether ``temperature_c`` is one start temperature (a scalar as numpy sees it), ramped
+    on across the campaign, rather than one per dataset."""
+    return bool(np.isscalar(temperature_c))
 
 
 def simulate_campaign(
@@ -219,15 +232,15 @@ def simulate_campaign(
         truth = default_truth(np.random.default_rng(ss_truth))
     datasets, infos = [], []
     elapsed = 0.0  # device time at each dataset's start (datasets back to back)
-    if temperature_c is not None and not np.isscalar(temperature_c) and \
-            len(temperature_c) != len(datasets_plan):  # type: ignore[arg-type]
+    if temperature_c is not None and not _one_temperature(temperature_c) and \
+            len(temperature_c) != len(datasets_plan):
         raise ValueError(f"temperature_c: one start temperature per dataset "
-                         f"({len(datasets_plan)}), got {len(temperature_c)}")  # type: ignore
+                         f"({len(datasets_plan)}), got {len(temperature_c)}")
     for i, (dp, s) in enumerate(zip(datasets_plan, ss_ds, strict=True)):
         temp = None
         if temperature_c is not None:
             start = (float(temperature_c) + temperature_ramp_c_per_h * elapsed / 3600.0
-                     if np.isscalar(temperature_c) else float(temperature_c[i]))  # type: ignore
+                     if _one_temperature(temperature_c) else float(temperature_c[i]))
             temp = (start, float(temperature_ramp_c_per_h))
         p = dp.plate
         off = offsets.get(p.name)

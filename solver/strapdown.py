@@ -221,7 +221,12 @@ def navigate(
     Pass ``prepared = prepare(ds, site)`` to reuse the raw-data work across calls.
     ``engine="numpy"`` runs the array-at-a-time reference of the compiled loop (the same
     formulas; the tests hold the two together)."""
-    p = prepared if prepared is not None else prepare(ds, site)
+    if prepared is not None:
+        p = prepared
+    elif ds is not None:
+        p = prepare(ds, site)
+    else:
+        raise TypeError("navigate: pass the dataset ds or prepared = prepare(ds, site)")
     h, n = p.h, p.n
     A_bound = np.empty((n + 1, 3, 3))  # A at the interval boundaries t_j
     contrib = np.empty((n, 3))

@@ -8,8 +8,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1]
 SEAMS = [
     "drivers/base.py", "drivers/link.py", "drivers/url.py", "drivers/registry.py",
@@ -40,8 +38,6 @@ def test_mypy_is_clean_on_the_daemon():
     assert "Success: no issues found in" in r.stdout
 
 
-@pytest.mark.xfail(reason="solver/ is being restructured (issue 26 items 2-4); its typing is "
-                   "finished after those merges", strict=False)
 def test_mypy_is_clean_on_the_solver():
     r = _mypy("solver")
     assert r.returncode == 0, r.stdout + r.stderr

@@ -112,7 +112,7 @@ def _handlers(app: FastAPI) -> None:
 
     @app.exception_handler(StorageUnavailable)
     async def store_failed(request: Request, exc: StorageUnavailable) -> JSONResponse:
-        code = 507 if exc.kind == "full" else 503
+        code = 507 if exc.error_kind == "full" else 503
         return JSONResponse(status_code=code, headers={"Retry-After": "5"},
                             content={"detail": str(exc)})
 

@@ -34,7 +34,7 @@ from solver.model import AXES, HUMAN_LABEL, HUMAN_UNIT, PARAM_GROUPS, PARAM_NAME
 
 COVERAGE_K = 2.0
 
-# Sensor and kind of each parameter group, in words; units as printed.
+# Sensor and error term of each parameter group, in words; units as printed.
 GROUP_WORDS: dict[str, tuple[str, str]] = {
     "gyro_scale": ("Gyroscopes", "scale factor error (S − 1)"),
     "gyro_misalignment": ("Gyroscopes", "misalignment"),
@@ -149,8 +149,8 @@ def thermal_html(result: Mapping[str, Any]) -> str:
     order = int(th.get("order", 1))
     rows = []
     for i, name in enumerate(PARAM_NAMES):
-        sensor, kind = GROUP_WORDS[PARAM_GROUPS[i]]
-        cells = [f"{sensor} {kind}, {param_words(i)}"]
+        sensor, term = GROUP_WORDS[PARAM_GROUPS[i]]
+        cells = [f"{sensor} {term}, {param_words(i)}"]
         for p in range(1, order + 1):
             c = th["coefficients"][f"k{p}"][name]
             cells.append(f"{_num(c['value'])} ± {_num(c['sigma'], 2)} {thermal_unit(i, p)}"
@@ -375,8 +375,8 @@ vertical-align:top}}
                      key=lambda rb: order.index(rb[0]["group"]))
     for r, b in grouped:
         if r["group"] != last_group:
-            sensor, kind = GROUP_WORDS[r["group"]]
-            body_rows.append(f"<tr><td class='g' colspan='8'>{_e(sensor)} — {_e(kind)} "
+            sensor, term = GROUP_WORDS[r["group"]]
+            body_rows.append(f"<tr><td class='g' colspan='8'>{_e(sensor)} — {_e(term)} "
                              f"[{_e(_unit(r['unit']))}]</td></tr>")
             last_group = r["group"]
         nd = "not determined"
@@ -391,10 +391,10 @@ vertical-align:top}}
               "</tbody></table>")
     gm = group_maxima(bud["rows"])
     bud_rows = []
-    for g, (sensor, kind) in GROUP_WORDS.items():
+    for g, (sensor, term) in GROUP_WORDS.items():
         maxima = gm.get(g, {})
         unit = _unit(HUMAN_LABEL[PARAM_GROUPS.index(g)])
-        bud_rows.append([f"{sensor}, {kind} [{unit}]",
+        bud_rows.append([f"{sensor}, {term} [{unit}]",
                          *(_num(maxima.get(k), 2) if maxima.get(k) is not None else "—"
                            for k, _ in SOURCES),
                          _num(maxima.get("combined"), 2) if maxima.get("combined") is not None

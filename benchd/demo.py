@@ -17,7 +17,7 @@ from pathlib import Path
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--rate", type=float, default=100.0, metavar="HZ", help="sample rate")
-    p.add_argument("--kind", choices=("rate", "increment"), default="rate")
+    p.add_argument("--kind", dest="sample_kind", choices=("rate", "increment"), default="rate")
     p.add_argument("--plan", default="standard", help="dataset plan (default standard)")
     p.add_argument("--noise", choices=("table1", "none"), default="table1")
     p.add_argument("--keep", metavar="DIR", help="keep the campaign (and its result.json) in DIR")
@@ -39,13 +39,13 @@ def run(args: argparse.Namespace) -> int:
         try:
             t0 = time.perf_counter()
             sim = simulate_campaign(plan=args.plan, seed=args.seed, rate_hz=args.rate,
-                                    kind=args.kind,
+                                    kind=args.sample_kind,
                                     noise=TABLE1_NOISE if args.noise == "table1" else None)
             write_campaign(root, sim.campaign, extra_files={"truth.json": sim.truth.to_dict()},
                            overwrite=bool(args.keep))
             t1 = time.perf_counter()
             say(f"simulated {len(sim.campaign.datasets)} datasets ({args.plan} plan, "
-                f"{args.kind} at {args.rate:g} Hz, noise {args.noise}) into {root} "
+                f"{args.sample_kind} at {args.rate:g} Hz, noise {args.noise}) into {root} "
                 f"in {t1 - t0:.1f} s")
             campaign = read_campaign(root)
             t2 = time.perf_counter()

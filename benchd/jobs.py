@@ -265,16 +265,16 @@ class JobManager:
                             message="failed",
                         )
                 return
-            kind = msg[0]
-            if kind == "progress" and job.state.status == "running":
+            tag = msg[0]
+            if tag == "progress" and job.state.status == "running":
                 job.state = replace(job.state, progress=msg[1], message=msg[2])
                 now = time.monotonic()
                 if now - job.last_progress_emit >= self._progress_interval:
                     job.last_progress_emit = now
                     self._emit(job.state)
-            elif kind == "done":
+            elif tag == "done":
                 self._finish(job, "done", result=msg[1], message="done")
-            elif kind == "failed":
+            elif tag == "failed":
                 self._finish(job, "failed", error=msg[1], message="failed")
 
 

@@ -68,8 +68,8 @@ def sample_file_report(path: str | os.PathLike[str], source: str,
         raise SampleFileError(f"{p}: {n} samples; an Allan analysis needs at least 64")
     rec = np.memmap(p, dtype=dtype, mode="r", offset=hsize, shape=(n,))
     rate = float(meta["sample_rate_hz"])
-    kind = str(meta["sample_kind"])
-    scale = rate if kind == "increment" else 1.0  # increments -> mean rate over the interval
+    sample_kind = str(meta["sample_kind"])
+    scale = rate if sample_kind == "increment" else 1.0  # increments -> mean rate over the interval
     gyro, accel = AllanAccumulator(rate, 3), AllanAccumulator(rate, 3)
     last_seq = None
     for i in range(0, n, CHUNK):
@@ -84,7 +84,7 @@ def sample_file_report(path: str | os.PathLike[str], source: str,
         gyro.update_axes_first(np.ascontiguousarray(np.asarray(part["gyro"]).T) * scale)
         accel.update_axes_first(np.ascontiguousarray(np.asarray(part["accel"]).T) * scale)
     del rec
-    return analyse(gyro.result(), accel.result(), kind, source=source, gravity=gravity)
+    return analyse(gyro.result(), accel.result(), sample_kind, source=source, gravity=gravity)
 
 
 def _lock_for(path: Path) -> threading.Lock:

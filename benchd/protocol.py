@@ -18,7 +18,7 @@ dataset; it feeds the noise report (``benchd noise``), never a calibration solve
 The limits (:class:`ProtocolConfig`) are in :mod:`benchd.protocol_config`; this module is
 the machine and its one table.
 
-:data:`TRANSITIONS` is the one explicit table: ``(state, event kind) -> handler``.  A pair
+:data:`TRANSITIONS` is the one explicit table: ``(state, event name) -> handler``.  A pair
 not in the table is forbidden: :meth:`DatasetProtocol.handle` raises :class:`NotAllowed`
 (carrying the current state and the allowed technician actions) and changes nothing.
 
@@ -51,7 +51,7 @@ from benchd.protocol_events import (
     ARMED,
     COMPLETE,
     DATASET_KINDS,
-    EVENT_KINDS,
+    EVENT_NAMES,
     INTERRUPTED,
     MOTION,
     PLATE_START,
@@ -82,16 +82,18 @@ Handler = Callable[["DatasetProtocol", Any], Outcome]
 class DatasetProtocol:
     """The protocol of one dataset on ``plate``.  Not thread-safe: the daemon serializes.
 
-    ``kind`` ``"static"`` makes it a static noise run, ended by "stop" or, when
+    ``dataset_kind`` ``"static"`` makes it a static noise run, ended by "stop" or, when
     ``duration_s`` is given, after that many device seconds of recording."""
 
     def __init__(self, plate: str, config: ProtocolConfig | None = None,
-                 kind: str = "plate", duration_s: float | None = None) -> None:
-        if kind not in DATASET_KINDS:
-            raise ValueError(f"dataset kind must be one of {DATASET_KINDS}, got {kind!r}")
-        if duration_s is not None and (kind != "static" or not duration_s > 0):
+                 dataset_kind: str = "plate", duration_s: float | None = None) -> None:
+        if dataset_kind not in DATASET_KINDS:
+            raise ValueError(
+                f"dataset kind must be one of {DATASET_KINDS}, got {dataset_kind!r}"
+            )
+        if duration_s is not None and (dataset_kind != "static" or not duration_s > 0):
             raise ValueError(f"duration_s is for static runs and must be > 0, got {duration_s!r}")
-        self.kind = kind
+        self.dataset_kind = dataset_kind
         self.duration_s = None if duration_s is None else float(duration_s)
         self.plate = plate
         self.config = config or ProtocolConfig()
@@ -126,8 +128,8 @@ class DatasetProtocol:
     def allowed_actions(self) -> tuple[str, ...]:
         return tuple(a for a in ACTIONS if (self.state, a) in TRANSITIONS)
 
-    def allows(self, kind: str) -> bool:
-        return (self.state, kind) in TRANSITIONS
+    def allows(self, event_name: str) -> bool:
+        return (self.state, event_name) in TRANSITIONS
 
     @property
     def recording(self) -> bool:
@@ -143,16 +145,16 @@ class DatasetProtocol:
         Raises :class:`NotAllowed` (nothing changed) for a pair not in :data:`TRANSITIONS`,
         ``ValueError`` (nothing changed) for malformed events or device time going back.
         """
-        kind = event.kind
-        if kind not in EVENT_KINDS:
-            raise ValueError(f"unknown event kind {kind!r}; expected one of {EVENT_KINDS}")
-        handler = TRANSITIONS.get((self.state, kind))
+        name = event.event_name
+        if name not in EVENT_NAMES:
+            raise ValueError(f"unknown event kind {name!r}; expected one of {EVENT_NAMES}")
+        handler = TRANSITIONS.get((self.state, name))
         if handler is None:
-            raise NotAllowed(self.state, kind, self.allowed_actions())
+            raise NotAllowed(self.state, name, self.allowed_actions())
         t = getattr(event, "t", None)
         if t is not None and self.device_t is not None and t < self.device_t:
             raise ValueError(
-                f"device time went back from {self.device_t} to {t} on event {kind!r}"
+                f"device time went back from {self.device_t} to {t} on event {name!r}"
             )
         if t is not None:
             self.device_t = float(t)
@@ -224,7 +226,7 @@ class DatasetProtocol:
     def snapshot(self) -> dict[str, Any]:
         """The state as plain data (for the API, the event stream and storage)."""
         return {
-            "kind": self.kind,
+            "kind": self.dataset_kind,
             "duration_s": self.duration_s,
             "plate": self.plate,
             "state": self.state,
@@ -308,7 +310,7 @@ class DatasetProtocol:
 
     def _h_lock_armed(self, ev: Action) -> Outcome:
         self.t_record_start = self.device_t
-        if self.kind == "static":
+        if self.dataset_kind == "static":
             how = (f"for {self.duration_s:g} s" if self.duration_s is not None
                    else "until stopped")
             return STATIC, f"locked on plate {self.plate} by {ev.actor}: static run {how}"
@@ -486,7 +488,7 @@ del P
 
 # The protocol's public names, as before the vocabulary and the limits had modules of their own.
 __all__ = [
-    "ABORTED", "ACTIONS", "ACTIVE_STATES", "ARMED", "COMPLETE", "DATASET_KINDS", "EVENT_KINDS",
+    "ABORTED", "ACTIONS", "ACTIVE_STATES", "ARMED", "COMPLETE", "DATASET_KINDS", "EVENT_NAMES",
     "INTERRUPTED", "MOTION", "PLATE_START", "PLATE_STOP", "READY", "RECORDING_STATES",
     "REJECTED", "STATES", "STATIC", "TERMINAL_STATES", "TRANSITIONS", "Action", "DaemonStop",
     "DatasetProtocol", "DeviceLost", "Event", "Faults", "NotAllowed", "ProtocolConfig",

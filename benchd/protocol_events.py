@@ -28,7 +28,7 @@ Events:
 ``daemon_stop``                        the daemon is shutting down (:class:`DaemonStop`);
 ``tick``                               device time advanced (:class:`Tick`).
 
-Each is a small frozen value with a ``kind`` (one of :data:`EVENT_KINDS`); a
+Each is a small frozen value with an ``event_name`` (one of :data:`EVENT_NAMES`); a
 :class:`Transition` is one state change, as stored and streamed; :class:`NotAllowed` is the
 refusal of an event the current state does not take (nothing changed).
 """
@@ -62,7 +62,7 @@ ACTIVE_STATES = frozenset({ARMED}) | RECORDING_STATES
 DATASET_KINDS = ("plate", "static")
 
 ACTIONS = ("locked", "unlocked", "abort", "stop")
-EVENT_KINDS = ACTIONS + ("still", "moving", "faults", "device_lost", "daemon_stop", "tick")
+EVENT_NAMES = ACTIONS + ("still", "moving", "faults", "device_lost", "daemon_stop", "tick")
 
 
 class NotAllowed(BenchdError):
@@ -87,7 +87,7 @@ class Action:
     t: float | None = None  # device time if known; else the last device time seen
 
     @property
-    def kind(self) -> str:
+    def event_name(self) -> str:
         if self.action not in ACTIONS:
             raise ValueError(f"action must be one of {ACTIONS}, got {self.action!r}")
         return self.action
@@ -103,8 +103,13 @@ class Stillness:
     still_for: float = 0.0
 
     @property
-    def kind(self) -> str:
+    def verdict(self) -> str:
+        """``still`` or ``moving``: the verdict in words, and the event's name."""
         return "still" if self.still else "moving"
+
+    @property
+    def event_name(self) -> str:
+        return self.verdict
 
 
 @dataclass(frozen=True)
@@ -117,7 +122,7 @@ class Faults:
     invalid: int = 0
     clock_drift_ppm: float | None = None  # measured device-vs-host clock drift, if known
     bus_errors: int = 0  # CAN error frames (bus-off excepted)
-    kind: str = field(default="faults", init=False)
+    event_name: str = field(default="faults", init=False)
 
     def __post_init__(self) -> None:
         for key in ("gaps", "crc_errors", "invalid", "bus_errors"):
@@ -136,20 +141,20 @@ class Faults:
 class DeviceLost:
     t: float | None = None
     detail: str = "device lost"
-    kind: str = field(default="device_lost", init=False)
+    event_name: str = field(default="device_lost", init=False)
 
 
 @dataclass(frozen=True)
 class DaemonStop:
     t: float | None = None
     detail: str = "daemon stopped"
-    kind: str = field(default="daemon_stop", init=False)
+    event_name: str = field(default="daemon_stop", init=False)
 
 
 @dataclass(frozen=True)
 class Tick:
     t: float
-    kind: str = field(default="tick", init=False)
+    event_name: str = field(default="tick", init=False)
 
 
 Event = Action | Stillness | Faults | DeviceLost | DaemonStop | Tick

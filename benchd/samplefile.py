@@ -93,10 +93,10 @@ class SampleWriter:
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.path = Path(path)
-        kind = meta.get("sample_kind")
-        if kind not in SAMPLE_KINDS:
+        sample_kind = meta.get("sample_kind")
+        if sample_kind not in SAMPLE_KINDS:
             raise SampleFileError(
-                f"{self.path}: meta.sample_kind must be one of {SAMPLE_KINDS}, got {kind!r}"
+                f"{self.path}: meta.sample_kind must be one of {SAMPLE_KINDS}, got {sample_kind!r}"
             )
         rate = meta.get("sample_rate_hz")
         if not isinstance(rate, (int, float)) or not rate > 0:
@@ -193,7 +193,7 @@ class SampleFile:
     torn_bytes: int
 
     @property
-    def kind(self) -> str:
+    def sample_kind(self) -> str:
         return str(self.meta["sample_kind"])
 
     @property
@@ -278,7 +278,7 @@ def to_dataset(sf: SampleFile, name: str, plate: str) -> Dataset:
         tc = np.asarray(rec["temperature"], dtype=float)
         if np.all(np.isfinite(tc)):  # kept (campaign CSV column temp_c) when every sample has it
             temp = tc
-    return Dataset(name, plate, sf.kind, sf.rate_hz, rec["gyro"], rec["accel"], temp)
+    return Dataset(name, plate, sf.sample_kind, sf.rate_hz, rec["gyro"], rec["accel"], temp)
 
 
 def to_csv_bytes(sf: SampleFile, name: str = "dataset", plate: str = "") -> bytes:
@@ -320,7 +320,7 @@ class VerifiedFile:
     has_temperature: bool = False  # every record has a finite temperature (CSV temp_c)
 
     @property
-    def kind(self) -> str:
+    def sample_kind(self) -> str:
         return str(self.meta["sample_kind"])
 
     @property
@@ -419,7 +419,7 @@ def _times(vf: VerifiedFile, j: int, n: int) -> np.ndarray:
     """The CSV's ``t`` of records j..j+n (as :meth:`solver.campaign.Dataset.times`)."""
     t = np.arange(j, j + n, dtype=float)
     dt = 1.0 / vf.rate_hz
-    return (t + 1.0) * dt if vf.kind == "increment" else t * dt
+    return (t + 1.0) * dt if vf.sample_kind == "increment" else t * dt
 
 
 def npy_chunks(vf: VerifiedFile, size: int = CHUNK_RECORDS) -> Any:

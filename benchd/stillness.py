@@ -83,16 +83,18 @@ class StillnessDetector:
     """
 
     def __init__(
-        self, rate_hz: float, kind: str, gravity: float, earth_rate: float = OMEGA_IE,
+        self, rate_hz: float, sample_kind: str, gravity: float, earth_rate: float = OMEGA_IE,
         config: StillnessConfig | None = None,
     ) -> None:
-        if kind not in SAMPLE_KINDS:
-            raise ValueError(f"sample kind must be one of {SAMPLE_KINDS}, got {kind!r}")
+        if sample_kind not in SAMPLE_KINDS:
+            raise ValueError(
+                f"sample kind must be one of {SAMPLE_KINDS}, got {sample_kind!r}"
+            )
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz must be a positive number, got {rate_hz!r}")
         self.config = config or StillnessConfig()
         self.rate_hz = float(rate_hz)
-        self.kind = kind
+        self.sample_kind = sample_kind
         self.gravity = float(gravity)
         self.earth_rate = float(earth_rate)
         self.block_n = max(1, int(round(self.config.block_s * self.rate_hz)))
@@ -102,9 +104,9 @@ class StillnessDetector:
 
     @classmethod
     def for_site(
-        cls, site: Site, rate_hz: float, kind: str, config: StillnessConfig | None = None
+        cls, site: Site, rate_hz: float, sample_kind: str, config: StillnessConfig | None = None
     ) -> StillnessDetector:
-        return cls(rate_hz, kind, site.gravity, OMEGA_IE, config)
+        return cls(rate_hz, sample_kind, site.gravity, OMEGA_IE, config)
 
     def reset(self) -> None:
         """Forget everything (e.g. after a device reconnect or a time jump)."""
@@ -135,7 +137,7 @@ class StillnessDetector:
         if self._t_last is not None and t[0] < self._t_last:
             self.reset()  # device restart: the old window says nothing about the new data
         self._t_last = float(t[-1])
-        if self.kind == "increment":
+        if self.sample_kind == "increment":
             g = g * self.rate_hz
             a = a * self.rate_hz
         pt = np.concatenate([self._pend_t, t])
@@ -147,7 +149,7 @@ class StillnessDetector:
         if nb == 0:
             return []
         bt0 = pt[:used:self.block_n]
-        if self.kind == "increment":
+        if self.sample_kind == "increment":
             bt0 = bt0 - 1.0 / self.rate_hz  # an increment covers the interval before its t
         bt1 = pt[self.block_n - 1:used:self.block_n]
         bg = pg[:used].reshape(nb, self.block_n, 3).mean(axis=1)

@@ -180,13 +180,13 @@ class Driver(ABC):
         the span it needs before it reports ``drift_ppm``.
     Attributes
     ----------
-    kind : solver sample kind of ``gyro``/``accel``: "rate" (rad/s, m/s^2) or "increment"
+    sample_kind : solver sample kind of ``gyro``/``accel``: "rate" (rad/s, m/s^2) or "increment"
         (rad, m/s over each sample interval); set by the backend from its format.
     realtime : the device runs on its own clock (``speed`` 1): only then is its clock held
         against host time and :class:`~drivers.link.ClockWarning` events emitted.
     """
 
-    kind: str = "rate"
+    sample_kind: str = "rate"
 
     def __init__(
         self,

@@ -222,7 +222,7 @@ class CanAssembler:
     sample's last message).  See the module docstring for the rules."""
 
     counter_bits = COUNTER_BITS
-    kind = "increment"
+    sample_kind = "increment"
 
     def __init__(self, layout: FogqCanLayout | None = None) -> None:
         self.layout = layout or FogqCanLayout()

@@ -96,7 +96,7 @@ class CanDriver(Driver):
         and bus-off without error frames).
     """
 
-    kind = "increment"
+    sample_kind = "increment"
 
     def __init__(
         self,

@@ -66,7 +66,7 @@ class FogqCodec(FrameCodec):
     frame_size = 48
     counter_bits = 32
     sync = SYNC
-    kind = "increment"
+    sample_kind = "increment"
 
     def decode_frames(self, frames: np.ndarray) -> np.ndarray:
         raw = np.ascontiguousarray(frames, np.uint8).view(RAW_DTYPE).reshape(-1)

@@ -37,7 +37,7 @@ assert RAW_DTYPE.itemsize == 36
 class KvhFormatA(FrameCodec):
     """Codec for KVH 1750/1725 Format A.  ``gyro`` says what the unit was set to output
     (``=ROTFMT,RATE`` or ``=ROTFMT,DELTA``); the numbers are decoded the same way, the
-    setting only fixes their meaning (``kind`` "rate" or "increment")."""
+    setting only fixes their meaning (``sample_kind`` "rate" or "increment")."""
 
     format = "kvh1750"
     frame_size = 36
@@ -49,7 +49,7 @@ class KvhFormatA(FrameCodec):
             raise ValueError(f"kvh1750 gyro must be one of {GYRO_MODES}, got {gyro!r}")
         super().__init__()
         self.gyro = gyro
-        self.kind = "rate" if gyro == "rate" else "increment"
+        self.sample_kind = "rate" if gyro == "rate" else "increment"
 
     def decode_frames(self, frames: np.ndarray) -> np.ndarray:
         raw = np.ascontiguousarray(frames, np.uint8).view(RAW_DTYPE).reshape(-1)

@@ -51,7 +51,7 @@ class FrameCodec:
     frame_size: int = 0
     counter_bits: int = 0
     sync: bytes = b""
-    kind: str = "rate"  # solver sample kind of the decoded gyro/accel: "rate" or "increment"
+    sample_kind: str = "rate"  # solver sample kind of the decoded gyro/accel: "rate" or "increment"
     # Buffers up to this size are scanned with bytes.find and a zlib-based CRC: a live
     # reader feeds a few frames at a time, where numpy's per-call overhead would dominate.
     # Both paths give identical results (tests run each against a reference decoder).

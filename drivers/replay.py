@@ -73,12 +73,12 @@ class ReplayDriver(Driver):
         if format == "can":
             self.assembler: CanAssembler | None = CanAssembler(FogqCanLayout(dbc))
             bits, use_host = COUNTER_BITS, True
-            self.kind = "increment"
+            self.sample_kind = "increment"
         else:
             self.assembler = None
             self.codec = make_codec(format, **({"gyro": gyro} if format == "kvh1750" else {}))
             bits, use_host = self.codec.counter_bits, False
-            self.kind = self.codec.kind
+            self.sample_kind = self.codec.sample_kind
         super().__init__(
             url or f"replay://{self.path}?format={format}",
             rate_hz=rate_hz,

@@ -81,7 +81,7 @@ class SerialDriver(Driver):
         self.port = port
         self.format = format
         self.baud = int(baud)
-        self.kind = self.codec.kind
+        self.sample_kind = self.codec.sample_kind
         self.block_s = float(block_s)
         self.exclusive = exclusive
         self.reconnect = reconnect

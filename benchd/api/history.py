@@ -103,12 +103,12 @@ def bench_config(bench: BenchDep, settings: SettingsDep) -> dict[str, Any]:
     and serial, and a campaign template that records on this device without edits."""
     dev = bench.device_status()
     rate = dev.get("rate_hz")
-    kind = dev.get("sample_kind")
-    template: dict[str, Any] = {"sample_kind": kind, "sample_rate_hz": rate}
+    sample_kind = dev.get("sample_kind")
+    template: dict[str, Any] = {"sample_kind": sample_kind, "sample_rate_hz": rate}
     sim = _sim_template(bench, rate) if dev.get("simulated") else None
     if sim is not None:
         template = {k: v for k, v in sim.items() if k != "initial_calibration"}
-        template["sample_kind"], template["sample_rate_hz"] = kind, rate
+        template["sample_kind"], template["sample_rate_hz"] = sample_kind, rate
     lab = settings.lab_identity()
     if lab["customer"]:
         template.setdefault("customer", lab["customer"])
@@ -117,7 +117,7 @@ def bench_config(bench: BenchDep, settings: SettingsDep) -> dict[str, Any]:
     return {
         "limits": settings.protocol_limits(),
         "device": {"url": dev.get("url"), "simulated": dev.get("simulated"),
-                   "connected": dev.get("connected"), "rate_hz": rate, "sample_kind": kind,
+                   "connected": dev.get("connected"), "rate_hz": rate, "sample_kind": sample_kind,
                    "imu_serial": (template.get("imu") or {}).get("serial")},
         "campaign_template": template,
         "lab": {k: lab[k] for k in ("name", "address", "accreditation")},

@@ -32,10 +32,10 @@ async def _report(storage: Storage, dataset_id: int) -> tuple[dict[str, Any], st
 def static_run_report(storage: Storage, dataset_id: int) -> tuple[dict[str, Any], str]:
     """(report, YAML) of a complete static run; HTTP errors naming what is wrong."""
     row = storage.get_dataset(dataset_id, with_transitions=False)  # 404
-    kind = dataset_kind(row)
-    if kind != "static":
+    ds_kind = dataset_kind(row)
+    if ds_kind != "static":
         raise HTTPException(status.HTTP_409_CONFLICT,
-                            detail=f"dataset {dataset_id} is a {kind!r} dataset; noise reports "
+                            detail=f"dataset {dataset_id} is a {ds_kind!r} dataset; noise reports "
                             "are for static runs (kind 'static')")
     if row.state != "complete" or not row.sample_path:
         raise HTTPException(status.HTTP_409_CONFLICT,

@@ -114,7 +114,7 @@ class Acquisition:
         self.driver = driver
         self.link = link
         self.log = LinkLog()
-        self.kind: str | None = None  # sample kind, reported by the driver once open
+        self.sample_kind: str | None = None  # sample kind, reported by the driver once open
         self.sim: SimControl | None = None
         self.ring: RingBuffer | None = None
         self.feed: RecorderFeed | None = None
@@ -156,7 +156,7 @@ class Acquisition:
                 return False
         drv = self.driver
         self.sim = drv if isinstance(drv, SimControl) else None
-        self.kind = drv.kind  # e.g. sim:// over CAN delivers increments
+        self.sample_kind = drv.sample_kind  # e.g. sim:// over CAN delivers increments
         ring = RingBuffer(max(1024, int(float(drv.rate_hz) * self.settings.ring_seconds)))
         self.feed = RecorderFeed(ring.reader("recorder"), self.log)
         self.live_reader = ring.reader("live")

@@ -16,9 +16,9 @@ class StorageUnavailable(BenchdError):
     """A storage write the protocol decided could not be made within its retry budget
     (database full, locked too long, deleted); the API answers 507 (full) or 503."""
 
-    def __init__(self, message: str, kind: str) -> None:
+    def __init__(self, message: str, error_kind: str) -> None:
         super().__init__(message)
-        self.kind = kind
+        self.error_kind = error_kind
 
 
 class BenchLocked(BenchdError):

@@ -66,7 +66,7 @@ class Bench:
         """The driver is open (called by the acquire thread): start the readers' threads."""
         acq = self.acquisition
         assert acq.driver is not None and acq.feed is not None and acq.live_reader is not None
-        self.recorder.device_opened(float(acq.driver.rate_hz), acq.driver.kind, acq.sim)
+        self.recorder.device_opened(float(acq.driver.rate_hz), acq.driver.sample_kind, acq.sim)
         feed = acq.feed
         self._thread("pipeline", lambda: self.recorder.run(feed))
         live = Live(self.hub, acq.live_reader, self.settings.live_rate_hz, self._stop,
@@ -118,8 +118,8 @@ class Bench:
         return self.acquisition.url
 
     @property
-    def kind(self) -> str | None:
-        return self.acquisition.kind
+    def sample_kind(self) -> str | None:
+        return self.acquisition.sample_kind
 
     @property
     def connected(self) -> bool:
@@ -151,11 +151,11 @@ class Bench:
         return a.id if a is not None and not a.terminal else None
 
     # --- technician -----------------------------------------------------------------------
-    def arm(self, campaign_id: int, plate: str, actor: str, kind: str = "plate",
+    def arm(self, campaign_id: int, plate: str, actor: str, dataset_kind: str = "plate",
             duration_s: float | None = None) -> dict[str, Any]:
-        """Arm a dataset on ``plate``: a plate-to-plate dataset, or (``kind="static"``) a
+        """Arm a dataset on ``plate``: a plate-to-plate dataset, or (``dataset_kind="static"``) a
         static noise run until "stop" or ``duration_s`` device seconds."""
-        proto = DatasetProtocol(plate, self.limits, kind, duration_s)  # ValueError: 422
+        proto = DatasetProtocol(plate, self.limits, dataset_kind, duration_s)  # ValueError: 422
         camp = self.storage.get_campaign(campaign_id)
         with self.recorder.exclusive():
             self.recorder.refuse_if_active()
@@ -169,10 +169,10 @@ class Bench:
                     f"campaign {campaign_id} is for {camp.sample_rate_hz:g} Hz samples but "
                     f"the device delivers {rate:g} Hz; create a campaign for this device",
                     state="device_mismatch")
-            if camp.sample_kind != self.kind:
+            if camp.sample_kind != self.sample_kind:
                 raise BenchBusy(
                     f"campaign {campaign_id} is for {camp.sample_kind!r} samples but the "
-                    f"device delivers {self.kind!r}", state="device_mismatch")
+                    f"device delivers {self.sample_kind!r}", state="device_mismatch")
             self.recorder.check_plate(plate)
             problem = self.storage.database_problem()
             if problem:

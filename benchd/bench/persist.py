@@ -78,16 +78,16 @@ class Persistence:
                 raise StorageUnavailable(f"storage out of step: {err}", "conflict") from None
             except OperationalError as err:
                 self.errors += 1
-                kind = db_error_kind(err)
+                error_kind = db_error_kind(err)
                 detail = str(err.orig or err)[:200]
                 now = time.monotonic()
                 if deadline is None:
                     budget = self.settings.store_retry_s
-                    deadline = now + (budget if kind == "locked" else min(budget, 2.0))
+                    deadline = now + (budget if error_kind == "locked" else min(budget, 2.0))
                 self._publisher.device(f"database write failed, retrying: {detail}")
                 if now >= deadline or self._stop.wait(0.5):
                     raise StorageUnavailable(
-                        f"cannot store to the database ({detail})", kind) from None
+                        f"cannot store to the database ({detail})", error_kind) from None
 
     def sync_due(self) -> None:
         """Try the deferred final states again, every 2 s at most."""

@@ -69,7 +69,7 @@ class ActiveDataset:
     id: int
     campaign_id: int
     plate: str
-    kind: str
+    sample_kind: str
     rate_hz: float
     path: Path
     protocol: DatasetProtocol
@@ -135,11 +135,11 @@ class Recorder:
         return d.last.to_dict() if d is not None and d.last is not None else None
 
     # --- set-up ---------------------------------------------------------------------------
-    def device_opened(self, rate_hz: float, kind: str, sim: SimControl | None) -> None:
+    def device_opened(self, rate_hz: float, sample_kind: str, sim: SimControl | None) -> None:
         with self._lock:
             self._sim = sim
             if self._detector is None:
-                self._detector = StillnessDetector(rate_hz, kind, STANDARD_G, OMEGA_IE)
+                self._detector = StillnessDetector(rate_hz, sample_kind, STANDARD_G, OMEGA_IE)
 
     def exclusive(self) -> _Exclusive:
         """The bench lock for an action: waited for a few seconds at most (a storage write
@@ -174,13 +174,13 @@ class Recorder:
             # from an older backup): never touch it, record under a unique name.
             path = path.with_name(f"ds{did:04d}-{time.time_ns():x}.bsmp")
         self.storage.set_sample_path(did, str(path))
-        if proto.kind != "plate":  # the kind travels in the row's quality (no schema change)
+        if proto.dataset_kind != "plate":  # it travels in the row's quality (no schema change)
             self.storage.update_dataset_state(
                 did, "armed", quality=static_quality(duration_s), actor=actor)
         a = ActiveDataset(did, campaign_id, proto.plate, camp.sample_kind, rate_hz,
                           path, proto)
         self._active = a
-        self._detector = StillnessDetector.for_site(Site(**camp.site), rate_hz, a.kind)
+        self._detector = StillnessDetector.for_site(Site(**camp.site), rate_hz, a.sample_kind)
         self._publish(a)
         return a.id
 
@@ -373,9 +373,9 @@ class Recorder:
     def _open_writer(self, a: ActiveDataset) -> SampleWriter:
         try:
             return SampleWriter(a.path, {
-                "sample_kind": a.kind, "sample_rate_hz": a.rate_hz, "dataset_id": a.id,
+                "sample_kind": a.sample_kind, "sample_rate_hz": a.rate_hz, "dataset_id": a.id,
                 "campaign_id": a.campaign_id, "plate": a.plate,
-                "dataset_kind": a.protocol.kind, "duration_s": a.protocol.duration_s})
+                "dataset_kind": a.protocol.dataset_kind, "duration_s": a.protocol.duration_s})
         except (OSError, SampleFileError) as err:  # disk full, read-only: refuse first
             try:
                 if isinstance(err, OSError):

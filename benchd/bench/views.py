@@ -64,7 +64,7 @@ class Views:
             "measured_rate_hz": drv.measured_rate_hz if drv is not None else None,
             "drift_ppm": drv.drift_ppm if drv is not None else None,
             "drift_flag": drv.drift_flag if drv is not None else None,
-            "sample_kind": acq.kind,
+            "sample_kind": acq.sample_kind,
             "samples": acq.samples,
             "counters": self._counters(),
             "ring_lost": self.stats()["ring_lost"],
@@ -86,7 +86,7 @@ class Views:
         """The bench state for a newly connected page."""
         acq, drv, a = self._acq, self._acq.driver, self._rec.snapshot()
         return {
-            "device": {"url": acq.url, "connected": acq.link.connected, "kind": acq.kind,
+            "device": {"url": acq.url, "connected": acq.link.connected, "kind": acq.sample_kind,
                        "rate_hz": drv.rate_hz if drv is not None else None},
             "active": None if a is None else {"id": a.id, "campaign_id": a.campaign_id,
                                               **a.protocol},

@@ -24,7 +24,7 @@ class SimCanDevice(_PacedDevice):
 
         from drivers.can_codec import CanEncoder, FogqCanLayout
 
-        super().__init__(kind=kw.pop("kind", "increment"), **kw)
+        super().__init__(sample_kind=kw.pop("sample_kind", "increment"), **kw)
         self.channel = channel
         self._own_bus = bus is None
         self.bus = bus if bus is not None else can.Bus(interface="virtual", channel=channel)

@@ -32,7 +32,7 @@ class _PacedDevice:
         *,
         rate_hz: float = 1000.0,
         speed: float = 1.0,
-        kind: str = "rate",
+        sample_kind: str = "rate",
         plan: str = "standard",
         seed: int = 0,
         faults: Faults | None = None,
@@ -59,7 +59,8 @@ class _PacedDevice:
         self.tick_s = tick_s
         self.temperature = temperature
         self.imu = imu if imu is not None else SimulatedImu(
-            kind=kind, rate_hz=rate_hz, seed=seed, plan=plan, temperature_c=temperature
+            sample_kind=sample_kind, rate_hz=rate_hz, seed=seed, plan=plan,
+            temperature_c=temperature,
         )
         self.record = Record()
         self._rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0xFA17]))

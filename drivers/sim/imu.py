@@ -42,7 +42,7 @@ class SimulatedImu:
         self,
         site: Site | None = None,
         truth: Calibration | None = None,
-        kind: str = "rate",
+        sample_kind: str = "rate",
         rate_hz: float = 1000.0,
         noise: NoiseModel | None = TABLE1_NOISE,
         seed: int = 0,
@@ -53,14 +53,14 @@ class SimulatedImu:
         temperature_ramp_c_per_h: float = 0.0,
         thermal_truth: ThermalTruth | None = None,
     ) -> None:
-        check_kind_rate(kind, rate_hz)
+        check_kind_rate(sample_kind, rate_hz)
         # the IMU's temperature: temperature_c at device time 0, ramping linearly; with
         # thermal_truth the true calibration follows it sample by sample
         self.temperature_c = float(temperature_c)
         self.temperature_ramp_c_per_h = float(temperature_ramp_c_per_h)
         self.thermal_truth = thermal_truth
         self.site = DEFAULT_SITE if site is None else site
-        self.kind, self.rate_hz, self.noise = kind, float(rate_hz), noise
+        self.sample_kind, self.rate_hz, self.noise = sample_kind, float(rate_hz), noise
         self.plan: tuple[DatasetPlan, ...] = get_plan(plan)
         self.plates: dict[str, Plate] = {**PLATES, **plan_plates(self.plan)}
         # Child 0 is simulate_campaign's truth stream: the same seed gives the same truth.
@@ -68,7 +68,7 @@ class SimulatedImu:
         self.truth = default_truth(np.random.default_rng(s_truth)) if truth is None else truth
         self._rng_plate = np.random.default_rng(s_plate)
         self._errors = SensorErrors(
-            self.truth, kind, rate_hz, noise, np.random.default_rng(s_sensor),
+            self.truth, sample_kind, rate_hz, noise, np.random.default_rng(s_sensor),
             bias_instability, quantization,
         )
         self._k = 0  # samples generated so far
@@ -110,7 +110,7 @@ class SimulatedImu:
             "imu": {"serial": serial, "model": model},
             "site": {"latitude_deg": s.latitude_deg, "longitude_deg": s.longitude_deg,
                      "height_m": s.height_m},
-            "sample_kind": self.kind,
+            "sample_kind": self.sample_kind,
             "sample_rate_hz": float(self.rate_hz if rate_hz is None else rate_hz),
             "plates": {n: {"roll_deg": p.roll_deg, "pitch_deg": p.pitch_deg,
                            "yaw_deg": p.yaw_deg} for n, p in self.plates.items()},

@@ -47,8 +47,8 @@ class SimSerialDevice(_PacedDevice):
     ) -> None:
         opts = {"gyro": gyro} if format == "kvh1750" else {}
         self.codec = make_codec(format, **opts)
-        kind = getattr(self.codec, "kind", "rate")
-        super().__init__(kind=kw.pop("kind", kind), **kw)
+        sample_kind = getattr(self.codec, "sample_kind", "rate")
+        super().__init__(sample_kind=kw.pop("sample_kind", sample_kind), **kw)
         self.format = format
         self.baud = int(baud)
         bits = self.true_rate_hz * self.codec.frame_size * 10

@@ -47,17 +47,17 @@ class SocketPairCanBus(SocketcanBus):
         return self.socket.send(data)
 
 
-def socket_pair(kind: str = "udp") -> tuple[socket.socket, socket.socket]:
+def socket_pair(family: str = "udp") -> tuple[socket.socket, socket.socket]:
     """(device end, reader end), connected to each other; datagrams keep frame boundaries.
 
     ``udp``: two loopback UDP sockets; frames queue up to the receive buffer's size and the
     rest are dropped, as on a CAN raw socket (the benchmark's choice).  ``unix``: a
     ``SOCK_SEQPACKET`` pair; the sender blocks when ``net.unix.max_dgram_qlen`` (10) frames
     wait, so nothing is ever lost (tests that account for every frame)."""
-    if kind == "unix":
+    if family == "unix":
         return socket.socketpair(socket.AF_UNIX, socket.SOCK_SEQPACKET)
-    if kind != "udp":
-        raise ValueError(f"socket pair kind {kind!r}; allowed: udp, unix")
+    if family != "udp":
+        raise ValueError(f"socket pair kind {family!r}; allowed: udp, unix")
     a = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     a.bind(("127.0.0.1", 0))

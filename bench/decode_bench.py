@@ -30,7 +30,7 @@ def make_stream(format: str, n_frames: int, corrupt_fraction: float = 0.0, seed:
     """``n_frames`` encoded frames of plausible data; a fraction with one flipped bit."""
     codec = make_codec(format)
     rng = np.random.default_rng(seed)
-    scale = (1e-3, 1e-3) if codec.kind == "increment" else (0.5, 9.81)
+    scale = (1e-3, 1e-3) if codec.sample_kind == "increment" else (0.5, 9.81)
     gyro = rng.normal(size=(n_frames, 3)) * scale[0]
     accel = rng.normal(size=(n_frames, 3)) * scale[1]
     data = bytearray(codec.encode(np.arange(n_frames), gyro, accel, 30.0))

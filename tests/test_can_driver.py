@@ -153,7 +153,7 @@ def test_virtual_bus_1khz_dropped_and_duplicated_messages_exact_accounting():
     assert c.invalid == int(np.count_nonzero(rec.invalid[sent])) > 0
     np.testing.assert_array_equal(~rows["valid"], rec.invalid[sent])
     # values are the simulated IMU's increments to one LSB
-    g, a = SimulatedImu(kind="increment", rate_hz=1000.0, seed=seed).generate(10000)
+    g, a = SimulatedImu(sample_kind="increment", rate_hz=1000.0, seed=seed).generate(10000)
     L = FogqCanLayout()
     assert np.all(np.abs(rows["gyro"] - g[sent]) <= L.gyro_lsb * 1.0000001)
     assert np.all(np.abs(rows["accel"] - a[sent]) <= L.accel_lsb * 1.0000001)
@@ -335,7 +335,7 @@ def test_outages_reconnect_with_backoff_and_are_accounted_exactly():
     assert c.lost + k.size == k[-1] + 1 and c.duplicates == 0
     # The values are the device's samples: find each segment's true first index by its data
     # (random increments: unique), then every row of the segment matches, in order.
-    g, _ = SimulatedImu(kind="increment", rate_hz=1000.0, seed=6).generate(dev.record.n)
+    g, _ = SimulatedImu(sample_kind="increment", rate_hz=1000.0, seed=6).generate(dev.record.n)
     lsb = FogqCanLayout().gyro_lsb * 1.0000001
     true_first = []
     for seg in segments:

@@ -124,8 +124,8 @@ def test_one_corrupted_bit_is_a_crc_error_and_stream_resyncs():
 
 
 def test_gyro_mode_option_and_bad_options():
-    assert make_codec("kvh1750").kind == "rate"
-    assert make_codec("kvh1750", gyro="delta").kind == "increment"
+    assert make_codec("kvh1750").sample_kind == "rate"
+    assert make_codec("kvh1750", gyro="delta").sample_kind == "increment"
     with pytest.raises(ValueError, match="rate"):
         make_codec("kvh1750", gyro="degrees")
     with pytest.raises(ValueError, match="fogq, kvh1750"):

@@ -75,7 +75,7 @@ def test_serial_scheme_opens_a_pty_device():
         assert isinstance(drv, SerialDriver) and drv.format == "fogq" and drv.baud == 921600
         dev.start()
         rows = first_samples(drv)
-        assert rows.size >= 50 and drv.kind == "increment"
+        assert rows.size >= 50 and drv.sample_kind == "increment"
         assert drv.status()["url"].startswith("serial://")
     dev.close()
 
@@ -89,7 +89,7 @@ def test_sim_scheme_serial_and_can():
         dev = drv.device
     assert dev._thread is not None and not dev._thread.is_alive()  # closing stops the device
     with open_driver("sim://?gyro=delta&speed=4&seed=3") as drv:  # KVH =ROTFMT,DELTA
-        assert drv.kind == "increment"
+        assert drv.sample_kind == "increment"
         inc = first_samples(drv)
         assert np.abs(inc["accel"][:, 2]).mean() == pytest.approx(9.79e-3, rel=0.01)  # g * 1 ms
     with open_driver("sim://?transport=can&speed=2&seed=1") as drv:

@@ -26,7 +26,7 @@ DURATION = 7200.0  # 2 h of device time
 
 
 def test_static_protocol_rules():
-    p = DatasetProtocol("level", kind="static", duration_s=100.0)
+    p = DatasetProtocol("level", dataset_kind="static", duration_s=100.0)
     p.handle(Stillness(0.0, False), 0)
     p.handle(Action("locked", "ann"), 0)
     assert p.state == STATIC and p.recording and p.allowed_actions() == ("abort", "stop")
@@ -39,29 +39,29 @@ def test_static_protocol_rules():
     assert p.state == COMPLETE and "static run of 100 s complete" in p.reason
     assert p.t_end == 100.0 and p.transitions[-1].device_t == 100.0  # exactly at the end
     # motion once at rest rejects
-    q = DatasetProtocol("level", kind="static")
+    q = DatasetProtocol("level", dataset_kind="static")
     q.handle(Action("locked"), 0)
     q.handle(Stillness(1.0, True, 1.0), 0)
     q.handle(Stillness(50.0, False), 0)
     assert q.state == REJECTED and "moved during the static run" in q.reason
     # a gap rejects; "stop" ends a run without a set duration
-    g = DatasetProtocol("level", kind="static")
+    g = DatasetProtocol("level", dataset_kind="static")
     g.handle(Action("locked"), 0)
     g.handle(Faults(1.0, gaps=1), 0)
     assert g.state == REJECTED and "sample gaps" in g.reason
-    s = DatasetProtocol("level", kind="static")
+    s = DatasetProtocol("level", dataset_kind="static")
     s.handle(Tick(0.0), 0)
     s.handle(Action("locked"), 0)
     s.handle(Stillness(30.0, True, 29.0), 0)
     s.handle(Action("stop", "ann"), 0)
     assert s.state == COMPLETE and "stopped by ann after 30.0 s" in s.reason
-    never = DatasetProtocol("level", kind="static")
+    never = DatasetProtocol("level", dataset_kind="static")
     never.handle(Action("locked"), 0)
     never.handle(Tick(0.0), 0)
     never.handle(Stillness(61.0, False), 0)
     assert never.state == REJECTED and "never came to rest" in never.reason
     with pytest.raises(ValueError, match="dataset kind"):
-        DatasetProtocol("level", kind="noise")
+        DatasetProtocol("level", dataset_kind="noise")
     with pytest.raises(ValueError, match="duration_s"):
         DatasetProtocol("level", duration_s=10.0)
 

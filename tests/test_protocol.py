@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 
 from benchd.protocol import (
     ACTIONS,
-    EVENT_KINDS,
+    EVENT_NAMES,
     STATES,
     TRANSITIONS,
     Action,
@@ -63,14 +63,14 @@ EXPECTED["static"] = {
     "daemon_stop": "interrupted", "tick": "static",
 }
 for _end in ("complete", "aborted", "rejected", "interrupted"):
-    EXPECTED[_end] = {k: NA for k in EVENT_KINDS}
+    EXPECTED[_end] = {k: NA for k in EVENT_NAMES}
 
 
 def drive(to_state: str, config: ProtocolConfig | None = None) -> DatasetProtocol:
     """A protocol brought to ``to_state`` along the normal path (device time in seconds)."""
     h = 1000.0
     if to_state == "static":
-        p = DatasetProtocol("B", config, kind="static")
+        p = DatasetProtocol("B", config, dataset_kind="static")
         p.handle(Stillness(0.0, True, 3.0), h)
         p.handle(Action("locked", "tester"), h)
         p.handle(Stillness(1.0, True, 4.0), h)
@@ -106,7 +106,7 @@ def drive(to_state: str, config: ProtocolConfig | None = None) -> DatasetProtoco
     return p
 
 
-def canonical(kind: str, p: DatasetProtocol):
+def canonical(name: str, p: DatasetProtocol):
     t = (p.device_t or 0.0) + 0.1
     return {
         "locked": Action("locked", "tester"),
@@ -119,7 +119,7 @@ def canonical(kind: str, p: DatasetProtocol):
         "device_lost": DeviceLost(t),
         "daemon_stop": DaemonStop(t),
         "tick": Tick(t),
-    }[kind]
+    }[name]
 
 
 def test_table_matches_expected_pairs():
@@ -128,13 +128,13 @@ def test_table_matches_expected_pairs():
     assert set(EXPECTED) == set(STATES)
 
 
-@pytest.mark.parametrize("state,kind", list(itertools.product(STATES, EVENT_KINDS)))
-def test_every_state_event_pair(state, kind):
+@pytest.mark.parametrize("state,name", list(itertools.product(STATES, EVENT_NAMES)))
+def test_every_state_event_pair(state, name):
     p = drive(state)
     assert p.state == state
     before = p.snapshot()
-    ev = canonical(kind, p)
-    want = EXPECTED[state][kind]
+    ev = canonical(name, p)
+    want = EXPECTED[state][name]
     if want == NA:
         with pytest.raises(NotAllowed) as ei:
             p.handle(ev, 2000.0)
@@ -150,7 +150,7 @@ def test_every_state_event_pair(state, kind):
             tr = trs[0]
             assert (tr.from_state, tr.to_state, tr.host_t) == (state, want, 2000.0)
             assert tr.reason
-            assert tr.actor == ("tester" if kind in ACTIONS else "daemon")
+            assert tr.actor == ("tester" if name in ACTIONS else "daemon")
             assert p.transitions[-1] == tr
         else:
             assert trs == []
@@ -354,32 +354,32 @@ def test_bad_inputs_are_clear():
         ProtocolConfig(min_rest_s=10, rest_timeout_s=5)
 
 
-def _random_event(kind: str, t: float, still_for: float):
+def _random_event(name: str, t: float, still_for: float):
     return {
         "locked": Action("locked", "h"), "unlocked": Action("unlocked", "h"),
         "abort": Action("abort", "h"), "stop": Action("stop", "h"),
         "still": Stillness(t, True, still_for),
         "moving": Stillness(t, False), "faults": Faults(t, gaps=1),
         "device_lost": DeviceLost(t), "daemon_stop": DaemonStop(t), "tick": Tick(t),
-    }[kind]
+    }[name]
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.lists(st.tuples(st.sampled_from(EVENT_KINDS), st.floats(0.0, 20.0),
+@given(st.lists(st.tuples(st.sampled_from(EVENT_NAMES), st.floats(0.0, 20.0),
                           st.floats(0.0, 30.0)), max_size=40))
 def test_random_event_sequences_keep_invariants(steps):
     p = DatasetProtocol("A", ProtocolConfig(max_gaps=3))
     t = 0.0
-    for kind, dt, still_for in steps:
+    for name, dt, still_for in steps:
         t += dt
-        ev = _random_event(kind, t, still_for)
+        ev = _random_event(name, t, still_for)
         before = p.snapshot()
         was_terminal = p.terminal
         try:
             trs = p.handle(ev, t)
         except NotAllowed as err:
             assert p.snapshot() == before and err.state == before["state"]
-            assert (before["state"], kind) not in TRANSITIONS
+            assert (before["state"], name) not in TRANSITIONS
             continue
         assert not was_terminal  # final states accept nothing
         assert p.state in STATES and len(trs) <= 1

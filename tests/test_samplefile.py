@@ -51,7 +51,7 @@ def test_round_trip_and_checksum(tmp_path):
     assert info.sha256 == file_sha256(path) and info.size == path.stat().st_size
     sf = read_samples(path)
     assert sf.torn_bytes == 0 and sf.meta["dataset_id"] == 7 and sf.meta["plate"] == "level"
-    assert sf.kind == "rate" and sf.rate_hz == 100.0
+    assert sf.sample_kind == "rate" and sf.rate_hz == 100.0
     assert sf.records.dtype == SAMPLE_DTYPE
     assert same(sf.records, make_records(0, 500))
     with pytest.raises(SampleFileError, match="already closed"):

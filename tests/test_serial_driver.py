@@ -117,7 +117,7 @@ def test_pty_kvh_60s_one_percent_corrupt_and_reconnect():
         assert c.bytes_skipped == rec.junk_bytes
 
         # the data are the simulated IMU's (float32 on the wire), device time from the counter
-        g, a = SimulatedImu(kind="rate", rate_hz=1000.0, seed=seed).generate(60000)
+        g, a = SimulatedImu(sample_kind="rate", rate_hz=1000.0, seed=seed).generate(60000)
         np.testing.assert_array_equal(rows["gyro"], g[k].astype(np.float32))
         np.testing.assert_allclose(rows["accel"], a[k], rtol=1e-6)
         np.testing.assert_allclose(np.diff(rows["t_device"]), np.diff(k) / 1000.0)

@@ -240,11 +240,11 @@ def _run(imu: SimulatedImu, chunks: list[int]) -> tuple[np.ndarray, np.ndarray]:
     return np.vstack([g for g, _ in out]), np.vstack([a for _, a in out])
 
 
-@pytest.mark.parametrize("kind", ["rate", "increment"])
-def test_streaming_is_chunk_invariant(kind: str) -> None:
-    kw = dict(kind=kind, rate_hz=250.0, seed=11,
+@pytest.mark.parametrize("sample_kind", ["rate", "increment"])
+def test_streaming_is_chunk_invariant(sample_kind: str) -> None:
+    kw = dict(sample_kind=sample_kind, rate_hz=250.0, seed=11,
               bias_instability=BiasInstability(1e-7, 1e-5, 20.0),
-              quantization=Quantization(1e-7, 1e-6) if kind == "increment" else None)
+              quantization=Quantization(1e-7, 1e-6) if sample_kind == "increment" else None)
     plans = {"one": ([500], [12000, 250]), "many": ([1, 499], [7, 3000, 4993, 4000, 1, 249])}
     results = []
     for before, after in plans.values():
@@ -260,7 +260,7 @@ def test_streaming_is_chunk_invariant(kind: str) -> None:
 
 def test_streaming_imu_matches_dataset_simulation() -> None:
     truth = default_truth(np.random.default_rng(9))
-    imu = SimulatedImu(truth=truth, kind="increment", rate_hz=100.0, noise=None)
+    imu = SimulatedImu(truth=truth, sample_kind="increment", rate_hz=100.0, noise=None)
     g_rest, a_rest = imu.generate(800)
     name = imu.start_motion()
     dp = get_plan("standard")[0]

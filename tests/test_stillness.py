@@ -14,10 +14,10 @@ from solver.io.plan import get_plan
 from solver.simulator import DEFAULT_SITE, default_truth, simulate_dataset
 
 
-def simulated(kind: str, rate: float, seed: int = 2):
+def simulated(sample_kind: str, rate: float, seed: int = 2):
     dp = get_plan("standard")[0]  # level/turns-x: rest 8, turn 18, rest 4, turn 18, rest 8
     truth = default_truth(np.random.default_rng(1))
-    ds, _ = simulate_dataset("x", dp.plate, dp.motion, DEFAULT_SITE, truth, kind, rate,
+    ds, _ = simulate_dataset("x", dp.plate, dp.motion, DEFAULT_SITE, truth, sample_kind, rate,
                              TABLE1_NOISE, np.random.default_rng(seed))
     return ds
 
@@ -29,11 +29,11 @@ def run_chunks(det: StillnessDetector, t, g, a, chunk: int):
     return out
 
 
-@pytest.mark.parametrize("kind", ["rate", "increment"])
+@pytest.mark.parametrize("sample_kind", ["rate", "increment"])
 @pytest.mark.parametrize("rate", [100.0, 2000.0])
-def test_plate_dataset_rests_and_moves(kind, rate):
-    ds = simulated(kind, rate)
-    det = StillnessDetector.for_site(DEFAULT_SITE, rate, kind)
+def test_plate_dataset_rests_and_moves(sample_kind, rate):
+    ds = simulated(sample_kind, rate)
+    det = StillnessDetector.for_site(DEFAULT_SITE, rate, sample_kind)
     v = run_chunks(det, ds.times(), ds.gyro, ds.accel, 137)
     t = np.array([x.t for x in v])
     s = np.array([x.still for x in v])

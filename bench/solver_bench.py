@@ -56,7 +56,7 @@ def one(rate: float, repeats: int, paper_runs: int) -> dict:
     from solver.model import HUMAN_UNIT
     from solver.simulator import simulate_campaign
 
-    sc = simulate_campaign(plan="standard", seed=1, rate_hz=rate, kind="rate")
+    sc = simulate_campaign(plan="standard", seed=1, rate_hz=rate, sample_kind="rate")
     samples = sum(ds.n for ds in sc.campaign.datasets)
     cpu, wall = [], []
     result = None
@@ -69,7 +69,7 @@ def one(rate: float, repeats: int, paper_runs: int) -> dict:
     solve(sc.campaign, SolveOptions(mode="paper", paper_runs=paper_runs))
     paper = time.process_time() - t0
     z = (result.calibration.vector - sc.truth.vector) / result.sigma
-    nf = simulate_campaign(plan="standard", seed=1, rate_hz=rate, kind="rate", noise=None)
+    nf = simulate_campaign(plan="standard", seed=1, rate_hz=rate, sample_kind="rate", noise=None)
     r_nf = solve(nf.campaign)
     err = np.abs(r_nf.calibration.vector - nf.truth.vector) / HUMAN_UNIT
     return {
@@ -89,7 +89,7 @@ def jobs_one(rate: float, repeats: int) -> dict:
     from solver.io.workers import ProcessPool
     from solver.simulator import simulate_campaign
 
-    camp = simulate_campaign(plan="standard", seed=1, rate_hz=rate, kind="rate").campaign
+    camp = simulate_campaign(plan="standard", seed=1, rate_hz=rate, sample_kind="rate").campaign
     out: dict = {"rate_hz": rate}
     ref = None
     for jobs in (1, 2):
@@ -116,15 +116,15 @@ def scale_campaign(rate: float, n_datasets: int):
     from solver.simulator import simulate_campaign
 
     if n_datasets <= 30:
-        camp = simulate_campaign(plan="standard", seed=1, rate_hz=rate, kind="rate").campaign
+        camp = simulate_campaign(plan="standard", seed=1, rate_hz=rate, sample_kind="rate").campaign
         ds = camp.datasets if n_datasets == 30 else camp.datasets[::3][:n_datasets]
         return dataclasses.replace(camp, datasets=tuple(ds))
     parts, seed = [], 1
-    truth = simulate_campaign(plan="standard", seed=1, rate_hz=10.0, kind="rate").truth
+    truth = simulate_campaign(plan="standard", seed=1, rate_hz=10.0, sample_kind="rate").truth
     while sum(len(p) for p in parts) < n_datasets:
         # One IMU: every seed's datasets with seed 1's truth (else the outlier tests rightly
         # exclude the other IMUs' datasets and the solve re-fits).
-        c = simulate_campaign(plan="standard", seed=seed, rate_hz=rate, kind="rate",
+        c = simulate_campaign(plan="standard", seed=seed, rate_hz=rate, sample_kind="rate",
                               truth=truth).campaign
         parts.append([dataclasses.replace(d, name=f"s{seed}-{d.name}") for d in c.datasets])
         seed += 1

@@ -39,7 +39,7 @@ def run(args: argparse.Namespace) -> int:
         try:
             t0 = time.perf_counter()
             sim = simulate_campaign(plan=args.plan, seed=args.seed, rate_hz=args.rate,
-                                    kind=args.sample_kind,
+                                    sample_kind=args.sample_kind,
                                     noise=TABLE1_NOISE if args.noise == "table1" else None)
             write_campaign(root, sim.campaign, extra_files={"truth.json": sim.truth.to_dict()},
                            overwrite=bool(args.keep))

@@ -55,10 +55,10 @@ def _split(k: np.ndarray, off: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return rows[:, :, :3], rows[:, :, 3], rows[:, :, 4]
 
 
-def apply_per_sample(k: np.ndarray, gyro: np.ndarray, accel: np.ndarray, kind: str,
+def apply_per_sample(k: np.ndarray, gyro: np.ndarray, accel: np.ndarray, sample_kind: str,
                      dt: float) -> tuple[np.ndarray, np.ndarray]:
     """The model of :mod:`solver.model` with a parameter vector per sample (N, 30)."""
-    scale = dt if kind == "increment" else 1.0
+    scale = dt if sample_kind == "increment" else 1.0
     w_r = np.asarray(gyro, dtype=float) / scale
     f_r = np.asarray(accel, dtype=float) / scale
     Mg, bg, e = _split(k, 0)
@@ -68,11 +68,11 @@ def apply_per_sample(k: np.ndarray, gyro: np.ndarray, accel: np.ndarray, kind: s
     return w_c * scale, f_c * scale
 
 
-def apply_calibration(cal: Calibration, gyro: np.ndarray, accel: np.ndarray, kind: str,
+def apply_calibration(cal: Calibration, gyro: np.ndarray, accel: np.ndarray, sample_kind: str,
                       dt: float, thermal: Mapping[str, Any] | None = None,
                       temp_c: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Compensated samples; with ``thermal`` and per-sample temperatures, at k(T_j)."""
     if thermal is None or temp_c is None:
-        return cal.apply(gyro, accel, kind, dt)
+        return cal.apply(gyro, accel, sample_kind, dt)
     t0, coeffs, _ = thermal_vectors(thermal)
-    return apply_per_sample(parameters_at(cal, coeffs, t0, temp_c), gyro, accel, kind, dt)
+    return apply_per_sample(parameters_at(cal, coeffs, t0, temp_c), gyro, accel, sample_kind, dt)

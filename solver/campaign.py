@@ -100,14 +100,14 @@ class Dataset:
 
     name: str
     plate: str
-    kind: str
+    sample_kind: str
     rate_hz: float
     gyro: np.ndarray  # (N, 3) rad/s or rad
     accel: np.ndarray  # (N, 3) m/s^2 or m/s
     temperature: np.ndarray | None = None  # (N,) deg C per sample (the IMU's), if recorded
 
     def __post_init__(self) -> None:
-        if self.kind not in SAMPLE_KINDS:
+        if self.sample_kind not in SAMPLE_KINDS:
             raise ValueError(f"{self.name}: sample kind must be one of {SAMPLE_KINDS}")
         g = np.ascontiguousarray(self.gyro, dtype=float)
         a = np.ascontiguousarray(self.accel, dtype=float)
@@ -131,12 +131,12 @@ class Dataset:
 
     @property
     def duration(self) -> float:
-        return (self.n if self.kind == "increment" else self.n - 1) * self.dt
+        return (self.n if self.sample_kind == "increment" else self.n - 1) * self.dt
 
     def times(self) -> np.ndarray:
         """The ``t`` column of the dataset file."""
         j = np.arange(self.n, dtype=float)
-        return (j + 1.0) * self.dt if self.kind == "increment" else j * self.dt
+        return (j + 1.0) * self.dt if self.sample_kind == "increment" else j * self.dt
 
 
 class LazyDatasets(Sequence[Dataset]):

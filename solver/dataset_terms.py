@@ -90,7 +90,7 @@ def rest_cuts(ds: Dataset, wins: list[slice] | None = None) -> tuple[int, int] |
     if len(wins) != 2:
         return None
     n_s = wins[0].stop
-    n_r = wins[1].start + (0 if ds.kind == "increment" else 1)
+    n_r = wins[1].start + (0 if ds.sample_kind == "increment" else 1)
     if n_s < 8 or n_r - n_s < 8:
         return None
     return n_s, n_r
@@ -98,7 +98,8 @@ def rest_cuts(ds: Dataset, wins: list[slice] | None = None) -> tuple[int, int] |
 
 def head(ds: Dataset, n_rows: int) -> Dataset:
     """The first ``n_rows`` samples of a dataset (the same timing rules)."""
-    return Dataset(ds.name, ds.plate, ds.kind, ds.rate_hz, ds.gyro[:n_rows], ds.accel[:n_rows])
+    return Dataset(ds.name, ds.plate, ds.sample_kind, ds.rate_hz, ds.gyro[:n_rows],
+                   ds.accel[:n_rows])
 
 
 def scan_dataset(index: int, ds: Dataset, plate: Plate, site: Site) -> DatasetScan:

@@ -39,17 +39,17 @@ def _lagrange(p: np.ndarray, derivative: bool) -> np.ndarray:
 class IntervalInterpolator:
     """Evaluates per-sample series at fractional positions inside each sample interval.
 
-    ``kind == "rate"``: N samples at t_j = j h, N - 1 intervals (t_j, t_j+1).
-    ``kind == "increment"``: N mean rates x_j over (t_j, t_j+1], N intervals; the value at a
+    ``sample_kind == "rate"``: N samples at t_j = j h, N - 1 intervals (t_j, t_j+1).
+    ``sample_kind == "increment"``: N mean rates x_j over (t_j, t_j+1], N intervals; the value at a
     position is the derivative of the interpolated cumulative integral.
     """
 
-    def __init__(self, n_samples: int, kind: str, fractions: np.ndarray):
+    def __init__(self, n_samples: int, sample_kind: str, fractions: np.ndarray):
         if n_samples < STENCIL:
             raise ValueError(f"need at least {STENCIL} samples, got {n_samples}")
-        self.kind = kind
+        self.sample_kind = sample_kind
         self.fractions = np.asarray(fractions, dtype=float)
-        n_nodes = n_samples if kind == "rate" else n_samples + 1
+        n_nodes = n_samples if sample_kind == "rate" else n_samples + 1
         self.n_intervals = n_nodes - 1
         j = np.arange(self.n_intervals)
         self.start = np.clip(j - 2, 0, n_nodes - STENCIL)
@@ -60,7 +60,7 @@ class IntervalInterpolator:
         self.offset_index = inv.astype(np.int64)  # interval -> row of ``table``
         table = []
         for c in self.fractions:
-            if kind == "rate":
+            if sample_kind == "rate":
                 w_u = _lagrange(uniq + c, derivative=False)
             else:
                 wd = _lagrange(uniq + c, derivative=True)
@@ -71,7 +71,7 @@ class IntervalInterpolator:
         # table[offset_index[j], k] (for the compiled navigation, :mod:`solver.navkernel`).
         self.table = np.ascontiguousarray(np.stack(table, axis=1))
         self.start = self.start.astype(np.int64)
-        self.width = STENCIL if kind == "rate" else STENCIL - 1
+        self.width = STENCIL if sample_kind == "rate" else STENCIL - 1
 
     def __call__(self, x: np.ndarray) -> np.ndarray:
         """Values at every fraction: shape (n_fractions, n_intervals) + x.shape[1:].
@@ -108,6 +108,7 @@ class IntervalInterpolator:
 
 
 @lru_cache(maxsize=32)
-def interpolator(n_samples: int, kind: str, fractions: tuple[float, ...]) -> IntervalInterpolator:
+def interpolator(n_samples: int, sample_kind: str,
+                 fractions: tuple[float, ...]) -> IntervalInterpolator:
     """Cached interpolators: datasets of one campaign share their length and kind."""
-    return IntervalInterpolator(n_samples, kind, np.array(fractions))
+    return IntervalInterpolator(n_samples, sample_kind, np.array(fractions))

@@ -221,17 +221,17 @@ class Calibration:
         """Calibrated specific force from raw force and *calibrated* rates, shape (N, 3)."""
         return f_raw @ self.accel_matrix.T + self.accel_bias + self.lever_arm * centripetal(w_cal)
 
-    def apply(self, gyro: np.ndarray, accel: np.ndarray, kind: str, dt: float):
+    def apply(self, gyro: np.ndarray, accel: np.ndarray, sample_kind: str, dt: float):
         """Calibrate raw samples of either kind; returns (gyro, accel) of the same kind."""
-        scale = dt if kind == "increment" else 1.0
+        scale = dt if sample_kind == "increment" else 1.0
         w_r = np.asarray(gyro, dtype=float) / scale
         f_r = np.asarray(accel, dtype=float) / scale
         w_c = self.gyro_rates(w_r)
         return w_c * scale, self.accel_forces(f_r, w_c) * scale
 
-    def invert(self, gyro: np.ndarray, accel: np.ndarray, kind: str, dt: float):
+    def invert(self, gyro: np.ndarray, accel: np.ndarray, sample_kind: str, dt: float):
         """Raw samples that this calibration maps to the given true samples (simulator)."""
-        scale = dt if kind == "increment" else 1.0
+        scale = dt if sample_kind == "increment" else 1.0
         w_t = np.asarray(gyro, dtype=float) / scale
         f_t = np.asarray(accel, dtype=float) / scale
         Mi = np.linalg.inv(self.gyro_matrix).T

@@ -62,7 +62,7 @@ def _sensor(fits: list[AxisFit], keys: dict[str, tuple[str, float]]
     return values, intervals, upper
 
 
-def analyse(gyro: AllanCurve, accel: AllanCurve, kind: str = "rate",
+def analyse(gyro: AllanCurve, accel: AllanCurve, sample_kind: str = "rate",
             source: str = "", gravity: float | None = None) -> dict[str, Any]:
     """The ``benchd-noise/1`` document of a static record's gyro and accel Allan curves.
 
@@ -95,7 +95,7 @@ def analyse(gyro: AllanCurve, accel: AllanCurve, kind: str = "rate",
     return {
         "format": FORMAT,
         "source": source,
-        "sample_kind": kind,
+        "sample_kind": sample_kind,
         "sample_rate_hz": gyro.rate_hz,
         "n_samples": gyro.n_samples,
         "duration_s": gyro.duration_s,

@@ -61,7 +61,7 @@ class MeasuredNoise:
 
 def rest_windows(ds: Dataset) -> list[slice]:
     """The start and end rest windows (row slices) of a dataset; empty when too short."""
-    scale = ds.dt if ds.kind == "increment" else 1.0
+    scale = ds.dt if ds.sample_kind == "increment" else 1.0
     w = ds.gyro / scale
     n = ds.n
     one_s = max(int(round(ds.rate_hz)), 2)
@@ -92,7 +92,7 @@ class RestBlocks:
 
 def rest_blocks(ds: Dataset, windows: list[slice] | None = None) -> RestBlocks:
     """The rest blocks of one dataset (``windows``: its :func:`rest_windows`, if known)."""
-    per = np.sqrt(ds.dt) if ds.kind == "rate" else 1.0 / np.sqrt(ds.dt)
+    per = np.sqrt(ds.dt) if ds.sample_kind == "rate" else 1.0 / np.sqrt(ds.dt)
     x = np.hstack([ds.gyro, ds.accel]) * per  # density units once squared per sample
     nb = max(int(round(BLOCK_S * ds.rate_hz)), 4)
     blocks_ss, blocks_dof = [], []

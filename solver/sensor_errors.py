@@ -78,7 +78,7 @@ class SensorErrors:
     def __init__(
         self,
         truth: Calibration,
-        kind: str,
+        sample_kind: str,
         rate_hz: float,
         noise: NoiseModel | None,
         rng: np.random.Generator,
@@ -86,17 +86,17 @@ class SensorErrors:
         quantization: Quantization | None = None,
         bias_random_walk: BiasRandomWalk | None = None,
     ) -> None:
-        check_kind_rate(kind, rate_hz)
-        if quantization is not None and kind != "increment":
+        check_kind_rate(sample_kind, rate_hz)
+        if quantization is not None and sample_kind != "increment":
             raise ValueError("quantization applies to the 'increment' sample kind only")
-        self.truth, self.kind, self.rate_hz = truth, kind, float(rate_hz)
+        self.truth, self.sample_kind, self.rate_hz = truth, sample_kind, float(rate_hz)
         self.h = 1.0 / self.rate_hz
         self.noise, self.bias_instability, self.quantization = noise, bias_instability, quantization
         # Separate streams: adding an option never changes the white noise of a seed.
         self._rng_white, self._rng_gm, self._rng_rw = rng.spawn(3)
         self.bias_random_walk = bias_random_walk
         self._rw_state: np.ndarray | None = None
-        per = np.sqrt(self.h) if kind == "increment" else np.sqrt(self.rate_hz)
+        per = np.sqrt(self.h) if sample_kind == "increment" else np.sqrt(self.rate_hz)
         self._sigma = (
             np.zeros(6) if noise is None else np.repeat([noise.arw * per, noise.vrw * per], 3)
         )
@@ -110,7 +110,7 @@ class SensorErrors:
         instantaneous outputs (:func:`true_increments` with ``raw``), then the noise
         through the linear part of the inverted model (the quadratic term's share of the
         noise is ~1e-6 of it).  ``truth_rows`` as in :meth:`apply`."""
-        if self.kind == "rate":
+        if self.sample_kind == "rate":
             g, a = true_samples(traj, site, "rate", self.rate_hz, n, first)
             return self.apply(g, a, truth_rows)
         raw = self.truth if truth_rows is None else truth_rows
@@ -130,9 +130,9 @@ class SensorErrors:
         if self.noise is not None:
             dx = dx + self._rng_white.standard_normal((n, 6)) * self._sigma
         if self.bias_instability is not None:
-            dx = dx + self._gauss_markov(n) * (self.h if self.kind == "increment" else 1.0)
+            dx = dx + self._gauss_markov(n) * (self.h if self.sample_kind == "increment" else 1.0)
         if self.bias_random_walk is not None:
-            dx = dx + self._random_walk(n) * (self.h if self.kind == "increment" else 1.0)
+            dx = dx + self._random_walk(n) * (self.h if self.sample_kind == "increment" else 1.0)
         if integrated:
             # The noise through the model's linear part (the nominal truth's matrices: a
             # temperature-dependent part changes them by ppm, negligible for the noise).
@@ -141,9 +141,9 @@ class SensorErrors:
             g = x[:, :3] + rows_times(dx[:, :3], Mi)
             a = x[:, 3:] + rows_times(dx[:, 3:], Ai)
         elif truth_rows is None:
-            g, a = invert_rows(self.truth, dx[:, :3], dx[:, 3:], self.kind, self.h)
+            g, a = invert_rows(self.truth, dx[:, :3], dx[:, 3:], self.sample_kind, self.h)
         else:
-            g, a = invert_rows_varying(truth_rows, dx[:, :3], dx[:, 3:], self.kind, self.h)
+            g, a = invert_rows_varying(truth_rows, dx[:, :3], dx[:, 3:], self.sample_kind, self.h)
         if self.quantization is not None:
             g, a = self._quantize(np.concatenate([g, a], axis=1))
         return g, a

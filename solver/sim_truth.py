@@ -25,9 +25,9 @@ GL_NODES = 4  # per sample interval: relative quadrature error < 1e-15 up to ~3 
 RATE_RANGE_HZ = (1.0, 10000.0)
 
 
-def check_kind_rate(kind: str, rate_hz: float) -> None:
-    if kind not in SAMPLE_KINDS:
-        raise ValueError(f"sample kind {kind!r}: allowed {list(SAMPLE_KINDS)}")
+def check_kind_rate(sample_kind: str, rate_hz: float) -> None:
+    if sample_kind not in SAMPLE_KINDS:
+        raise ValueError(f"sample kind {sample_kind!r}: allowed {list(SAMPLE_KINDS)}")
     lo, hi = RATE_RANGE_HZ
     if not (np.isfinite(rate_hz) and lo <= rate_hz <= hi):
         raise ValueError(f"sample rate {rate_hz!r} Hz: allowed {lo:g} to {hi:g} Hz")
@@ -50,10 +50,10 @@ def rows_times(x: np.ndarray, M: np.ndarray) -> np.ndarray:
     return x[:, 0:1] * M[0] + x[:, 1:2] * M[1] + x[:, 2:3] * M[2]
 
 
-def invert_rows(cal: Calibration, gyro: np.ndarray, accel: np.ndarray, kind: str, dt: float):
+def invert_rows(cal: Calibration, gyro: np.ndarray, accel: np.ndarray, sample_kind: str, dt: float):
     """``Calibration.invert`` (same formulas, same fixed-point count) with row-independent
     arithmetic, so a chunked stream reproduces the unchunked one bit for bit."""
-    scale = dt if kind == "increment" else 1.0
+    scale = dt if sample_kind == "increment" else 1.0
     w_t, f_t = gyro / scale, accel / scale
     Mi = np.linalg.inv(cal.gyro_matrix).T
     b, e = cal.gyro_bias, cal.gyro_quadratic
@@ -67,11 +67,11 @@ def invert_rows(cal: Calibration, gyro: np.ndarray, accel: np.ndarray, kind: str
     return w_r * scale, f_r * scale
 
 
-def invert_rows_varying(V: np.ndarray, gyro: np.ndarray, accel: np.ndarray, kind: str,
+def invert_rows_varying(V: np.ndarray, gyro: np.ndarray, accel: np.ndarray, sample_kind: str,
                         dt: float):
     """``invert_rows`` with a calibration vector per row, ``V`` (N, 30) (a calibration that
     moves with temperature): the same formulas, per-row matrices."""
-    scale = dt if kind == "increment" else 1.0
+    scale = dt if sample_kind == "increment" else 1.0
     w_t, f_t = gyro / scale, accel / scale
     gi = [5 * i + j for i in range(3) for j in range(3)]
     Mg = V[:, gi].reshape(-1, 3, 3)
@@ -186,12 +186,12 @@ def _gl(traj: Trajectory, site: Site, mid: np.ndarray, half: np.ndarray, x, wts,
 
 
 def true_samples(
-    traj: Trajectory, site: Site, kind: str, rate_hz: float, n: int, first: int = 0,
+    traj: Trajectory, site: Site, sample_kind: str, rate_hz: float, n: int, first: int = 0,
     raw: Calibration | np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """True samples of either kind (timing as in :mod:`solver.campaign`); ``raw`` as in
     :func:`true_increments` (increment kind only)."""
-    if kind == "rate":
+    if sample_kind == "rate":
         t = np.arange(first, first + n, dtype=float) / rate_hz
         return true_imu(traj, site, t)
     return true_increments(traj, site, rate_hz, n, first, raw=raw)

@@ -62,10 +62,10 @@ class DatasetInfo:
     motion: str = ""
 
 
-def n_samples(duration: float, kind: str, rate_hz: float) -> int:
+def n_samples(duration: float, sample_kind: str, rate_hz: float) -> int:
     """Rows covering ``duration``: rate kind t = 0..(N-1)h, increment kind (0, N h]."""
     m = int(np.ceil(duration * rate_hz - 1e-6))
-    return m + 1 if kind == "rate" else m
+    return m + 1 if sample_kind == "rate" else m
 
 
 def simulate_dataset(
@@ -74,7 +74,7 @@ def simulate_dataset(
     motion: Sequence[Segment],
     site: Site,
     truth: Calibration,
-    kind: str,
+    sample_kind: str,
     rate_hz: float,
     noise: NoiseModel | None,
     rng: np.random.Generator,
@@ -100,7 +100,7 @@ def simulate_dataset(
     Departures: ``end_lock_error`` (axis, arcsec) re-locks the IMU that far off its start
     pose (a 0.25 s rotation before the final rest: the gyro sees it, the plate does not);
     ``true_plate`` is where the pose really is (a survey error of the declared ``plate``)."""
-    check_kind_rate(kind, rate_hz)
+    check_kind_rate(sample_kind, rate_hz)
     rng_plate, rng_sensor = rng.spawn(2)
     sigma_p = 0.0 if noise is None else noise.plate_sigma
     eps = rng_plate.standard_normal(3) * sigma_p
@@ -109,12 +109,12 @@ def simulate_dataset(
         Rotate(end_lock_error[0], end_lock_error[1] * ARCSEC, 0.25),)
     traj = Trajectory(C0, (Rest(rest_s), *motion, *lock,
                            Rest(rest_s if rest_end_s is None else rest_end_s)))
-    n = n_samples(traj.duration, kind, rate_hz)
-    errs = SensorErrors(truth, kind, rate_hz, noise, rng_sensor, bias_instability, quantization,
-                        bias_random_walk)
+    n = n_samples(traj.duration, sample_kind, rate_hz)
+    errs = SensorErrors(truth, sample_kind, rate_hz, noise, rng_sensor, bias_instability,
+                        quantization, bias_random_walk)
     temp = None
     if temperature is not None:
-        t = (np.arange(n) + (1.0 if kind == "increment" else 0.0)) / rate_hz
+        t = (np.arange(n) + (1.0 if sample_kind == "increment" else 0.0)) / rate_hz
         temp = temperature[0] + temperature[1] * t / 3600.0
     elif thermal_truth is not None:
         raise ValueError("thermal_truth needs a temperature (start deg C, ramp deg C/h)")
@@ -123,7 +123,7 @@ def simulate_dataset(
         assert temp is not None  # a thermal truth without a temperature is refused above
         rows = thermal_truth.vectors(truth, temp)
     g_raw, a_raw = errs.sample(traj, site, n, truth_rows=rows)
-    ds = Dataset(name=name, plate=plate.name, kind=kind, rate_hz=float(rate_hz),
+    ds = Dataset(name=name, plate=plate.name, sample_kind=sample_kind, rate_hz=float(rate_hz),
                  gyro=g_raw, accel=a_raw, temperature=temp)
     info = DatasetInfo(name, plate.name, eps, C0, traj.C_end, traj, motion_name)
     return ds, info
@@ -174,7 +174,7 @@ def simulate_campaign(
     plan: str | Plan = "standard",
     seed: int = 0,
     rate_hz: float = 100.0,
-    kind: str = "rate",
+    sample_kind: str = "rate",
     noise: NoiseModel | None = TABLE1_NOISE,
     truth: Calibration | None = None,
     initial: Calibration | None = None,
@@ -217,7 +217,7 @@ def simulate_campaign(
     (``truth`` stays the calibration at ``thermal_truth.reference_c``); ``thermal`` is the
     campaign's request for coefficients (campaign.json ``thermal``).
     """
-    check_kind_rate(kind, rate_hz)
+    check_kind_rate(sample_kind, rate_hz)
     plan_obj = plan if isinstance(plan, Plan) else builtin_plan(plan)
     datasets_plan = get_plan(plan_obj)
     if max_datasets is not None:
@@ -248,7 +248,7 @@ def simulate_campaign(
             p.name, p.roll_deg + off[0] / 3600.0, p.pitch_deg + off[1] / 3600.0,
             p.yaw_deg + off[2] / 3600.0)
         ds, info = simulate_dataset(
-            f"ds{i + 1:02d}.csv", p, dp.motion, physics, truth, kind, rate_hz, noise,
+            f"ds{i + 1:02d}.csv", p, dp.motion, physics, truth, sample_kind, rate_hz, noise,
             np.random.default_rng(s), dp.rest_start_s if rest_s is None else rest_s,
             bias_instability, quantization, dp.name, locks.get(i), true_plate,
             rest_end_s=dp.rest_end_s if rest_s is None else rest_s,
@@ -265,7 +265,7 @@ def simulate_campaign(
         plates[name] = Plate(q.name, q.roll_deg, q.pitch_deg, q.yaw_deg,
                              (float(sig[0]), float(sig[1]), float(sig[2])))
     camp = Campaign(
-        imu_serial=imu_serial, imu_model=imu_model, site=site, sample_kind=kind,
+        imu_serial=imu_serial, imu_model=imu_model, site=site, sample_kind=sample_kind,
         sample_rate_hz=float(rate_hz), plates=plates, noise=declared_noise,
         initial_calibration=Calibration.nominal() if initial is None else initial,
         datasets=tuple(datasets), plan=plan_obj, thermal=thermal,

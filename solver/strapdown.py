@@ -62,7 +62,7 @@ class Prepared:
     Earth factors there computed, inside the navigation (:mod:`solver.navkernel`), so
     nothing larger than the dataset is kept."""
 
-    kind: str
+    sample_kind: str
     n_samples: int
     n: int  # intervals
     h: float
@@ -130,15 +130,15 @@ def _earth_factors(n: int, h: float, site: Site) -> tuple[np.ndarray, ...]:
 
 def prepare(ds: Dataset, site: Site) -> Prepared:
     h = ds.dt
-    scale = h if ds.kind == "increment" else 1.0
+    scale = h if ds.sample_kind == "increment" else 1.0
     w_r = ds.gyro / scale if scale != 1.0 else ds.gyro
     f_r = ds.accel / scale if scale != 1.0 else ds.accel
-    n = interpolator(ds.n, ds.kind, tuple(FRACTIONS)).n_intervals
+    n = interpolator(ds.n, ds.sample_kind, tuple(FRACTIONS)).n_intervals
     idx = node_selection(n, h)[0]
-    if ds.kind == "rate":
+    if ds.sample_kind == "rate":
         b_w, b_w2, b_f = w_r[idx], w_r[idx] ** 2, f_r[idx]
     else:
-        ends = interpolator(ds.n, ds.kind, (0.0, 1.0))
+        ends = interpolator(ds.n, ds.sample_kind, (0.0, 1.0))
 
         def at_bounds(x: np.ndarray) -> np.ndarray:
             out = ends.at(x, np.minimum(idx, n - 1), 0)
@@ -151,7 +151,7 @@ def prepare(ds: Dataset, site: Site) -> Prepared:
         # the reconstructed rate squared per interval), centred on the boundaries: the
         # error model's trapezoid sum then equals the navigation's quadrature, also where
         # the reconstruction rings at a kink of the motion's rate.
-        gauss = interpolator(ds.n, ds.kind, (G1, G2))
+        gauss = interpolator(ds.n, ds.sample_kind, (G1, G2))
 
         def mean_sq(iv: np.ndarray) -> np.ndarray:
             return 0.5 * (gauss.at(w_r, iv, 0) ** 2 + gauss.at(w_r, iv, 1) ** 2)
@@ -160,7 +160,7 @@ def prepare(ds: Dataset, site: Site) -> Prepared:
     rate = float(np.linalg.norm(site.omega_ie_n))
     T = n * h
     return Prepared(
-        kind=ds.kind, n_samples=ds.n, n=n, h=h, duration=T,
+        sample_kind=ds.sample_kind, n_samples=ds.n, n=n, h=h, duration=T,
         E1T=earth_rotation(site, np.array(T), -1.0), E2T=earth_rotation(site, np.array(T), -2.0),
         Ku=skew(site.omega_ie_n / rate), earth_rate=rate, raw_rates=w_r, raw_forces=f_r,
         lin_idx=idx, b_w=b_w, b_w2=b_w2, b_f=b_f, b_sin=np.sin(rate * h * idx),
@@ -234,7 +234,7 @@ def navigate(
     if engine == "compiled":
         from solver.navkernel import navigate_kernel
 
-        it = interpolator(p.n_samples, p.kind, tuple(FRACTIONS))
+        it = interpolator(p.n_samples, p.sample_kind, tuple(FRACTIONS))
         navigate_kernel(p.raw_rates, p.raw_forces, it.start, it.offset_index, it.table, h, q,
                         cal.gyro_matrix, cal.gyro_bias, cal.gyro_quadratic, cal.accel_matrix,
                         cal.accel_bias, cal.lever_arm, p.earth_rate, p.Ku,
@@ -275,8 +275,8 @@ def _navigate_numpy(p: Prepared, site: Site, cal: Calibration, q: np.ndarray,
     # The model acts on the instantaneous raw rate at each node (interpolated samples, or the
     # derivative of the interpolated cumulative increments), the size effect on the
     # calibrated rates there.
-    w_nodes = interpolator(p.n_samples, p.kind, tuple(FRACTIONS))(p.raw_rates)
-    f_nodes = interpolator(p.n_samples, p.kind, tuple(FRACTIONS[:2]))(p.raw_forces)
+    w_nodes = interpolator(p.n_samples, p.sample_kind, tuple(FRACTIONS))(p.raw_rates)
+    f_nodes = interpolator(p.n_samples, p.sample_kind, tuple(FRACTIONS[:2]))(p.raw_forces)
     A_bound[0] = quat_to_dcm(q)
     Ku, Ku2 = p.Ku, p.Ku @ p.Ku
     # Chunks of CHUNK intervals keep every temporary in cache; the attitude carries over.

@@ -103,8 +103,8 @@ def static_checks(
     n_win = int(round(window_s * ds.rate_hz))
     if n_win < 1 or 2 * n_win > ds.n:
         raise ValueError(f"{ds.name}: window of {window_s} s does not fit twice in the dataset")
-    w_c, f_c = cal.apply(ds.gyro, ds.accel, ds.kind, ds.dt)
-    if ds.kind == "increment":
+    w_c, f_c = cal.apply(ds.gyro, ds.accel, ds.sample_kind, ds.dt)
+    if ds.sample_kind == "increment":
         w_c, f_c = w_c / ds.dt, f_c / ds.dt
     out = []
     for sl, span in ((slice(0, n_win), (0.0, window_s)),

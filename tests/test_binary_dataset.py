@@ -27,15 +27,16 @@ RATE = 100.0
 N = 1050
 
 
-def campaign(kind: str = "rate", n_datasets: int = 2) -> Campaign:
+def campaign(sample_kind: str = "rate", n_datasets: int = 2) -> Campaign:
     rng = np.random.default_rng(5)
-    scale = 1.0 / RATE if kind == "increment" else 1.0
+    scale = 1.0 / RATE if sample_kind == "increment" else 1.0
     ds = tuple(
-        Dataset(f"ds{i + 1:02d}.csv", "level", kind, RATE, rng.normal(size=(N, 3)) * 1e-3 * scale,
+        Dataset(f"ds{i + 1:02d}.csv", "level", sample_kind, RATE,
+                rng.normal(size=(N, 3)) * 1e-3 * scale,
                 (rng.normal(size=(N, 3)) + [0.0, 0.0, -9.8]) * scale)
         for i in range(n_datasets)
     )
-    return Campaign("S1", "m", Site(45.0, 7.0, 200.0), kind, RATE,
+    return Campaign("S1", "m", Site(45.0, 7.0, 200.0), sample_kind, RATE,
                     {"level": Plate("level", 0.0, 0.0, 0.0)}, TABLE1_NOISE,
                     Calibration.nominal(), ds)
 
@@ -57,9 +58,9 @@ def same(a: Campaign, b: Campaign) -> None:
         assert np.array_equal(x.accel.view(np.int64), y.accel.view(np.int64))
 
 
-@pytest.mark.parametrize("kind", ["rate", "increment"])
-def test_binary_copies_round_trip_bit_exact(tmp_path: Path, kind: str) -> None:
-    camp = campaign(kind)
+@pytest.mark.parametrize("sample_kind", ["rate", "increment"])
+def test_binary_copies_round_trip_bit_exact(tmp_path: Path, sample_kind: str) -> None:
+    camp = campaign(sample_kind)
     root = write_campaign(tmp_path / "c", camp, binary=True)
     doc = json.loads((root / "campaign.json").read_text())
     for e in doc["datasets"]:

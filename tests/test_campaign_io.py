@@ -25,36 +25,36 @@ from solver.plates import Plate
 RATE = 100.0
 
 
-def make_campaign(kind: str, n_datasets: int = 3, seconds: float = 10.5, rate: float = RATE,
+def make_campaign(sample_kind: str, n_datasets: int = 3, seconds: float = 10.5, rate: float = RATE,
                   seed: int = 1) -> Campaign:
     """A small campaign of random samples (values chosen to stress float formatting)."""
     rng = np.random.default_rng(seed)
     plates = {"level": Plate("level", 0.0, 0.0, 0.0), "side": Plate("side", 90.0, 0.0, 12.5)}
     n = int(round(seconds * rate))
-    scale = 1.0 / rate if kind == "increment" else 1.0
+    scale = 1.0 / rate if sample_kind == "increment" else 1.0
     datasets = []
     for i in range(n_datasets):
         g = rng.normal(size=(n, 3)) * 1e-3 * scale
         a = (rng.normal(size=(n, 3)) + [0.0, 0.0, -9.8]) * scale
         g[0, 0] = 0.1 * scale  # classic non-representable decimal
         a[1, 1] = 5e-324  # subnormal
-        datasets.append(Dataset(f"ds{i + 1:02d}", "level" if i % 2 == 0 else "side", kind,
+        datasets.append(Dataset(f"ds{i + 1:02d}", "level" if i % 2 == 0 else "side", sample_kind,
                                 rate, g, a))
     cal = Calibration.nominal() + rng.normal(size=30) * 1e-4
-    return Campaign("SN-1", "FOG-Q", Site(43.6, 1.44, 152.0), kind, rate, plates, TABLE1_NOISE,
-                    cal, tuple(datasets))
+    return Campaign("SN-1", "FOG-Q", Site(43.6, 1.44, 152.0), sample_kind, rate, plates,
+                    TABLE1_NOISE, cal, tuple(datasets))
 
 
 def leftovers(parent: Path) -> list[str]:
     return sorted(p.name for p in parent.iterdir() if p.name.startswith("."))
 
 
-@pytest.mark.parametrize("kind", ["rate", "increment"])
-def test_round_trip_is_bit_exact(tmp_path: Path, kind: str) -> None:
-    camp = make_campaign(kind)
+@pytest.mark.parametrize("sample_kind", ["rate", "increment"])
+def test_round_trip_is_bit_exact(tmp_path: Path, sample_kind: str) -> None:
+    camp = make_campaign(sample_kind)
     out = write_campaign(tmp_path / "c", camp, extra_files={"truth.json": {"x": 1}})
     back = read_campaign(out)
-    assert back.sample_kind == kind and back.sample_rate_hz == RATE
+    assert back.sample_kind == sample_kind and back.sample_rate_hz == RATE
     assert back.imu_serial == "SN-1" and back.imu_model == "FOG-Q"
     assert back.site == camp.site
     assert dict(back.plates) == dict(camp.plates)
@@ -62,7 +62,7 @@ def test_round_trip_is_bit_exact(tmp_path: Path, kind: str) -> None:
     assert np.array_equal(back.initial_calibration.vector, camp.initial_calibration.vector)
     assert [d.name for d in back.datasets] == [f"ds{i:02d}.csv" for i in (1, 2, 3)]
     for a, b in zip(camp.datasets, back.datasets, strict=True):
-        assert a.plate == b.plate and a.kind == b.kind
+        assert a.plate == b.plate and a.sample_kind == b.sample_kind
         assert np.array_equal(a.gyro, b.gyro) and np.array_equal(a.accel, b.accel)
         assert b.duration == pytest.approx(a.duration)
     assert json.loads((out / "truth.json").read_text()) == {"x": 1}
@@ -361,7 +361,7 @@ def test_any_finite_float64_round_trips_bit_exact(tmp_path_factory: pytest.TempP
         g[:8], a[:8] = block[:, :3], block[:, 3:]
         camp = Campaign(base.imu_serial, base.imu_model, base.site, base.sample_kind,
                         base.sample_rate_hz, base.plates, base.noise, base.initial_calibration,
-                        (Dataset("ds01", ds.plate, ds.kind, ds.rate_hz, g, a),))
+                        (Dataset("ds01", ds.plate, ds.sample_kind, ds.rate_hz, g, a),))
         out = write_campaign(tmp_path_factory.mktemp("h") / "c", camp)
         back = read_campaign(out).datasets[0]
         # Bit-exact, including the sign of zero.

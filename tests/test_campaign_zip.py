@@ -103,7 +103,7 @@ def test_recorded_dataset_exports_exactly(store, tmp_path, sim_campaign):
     path = tmp_path / "rec.samples"
     store.set_sample_path(ds.id, str(path))
     p = DatasetProtocol(src.plate)
-    w = SampleWriter(path, {"sample_kind": src.kind, "sample_rate_hz": src.rate_hz})
+    w = SampleWriter(path, {"sample_kind": src.sample_kind, "sample_rate_hz": src.rate_hz})
     rec = records_from_dataset(src, t0=100.0)
     for tr in p.handle(Stillness(100.0, True, 2.0), 0) + p.handle(Action("locked"), 0):
         store.record_transition(ds.id, tr)

@@ -264,8 +264,8 @@ def pump(drv, pieces: list, until, limit_s: float = 20.0) -> None:
         pieces += list(drv.read(timeout=0.05).pieces())
 
 
-def count(pieces, kind) -> int:
-    return sum(isinstance(p, kind) for p in pieces)
+def count(pieces, cls) -> int:
+    return sum(isinstance(p, cls) for p in pieces)
 
 
 def test_outages_reconnect_with_backoff_and_are_accounted_exactly():

@@ -101,15 +101,16 @@ def test_result_file_round_trip(simulated: Path, solved, tmp_path: Path) -> None
     assert format_table(res) == format_table(read_result(again))
 
 
-@pytest.mark.parametrize("kind", ["rate", "increment"])
-def test_truth_as_initial_closes_before(tmp_path: Path, kind: str) -> None:
+@pytest.mark.parametrize("sample_kind", ["rate", "increment"])
+def test_truth_as_initial_closes_before(tmp_path: Path, sample_kind: str) -> None:
     """A campaign whose initial calibration is the truth: residuals before are within the
     closure bar (1e-3 arcsec, 1e-3 mm/s) on noise-free data."""
     from solver.io.campaign import write_campaign
     from solver.simulator import simulate_campaign
 
     truth = simulate_campaign(seed=2, noise=None).truth
-    sim2 = simulate_campaign(seed=2, noise=None, truth=truth, initial=truth, kind=kind)
+    sim2 = simulate_campaign(seed=2, noise=None, truth=truth, initial=truth,
+                             sample_kind=sample_kind)
     root = write_campaign(tmp_path / "c", sim2.campaign)
     out = tmp_path / "r.json"
     p = benchd("solve", str(root), "--out", str(out), "--quiet")

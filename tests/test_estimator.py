@@ -16,9 +16,10 @@ def _with_initial(c: Campaign, initial) -> Campaign:
                     c.plates, c.noise, initial, c.datasets)
 
 
-@pytest.mark.parametrize("kind", ["rate", "increment"])
-def test_noise_free_recovery_within_a_millionth_of_a_human_unit(kind):
-    sc = simulate_campaign(plan="standard", seed=4, rate_hz=100.0, kind=kind, noise=None)
+@pytest.mark.parametrize("sample_kind", ["rate", "increment"])
+def test_noise_free_recovery_within_a_millionth_of_a_human_unit(sample_kind):
+    sc = simulate_campaign(plan="standard", seed=4, rate_hz=100.0, sample_kind=sample_kind,
+                           noise=None)
     # Injected errors really are of the issue's size (100-400 ppm, 30", 0.05 deg/h, ...).
     inj = (sc.truth.vector - sc.campaign.initial_calibration.vector) / HUMAN_UNIT
     assert np.max(np.abs(inj[[0, 6, 12]])) >= 100
@@ -36,7 +37,7 @@ def test_noise_free_recovery_within_a_millionth_of_a_human_unit(kind):
 
 
 def test_truth_as_initial_calibration_closes_within_the_integrator_bar():
-    sc = simulate_campaign(plan="standard", seed=2, rate_hz=100.0, kind="rate", noise=None)
+    sc = simulate_campaign(plan="standard", seed=2, rate_hz=100.0, sample_kind="rate", noise=None)
     r = solve(_with_initial(sc.campaign, sc.truth))
     for res in r.residuals_before:
         assert np.max(np.abs(res.attitude_arcsec)) <= 1e-3, res
@@ -44,7 +45,8 @@ def test_truth_as_initial_calibration_closes_within_the_integrator_bar():
 
 
 def test_velocity_only_mode_recovers_noise_free_truth():
-    sc = simulate_campaign(plan="standard", seed=5, rate_hz=100.0, kind="increment", noise=None)
+    sc = simulate_campaign(plan="standard", seed=5, rate_hz=100.0, sample_kind="increment",
+                           noise=None)
     r = solve(sc.campaign, SolveOptions(velocity_only=True))
     assert r.velocity_only and r.converged
     err = (r.calibration.vector - sc.truth.vector) / HUMAN_UNIT
@@ -56,7 +58,7 @@ def test_velocity_only_mode_recovers_noise_free_truth():
 
 
 def test_paper_schedule_reproduces_its_slow_convergence():
-    sc = simulate_campaign(plan="standard", seed=6, rate_hz=100.0, kind="rate", noise=None)
+    sc = simulate_campaign(plan="standard", seed=6, rate_hz=100.0, sample_kind="rate", noise=None)
     runs = 40
     r = solve(sc.campaign, SolveOptions(mode="paper", paper_runs=runs))
     assert r.mode == "paper" and r.history.shape == (runs + 1, 30)
@@ -69,7 +71,7 @@ def test_paper_schedule_reproduces_its_slow_convergence():
 
 
 def test_explicit_weights_are_used_and_validated():
-    sc = simulate_campaign(plan="standard", seed=7, rate_hz=100.0, kind="rate", noise=None)
+    sc = simulate_campaign(plan="standard", seed=7, rate_hz=100.0, sample_kind="rate", noise=None)
     W = np.diag([1 / ARCSEC**2] * 3 + [1e4] * 3)
     r = solve(sc.campaign, SolveOptions(weights=W))
     err = (r.calibration.vector - sc.truth.vector) / HUMAN_UNIT
@@ -83,7 +85,7 @@ def test_explicit_weights_are_used_and_validated():
 def test_progress_reports_and_can_cancel():
     from solver.estimator import SolveCancelled
 
-    sc = simulate_campaign(plan="standard", seed=8, rate_hz=100.0, kind="rate", noise=None)
+    sc = simulate_campaign(plan="standard", seed=8, rate_hz=100.0, sample_kind="rate", noise=None)
     seen = []
 
     def progress(frac, msg):
@@ -100,7 +102,7 @@ def test_progress_reports_and_can_cancel():
 def test_sigma_is_honest_under_table1_noise_over_20_seeds():
     zs = []
     for seed in range(20):
-        sc = simulate_campaign(plan="standard", seed=100 + seed, rate_hz=100.0, kind="rate")
+        sc = simulate_campaign(plan="standard", seed=100 + seed, rate_hz=100.0, sample_kind="rate")
         r = solve(sc.campaign)
         assert r.converged
         assert 0.6 < r.chi2_dof < 1.5
@@ -116,7 +118,7 @@ def test_sigma_is_honest_under_table1_noise_over_20_seeds():
 
 def test_sigma_is_of_the_attainable_size():
     """Formal 1 sigma in line with FIELD_NOTES (Table 1 noise, 28-30 datasets, 3 poses)."""
-    sc = simulate_campaign(plan="standard", seed=9, rate_hz=100.0, kind="rate")
+    sc = simulate_campaign(plan="standard", seed=9, rate_hz=100.0, sample_kind="rate")
     s = solve(sc.campaign).sigma_human
     idx = {g: [i for i, n in enumerate(PARAM_NAMES) if n.startswith(g)] for g in (
         "gyro.scale", "gyro.bias", "accel.scale", "accel.bias", "accel.lever_arm",
@@ -136,7 +138,7 @@ def test_sigma_is_of_the_attainable_size():
 @pytest.mark.slow
 def test_noise_free_recovery_at_1khz():
     """docs/solver.md quotes 1 kHz solves: recovery there too (increments, the bench's kind)."""
-    sc = simulate_campaign(plan="standard", seed=21, rate_hz=1000.0, kind="increment",
+    sc = simulate_campaign(plan="standard", seed=21, rate_hz=1000.0, sample_kind="increment",
                            noise=None)
     r = solve(sc.campaign)
     assert r.converged and r.verdict == "ok"

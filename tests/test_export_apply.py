@@ -36,29 +36,29 @@ RATE = 50.0
 
 @pytest.fixture(scope="module", params=["rate", "increment"])
 def solved(request, tmp_path_factory) -> dict:
-    kind = request.param
-    root = tmp_path_factory.mktemp(f"exp-{kind}")
-    sim = simulate_campaign("standard", seed=21, rate_hz=RATE, kind=kind)
+    sample_kind = request.param
+    root = tmp_path_factory.mktemp(f"exp-{sample_kind}")
+    sim = simulate_campaign("standard", seed=21, rate_hz=RATE, sample_kind=sample_kind)
     camp = root / "camp"
     write_campaign(camp, sim.campaign, extra_files={"truth.json": sim.truth.to_dict()})
     result = root / "result.json"
     assert main(["solve", str(camp), "--out", str(result)]) == 0
-    return {"kind": kind, "root": root, "camp": camp, "result": result, "sim": sim}
+    return {"kind": sample_kind, "root": root, "camp": camp, "result": result, "sim": sim}
 
 
 def _clean_raw(sim, i: int) -> tuple[Dataset, np.ndarray, np.ndarray]:
     """Noise-free raw samples of dataset i's trajectory through the true calibration, and
     the true signals they come from."""
     info, ds = sim.infos[i], sim.campaign.datasets[i]
-    g_t, a_t = true_samples(info.trajectory, sim.campaign.site, ds.kind, ds.rate_hz, ds.n)
-    g_r, a_r = invert_rows(sim.truth, g_t, a_t, ds.kind, ds.dt)
-    return Dataset(ds.name, ds.plate, ds.kind, ds.rate_hz, g_r, a_r), g_t, a_t
+    g_t, a_t = true_samples(info.trajectory, sim.campaign.site, ds.sample_kind, ds.rate_hz, ds.n)
+    g_r, a_r = invert_rows(sim.truth, g_t, a_t, ds.sample_kind, ds.dt)
+    return Dataset(ds.name, ds.plate, ds.sample_kind, ds.rate_hz, g_r, a_r), g_t, a_t
 
 
 def _predicted_sigma(cal: Calibration, cov: np.ndarray, ds: Dataset):
     """1σ per sample and axis of the compensated signals, from the estimate's covariance
     through the model's Jacobians (increment kind: h times the rate's)."""
-    h = ds.dt if ds.kind == "increment" else 1.0
+    h = ds.dt if ds.sample_kind == "increment" else 1.0
     w_r, f_r = ds.gyro / h, ds.accel / h
     Jg = gyro_jacobian(w_r)
     w_c = cal.gyro_rates(w_r)
@@ -100,7 +100,7 @@ def test_apply_truth_is_exact_and_takes_every_calibration_file(solved, tmp_path)
     model the simulator inverts; a result and its json export give the same samples."""
     ds, g_t, a_t = _clean_raw(solved["sim"], 7)
     g, a = _apply_csv(solved["camp"] / "truth.json", ds, tmp_path / "t")
-    h = ds.dt if ds.kind == "increment" else 1.0
+    h = ds.dt if ds.sample_kind == "increment" else 1.0
     np.testing.assert_allclose(g, g_t, rtol=0, atol=1e-12 * h)
     np.testing.assert_allclose(a, a_t, rtol=0, atol=1e-10 * h)
     exp = tmp_path / "comp.json"
@@ -119,7 +119,7 @@ def test_apply_campaign_directory_solves_to_nominal(solved, tmp_path: Path) -> N
     src, dst = read_campaign(solved["camp"]), read_campaign(out)
     cal = read_result(solved["result"]).calibration
     for d0, d1 in zip(src.datasets, dst.datasets, strict=True):
-        g, a = cal.apply(d0.gyro, d0.accel, d0.kind, d0.dt)
+        g, a = cal.apply(d0.gyro, d0.accel, d0.sample_kind, d0.dt)
         np.testing.assert_allclose(d1.gyro, g, rtol=1e-15, atol=1e-18)
         np.testing.assert_allclose(d1.accel, a, rtol=1e-15, atol=1e-15)
     np.testing.assert_array_equal(dst.initial_calibration.vector,
@@ -268,18 +268,18 @@ def test_apply_with_temperature_coefficients(solved, tmp_path: Path) -> None:
     cal = read_result(solved["result"]).calibration
     ds0 = solved["sim"].campaign.datasets[3]
     temp = np.linspace(15.0, 35.0, ds0.n)
-    ds = Dataset(ds0.name, ds0.plate, ds0.kind, ds0.rate_hz, ds0.gyro, ds0.accel, temp)
+    ds = Dataset(ds0.name, ds0.plate, ds0.sample_kind, ds0.rate_hz, ds0.gyro, ds0.accel, temp)
     g, a = _apply_csv(res, ds, tmp_path / "t")
     for j in range(0, ds.n, 97):
         v = cal.vector.copy()
         v[PARAM_NAMES.index("gyro.scale.x")] += 2.0 * PPM * (temp[j] - 25.0)
         v[PARAM_NAMES.index("accel.bias.z")] += 10.0 * UG * (temp[j] - 25.0)
-        gj, aj = Calibration(v).apply(ds.gyro[j:j + 1], ds.accel[j:j + 1], ds.kind, ds.dt)
+        gj, aj = Calibration(v).apply(ds.gyro[j:j + 1], ds.accel[j:j + 1], ds.sample_kind, ds.dt)
         np.testing.assert_allclose(g[j], gj[0], rtol=1e-13, atol=1e-17)
         np.testing.assert_allclose(a[j], aj[0], rtol=1e-13, atol=1e-15)
     # the coefficients do act (10 ug/degC x 10 degC on accel z at the ends)
-    g0, a0 = cal.apply(ds.gyro, ds.accel, ds.kind, ds.dt)
-    h = ds.dt if ds.kind == "increment" else 1.0
+    g0, a0 = cal.apply(ds.gyro, ds.accel, ds.sample_kind, ds.dt)
+    h = ds.dt if ds.sample_kind == "increment" else 1.0
     assert abs(a[-1, 2] - a0[-1, 2]) == pytest.approx(100.0 * UG * h, rel=1e-6)
     # without temp_c the dataset is compensated at T0 (k0), and applied.json says so
     camp = tmp_path / "camp"
@@ -291,7 +291,7 @@ def test_apply_with_temperature_coefficients(solved, tmp_path: Path) -> None:
         == len(solved["sim"].campaign.datasets)
     d1 = read_campaign(out).datasets[0]
     d0 = solved["sim"].campaign.datasets[0]
-    np.testing.assert_allclose(d1.gyro, cal.apply(d0.gyro, d0.accel, d0.kind, d0.dt)[0],
+    np.testing.assert_allclose(d1.gyro, cal.apply(d0.gyro, d0.accel, d0.sample_kind, d0.dt)[0],
                                rtol=1e-15, atol=1e-18)
     # the export carries the coefficients and says how they apply
     comp = json.loads(_export(res, "json", tmp_path).read_text())

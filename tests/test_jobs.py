@@ -78,7 +78,7 @@ def _write_sealed(tmp_path, sim):
     entries = []
     for i, ds in enumerate(sim.campaign.datasets):
         path = tmp_path / f"ds{i}.bsmp"
-        w = SampleWriter(path, {"sample_kind": ds.kind, "sample_rate_hz": ds.rate_hz})
+        w = SampleWriter(path, {"sample_kind": ds.sample_kind, "sample_rate_hz": ds.rate_hz})
         w.append(records_from_dataset(ds))
         info = w.seal()
         entries.append({"id": i + 1, "file": ds.name, "plate": ds.plate, "path": str(path),

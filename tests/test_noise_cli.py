@@ -21,14 +21,14 @@ ACCEL_KEYS = {"vrw_m_per_s_per_sqrt_h", "bias_instability_ug",
               "random_walk_m_per_s2_per_sqrt_s"}
 
 
-def _write_csv(path, n=40_000, kind="rate", temp=False, seed=0):
+def _write_csv(path, n=40_000, sample_kind="rate", temp=False, seed=0):
     rng = np.random.default_rng(seed)
     h = 1.0 / RATE
     g = ARW / np.sqrt(h) * rng.standard_normal((n, 3)) + [1e-5, -2e-5, 6e-5]
     a = VRW / np.sqrt(h) * rng.standard_normal((n, 3)) + [0.01, -0.02, -9.80]
     j = np.arange(n)
-    t = (j + 1) * h if kind == "increment" else j * h
-    if kind == "increment":
+    t = (j + 1) * h if sample_kind == "increment" else j * h
+    if sample_kind == "increment":
         g, a = g * h, a * h
     cols = [t, g, a] + ([np.full(n, 21.5)] if temp else [])
     header = "t,gx,gy,gz,ax,ay,az" + (",temp_c" if temp else "")
@@ -41,14 +41,14 @@ def _run(*argv):
     return main(["noise", *map(str, argv), "--quiet"])
 
 
-@pytest.mark.parametrize("kind,temp", [("rate", False), ("increment", True)])
-def test_report_follows_the_contract(tmp_path, capsys, kind, temp):
-    csv = _write_csv(tmp_path / "static.csv", kind=kind, temp=temp)
+@pytest.mark.parametrize("sample_kind,temp", [("rate", False), ("increment", True)])
+def test_report_follows_the_contract(tmp_path, capsys, sample_kind, temp):
+    csv = _write_csv(tmp_path / "static.csv", sample_kind=sample_kind, temp=temp)
     out = tmp_path / "report.json"
     assert _run(csv, "--out", out) == 0
     doc = json.loads(out.read_text())
     assert doc["format"] == "benchd-noise/1"
-    assert doc["sample_kind"] == kind and doc["sample_rate_hz"] == pytest.approx(RATE)
+    assert doc["sample_kind"] == sample_kind and doc["sample_rate_hz"] == pytest.approx(RATE)
     assert GYRO_KEYS <= set(doc["gyro"]) and ACCEL_KEYS <= set(doc["accel"])
     assert (GYRO_KEYS | ACCEL_KEYS) <= set(doc["intervals"])
     for key in GYRO_KEYS | ACCEL_KEYS:

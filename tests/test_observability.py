@@ -9,7 +9,7 @@ from solver.simulator import simulate_campaign
 
 
 def test_single_plate_campaign_names_the_plate_vertical_rotation():
-    sc = simulate_campaign(plan="single-plate", seed=3, rate_hz=100.0, kind="rate")
+    sc = simulate_campaign(plan="single-plate", seed=3, rate_hz=100.0, sample_kind="rate")
     r = solve(sc.campaign)
     text = " ".join(r.unobservable)
     assert "common rotation of both triads about the plate vertical" in text
@@ -20,7 +20,7 @@ def test_single_plate_campaign_names_the_plate_vertical_rotation():
 
 
 def test_standard_campaign_has_no_weak_direction():
-    sc = simulate_campaign(plan="standard", seed=3, rate_hz=100.0, kind="rate")
+    sc = simulate_campaign(plan="standard", seed=3, rate_hz=100.0, sample_kind="rate")
     r = solve(sc.campaign)
     assert r.unobservable == ()
     assert r.observability.rank == 30
@@ -28,7 +28,7 @@ def test_standard_campaign_has_no_weak_direction():
 
 def test_rank_deficient_problem_is_constrained_and_reported():
     # Only the first three datasets, rest-only: many parameters cannot be seen at all.
-    sc = simulate_campaign(plan="standard", seed=3, rate_hz=100.0, kind="rate", noise=None)
+    sc = simulate_campaign(plan="standard", seed=3, rate_hz=100.0, sample_kind="rate", noise=None)
     c = sc.campaign
     few = Campaign(c.imu_serial, c.imu_model, c.site, c.sample_kind, c.sample_rate_hz, c.plates,
                    c.noise, c.initial_calibration, c.datasets[:2])
@@ -53,7 +53,7 @@ def test_rank_deficient_problem_is_constrained_and_reported():
 
 
 def test_velocity_only_names_the_accelerometer_triad_rotation():
-    sc = simulate_campaign(plan="standard", seed=3, rate_hz=50.0, kind="rate")
+    sc = simulate_campaign(plan="standard", seed=3, rate_hz=50.0, sample_kind="rate")
     from solver.estimator import SolveOptions
 
     # End velocities only (the fallback when explicit weights are given): nothing ties the

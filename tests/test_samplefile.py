@@ -93,24 +93,24 @@ def test_errors_name_the_file(tmp_path):
         read_samples(tmp_path / "missing.samples")
 
 
-@pytest.mark.parametrize("kind", ["rate", "increment"])
-def test_csv_export_matches_campaign_format(tmp_path, kind):
+@pytest.mark.parametrize("sample_kind", ["rate", "increment"])
+def test_csv_export_matches_campaign_format(tmp_path, sample_kind):
     rate = 200.0
     path = tmp_path / "x.samples"
     rec = make_records(1000, 2400, rate)  # 12 s, device counter not starting at 0
-    with SampleWriter(path, {"sample_kind": kind, "sample_rate_hz": rate}) as w:
+    with SampleWriter(path, {"sample_kind": sample_kind, "sample_rate_hz": rate}) as w:
         w.append(rec)
     sf = read_samples(path)
     csv = tmp_path / "x.csv"
     csv.write_bytes(to_csv_bytes(sf))
-    data = read_dataset_csv(csv, "x.csv", kind, rate)
+    data = read_dataset_csv(csv, "x.csv", sample_kind, rate)
     h = 1 / rate
-    t0 = h if kind == "increment" else 0.0
+    t0 = h if sample_kind == "increment" else 0.0
     np.testing.assert_allclose(data[:, 0], t0 + np.arange(2400) * h, rtol=0, atol=1e-12)
     np.testing.assert_array_equal(data[:, 1:4], rec["gyro"])  # bit-exact through the CSV
     np.testing.assert_array_equal(data[:, 4:7], rec["accel"])
     ds = to_dataset(sf, "x", "level")
-    assert isinstance(ds, Dataset) and ds.kind == kind and ds.n == 2400
+    assert isinstance(ds, Dataset) and ds.sample_kind == sample_kind and ds.n == 2400
     back = records_from_dataset(ds)
     np.testing.assert_array_equal(back["gyro"], rec["gyro"])
     np.testing.assert_allclose(back["t_device"], ds.times())

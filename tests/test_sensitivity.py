@@ -16,19 +16,20 @@ from solver.strapdown import navigate, prepare
 SITE = Site(35.7, 51.4, 1200.0)
 
 
-def _dataset(kind, index=3, noise=None, seed=0, rate=100.0):
+def _dataset(sample_kind, index=3, noise=None, seed=0, rate=100.0):
     plan = get_plan("standard")
     dp = plan[index]
     rng = np.random.default_rng(seed)
     truth = default_truth(np.random.default_rng(11))
-    ds, info = simulate_dataset("d.csv", dp.plate, dp.motion, SITE, truth, kind, rate, noise, rng)
+    ds, info = simulate_dataset("d.csv", dp.plate, dp.motion, SITE, truth, sample_kind, rate, noise,
+                                rng)
     return ds, dp.plate.C_nb, truth
 
 
-@pytest.mark.parametrize("kind", ["rate", "increment"])
+@pytest.mark.parametrize("sample_kind", ["rate", "increment"])
 @pytest.mark.parametrize("index", [3, 8])
-def test_sensitivity_matches_finite_differences(kind, index):
-    ds, C0, truth = _dataset(kind, index)
+def test_sensitivity_matches_finite_differences(sample_kind, index):
+    ds, C0, truth = _dataset(sample_kind, index)
     cal0 = Calibration.nominal()
     # Linearize away from the nominal point too: the lever arm couples gyro and accel terms.
     cal0 = cal0 + (truth.vector - cal0.vector) * 0.5
@@ -91,12 +92,12 @@ def test_covariance_matches_monte_carlo():
     assert np.all(np.abs(np.diag(mc) / np.diag(cov) - 1.0) < 0.3)
 
 
-@pytest.mark.parametrize("kind", ["rate", "increment"])
-def test_subsampled_sensitivity_at_1khz_matches_all_nodes(kind, monkeypatch):
+@pytest.mark.parametrize("sample_kind", ["rate", "increment"])
+def test_subsampled_sensitivity_at_1khz_matches_all_nodes(sample_kind, monkeypatch):
     """Above 200 Hz the integrals use the centre interval of every block of m: same answer."""
     import solver.strapdown as sd
 
-    ds, C0, truth = _dataset(kind, 3, rate=1000.0)
+    ds, C0, truth = _dataset(sample_kind, 3, rate=1000.0)
     p = prepare(ds, SITE)
     nav = navigate(ds, truth, C0, SITE, prepared=p)
     fast = linearize(p, truth, nav, TABLE1_NOISE)

@@ -76,24 +76,24 @@ def test_increments_equal_adaptive_quadrature_of_rates() -> None:
     assert err_th < 1e-13 and err_v < 1e-13, (err_th, err_v)
 
 
-@pytest.mark.parametrize("kind", ["rate", "increment"])
-def test_apply_recovers_true_samples(kind: str) -> None:
+@pytest.mark.parametrize("sample_kind", ["rate", "increment"])
+def test_apply_recovers_true_samples(sample_kind: str) -> None:
     truth = default_truth(np.random.default_rng(5))
     dp = get_plan("standard")[4]  # fast turns: quadratic and lever-arm terms are large
-    ds, info = simulate_dataset("ds05.csv", dp.plate, dp.motion, SITE, truth, kind, 100.0,
+    ds, info = simulate_dataset("ds05.csv", dp.plate, dp.motion, SITE, truth, sample_kind, 100.0,
                                 None, np.random.default_rng(0))
-    g_true, a_true = true_samples(info.trajectory, SITE, kind, 100.0, ds.n)
-    if kind == "increment":
+    g_true, a_true = true_samples(info.trajectory, SITE, sample_kind, 100.0, ds.n)
+    if sample_kind == "increment":
         # The raw increments integrate the sensor's instantaneous output (issue 15) ...
         g_raw, a_raw = true_increments(info.trajectory, SITE, 100.0, ds.n, raw=truth)
         assert np.array_equal(g_raw, ds.gyro) and np.array_equal(a_raw, ds.accel)
         # ... so the model applied to the mean rates recovers the linear terms only: the
         # size effect on the mean rate misses the rate's variation inside each interval.
-        g, a = truth.apply(ds.gyro, ds.accel, kind, ds.dt)
+        g, a = truth.apply(ds.gyro, ds.accel, sample_kind, ds.dt)
         assert np.abs(g - g_true).max() < 1e-11 * np.abs(g_true).max()
         assert 1e-10 < np.abs(a - a_true).max() / np.abs(a_true).max() < 1e-7
     else:
-        g, a = truth.apply(ds.gyro, ds.accel, kind, ds.dt)
+        g, a = truth.apply(ds.gyro, ds.accel, sample_kind, ds.dt)
         assert np.abs(g - g_true).max() < 1e-12 * np.abs(g_true).max()
         assert np.abs(a - a_true).max() < 1e-12 * np.abs(a_true).max()
     # ... and the raw data really differ from the truth (errors were injected).
@@ -102,25 +102,25 @@ def test_apply_recovers_true_samples(kind: str) -> None:
     assert np.array_equal(info.C_start, dp.plate.C_nb)  # noise-free: no plate error
 
 
-@pytest.mark.parametrize("kind", ["rate", "increment"])
-def test_row_inversion_equals_calibration_invert(kind: str) -> None:
+@pytest.mark.parametrize("sample_kind", ["rate", "increment"])
+def test_row_inversion_equals_calibration_invert(sample_kind: str) -> None:
     truth = default_truth(np.random.default_rng(6))
     rng = np.random.default_rng(7)
     g, a = rng.normal(0, 3.0, (500, 3)) * 0.01, rng.normal(0, 9.8, (500, 3)) * 0.01
-    mine, ref = invert_rows(truth, g, a, kind, 0.01), truth.invert(g, a, kind, 0.01)
+    mine, ref = invert_rows(truth, g, a, sample_kind, 0.01), truth.invert(g, a, sample_kind, 0.01)
     for x, y in zip(mine, ref, strict=True):
         assert np.abs(x - y).max() < 1e-15 * np.abs(y).max()
     assert np.abs(mine[0] - g).max() > 1e-5 * np.abs(g).max()
 
 
-@pytest.mark.parametrize("kind", ["rate", "increment"])
-def test_white_noise_std_matches_model(kind: str) -> None:
+@pytest.mark.parametrize("sample_kind", ["rate", "increment"])
+def test_white_noise_std_matches_model(sample_kind: str) -> None:
     rate = 200.0
     nominal = Calibration.nominal()
-    ds, info = simulate_dataset("n", PLATES["level"], (Rest(100.0),), SITE, nominal, kind, rate,
-                                TABLE1_NOISE, np.random.default_rng(1), rest_s=1.0)
-    g_true, a_true = true_samples(info.trajectory, SITE, kind, rate, ds.n)
-    per = np.sqrt(1.0 / rate) if kind == "increment" else np.sqrt(rate)
+    ds, info = simulate_dataset("n", PLATES["level"], (Rest(100.0),), SITE, nominal, sample_kind,
+                                rate, TABLE1_NOISE, np.random.default_rng(1), rest_s=1.0)
+    g_true, a_true = true_samples(info.trajectory, SITE, sample_kind, rate, ds.n)
+    per = np.sqrt(1.0 / rate) if sample_kind == "increment" else np.sqrt(rate)
     ng, na = ds.gyro - g_true, ds.accel - a_true
     assert np.allclose(ng.std(axis=0) / (TABLE1_NOISE.arw * per), 1.0, atol=0.03)
     assert np.allclose(na.std(axis=0) / (TABLE1_NOISE.vrw * per), 1.0, atol=0.03)
@@ -196,7 +196,7 @@ def test_campaign_is_deterministic_and_laid_out() -> None:
         assert not np.array_equal(da.gyro, dc.gyro)
     assert np.array_equal(camp.initial_calibration.vector, Calibration.nominal().vector)
     assert camp.noise == TABLE1_NOISE and camp.site == SITE
-    quiet = simulate_campaign(seed=7, noise=None, kind="increment")
+    quiet = simulate_campaign(seed=7, noise=None, sample_kind="increment")
     assert quiet.campaign.sample_kind == "increment" and quiet.campaign.datasets[0].n == 5600
     assert all(not info.plate_error.any() for info in quiet.infos)
     # The streaming IMU of the same seed is the same unit (same truth calibration).
@@ -226,7 +226,7 @@ def test_standard_campaign_at_1khz_is_fast() -> None:
     assert elapsed < 30.0, f"{elapsed:.1f} s"
 
 
-@pytest.mark.parametrize("bad, msg", [({"kind": "delta"}, "allowed"),
+@pytest.mark.parametrize("bad, msg", [({"sample_kind": "delta"}, "allowed"),
                                       ({"rate_hz": 0.0}, "allowed"),
                                       ({"plan": "nope"}, "allowed plans")])
 def test_bad_campaign_arguments(bad: dict, msg: str) -> None:

@@ -15,24 +15,24 @@ from solver.units import ARCSEC
 SITE = Site(35.7, 51.4, 1200.0)
 
 
-def sea_dataset(kind: str, rate_hz: float = 100.0, duration: float = 56.0):
+def sea_dataset(sample_kind: str, rate_hz: float = 100.0, duration: float = 56.0):
     """Paper Eq 30 at 4x amplitude (un-windowed), perfect IMU: raw = truth."""
     traj = Trajectory(plate_dcm(3.0, -2.0, 40.0), [Sea(duration, scale=4.0, windowed=False)])
     h = 1.0 / rate_hz
     n = int(round(duration * rate_hz))
-    if kind == "rate":
+    if sample_kind == "rate":
         t = np.arange(n + 1) * h
         w, f = true_imu(traj, SITE, t)
     else:
         w, f = true_increments(traj, SITE, rate_hz, n)
     C = traj.attitude(np.array([0.0, n * h]))
-    return Dataset("sea", "p", kind, rate_hz, w, f), C[0], C[1]
+    return Dataset("sea", "p", sample_kind, rate_hz, w, f), C[0], C[1]
 
 
 @pytest.mark.parametrize("engine", ["compiled", "numpy"])
-@pytest.mark.parametrize("kind", ["rate", "increment"])
-def test_perfect_imu_closes_on_sea_motion(kind, engine):
-    ds, C0, C_end_true = sea_dataset(kind)
+@pytest.mark.parametrize("sample_kind", ["rate", "increment"])
+def test_perfect_imu_closes_on_sea_motion(sample_kind, engine):
+    ds, C0, C_end_true = sea_dataset(sample_kind)
     nav = navigate(ds, Calibration.nominal(), C0, SITE, engine=engine)
     att = log_so3(nav.C_end @ C_end_true.T) / ARCSEC
     vel = nav.v_end * 1e3  # mm/s; the truth is at rest (rotation about the measurement point)
@@ -56,13 +56,13 @@ def test_closure_is_not_trivially_small_with_a_bad_integrator():
     assert np.max(np.abs(att)) > 1e-2
 
 
-@pytest.mark.parametrize("kind", ["rate", "increment"])
-def test_compiled_equals_numpy_reference(kind):
+@pytest.mark.parametrize("sample_kind", ["rate", "increment"])
+def test_compiled_equals_numpy_reference(sample_kind):
     """The compiled navigation loop (solver.navkernel) and its array-pass reference agree to
     rounding, with a calibration far from nominal (every model term active)."""
     from solver.simulator import default_truth
 
-    ds, C0, _ = sea_dataset(kind, duration=20.0)
+    ds, C0, _ = sea_dataset(sample_kind, duration=20.0)
     cal = default_truth(np.random.default_rng(5))
     cal = cal + np.where(np.arange(30) % 5 == 4, 1e-3, 0.0)  # large quadratic / lever arm
     a = navigate(ds, cal, C0, SITE)

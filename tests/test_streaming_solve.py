@@ -27,7 +27,7 @@ RSS_BOUND_MB = 300.0
 @pytest.fixture(scope="module")
 def campaign_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("stream") / "camp"
-    sc = simulate_campaign(plan="standard", seed=11, rate_hz=20.0, kind="increment")
+    sc = simulate_campaign(plan="standard", seed=11, rate_hz=20.0, sample_kind="increment")
     write_campaign(root, sc.campaign)
     return root
 
@@ -138,7 +138,7 @@ def test_2khz_campaign_solves_within_300_mb(tmp_path: Path) -> None:
     under the bound at 2 kHz, and does not grow with the number of datasets."""
     from solver.navkernel import navigate_kernel  # noqa: F401 - compiled once, cached
 
-    sc = simulate_campaign(plan="standard", seed=1, rate_hz=2000.0, kind="increment",
+    sc = simulate_campaign(plan="standard", seed=1, rate_hz=2000.0, sample_kind="increment",
                            max_datasets=12)
     full, few = tmp_path / "full", tmp_path / "few"
     write_campaign(full, sc.campaign)

@@ -130,7 +130,7 @@ def test_sample_file_keeps_temperature_into_the_csv(tmp_path, sim):
     rec = records_from_dataset(ds)
     assert rec.dtype == SAMPLE_DTYPE
     path = tmp_path / "ds.bsmp"
-    with SampleWriter(path, {"sample_kind": ds.kind, "sample_rate_hz": ds.rate_hz}) as w:
+    with SampleWriter(path, {"sample_kind": ds.sample_kind, "sample_rate_hz": ds.rate_hz}) as w:
         w.append(rec)
     back = to_dataset(read_samples(path), "ds01.csv", ds.plate)
     np.testing.assert_array_equal(back.temperature, ds.temperature)
@@ -139,7 +139,7 @@ def test_sample_file_keeps_temperature_into_the_csv(tmp_path, sim):
     # a file whose samples carry no temperature exports the plain CSV
     plain = records_from_dataset(sim.campaign.datasets[0])
     p2 = tmp_path / "plain.bsmp"
-    with SampleWriter(p2, {"sample_kind": ds.kind, "sample_rate_hz": ds.rate_hz}) as w:
+    with SampleWriter(p2, {"sample_kind": ds.sample_kind, "sample_rate_hz": ds.rate_hz}) as w:
         w.append(plain)
     assert to_csv_bytes(read_samples(p2)).decode().splitlines()[0] == "t,gx,gy,gz,ax,ay,az"
 

@@ -13,9 +13,9 @@ from solver.validation import static_checks, validate
 
 @pytest.mark.slow
 def test_600s_sea_motion_validation_is_consistent_with_the_estimate_sigma():
-    cal = simulate_campaign(plan="standard", seed=21, rate_hz=100.0, kind="rate")
+    cal = simulate_campaign(plan="standard", seed=21, rate_hz=100.0, sample_kind="rate")
     r = solve(cal.campaign)
-    val = simulate_campaign(plan="validation", seed=22, rate_hz=100.0, kind="rate",
+    val = simulate_campaign(plan="validation", seed=22, rate_hz=100.0, sample_kind="rate",
                             truth=cal.truth)
     ds = val.campaign.datasets[0]
     assert ds.duration >= 600
@@ -42,7 +42,8 @@ def test_600s_sea_motion_validation_is_consistent_with_the_estimate_sigma():
 
 
 def test_static_checks_see_gravity_and_earth_rate():
-    sc = simulate_campaign(plan="standard", seed=23, rate_hz=100.0, kind="increment", noise=None)
+    sc = simulate_campaign(plan="standard", seed=23, rate_hz=100.0, sample_kind="increment",
+                           noise=None)
     ds = sc.campaign.datasets[0]
     good = static_checks(ds, sc.truth, sc.campaign.site)
     bad = static_checks(ds, sc.campaign.initial_calibration, sc.campaign.site)
@@ -59,7 +60,7 @@ def test_static_checks_see_gravity_and_earth_rate():
 def test_result_file_carries_the_validation_section():
     from solver.io.result import result_to_dict
 
-    sc = simulate_campaign(plan="standard", seed=24, rate_hz=50.0, kind="rate")
+    sc = simulate_campaign(plan="standard", seed=24, rate_hz=50.0, sample_kind="rate")
     r = solve(sc.campaign)
     doc = result_to_dict(r)
     v = doc["validation"]

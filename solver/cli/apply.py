@@ -20,7 +20,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("calibration", metavar="CAL", help="result, export (json) or CAL file")
     p.add_argument("input", metavar="CAMPAIGN_DIR|CSV", help="raw samples")
     p.add_argument("--out", required=True, metavar="DIR", help="directory to write")
-    p.add_argument("--kind", choices=("rate", "increment"), default=None,
+    p.add_argument("--kind", dest="sample_kind", choices=("rate", "increment"), default=None,
                    help="sample kind of a CSV (default: from its first t)")
     p.add_argument("--rate", type=float, default=None, metavar="HZ",
                    help="sample rate of a CSV (default: from its time column)")
@@ -34,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"benchd apply: error: --rate {args.rate}: must be > 0", file=sys.stderr)
         return 2
     try:
-        path = apply_files(args.calibration, args.input, args.out, args.kind, args.rate,
+        path = apply_files(args.calibration, args.input, args.out, args.sample_kind, args.rate,
                            args.overwrite)
     except (ExportError, ValueError, OSError) as err:
         text = str(err).splitlines()[0] if str(err) else type(err).__name__

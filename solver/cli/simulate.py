@@ -51,7 +51,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--rate", type=float, default=100.0, metavar="HZ",
                    help="sample rate in Hz (default 100)")
-    p.add_argument("--kind", choices=("rate", "increment"), default="rate",
+    p.add_argument("--kind", dest="sample_kind", choices=("rate", "increment"), default="rate",
                    help="sample kind (default rate)")
     p.add_argument("--plan", default="standard", metavar="NAME|FILE",
                    help="built-in plan name or benchd-plan/1 file (default standard)")
@@ -110,7 +110,8 @@ def run(args: argparse.Namespace) -> int:
                         "truth.json is the calibration at reference_temp_c"}
         t0 = time.perf_counter()
         sim = simulate_campaign(plan=plan, seed=args.seed, rate_hz=args.rate,
-                                kind=args.kind, noise=NOISE_CHOICES[args.noise], truth=truth,
+                                sample_kind=args.sample_kind, noise=NOISE_CHOICES[args.noise],
+                                truth=truth,
                                 temperature_c=args.temperature,
                                 temperature_ramp_c_per_h=args.temperature_ramp,
                                 thermal_truth=tt,

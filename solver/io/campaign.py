@@ -88,8 +88,9 @@ def read_campaign(directory: str | os.PathLike[str]) -> Campaign:
     file names of campaign.json (e.g. ``"ds01.csv"``).  :func:`solver.io.stream.open_campaign`
     reads the datasets only when a solve visits them."""
     d = open_directory(directory)
-    kind, rate = d.header.sample_kind, d.header.sample_rate_hz
-    return d.header.campaign(tuple(read_dataset(d.root, e, kind, rate)[0] for e in d.entries))
+    sample_kind, rate = d.header.sample_kind, d.header.sample_rate_hz
+    return d.header.campaign(tuple(read_dataset(d.root, e, sample_kind, rate)[0]
+                                   for e in d.entries))
 
 
 def campaign_digests(directory: str | os.PathLike[str]) -> list[dict[str, str]]:

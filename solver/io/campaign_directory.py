@@ -196,7 +196,7 @@ def open_directory(directory: str | os.PathLike[str]) -> CampaignDirectory:
     return CampaignDirectory(root, header, entries, FileDigest(CAMPAIGN_FILE, json_sha), report)
 
 
-def read_dataset(root: Path, entry: DatasetEntry, kind: str, rate_hz: float
+def read_dataset(root: Path, entry: DatasetEntry, sample_kind: str, rate_hz: float
                  ) -> tuple[Dataset, str]:
     """One dataset of a campaign directory, read once and checked, and the sha256 of its
     CSV's bytes.  From the binary copy when the CSV still has the copy's ``csv_sha256``,
@@ -227,14 +227,14 @@ def read_dataset(root: Path, entry: DatasetEntry, kind: str, rate_hz: float
         del blob
         if data.shape[0] and np.all(np.isfinite(data)):
             try:
-                check_time(data[:, 0], raw, label, kind, rate_hz)
+                check_time(data[:, 0], raw, label, sample_kind, rate_hz)
             except CampaignError:
                 data = None  # the CSV holds the same values: parsing it names the bad line
         else:
             data = None
     if data is None:
-        data = read_dataset_csv_bytes(raw, label, kind, rate_hz)
+        data = read_dataset_csv_bytes(raw, label, sample_kind, rate_hz)
     del raw
-    ds = Dataset(entry.file, entry.plate, kind, rate_hz, data[:, 1:4], data[:, 4:7],
+    ds = Dataset(entry.file, entry.plate, sample_kind, rate_hz, data[:, 1:4], data[:, 4:7],
                  data[:, 7] if data.shape[1] > 7 else None)
     return ds, sha

@@ -96,10 +96,10 @@ def parse_header(doc: Any, where: str, datasets: Callable[[Mapping[str, Plate]],
         raise CampaignError(f"{where}.format: expected {FORMAT!r}, got {fmt!r}")
     imu = json_object(doc, "imu", where)
     site = parse_site(json_object(doc, "site", where), f"{where}.site")
-    kind = doc.get("sample_kind")
-    if kind not in SAMPLE_KINDS:
+    sample_kind = doc.get("sample_kind")
+    if sample_kind not in SAMPLE_KINDS:
         raise CampaignError(f"{where}.sample_kind: expected one of {list(SAMPLE_KINDS)}, "
-                            f"got {kind!r}")
+                            f"got {sample_kind!r}")
     rate = number(doc, "sample_rate_hz", where, positive=True)
     plates = parse_plates(json_object(doc, "plates", where), where)
     noise_d = json_object(doc, "noise", where)
@@ -119,7 +119,7 @@ def parse_header(doc: Any, where: str, datasets: Callable[[Mapping[str, Plate]],
         noise_report=compact_noise_report(doc.get("noise_report")),
         imu_serial=string(imu, "serial", f"{where}.imu"),
         imu_model=string(imu, "model", f"{where}.imu"),
-        site=site, sample_kind=str(kind), sample_rate_hz=rate, plates=plates, noise=noise,
+        site=site, sample_kind=str(sample_kind), sample_rate_hz=rate, plates=plates, noise=noise,
         initial_calibration=initial,
     )
     return header, read

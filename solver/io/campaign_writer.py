@@ -99,8 +99,8 @@ def _validate_for_writing(campaign: Campaign, files: list[str]) -> None:
         if ds.plate not in campaign.plates:
             raise CampaignError(f"{f}: unknown plate {ds.plate!r}; plates are "
                                 f"{sorted(campaign.plates)}")
-        if ds.kind != campaign.sample_kind or float(ds.rate_hz) != rate:
-            raise CampaignError(f"{f}: dataset is {ds.kind} at {ds.rate_hz} Hz but the "
+        if ds.sample_kind != campaign.sample_kind or float(ds.rate_hz) != rate:
+            raise CampaignError(f"{f}: dataset is {ds.sample_kind} at {ds.rate_hz} Hz but the "
                                 f"campaign is {campaign.sample_kind} at {rate} Hz")
         if not (np.all(np.isfinite(ds.gyro)) and np.all(np.isfinite(ds.accel))):
             raise CampaignError(f"{f}: samples must be finite")

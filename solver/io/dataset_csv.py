@@ -117,12 +117,12 @@ def parse_csv_fast(source: Path | bytes, ncols: int) -> np.ndarray | None:
     return out
 
 
-def read_dataset_csv(path: Path, label: str, kind: str, rate_hz: float) -> np.ndarray:
+def read_dataset_csv(path: Path, label: str, sample_kind: str, rate_hz: float) -> np.ndarray:
     """Read, parse and check one dataset file (:func:`read_dataset_csv_bytes`)."""
-    return read_dataset_csv_bytes(read_file_bytes(path, label), label, kind, rate_hz)
+    return read_dataset_csv_bytes(read_file_bytes(path, label), label, sample_kind, rate_hz)
 
 
-def read_dataset_csv_bytes(raw: bytes, label: str, kind: str, rate_hz: float) -> np.ndarray:
+def read_dataset_csv_bytes(raw: bytes, label: str, sample_kind: str, rate_hz: float) -> np.ndarray:
     """Parse and check the bytes of one dataset file; returns the (N, 7) array including t,
     or (N, 8) when the file has the optional ``temp_c`` column."""
     try:
@@ -159,11 +159,11 @@ def read_dataset_csv_bytes(raw: bytes, label: str, kind: str, rate_hz: float) ->
         r, c = np.argwhere(bad)[0]
         raise CampaignError(f"{label} line {_line_of_row(raw, int(r))} column {columns[c]}: "
                             f"{float(data[r, c])!r} is not finite (NaN and inf are not allowed)")
-    check_time(data[:, 0], raw, label, kind, rate_hz)
+    check_time(data[:, 0], raw, label, sample_kind, rate_hz)
     return data
 
 
-def check_time(t: np.ndarray, raw: bytes, label: str, kind: str, rate_hz: float) -> None:
+def check_time(t: np.ndarray, raw: bytes, label: str, sample_kind: str, rate_hz: float) -> None:
     """The t column: strictly increasing, on the uniform grid of the campaign's rate from
     its first t (h for the increment kind, 0 for rates), lasting MIN_DURATION_S.  ``raw``:
     the CSV's bytes, for the line of a bad row."""
@@ -177,10 +177,10 @@ def check_time(t: np.ndarray, raw: bytes, label: str, kind: str, rate_hz: float)
             raise CampaignError(f"{label} line {_line_of_row(raw, r)} column t: t = {t[r]!r} "
                                 f"does not increase (previous t = {t[r - 1]!r}); time must be "
                                 "strictly increasing")
-    t0 = h if kind == "increment" else 0.0
+    t0 = h if sample_kind == "increment" else 0.0
     if abs(t[0] - t0) > tol:
         why = ("increment kind: row j integrates over (j h, (j+1) h] and carries t = (j+1) h"
-               if kind == "increment" else "rate kind: the first sample is at t = 0")
+               if sample_kind == "increment" else "rate kind: the first sample is at t = 0")
         raise CampaignError(f"{label} line 2 column t: first t must be {t0!r} ({why}), "
                             f"got {t[0]!r}")
     j = np.arange(n, dtype=float)
@@ -202,7 +202,7 @@ def check_time(t: np.ndarray, raw: bytes, label: str, kind: str, rate_hz: float)
             f"grid t = {t0 + r * h!r} by {dev[r]:.3g} s (allowed {tol:.3g} s = "
             f"{TIME_TOLERANCE} h); time must be uniform"
         )
-    duration = (n if kind == "increment" else n - 1) * h
+    duration = (n if sample_kind == "increment" else n - 1) * h
     if duration < MIN_DURATION_S:
         raise CampaignError(f"{label}: dataset lasts {duration:.6g} s, at least "
                             f"{MIN_DURATION_S:g} s is required")

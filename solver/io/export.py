@@ -389,7 +389,7 @@ def apply_dataset(cal: Calibration, ds: Dataset,
                   thermal: Mapping[str, Any] | None = None) -> Dataset:
     """The dataset with ``cal`` applied (same kind, times and temperatures); with
     temperature coefficients and a ``temp_c`` column, each sample at its temperature."""
-    g, a = apply_calibration(cal, ds.gyro, ds.accel, ds.kind, ds.dt, thermal, ds.temperature)
+    g, a = apply_calibration(cal, ds.gyro, ds.accel, ds.sample_kind, ds.dt, thermal, ds.temperature)
     return replace(ds, gyro=g, accel=a)
 
 
@@ -441,12 +441,12 @@ def sniff_csv(path: Path) -> tuple[str, float]:
     rate = 1.0 / h
     if abs(rate - round(rate)) < 1e-6 * rate:
         rate = float(round(rate))
-    kind = "rate" if abs(t[0]) < 0.5 * h else "increment"
-    return kind, rate
+    sample_kind = "rate" if abs(t[0]) < 0.5 * h else "increment"
+    return sample_kind, rate
 
 
 def apply_files(cal_path: str | os.PathLike[str], source: str | os.PathLike[str],
-                out: str | os.PathLike[str], kind: str | None = None,
+                out: str | os.PathLike[str], sample_kind: str | None = None,
                 rate_hz: float | None = None, overwrite: bool = False) -> Path:
     """Apply a calibration to a campaign directory (-> a campaign directory ``out``) or to
     one dataset CSV (-> ``out/<name>``); atomic, nothing half-written on error."""
@@ -467,8 +467,8 @@ def apply_files(cal_path: str | os.PathLike[str], source: str | os.PathLike[str]
         if not src.is_file():
             raise ExportError(f"{src}: no such file or directory")
         k, r = sniff_csv(src)
-        kind, rate_hz = kind or k, rate_hz or r
-        data = read_dataset_csv(src, str(src), kind, rate_hz)
+        sample_kind, rate_hz = sample_kind or k, rate_hz or r
+        data = read_dataset_csv(src, str(src), sample_kind, rate_hz)
     except CampaignError as err:
         raise ExportError(str(err)) from None
     if dst.exists() and not dst.is_dir():
@@ -480,7 +480,7 @@ def apply_files(cal_path: str | os.PathLike[str], source: str | os.PathLike[str]
         raise ExportError(f"--out {dst}: would overwrite the input {src}")
     if target.exists() and not overwrite:
         raise ExportError(f"{target}: exists (use --overwrite to replace it)")
-    ds = Dataset(src.name, "", kind, rate_hz, data[:, 1:4], data[:, 4:7],
+    ds = Dataset(src.name, "", sample_kind, rate_hz, data[:, 1:4], data[:, 4:7],
                  data[:, 7] if data.shape[1] > 7 else None)
     from solver.io.campaign import dataset_csv_bytes
 

@@ -42,7 +42,7 @@ class NoiseInputError(ValueError):
 @dataclass(frozen=True)
 class Record:
     path: Path
-    kind: str | None  # None: from the first t
+    sample_kind: str | None  # None: from the first t
     rate_hz: float | None  # None: from t
     gravity: float | None
     label: str
@@ -90,7 +90,7 @@ def _chunks(rec: Record, rate_hz: float | None) -> Iterator[tuple[str, float, np
             raise NoiseInputError(f"{label} line 1: header must be {','.join(COLUMNS)!r} "
                                   f"(optionally ',temp_c'), got {first.strip()!r}")
         ncol = len(names)
-        kind, rate = rec.kind, rate_hz if rate_hz is not None else rec.rate_hz
+        sample_kind, rate = rec.sample_kind, rate_hz if rate_hz is not None else rec.rate_hz
         if rec.rate_hz is not None and rate_hz is not None and abs(rate_hz - rec.rate_hz) > 0:
             raise NoiseInputError(f"--rate {rate_hz}: {CAMPAIGN_FILE} says sample_rate_hz "
                                   f"{rec.rate_hz}")
@@ -123,12 +123,12 @@ def _chunks(rec: Record, rate_hz: float | None) -> Iterator[tuple[str, float, np
                     if not (math.isfinite(rate) and rate > 0):
                         raise NoiseInputError(f"{label} column t: time does not increase")
                 h = 1.0 / rate
-                if kind is None:
-                    kind = "increment" if abs(t[0] - h) < abs(t[0]) else "rate"
-                t0 = h if kind == "increment" else 0.0
+                if sample_kind is None:
+                    sample_kind = "increment" if abs(t[0] - h) < abs(t[0]) else "rate"
+                t0 = h if sample_kind == "increment" else 0.0
                 if abs(t[0] - t0) > TIME_TOLERANCE * h:
                     raise NoiseInputError(f"{label} line 2 column t: first t must be {t0!r} "
-                                          f"({kind} kind at {rate:g} Hz), got {t[0]!r}")
+                                          f"({sample_kind} kind at {rate:g} Hz), got {t[0]!r}")
             assert rate is not None  # set (or refused) by the first chunk, row0 == 0
             h = 1.0 / rate
             grid = t0 + (row0 + np.arange(t.size)) * h
@@ -140,10 +140,10 @@ def _chunks(rec: Record, rate_hz: float | None) -> Iterator[tuple[str, float, np
                     f"grid t = {grid[r]!r} of {rate:g} Hz (a gap or a different rate; a "
                     "static record must be uniform: use --rate if the rate is known)")
             y = data[:, 1:7]
-            if kind == "increment":
+            if sample_kind == "increment":
                 y = y / h
             row0 += t.size
-            yield str(kind), float(rate), y
+            yield str(sample_kind), float(rate), y
         if row0 == 0:
             raise NoiseInputError(f"{label}: no samples after the header")
 
@@ -170,9 +170,9 @@ def accumulate(rec: Record, rate_hz: float | None = None,
                ) -> tuple[str, AllanCurve, AllanCurve]:
     """Stream the record through one accumulator per sensor; (kind, gyro, accel)."""
     gyro = accel = None
-    kind = "rate"
+    sample_kind = "rate"
     for chunk_kind, rate, y in _chunks(rec, rate_hz):
-        kind = chunk_kind
+        sample_kind = chunk_kind
         if gyro is None:
             gyro = AllanAccumulator(rate, 3)
             accel = AllanAccumulator(rate, 3)
@@ -185,15 +185,15 @@ def accumulate(rec: Record, rate_hz: float | None = None,
     if gyro.n < 64:
         raise NoiseInputError(f"{rec.label}: {gyro.n} samples; an Allan analysis needs at "
                               "least 64")
-    return kind, gyro.result(), accel.result()
+    return sample_kind, gyro.result(), accel.result()
 
 
 def noise_report(path: str | os.PathLike[str], rate_hz: float | None = None,
                  dataset: str | None = None,
                  progress: Callable[[int], None] | None = None) -> dict[str, Any]:
     rec = locate(path, dataset)
-    kind, g, a = accumulate(rec, rate_hz, progress)
-    return analyse(g, a, kind, source=rec.label, gravity=rec.gravity)
+    sample_kind, g, a = accumulate(rec, rate_hz, progress)
+    return analyse(g, a, sample_kind, source=rec.label, gravity=rec.gravity)
 
 
 def kalibr_yaml(doc: dict[str, Any]) -> str:

@@ -71,20 +71,20 @@ _DATASET_KEYS = {"name", "plate", "rest_start_s", "rest_end_s", "steps"}
 def parse_step(d: Any, where: str) -> Step:
     if not isinstance(d, Mapping):
         raise PlanError(f"{where}: expected an object with a 'type'")
-    kind = d.get("type")
-    if kind not in STEP_TYPES:
-        raise PlanError(f"{where}.type: expected one of {list(STEP_TYPES)}, got {kind!r}")
-    required, optional = _STEP_FIELDS[kind]
+    step_type = d.get("type")
+    if step_type not in STEP_TYPES:
+        raise PlanError(f"{where}.type: expected one of {list(STEP_TYPES)}, got {step_type!r}")
+    required, optional = _STEP_FIELDS[step_type]
     extra = set(d) - {"type", *required, *optional}
     if extra:
-        raise PlanError(f"{where}: unknown field(s) {sorted(extra)} for a {kind!r} step; "
+        raise PlanError(f"{where}: unknown field(s) {sorted(extra)} for a {step_type!r} step; "
                         f"allowed: {sorted({*required, *optional})}")
     kw: dict[str, Any] = {}
     for key in (*required, *optional):
         if key not in d:
             if key in optional:
                 continue
-            raise PlanError(f"{where}.{key}: missing (required for a {kind!r} step)")
+            raise PlanError(f"{where}.{key}: missing (required for a {step_type!r} step)")
         v = d[key]
         if key in _STRING_FIELDS:
             if not isinstance(v, str):
@@ -98,7 +98,7 @@ def parse_step(d: Any, where: str) -> Step:
         else:
             kw[key] = finite_number(v, f"{where}.{key}", error=PlanError)
     try:
-        return STEP_TYPES[kind](**kw)
+        return STEP_TYPES[step_type](**kw)
     except PlanError as err:  # the step names the field; add where it is
         raise PlanError(f"{where}.{err}") from None
 

@@ -31,11 +31,11 @@ from solver.io.campaign_directory import DatasetEntry, open_directory, read_data
 class StreamedDatasets(LazyDatasets):
     """The datasets of a campaign directory, each read when indexed (never kept)."""
 
-    def __init__(self, root: Path, entries: Sequence[DatasetEntry], kind: str, rate_hz: float,
-                 spill_dir: str | os.PathLike[str] | None = None):
+    def __init__(self, root: Path, entries: Sequence[DatasetEntry], sample_kind: str,
+                 rate_hz: float, spill_dir: str | os.PathLike[str] | None = None):
         self.root = Path(root)
         self.entries: tuple[DatasetEntry, ...] = tuple(entries)
-        self.kind, self.rate_hz = kind, float(rate_hz)
+        self.sample_kind, self.rate_hz = sample_kind, float(rate_hz)
         self.spill_dir = None if spill_dir is None else Path(spill_dir)
 
     @property
@@ -55,7 +55,7 @@ class StreamedDatasets(LazyDatasets):
         return self._read(i)[1]
 
     def _read(self, i: int) -> tuple[Dataset, str]:
-        ds, sha = read_dataset(self.root, self.entries[i], self.kind, self.rate_hz)
+        ds, sha = read_dataset(self.root, self.entries[i], self.sample_kind, self.rate_hz)
         spill = self._spill_path(i)
         if spill is not None:
             cols = [ds.gyro, ds.accel] + ([] if ds.temperature is None else
@@ -71,7 +71,7 @@ class StreamedDatasets(LazyDatasets):
         if spill is not None and spill.exists():
             e = self.entries[i]
             data = np.load(spill, allow_pickle=False)
-            return Dataset(e.file, e.plate, self.kind, self.rate_hz, data[:, 0:3],
+            return Dataset(e.file, e.plate, self.sample_kind, self.rate_hz, data[:, 0:3],
                            data[:, 3:6], data[:, 6] if data.shape[1] > 6 else None)
         return self._read(i)[0]
 

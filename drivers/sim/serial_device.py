@@ -47,7 +47,7 @@ class SimSerialDevice(_PacedDevice):
     ) -> None:
         opts = {"gyro": gyro} if format == "kvh1750" else {}
         self.codec = make_codec(format, **opts)
-        super().__init__(kind=kw.pop("kind", self.codec.kind), **kw)
+        super().__init__(sample_kind=kw.pop("sample_kind", self.codec.sample_kind), **kw)
         self.format = format
         self.baud = int(baud)
         bits = self.true_rate_hz * self.codec.frame_size * 10

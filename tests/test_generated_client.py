@@ -10,14 +10,14 @@ import os
 import subprocess
 import sys
 import threading
-import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
 import uvicorn
+from helpers.waits import wait_for
 
 from benchd.app import create_app
 from benchd.settings import load_settings
@@ -25,16 +25,6 @@ from solver.model import Calibration
 
 TOKEN = "client-token-0123456789"
 GENERATOR = Path(sys.executable).with_name("openapi-python-client")
-
-
-def wait_for(fn: Callable[[], Any], timeout: float = 60.0, step: float = 0.05) -> Any:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        v = fn()
-        if v:
-            return v
-        time.sleep(step)
-    raise AssertionError(f"condition not met within {timeout} s")
 
 
 @pytest.fixture

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from typing import Any
 
 
-def wait_for(fn, timeout=60.0, step=0.02):
+def wait_for(fn: Callable[[], Any], timeout: float = 60.0, step: float = 0.02) -> Any:
+    """``fn()``'s first truthy value, polled every ``step`` s; fails after ``timeout`` s."""
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         v = fn()

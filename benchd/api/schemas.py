@@ -86,11 +86,11 @@ class DatasetView(DatasetDetail):
 
 
 def _without(model: type[BaseModel], title: str, drop: tuple[str, ...],
-             add: dict[str, Any]) -> Any:
+             add: dict[str, Any], doc: str | None = None) -> Any:
     """``model``'s fields less ``drop``, plus ``add`` (a list row shows less than the row)."""
     fields: dict[str, Any] = {n: (f.annotation, f) for n, f in model.model_fields.items()
                               if n not in drop}
-    return create_model(title, __base__=Out, __doc__=model.__doc__, **fields, **add)
+    return create_model(title, __base__=Out, __doc__=doc or model.__doc__, **fields, **add)
 
 
 # A row of ``GET /api/datasets``: the dataset without its file path, with its name.
@@ -146,29 +146,21 @@ class CertificateBrief(Out):
     valid: bool
 
 
-class SolveSummary(Out):
-    """A row of ``GET /api/solves``: a solve without its result body, with the verdict."""
-
-    id: int
-    campaign_id: int
-    status: str
-    progress: float
-    message: str
-    options: dict[str, Any]
-    software_version: str
-    error: str | None
-    created_at: float
-    started_at: float | None
-    finished_at: float | None
-    created_by: str
-    n_inputs: int
-    inputs: list[NamedSolveInput]
-    verdict: str | None = Field(description="'ok', 'warn' or 'fail' once done, else null")
-    reasons: list[str]
-    converged: bool | None = Field(None, description="present once done")
-    chi2_dof: float | None = Field(None, description="present once done")
-    iterations: int | None = Field(None, description="present once done")
-    certificates: list[CertificateBrief] | None = None
+# A row of ``GET /api/solves``: the solve without its result body, inputs as stored and
+# queue bookkeeping, with its named inputs, the verdict and its certificates.
+SolveSummary = _without(
+    SolveRow, "SolveSummary",
+    ("inputs", "result", "bench_id", "lease_owner", "lease_until", "attempts"), {
+        "n_inputs": (int, ...),
+        "inputs": (list[NamedSolveInput], ...),
+        "verdict": (str | None, Field(
+            description="'ok', 'warn' or 'fail' once done, else null")),
+        "reasons": (list[str], ...),
+        "converged": (bool | None, Field(None, description="present once done")),
+        "chi2_dof": (float | None, Field(None, description="present once done")),
+        "iterations": (int | None, Field(None, description="present once done")),
+        "certificates": (list[CertificateBrief] | None, None),
+    }, doc="A row of ``GET /api/solves``: a solve without its result body, with the verdict.")
 
 
 # --- certificates ---------------------------------------------------------------------------
